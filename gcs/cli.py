@@ -1,0 +1,81 @@
+"""`gcs` command line: parse, load the mission, run, print. Thin by design."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from gcs import __version__
+from gcs.errors import GcsError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gcs", description="Leader-follower formation ground station (PX4 over MAVLink).")
+    p.add_argument("--version", action="version", version=f"gcs {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    plan = sub.add_parser("plan", help="plan the leader's route (threat-aware A* + Hermite curve)",
+                          description="Plan the leader's global route and print Table 1 for each planner mode.")
+    plan.add_argument("mission", help="mission JSON file")
+    plan.add_argument("--mode", choices=("plain", "paper", "cost", "all"), default="all",
+                      help="planner mode (default: all, side by side)")
+    plan.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    plan.add_argument("--plot", metavar="FILE.png", help="save a picture like the paper's Fig. 8")
+    plan.set_defaults(run=_plan)
+
+    check = sub.add_parser("check", help="validate a mission file and say what is wrong",
+                           description="Load and validate a mission file; exit 0 if it is valid.")
+    check.add_argument("mission", help="mission JSON file")
+    check.set_defaults(run=_check)
+    return p
+
+
+def _check(args) -> int:
+    from gcs import mission
+
+    m = mission.load(args.mission)
+    print(f"{args.mission}: valid mission {m.name!r}: {len(m.vehicles)} vehicles, "
+          f"{len(m.obstacles)} obstacles (+{len(m.popup_obstacles)} pop-up, {len(m.moving_obstacles)} moving)")
+    return 0
+
+
+def _plan(args) -> int:
+    from gcs import mission, report
+    from gcs.planning import plan_leader_path
+
+    m = mission.load(args.mission)
+    modes = ("plain", "paper", "cost") if args.mode == "all" else (args.mode,)
+    plans = {mode: plan_leader_path(m, mode=mode) for mode in modes}
+    summary = report.plan_summary(plans)
+    if args.plot:
+        from gcs import plot
+
+        plot.plan_figure(m, plans, args.plot)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        from rich.console import Console
+
+        console = Console()
+        report.plan_table(summary, console)
+        if args.plot:
+            console.print(f"plot: {args.plot}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except GcsError as e:
+        print(f"gcs: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gcs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

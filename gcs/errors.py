@@ -1,0 +1,13 @@
+"""The one exception type the CLI turns into a one-line error and a non-zero exit."""
+
+
+class GcsError(Exception):
+    """A user-facing failure: its message is one line that names the thing at fault."""
+
+
+class MissionError(GcsError):
+    """A mission file that cannot be loaded; the message starts with the JSON path."""
+
+
+class PlanningError(GcsError):
+    """No route: start or goal blocked, goal unreachable, or a repair that cannot converge."""

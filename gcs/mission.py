@@ -1,0 +1,428 @@
+"""Mission files: JSON loaded once into frozen dataclasses, validated at the edge.
+
+Frame: the mission's local NED frame, metres, origin at the south-west corner of the
+area (x = north, y = east, as the paper's (x, y)); `geodetic_origin` ties it to the
+Earth for real vehicles and the stub. Every error is a MissionError whose message
+starts with the JSON path of the field at fault and says what is allowed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcs._schema import Obj
+from gcs.errors import MissionError
+
+PLANNER_MODES = ("plain", "paper", "cost")
+_URL = re.compile(r"^(udpin:|udpout:|udp:|tcp:|tcpin:|serial:|udp://|udpin://|udpout://|tcp://|tcpin://|serial://)\S+$")
+
+
+@dataclass(frozen=True)
+class Area:
+    size_m: tuple[float, float]        # (north, east) extent from the origin corner
+    cells: tuple[int, int]             # grid cells along (north, east)
+
+    @property
+    def cell_m(self) -> float:
+        return self.size_m[0] / self.cells[0]
+
+    def contains(self, p_m) -> bool:
+        return 0.0 <= p_m[0] <= self.size_m[0] and 0.0 <= p_m[1] <= self.size_m[1]
+
+
+@dataclass(frozen=True)
+class GeodeticOrigin:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float                       # ellipsoid height of the NED origin (WGS-84)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static circular obstacle; a pop-up one is the same with known_at_s > 0."""
+    id: str
+    center_m: tuple[float, float]      # NED (north, east)
+    radius_m: float                    # physical radius
+    safe_radius_m: float               # nothing may come closer than this to the centre
+    influence_m: float                 # r_max of eq. 6: threat is zero beyond it
+    threat_weight: float               # omega_i of eq. 6
+    known_at_s: float = 0.0            # when the ground station learns of it
+
+
+@dataclass(frozen=True)
+class MovingObstacle:
+    id: str
+    start_m: tuple[float, float]
+    speed_m_s: float
+    heading_deg: float                 # NED course, clockwise from north
+    influence_m: float                 # R_max of eq. 20 for this obstacle
+    safe_radius_m: float               # R_min of eq. 20 for this obstacle
+
+    @property
+    def velocity_ne_m_s(self) -> np.ndarray:
+        h = math.radians(self.heading_deg)
+        return self.speed_m_s * np.array([math.cos(h), math.sin(h)])
+
+    def position_ne_m(self, t_s) -> np.ndarray:
+        """Position at time(s) t_s (scalar or shape (k,)) -> (2,) or (k, 2): constant velocity."""
+        t = np.asarray(t_s, dtype=float)
+        return np.asarray(self.start_m) + t[..., None] * self.velocity_ne_m_s
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    id: str
+    role: str                          # "leader" or "follower"
+    position_m: tuple[float, float]    # initial NED (north, east)
+    velocity_m_s: tuple[float, float]  # initial NED (north, east)
+    altitude_m: float                  # flight altitude above the origin (positive up)
+    offset_m: tuple[float, float, float]  # d_0i in the leader's SF frame (along, right, down)
+    connection: str                    # "stub" or a MAVLink URL
+
+
+@dataclass(frozen=True)
+class Limits:
+    desired_speed_m_s: float
+    v_min_m_s: float
+    v_max_m_s: float
+    a_max_m_s2: float
+    delta_v_m_s: float                 # coordinator authority, eq. 18-19
+
+    @property
+    def turn_radius_m(self) -> float:
+        """Smallest turn radius the vehicles can fly at the desired speed: v^2 / a_max (NOTES 4)."""
+        return self.desired_speed_m_s ** 2 / self.a_max_m_s2
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    mode: str                          # plain | paper | cost
+    m_a: float                         # weight of eq. 6
+    max_repair_iterations: int         # Fig. 5 repair loop bound
+    check_turn_radius: bool
+
+
+@dataclass(frozen=True)
+class Repulsion:
+    """Eq. 20 constants for one kind of neighbour."""
+    b: float
+    c_m: float
+    r_min_m: float
+    r_max_m: float
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    rate_hz: float
+    l1_m: float
+    vehicle_repulsion: Repulsion
+    obstacle_b: float
+    obstacle_c_m: float
+    leak_tau_s: float
+    mass_factor: float
+    traditional_kp: float
+
+
+@dataclass(frozen=True)
+class Noise:
+    position_sigma_m: float
+    velocity_sigma_m_s: float
+    seed: int
+
+
+@dataclass(frozen=True)
+class SimParams:
+    dt_s: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class Safety:
+    min_separation_m: float
+    altitude_band_m: tuple[float, float]
+    horizon_s: float
+    policy: str                        # hold_all | land_all | land_offender
+
+
+@dataclass(frozen=True)
+class FlightParams:
+    connect_timeout_s: float
+    on_finish: str                     # land | hold
+    on_abort: str                      # land | hold
+    vehicle_loss: str                  # continue | hold
+    stale_state_s: float
+
+
+@dataclass(frozen=True)
+class Mission:
+    name: str
+    geodetic_origin: GeodeticOrigin
+    area: Area
+    start_m: tuple[float, float]
+    goal_m: tuple[float, float]
+    obstacles: tuple[Obstacle, ...]
+    popup_obstacles: tuple[Obstacle, ...]
+    moving_obstacles: tuple[MovingObstacle, ...]
+    vehicles: tuple[Vehicle, ...]
+    adjacency: np.ndarray              # (n, n) a_ij of eq. 3: i receives from j
+    limits: Limits
+    planner: PlannerParams
+    control: ControlParams
+    noise: Noise
+    sim: SimParams
+    safety: Safety
+    flight: FlightParams
+
+    @property
+    def leader_index(self) -> int:
+        return next(i for i, v in enumerate(self.vehicles) if v.role == "leader")
+
+    def obstacles_known_at(self, t_s: float) -> tuple[Obstacle, ...]:
+        """Static obstacles plus the pop-up ones known by time t_s (for re-planning)."""
+        return self.obstacles + tuple(o for o in self.popup_obstacles if o.known_at_s <= t_s)
+
+
+def load(path: str | Path) -> Mission:
+    """Read and validate a mission file; raises MissionError naming the file and field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise MissionError(f"{p}: cannot read mission file ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise MissionError(f"{p}: not a UTF-8 text file") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise MissionError(f"{p}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    try:
+        return parse(data)
+    except MissionError as e:
+        raise MissionError(f"{p}: {e}") from None
+
+
+def parse(data) -> Mission:
+    """Validate a decoded JSON document into a Mission."""
+    root = Obj(data, "")
+    name = root.str("name", "mission")
+    root.raw("description", "")
+    geo = _geodetic(root.obj("geodetic_origin"))
+    area = _area(root.obj("area"))
+    limits = _limits(root.obj("limits"))
+    vehicles = _vehicles(root.list("vehicles"), area)
+    leader = next(v for v in vehicles if v.role == "leader")
+    route = root.obj("route")
+    start = route.vec("start_m", 2, list(leader.position_m))
+    goal = route.vec("goal_m", 2)
+    route.done()
+    for key, p in (("start_m", start), ("goal_m", goal)):
+        if not area.contains(p):
+            raise MissionError(f"route.{key}: {list(p)} is outside the area (0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
+    obstacles = _obstacles(root.list("obstacles", []), "obstacles", popup=False)
+    popups = _obstacles(root.list("popup_obstacles", []), "popup_obstacles", popup=True)
+    moving = _moving(root.list("moving_obstacles", []))
+    _unique([o.id for o in obstacles + popups] + [m.id for m in moving], "obstacle id",
+            ["obstacles", "popup_obstacles", "moving_obstacles"])
+    adjacency = _adjacency(root.raw("communication", "complete"), vehicles)
+    planner = _planner(root.obj("planner", required=False))
+    control = _control(root.obj("control", required=False))
+    noise = _noise(root.obj("noise", required=False))
+    sim = _sim(root.obj("sim", required=False), control)
+    safety = _safety(root.obj("safety", required=False), control)
+    flight = _flight(root.obj("flight", required=False))
+    root.done()
+    return Mission(name, geo, area, start, goal, obstacles, popups, moving, vehicles, adjacency,
+                   limits, planner, control, noise, sim, safety, flight)
+
+
+def _geodetic(o: Obj) -> GeodeticOrigin:
+    g = GeodeticOrigin(o.num("lat_deg", lo=-90, hi=90), o.num("lon_deg", lo=-180, hi=180),
+                       o.num("alt_m", 0.0, lo=-500, hi=9000))
+    o.done()
+    return g
+
+
+def _area(o: Obj) -> Area:
+    size = o.vec("size_m", 2)
+    cells = o.raw("cells", required=True)
+    if not (isinstance(cells, list) and len(cells) == 2 and all(isinstance(c, int) and not isinstance(c, bool) for c in cells)):
+        raise MissionError(f"area.cells: expected a list of 2 whole numbers, got {cells!r}")
+    for i, s in enumerate(size):
+        if s <= 0:
+            raise MissionError(f"area.size_m[{i}]: must be > 0, got {s:g}")
+    for i, c in enumerate(cells):
+        if c < 2:
+            raise MissionError(f"area.cells[{i}]: must be at least 2, got {c}")
+    if not math.isclose(size[0] / cells[0], size[1] / cells[1], rel_tol=1e-9):
+        raise MissionError(f"area.cells: cells must be square, got {size[0] / cells[0]:g} m x {size[1] / cells[1]:g} m")
+    o.done()
+    return Area((size[0], size[1]), (cells[0], cells[1]))
+
+
+def _limits(o: Obj) -> Limits:
+    lim = Limits(o.pos("desired_speed_m_s"), o.nonneg("v_min_m_s", 0.0), o.pos("v_max_m_s"),
+                 o.pos("a_max_m_s2"), o.pos("delta_v_m_s", 2.0))
+    o.done()
+    if lim.v_min_m_s > lim.v_max_m_s:
+        raise MissionError(f"limits.v_min_m_s: {lim.v_min_m_s:g} is above limits.v_max_m_s {lim.v_max_m_s:g}")
+    lo, hi = lim.v_min_m_s + lim.delta_v_m_s, lim.v_max_m_s - lim.delta_v_m_s
+    if not lo < lim.desired_speed_m_s < hi:  # eq. 18: |V_d| in (v_min + dv, v_max - dv)
+        raise MissionError(f"limits.desired_speed_m_s: must lie in (v_min + delta_v, v_max - delta_v) = "
+                           f"({lo:g}, {hi:g}), got {lim.desired_speed_m_s:g}")
+    return lim
+
+
+def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
+    if not items:
+        raise MissionError("vehicles: must list at least one vehicle")
+    out = []
+    for i, item in enumerate(items):
+        o = Obj(item, f"vehicles[{i}]")
+        role = o.str("role", "follower", choices=("leader", "follower"))
+        v = Vehicle(o.str("id"), role, o.vec("position_m", 2), o.vec("velocity_m_s", 2, [0.0, 0.0]),
+                    o.pos("altitude_m", 10.0), o.vec("offset_m", 3, [0.0, 0.0, 0.0]), o.str("connection", "stub"))
+        o.done()
+        if not area.contains(v.position_m):
+            raise MissionError(f"vehicles[{i}].position_m: {list(v.position_m)} is outside the area "
+                               f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
+        if v.connection != "stub" and not _URL.match(v.connection):
+            raise MissionError(f"vehicles[{i}].connection: expected \"stub\" or a MAVLink URL such as "
+                               f"udpin:0.0.0.0:14540, udp://:14540, tcp:host:5760 or serial:///dev/ttyUSB0:57600, "
+                               f"got {v.connection!r}")
+        if role == "leader" and any(v.offset_m):
+            raise MissionError(f"vehicles[{i}].offset_m: the leader's offset must be [0, 0, 0], got {list(v.offset_m)}")
+        out.append(v)
+    _unique([v.id for v in out], "vehicle id", ["vehicles"])
+    leaders = [i for i, v in enumerate(out) if v.role == "leader"]
+    if not leaders:
+        raise MissionError("vehicles: no vehicle has role \"leader\" (exactly one must)")
+    if len(leaders) > 1:
+        raise MissionError(f"vehicles[{leaders[1]}].role: a second leader (vehicles[{leaders[0]}] is already the leader)")
+    slots = {}
+    for i, v in enumerate(out):
+        key = tuple(round(x, 6) for x in v.offset_m)
+        if key in slots:
+            raise MissionError(f"vehicles[{i}].offset_m: {list(v.offset_m)} is the same formation slot as "
+                               f"vehicles[{slots[key]}] ({out[slots[key]].id})")
+        slots[key] = i
+    return tuple(out)
+
+
+def _obstacles(items: list, where: str, popup: bool) -> tuple[Obstacle, ...]:
+    out = []
+    for i, item in enumerate(items):
+        o = Obj(item, f"{where}[{i}]")
+        oid, c, r = o.str("id"), o.vec("center_m", 2), o.pos("radius_m")
+        safe = o.num("safe_radius_m", r, lo=r)
+        infl = o.num("influence_m", lo=safe)
+        w = o.nonneg("threat_weight", 1.0)
+        known = o.num("known_at_s", lo=0.0, lo_open=True) if popup else 0.0
+        o.done()
+        out.append(Obstacle(oid, c, r, safe, infl, w, known))
+    return tuple(out)
+
+
+def _moving(items: list) -> tuple[MovingObstacle, ...]:
+    out = []
+    for i, item in enumerate(items):
+        o = Obj(item, f"moving_obstacles[{i}]")
+        oid, start, speed = o.str("id"), o.vec("start_m", 2), o.nonneg("speed_m_s")
+        heading = o.num("heading_deg", lo=-360, hi=360)
+        safe = o.pos("safe_radius_m")
+        infl = o.num("influence_m", lo=safe, lo_open=True)
+        o.done()
+        out.append(MovingObstacle(oid, start, speed, heading, infl, safe))
+    return tuple(out)
+
+
+def _adjacency(spec, vehicles: tuple[Vehicle, ...]) -> np.ndarray:
+    """Eq. 3: a_ij = 1 when i receives from j. "complete" (the paper's graph) or a list of
+    directed edges [receiver_id, sender_id]."""
+    n = len(vehicles)
+    if spec == "complete":
+        return np.ones((n, n)) - np.eye(n)
+    if not isinstance(spec, list):
+        raise MissionError("communication: expected \"complete\" or a list of [receiver_id, sender_id] edges")
+    index = {v.id: i for i, v in enumerate(vehicles)}
+    a = np.zeros((n, n))
+    for k, edge in enumerate(spec):
+        if not (isinstance(edge, list) and len(edge) == 2 and all(isinstance(e, str) for e in edge)):
+            raise MissionError(f"communication[{k}]: expected [receiver_id, sender_id], got {edge!r}")
+        for e in edge:
+            if e not in index:
+                raise MissionError(f"communication[{k}]: unknown vehicle id {e!r} (known: {', '.join(index)})")
+        if edge[0] == edge[1]:
+            raise MissionError(f"communication[{k}]: a vehicle cannot be its own neighbour ({edge[0]!r})")
+        a[index[edge[0]], index[edge[1]]] = 1.0
+    for i, v in enumerate(vehicles):
+        if n > 1 and a[i].sum() == 0:
+            raise MissionError(f"communication: vehicle {v.id!r} receives from nobody (every vehicle needs a neighbour)")
+    return a
+
+
+def _planner(o: Obj) -> PlannerParams:
+    p = PlannerParams(o.str("mode", "paper", choices=PLANNER_MODES), o.num("m_a", 0.5, lo=0.0, hi=1.0),
+                      o.int("max_repair_iterations", 200), o.bool("check_turn_radius", True))
+    o.done()
+    return p
+
+
+def _control(o: Obj) -> ControlParams:
+    rep = o.obj("vehicle_repulsion", required=False)
+    r_min = rep.pos("r_min_m", 5.0)
+    repulsion = Repulsion(rep.pos("b", 1.0), rep.pos("c_m", 5.0), r_min, rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
+    rep.done()
+    c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, o.pos("obstacle_b", 1.0),
+                      o.pos("obstacle_c_m", 10.0), o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0),
+                      o.pos("traditional_kp", 0.5))
+    o.done()
+    return c
+
+
+def _noise(o: Obj) -> Noise:
+    n = Noise(o.nonneg("position_sigma_m", 0.0), o.nonneg("velocity_sigma_m_s", 0.0), o.int("seed", 0, lo=0))
+    o.done()
+    return n
+
+
+def _sim(o: Obj, control: ControlParams) -> SimParams:
+    s = SimParams(o.pos("dt_s", 0.001), o.pos("duration_s", 50.0))
+    o.done()
+    if s.dt_s > 1.0 / control.rate_hz:
+        raise MissionError(f"sim.dt_s: the physics step {s.dt_s:g} s must not exceed the control period "
+                           f"1/control.rate_hz = {1.0 / control.rate_hz:g} s")
+    if s.duration_s < s.dt_s:
+        raise MissionError(f"sim.duration_s: must be at least one step ({s.dt_s:g} s), got {s.duration_s:g}")
+    return s
+
+
+def _safety(o: Obj, control: ControlParams) -> Safety:
+    band = o.vec("altitude_band_m", 2, [1.0, 120.0])
+    s = Safety(o.pos("min_separation_m", control.vehicle_repulsion.r_min_m), band,
+               o.pos("horizon_s", 1.0), o.str("policy", "hold_all", choices=("hold_all", "land_all", "land_offender")))
+    o.done()
+    if not 0 <= band[0] < band[1]:
+        raise MissionError(f"safety.altitude_band_m: expected [low, high] with 0 <= low < high, got {list(band)}")
+    return s
+
+
+def _flight(o: Obj) -> FlightParams:
+    f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
+                     o.str("on_abort", "hold", choices=("land", "hold")),
+                     o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5))
+    o.done()
+    return f
+
+
+def _unique(ids: list[str], what: str, where: list[str]) -> None:
+    seen = set()
+    for x in ids:
+        if x in seen:
+            raise MissionError(f"{' / '.join(where)}: duplicate {what} {x!r}")
+        seen.add(x)

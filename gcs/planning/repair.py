@@ -1,0 +1,129 @@
+"""Fit the Hermite curve to a grid route and repair the segments that break the rules
+(Fig. 5, NOTES 4): where the curve enters an obstacle's safe radius or turns tighter
+than v^2 / a_max, put back the next original grid point B and the midpoints D and E of
+the original segments either side of it, refit, and repeat until the curve is clear.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.errors import PlanningError
+from gcs.planning.grid import ObstacleArrays, clearance, densify, threat_integral
+from gcs.planning.hermite import HermitePath, turning_points
+
+_CHECK_STEP_M = 0.25
+
+
+@dataclass(frozen=True)
+class FittedPath:
+    path: HermitePath
+    knots_m: np.ndarray          # (m+1, 2) the kept points the curve passes through
+    repairs: int                 # Fig. 5 iterations that were needed
+    min_clearance_m: float       # smallest distance beyond a safe radius along the curve
+    min_turn_radius_m: float     # smallest radius of curvature along the curve
+
+    @property
+    def collision_free(self) -> bool:
+        return self.min_clearance_m >= 0.0
+
+
+def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: float | None,
+              max_iterations: int = 200, reduce: bool = True) -> FittedPath:
+    """Hermite fit of a (k, 2) collision-free grid polyline, repaired per Fig. 5.
+
+    The knots are the polyline's turning points (NOTES 4); with `reduce`, a turning point
+    is dropped where the straight chord that replaces it keeps clear of every safe radius
+    and carries no more threat than the grid section (beyond the paper: the 8-connected
+    staircase has 45-degree turns a cell apart, which no curve through them can fly at
+    v^2 / a_max, and which the insertion repair can only sharpen). turn_radius_m None
+    skips the turn limit. Raises PlanningError when the repair runs out of iterations or
+    of points to put back.
+    """
+    poly = np.asarray(path_m, float)
+    s_vert = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
+    knot_idx = turning_points(poly)
+    if reduce:
+        knot_idx = _reduce(poly, knot_idx, obstacles)
+    kept = list(s_vert[knot_idx])                 # knots as arc positions along the polyline
+    for it in range(max_iterations + 1):
+        knots = _on_polyline(poly, s_vert, np.array(kept))
+        curve = HermitePath.through(knots)
+        u, pts = curve.sample(_CHECK_STEP_M)
+        clear = clearance(pts, obstacles)
+        radius = 1.0 / np.maximum(np.abs(curve.curvature(u)), 1e-12)
+        bad = clear < 0.0
+        if turn_radius_m is not None:
+            bad |= radius < turn_radius_m
+        if not bad.any():
+            return FittedPath(curve, knots, it, float(clear.min(initial=np.inf)), float(radius.min()))
+        if it == max_iterations:
+            break
+        first = int(np.argmax(bad))
+        seg = int(np.clip(np.searchsorted(curve.params.u, u[first], side="right") - 1, 0, len(kept) - 2))
+        added = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
+        if not added:
+            break
+    p = pts[first]
+    why = (f"enters an obstacle's safe radius by {-clear[first]:.2f} m" if clear[first] < 0
+           else f"turns with radius {radius[first]:.2f} m, tighter than {turn_radius_m:.2f} m")
+    raise PlanningError(f"Hermite repair did not converge after {it} iterations: the curve near "
+                        f"({p[0]:.1f}, {p[1]:.1f}) m {why}")
+
+
+def _reduce(poly: np.ndarray, idx: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
+    """Greedy string pulling over the turning points: from each kept knot jump to the
+    farthest later one whose chord is clear and no more threatening than the grid path."""
+    out = [int(idx[0])]
+    a = 0
+    while a < len(idx) - 1:
+        b = a + 1
+        for c in range(len(idx) - 1, a + 1, -1):
+            if _chord_ok(poly, int(idx[a]), int(idx[c]), obs):
+                b = c
+                break
+        out.append(int(idx[b]))
+        a = b
+    return np.array(out)
+
+
+def _chord_ok(poly: np.ndarray, i: int, j: int, obs: ObstacleArrays) -> bool:
+    if len(obs.weight) and clearance(densify(poly[[i, j]], _CHECK_STEP_M), obs).min() < 0.0:
+        return False
+    return (threat_integral(poly[[i, j]], obs, _CHECK_STEP_M)
+            <= threat_integral(poly[i:j + 1], obs, _CHECK_STEP_M) + 1e-9)
+
+
+def _put_back(kept: list, seg: int, s_vert: np.ndarray, s_bad: float) -> bool:
+    """Fig. 5: into knot segment `seg`, insert the next original vertex B after the fault
+    and the midpoints D, E of the original segments either side of B. False if nothing
+    new could be inserted."""
+    a, b = kept[seg], kept[seg + 1]
+    inside = np.flatnonzero((s_vert > a + 1e-9) & (s_vert < b - 1e-9))
+    if len(inside):
+        after = inside[s_vert[inside] >= s_bad]
+        k = int(after[0]) if len(after) else int(inside[-1])
+        new = [0.5 * (s_vert[k - 1] + s_vert[k]), s_vert[k], 0.5 * (s_vert[k] + s_vert[k + 1])]
+    else:
+        new = [0.5 * (a + b)]                     # between two original vertices: halve it
+    new = [s for s in new if a + 1e-6 < s < b - 1e-6 and min(s - a, b - s) > 1e-3]
+    if not new:
+        return False
+    kept[seg + 1:seg + 1] = sorted(new)
+    return True
+
+
+def _on_polyline(poly: np.ndarray, s_vert: np.ndarray, s: np.ndarray) -> np.ndarray:
+    return np.stack([np.interp(s, s_vert, poly[:, 0]), np.interp(s, s_vert, poly[:, 1])], axis=1)
+
+
+def _polyline_position(poly: np.ndarray, s_vert: np.ndarray, q: np.ndarray) -> float:
+    """Arc position on the polyline of its nearest point to q."""
+    a, b = poly[:-1], poly[1:]
+    seg = b - a
+    t = np.clip(np.einsum("ij,ij->i", q - a, seg) / np.maximum(np.einsum("ij,ij->i", seg, seg), 1e-12), 0, 1)
+    d = np.linalg.norm(a + t[:, None] * seg - q, axis=1)
+    k = int(np.argmin(d))
+    return float(s_vert[k] + t[k] * (s_vert[k + 1] - s_vert[k]))

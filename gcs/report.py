@@ -1,0 +1,54 @@
+"""Tables and JSON for what the CLI prints; no computation beyond formatting."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+
+
+def plan_summary(plans: dict) -> dict:
+    """{mode: LeaderPlan} -> the `gcs plan --json` object."""
+    modes = {}
+    for mode, p in plans.items():
+        r = p.route
+        modes[mode] = {
+            "length_m": round(r.length_m, 3),
+            "threat_cost": round(r.threat_cost, 3),
+            "expanded": r.expanded,
+            "time_ms": round(r.time_ms, 3),
+            "collision_free": bool(p.collision_free),
+            "curve_length_m": round(p.fitted.path.length_m, 3),
+            "curve_knots": int(len(p.fitted.knots_m)),
+            "curve_repairs": p.fitted.repairs,
+            "curve_min_clearance_m": round(p.fitted.min_clearance_m, 3),
+            "curve_min_turn_radius_m": round(p.fitted.min_turn_radius_m, 3),
+        }
+    return {"modes": modes}
+
+
+def plan_table(summary: dict, console: Console) -> None:
+    """Table 1 of the paper, every mode side by side, with ratios to `plain`."""
+    modes = summary["modes"]
+    base = modes.get("plain")
+    table = Table(title="Leader route (Table 1)", title_justify="left")
+    table.add_column("")
+    for m in modes:
+        table.add_column(m, justify="right")
+    rows = [("length (m)", "length_m", "{:.2f}"), ("threat cost", "threat_cost", "{:.2f}"),
+            ("cells expanded", "expanded", "{:d}"), ("time (ms)", "time_ms", "{:.2f}")]
+    for label, key, fmt in rows:
+        table.add_row(label, *(fmt.format(v[key]) for v in modes.values()))
+        if base is not None and key != "time_ms":
+            table.add_row(f"  vs plain", *(_ratio(v[key], base[key]) for v in modes.values()), style="dim")
+    table.add_row("curve length (m)", *(f"{v['curve_length_m']:.2f}" for v in modes.values()))
+    table.add_row("curve knots / repairs", *(f"{v['curve_knots']} / {v['curve_repairs']}" for v in modes.values()))
+    table.add_row("min clearance (m)", *(f"{v['curve_min_clearance_m']:.2f}" for v in modes.values()))
+    table.add_row("min turn radius (m)", *(f"{v['curve_min_turn_radius_m']:.1f}" for v in modes.values()))
+    table.add_row("collision-free", *("yes" if v["collision_free"] else "NO" for v in modes.values()))
+    console.print(table)
+
+
+def _ratio(v: float, base: float) -> str:
+    if base == 0:
+        return "-" if v == 0 else "inf"
+    return f"{100.0 * (v / base - 1.0):+.1f} %"
