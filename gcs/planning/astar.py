@@ -71,7 +71,7 @@ def plan(grid: Grid, start_m, goal_m, mode: str = "paper", m_a: float = 0.5) -> 
                             f"({start_m[0]:.1f}, {start_m[1]:.1f}) m: obstacles wall it off")
     cells = _kernel.trace(parent, g[0] * grid.shape[1] + g[1], grid.shape[1])
     elapsed_ms = (time.perf_counter() - t0) * 1e3
-    path = grid.centres_m(cells)
+    path = grid.centres_m(cells if len(cells) > 1 else np.repeat(cells, 2, axis=0))
     path[0], path[-1] = start_m, goal_m
     return Route(mode, cells, path, int(expanded), polyline_length(path),
                  threat_cost(path, grid.obstacles, grid.cell_m), float(np.min(clearance(densify(path, grid.cell_m / 4),

@@ -43,6 +43,10 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
     of points to put back.
     """
     poly = np.asarray(path_m, float)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(poly, axis=0), axis=1) > 1e-9])
+    poly = poly[keep]                              # repeated points carry no direction
+    if len(poly) < 2:
+        raise PlanningError(f"nothing to fly: start and goal coincide at ({poly[0, 0]:.1f}, {poly[0, 1]:.1f}) m")
     s_vert = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
     knot_idx = turning_points(poly)
     if reduce:
@@ -59,9 +63,9 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
             bad |= radius < turn_radius_m
         if not bad.any():
             return FittedPath(curve, knots, it, float(clear.min(initial=np.inf)), float(radius.min()))
+        first = int(np.argmax(bad))
         if it == max_iterations:
             break
-        first = int(np.argmax(bad))
         seg = int(np.clip(np.searchsorted(curve.params.u, u[first], side="right") - 1, 0, len(kept) - 2))
         added = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
         if not added:

@@ -1,0 +1,55 @@
+"""gcs plan from the command line, as a user runs it."""
+
+import json
+import subprocess
+import sys
+
+from tests.conftest import PAPER
+
+
+def _gcs(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "gcs", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_help_lists_subcommands():
+    out = _gcs("--help")
+    assert out.returncode == 0
+    for cmd in ("plan", "check"):
+        assert cmd in out.stdout
+
+
+def test_plan_json_has_every_mode_and_key(tmp_path):
+    png = tmp_path / "fig8.png"
+    out = _gcs("plan", str(PAPER), "--json", "--plot", str(png))
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert set(data["modes"]) == {"plain", "paper", "cost"}
+    for v in data["modes"].values():
+        assert {"length_m", "threat_cost", "expanded", "time_ms", "collision_free"} <= set(v)
+        assert v["collision_free"] is True and v["expanded"] > 0 and v["length_m"] > 0
+    assert data["modes"]["paper"]["threat_cost"] < data["modes"]["plain"]["threat_cost"]
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_plan_table_and_single_mode():
+    out = _gcs("plan", str(PAPER))
+    assert out.returncode == 0, out.stderr
+    assert "threat cost" in out.stdout and "vs plain" in out.stdout and "paper" in out.stdout
+    one = json.loads(_gcs("plan", str(PAPER), "--mode", "cost", "--json").stdout)
+    assert list(one["modes"]) == ["cost"]
+
+
+def test_unreachable_goal_is_one_line(tmp_path, paper_doc):
+    paper_doc["obstacles"].append({"id": "WALL", "center_m": [180, 180], "radius_m": 12, "influence_m": 20})
+    bad = tmp_path / "walled.json"
+    bad.write_text(json.dumps(paper_doc))
+    out = _gcs("plan", str(bad))
+    assert out.returncode == 2
+    assert out.stderr.strip().count("\n") == 0 and "Traceback" not in out.stderr
+    assert out.stderr.startswith("gcs: error: goal (180.0, 180.0) m is inside")
+
+
+def test_check_and_missing_file(tmp_path):
+    assert _gcs("check", str(PAPER)).returncode == 0
+    out = _gcs("check", str(tmp_path / "nope.json"))
+    assert out.returncode == 2 and "nope.json: cannot read mission file" in out.stderr
