@@ -109,7 +109,7 @@ def test_compiled_core_matches_python_reference(m, mode):
         return
     w = weights(mode, 0.5)
     args = (grid.blocked, grid.threat, np.asarray(a, np.int64), np.asarray(b, np.int64), grid.cell_m,
-            w.h_weight, w.h_threat, w.g_threat, w.octile)
+            w.h_weight, w.h_threat, w.g_threat, w.heuristic)
     parent, expanded, found = _kernel.search(*args)
     rparent, rexpanded, rfound = reference.search(*args)
     assert found == rfound

@@ -14,14 +14,18 @@ from numba import njit
 _DI = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 _DJ = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 _SQRT2 = np.sqrt(2.0)
+MANHATTAN, OCTILE, CHEBYSHEV = 0, 1, 2   # heuristic kinds (Chebyshev: benchmarks against
+                                         # grids whose diagonal step costs 1, like pyastar2d)
 
 
 @njit(cache=True, inline="always")
-def _heur(i, j, gi, gj, octile):
+def _heur(i, j, gi, gj, kind):
     di = abs(i - gi)
     dj = abs(j - gj)
-    if octile:
+    if kind == OCTILE:
         return max(di, dj) + (_SQRT2 - 1.0) * min(di, dj)
+    if kind == CHEBYSHEV:
+        return max(di, dj)
     return di + dj
 
 
@@ -32,26 +36,27 @@ def _less(fa, ha, fb, hb):
 
 
 @njit(cache=True)
-def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, octile):
-    """A* on an (H, W) grid. Returns (parent (H*W,) int64, expanded count, found flag).
+def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=_SQRT2):
+    """A* on an (H, W) grid. Returns (parent (H*W,) int32, expanded count, found flag).
 
-    blocked: (H, W) bool; threat: (H, W) float64; start, goal: (i, j) cells.
+    blocked: (H, W) bool; threat: (H, W) float64; start, goal: (i, j) cells; kind: the
+    heuristic; diag_step: a diagonal step's length in cells.
     """
     h, w = blocked.shape
     n = h * w
     g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
+    parent = np.full(n, -1, dtype=np.int32)
     closed = np.zeros(n, dtype=np.bool_)
-    cap = 1024
+    cap = 4096
     hf = np.empty(cap)       # heap of (f, h, node), with lazy deletion of stale entries
     hh = np.empty(cap)
-    hn = np.empty(cap, dtype=np.int64)
+    hn = np.empty(cap, dtype=np.int32)
     size = 0
     gi, gj = goal
     s = start[0] * w + start[1]
     goal_node = gi * w + gj
     g[s] = 0.0
-    h0 = h_weight * cell_m * _heur(start[0], start[1], gi, gj, octile) + h_threat * threat[start[0], start[1]]
+    h0 = h_weight * cell_m * _heur(start[0], start[1], gi, gj, kind) + h_threat * threat[start[0], start[1]]
     hf[0], hh[0], hn[0] = h0, h0, s
     size = 1
     expanded = 0
@@ -86,16 +91,16 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, o
             m = ni * w + nj
             if closed[m]:
                 continue
-            step = _SQRT2 if _DI[d] != 0 and _DJ[d] != 0 else 1.0
+            step = diag_step if _DI[d] != 0 and _DJ[d] != 0 else 1.0
             ng = g[node] + step * cell_m + g_threat * threat[ni, nj] * step
             if ng < g[m]:
                 g[m] = ng
                 parent[m] = node
-                hv = h_weight * cell_m * _heur(ni, nj, gi, gj, octile) + h_threat * threat[ni, nj]
+                hv = h_weight * cell_m * _heur(ni, nj, gi, gj, kind) + h_threat * threat[ni, nj]
                 fv = ng + hv
                 if size == cap:                     # grow the heap
                     cap *= 2
-                    hf2, hh2, hn2 = np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64)
+                    hf2, hh2, hn2 = np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int32)
                     hf2[:size], hh2[:size], hn2[:size] = hf[:size], hh[:size], hn[:size]
                     hf, hh, hn = hf2, hh2, hn2
                 k = size                            # push: sift up

@@ -24,16 +24,16 @@ class SearchWeights:
     h_weight: float
     h_threat: float
     g_threat: float
-    octile: bool
+    heuristic: int             # _kernel.OCTILE or _kernel.MANHATTAN
 
 
 def weights(mode: str, m_a: float) -> SearchWeights:
     if mode == "plain":    # traditional A*, admissible octile heuristic: the true shortest path
-        return SearchWeights(1.0, 0.0, 0.0, True)
+        return SearchWeights(1.0, 0.0, 0.0, _kernel.OCTILE)
     if mode == "paper":    # eq. 6 as printed: m_a * Manhattan (eq. 5) + (1 - m_a) * threat, heuristic only
-        return SearchWeights(m_a, 1.0 - m_a, 0.0, False)
+        return SearchWeights(m_a, 1.0 - m_a, 0.0, _kernel.MANHATTAN)
     if mode == "cost":     # NOTES 3: threat in the step cost, admissible octile heuristic
-        return SearchWeights(1.0, 0.0, 1.0 - m_a, True)
+        return SearchWeights(1.0, 0.0, 1.0 - m_a, _kernel.OCTILE)
     raise ValueError(f"unknown planner mode {mode!r} (expected one of {', '.join(MODES)})")
 
 
@@ -65,7 +65,7 @@ def plan(grid: Grid, start_m, goal_m, mode: str = "paper", m_a: float = 0.5) -> 
         if grid.blocked[c]:
             raise PlanningError(f"{what} ({p[0]:.1f}, {p[1]:.1f}) m is inside an obstacle's safe radius")
     parent, expanded, found = _kernel.search(grid.blocked, grid.threat, np.array(s, np.int64), np.array(g, np.int64),
-                                             grid.cell_m, w.h_weight, w.h_threat, w.g_threat, w.octile)
+                                             grid.cell_m, w.h_weight, w.h_threat, w.g_threat, w.heuristic)
     if not found:
         raise PlanningError(f"goal ({goal_m[0]:.1f}, {goal_m[1]:.1f}) m is unreachable from "
                             f"({start_m[0]:.1f}, {start_m[1]:.1f}) m: obstacles wall it off")
@@ -103,7 +103,7 @@ def _ensure_loaded() -> None:
 def warm_up() -> None:
     """Load the compiled core (from numba's on-disk cache after the first run)."""
     _kernel.search(np.zeros((2, 2), bool), np.zeros((2, 2)), np.zeros(2, np.int64), np.ones(2, np.int64),
-                   1.0, 1.0, 0.0, 0.0, True)
+                   1.0, 1.0, 0.0, 0.0, _kernel.OCTILE)
     _kernel.trace(np.full(1, -1, np.int64), 0, 1)
 
 

@@ -7,13 +7,13 @@ import heapq
 import math
 
 
-def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, octile):
+def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=math.sqrt(2)):
     """Same arguments and result as _kernel.search, but parent is a dict node -> node."""
     h, w = blocked.shape
 
-    def heur(i, j):                              # eq. 5 (Manhattan) or the octile distance
+    def heur(i, j):                              # eq. 5 (Manhattan), octile or Chebyshev distance
         di, dj = abs(i - goal[0]), abs(j - goal[1])
-        base = max(di, dj) + (math.sqrt(2) - 1) * min(di, dj) if octile else di + dj
+        base = {0: di + dj, 1: max(di, dj) + (math.sqrt(2) - 1) * min(di, dj), 2: max(di, dj)}[kind]
         return h_weight * cell_m * base + h_threat * threat[i, j]   # eq. 6 when h_threat > 0
 
     g = {tuple(start): 0.0}
@@ -36,7 +36,7 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, o
                 ni, nj = i + di, j + dj
                 if (di == dj == 0) or not (0 <= ni < h and 0 <= nj < w) or blocked[ni, nj] or (ni, nj) in closed:
                     continue
-                step = math.sqrt(2) if di and dj else 1.0
+                step = diag_step if di and dj else 1.0
                 ng = g[node] + step * cell_m + g_threat * threat[ni, nj] * step
                 if ng < g.get((ni, nj), math.inf):
                     g[(ni, nj)] = ng
