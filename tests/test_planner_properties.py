@@ -114,7 +114,7 @@ def test_compiled_core_matches_python_reference(m, mode):
     rparent, rexpanded, rfound = reference.search(*args)
     assert found == rfound
     if found:
-        cells = _kernel.trace(parent, b[0] * grid.shape[1] + b[1], grid.shape[1])
+        cells = _kernel.trace(parent, np.asarray(b, np.int64), grid.shape[1])
         node, rcells = tuple(b), [tuple(b)]
         while node in rparent:
             node = rparent[node]

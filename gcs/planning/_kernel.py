@@ -1,21 +1,25 @@
 """The compiled A* search core (numba, cached on disk), shared by every planner mode.
 
-f(n) = g(n) + h_weight * H(n) + h_threat * T(n)      H: octile or Manhattan, metres
+f(n) = g(n) + h_weight * H(n) + h_threat * T(n)      H: octile, Manhattan or Chebyshev
 g(n') = g(n) + step_m + g_threat * T(n') * step_cells
 
 plain: h_weight 1, octile, no threat.  paper (eq. 6): h_weight m_a, Manhattan,
 h_threat 1 - m_a.  cost (NOTES 3): octile, g_threat 1 - m_a.  gcs.planning.reference
 is the same search in plain Python, short enough to read against the paper.
+
+For speed the grid is padded with a ring of blocked cells (no bounds checks), each
+cell's blocked/closed flags share one byte, and a heap entry (f, h, node) is one row.
 """
 
 import numpy as np
 from numba import njit
 
-_DI = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
-_DJ = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 _SQRT2 = np.sqrt(2.0)
 MANHATTAN, OCTILE, CHEBYSHEV = 0, 1, 2   # heuristic kinds (Chebyshev: benchmarks against
                                          # grids whose diagonal step costs 1, like pyastar2d)
+_FREE, _BLOCKED, _CLOSED = 0, 1, 2
+_DI = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
+_DJ = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
 
 @njit(cache=True, inline="always")
@@ -35,98 +39,118 @@ def _less(fa, ha, fb, hb):
     return fa < fb or (fa == fb and ha < hb)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=_SQRT2):
-    """A* on an (H, W) grid. Returns (parent (H*W,) int32, expanded count, found flag).
+    """A* on an (H, W) grid. Returns (parent, expanded count, found flag); pass parent to
+    trace() for the path. parent is indexed on the padded grid and valid only along
+    the searched tree.
 
     blocked: (H, W) bool; threat: (H, W) float64; start, goal: (i, j) cells; kind: the
     heuristic; diag_step: a diagonal step's length in cells.
     """
     h, w = blocked.shape
-    n = h * w
+    pw = w + 2                                   # padded width
+    n = (h + 2) * pw
+    state = np.full(n, _BLOCKED, dtype=np.uint8)
+    use_threat = h_threat != 0.0 or g_threat != 0.0
+    tpad = np.zeros(n if use_threat else 1)
+    for i in range(h):
+        for j in range(w):
+            k = (i + 1) * pw + j + 1
+            if not blocked[i, j]:
+                state[k] = _FREE
+            if use_threat:
+                tpad[k] = threat[i, j]
     g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int32)
-    closed = np.zeros(n, dtype=np.bool_)
+    par = np.empty(n, dtype=np.int32)            # read only along the tree, so never cleared
+    offs = _DI * pw + _DJ
+    steps = np.where((_DI != 0) & (_DJ != 0), diag_step, 1.0)
     cap = 4096
-    hf = np.empty(cap)       # heap of (f, h, node), with lazy deletion of stale entries
-    hh = np.empty(cap)
-    hn = np.empty(cap, dtype=np.int32)
-    size = 0
-    gi, gj = goal
-    s = start[0] * w + start[1]
-    goal_node = gi * w + gj
+    heap = np.empty((cap, 3))                    # rows (f, h, node), lazy deletion
+    gi, gj = goal[0] + 1, goal[1] + 1
+    s = (start[0] + 1) * pw + start[1] + 1
+    goal_node = gi * pw + gj
     g[s] = 0.0
-    h0 = h_weight * cell_m * _heur(start[0], start[1], gi, gj, kind) + h_threat * threat[start[0], start[1]]
-    hf[0], hh[0], hn[0] = h0, h0, s
+    par[s] = -1
+    h0 = h_weight * cell_m * _heur(start[0] + 1, start[1] + 1, gi, gj, kind)
+    if use_threat:
+        h0 += h_threat * tpad[s]
+    heap[0, 0], heap[0, 1], heap[0, 2] = h0, h0, s
     size = 1
     expanded = 0
+    found = False
     while size > 0:
-        f0, node = hf[0], hn[0]
-        size -= 1                                   # pop: move last to root, sift down
+        node = int(heap[0, 2])
+        size -= 1                                # pop: move the last entry to the root, sift down
         if size > 0:
-            lf, lh, ln = hf[size], hh[size], hn[size]
+            lf, lh, ln = heap[size, 0], heap[size, 1], heap[size, 2]
             k = 0
             while True:
                 c = 2 * k + 1
                 if c >= size:
                     break
-                if c + 1 < size and _less(hf[c + 1], hh[c + 1], hf[c], hh[c]):
+                if c + 1 < size and _less(heap[c + 1, 0], heap[c + 1, 1], heap[c, 0], heap[c, 1]):
                     c += 1
-                if not _less(hf[c], hh[c], lf, lh):
+                if not _less(heap[c, 0], heap[c, 1], lf, lh):
                     break
-                hf[k], hh[k], hn[k] = hf[c], hh[c], hn[c]
+                heap[k, 0], heap[k, 1], heap[k, 2] = heap[c, 0], heap[c, 1], heap[c, 2]
                 k = c
-            hf[k], hh[k], hn[k] = lf, lh, ln
-        if closed[node]:
+            heap[k, 0], heap[k, 1], heap[k, 2] = lf, lh, ln
+        if state[node] == _CLOSED:
             continue
-        closed[node] = True
+        state[node] = _CLOSED
         expanded += 1
         if node == goal_node:
-            return parent, expanded, True
-        i, j = node // w, node % w
+            found = True
+            break
+        i, j = node // pw, node % pw
+        gn = g[node]
         for d in range(8):
-            ni, nj = i + _DI[d], j + _DJ[d]
-            if ni < 0 or nj < 0 or ni >= h or nj >= w or blocked[ni, nj]:
+            m = node + offs[d]
+            if state[m] != _FREE:                # blocked, padding or closed
                 continue
-            m = ni * w + nj
-            if closed[m]:
-                continue
-            step = diag_step if _DI[d] != 0 and _DJ[d] != 0 else 1.0
-            ng = g[node] + step * cell_m + g_threat * threat[ni, nj] * step
+            step = steps[d]
+            ng = gn + step * cell_m
+            if use_threat:
+                ng += g_threat * tpad[m] * step
             if ng < g[m]:
                 g[m] = ng
-                parent[m] = node
-                hv = h_weight * cell_m * _heur(ni, nj, gi, gj, kind) + h_threat * threat[ni, nj]
+                par[m] = node
+                hv = h_weight * cell_m * _heur(i + _DI[d], j + _DJ[d], gi, gj, kind)
+                if use_threat:
+                    hv += h_threat * tpad[m]
                 fv = ng + hv
-                if size == cap:                     # grow the heap
+                if size == cap:                  # grow the heap
                     cap *= 2
-                    hf2, hh2, hn2 = np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int32)
-                    hf2[:size], hh2[:size], hn2[:size] = hf[:size], hh[:size], hn[:size]
-                    hf, hh, hn = hf2, hh2, hn2
-                k = size                            # push: sift up
+                    bigger = np.empty((cap, 3))
+                    bigger[:size] = heap[:size]
+                    heap = bigger
+                k = size                         # push: sift up
                 size += 1
                 while k > 0:
                     p = (k - 1) // 2
-                    if not _less(fv, hv, hf[p], hh[p]):
+                    if not _less(fv, hv, heap[p, 0], heap[p, 1]):
                         break
-                    hf[k], hh[k], hn[k] = hf[p], hh[p], hn[p]
+                    heap[k, 0], heap[k, 1], heap[k, 2] = heap[p, 0], heap[p, 1], heap[p, 2]
                     k = p
-                hf[k], hh[k], hn[k] = fv, hv, m
-    return parent, expanded, False
+                heap[k, 0], heap[k, 1], heap[k, 2] = fv, hv, m
+    return par, expanded, found
 
 
 @njit(cache=True)
-def trace(parent, goal_node, w):
-    """Walk parents back from the goal: (k, 2) int64 cells, start first."""
+def trace(parent, goal, w):
+    """Walk parents back from goal (i, j) on a grid of width w: (k, 2) int64 cells, start first."""
+    pw = w + 2
+    node = (goal[0] + 1) * pw + goal[1] + 1
     count = 1
-    node = goal_node
-    while parent[node] >= 0:
-        node = parent[node]
+    q = node
+    while parent[q] >= 0:
+        q = parent[q]
         count += 1
     out = np.empty((count, 2), dtype=np.int64)
-    node = goal_node
+    q = node
     for k in range(count - 1, -1, -1):
-        out[k, 0] = node // w
-        out[k, 1] = node % w
-        node = parent[node]
+        out[k, 0] = q // pw - 1
+        out[k, 1] = q % pw - 1
+        q = parent[q]
     return out
