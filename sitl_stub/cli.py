@@ -1,0 +1,149 @@
+"""`sitl-stub`: run N PX4-like vehicles on PX4's SITL ports."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import signal
+import sys
+
+import numpy as np
+
+from sitl_stub import physics
+from sitl_stub.faults import Faults
+from sitl_stub.server import StubConfig, StubServer
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise SystemExit(f"sitl-stub: error: {what}: expected {n} comma-separated numbers, got {text!r}")
+    if len(vals) != n:
+        raise SystemExit(f"sitl-stub: error: {what}: expected {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def _ports(text: str | None, n: int, what: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        ports = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise SystemExit(f"sitl-stub: error: {what}: expected comma-separated port numbers, got {text!r}")
+    if len(ports) != n or not all(0 <= p <= 65535 for p in ports):
+        raise SystemExit(f"sitl-stub: error: {what}: expected {n} ports in 0..65535, got {text!r}")
+    return ports
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl-stub", description="PX4-like MAVLink vehicles (double integrator) for "
+                                "software-in-the-loop tests. Instance i: sysid i+1, listens on 14580+i, sends to 14540+i.")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--count", type=int, help="number of vehicles, spawned 5 m apart along east (default 1)")
+    src.add_argument("--mission", help="spawn the mission's vehicles where it puts them, at its geodetic origin")
+    src.add_argument("--spawn", help="spawn points 'n,e;n,e;...' in metres from the home")
+    p.add_argument("--home", help="lat,lon,alt of the common reference point (default PX4's Zurich SITL home)")
+    p.add_argument("--bind", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    p.add_argument("--target-host", default="127.0.0.1", help="where telemetry goes (default 127.0.0.1)")
+    p.add_argument("--in-ports", help="comma-separated listen ports, one per vehicle (0 = ephemeral)")
+    p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle")
+    p.add_argument("--gcs-link", action="store_true", help="also open PX4's GCS link (18570+i -> 14550)")
+    p.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per real second")
+    p.add_argument("--physics-hz", type=float, default=250.0)
+    p.add_argument("--duration", type=float, help="exit after this many simulated seconds")
+    p.add_argument("--noise", action="store_true", help="the paper's sensor noise (0.2 m, 0.1 m/s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--wind", help="constant wind n,e,d in m/s")
+    p.add_argument("--tau", type=float, default=physics.VehicleParams.tau_s, help="velocity response time constant, s")
+    p.add_argument("--loss", type=float, default=0.0, help="fault: datagram loss probability, each direction")
+    p.add_argument("--latency-ms", type=float, default=0.0, help="fault: one-way latency")
+    p.add_argument("--jitter-ms", type=float, default=0.0, help="fault: extra uniform latency")
+    p.add_argument("--dead-at", type=float, help="fault: every link goes dead at this simulated time, s")
+    p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a PX4 parameter")
+    p.add_argument("--ready-file", help="write the bound ports as JSON here once listening")
+    return p
+
+
+def config_from_args(a) -> StubConfig:
+    home = _floats(a.home, 3, "--home") if a.home else None
+    if a.mission:
+        from gcs import mission
+        from gcs.errors import GcsError
+
+        try:
+            m = mission.load(a.mission)
+        except GcsError as e:
+            raise SystemExit(f"sitl-stub: error: {e}")
+        spawns = np.array([v.position_m for v in m.vehicles])
+        home = home or (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
+    elif a.spawn:
+        spawns = np.array([_floats(s, 2, "--spawn") for s in a.spawn.split(";")])
+    else:
+        n = a.count or 1
+        if n < 1:
+            raise SystemExit("sitl-stub: error: --count: must be at least 1")
+        spawns = np.stack([np.zeros(n), 5.0 * np.arange(n)], axis=1)
+    n = len(spawns)
+    params = {}
+    for item in a.param:
+        name, _, value = item.partition("=")
+        try:
+            params[name] = float(value)
+        except ValueError:
+            raise SystemExit(f"sitl-stub: error: --param {item!r}: expected NAME=NUMBER")
+    if a.speed_factor <= 0:
+        raise SystemExit("sitl-stub: error: --speed-factor: must be > 0")
+    if not 0 <= a.loss <= 1:
+        raise SystemExit("sitl-stub: error: --loss: must be in [0, 1]")
+    muted = tuple(int(x) for x in a.mute.split(",")) if a.mute else ()
+    cfg = StubConfig(
+        spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
+        in_ports=_ports(a.in_ports, n, "--in-ports"), out_ports=_ports(a.out_ports, n, "--out-ports"),
+        gcs_link=a.gcs_link, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
+        vehicle=physics.VehicleParams(tau_s=a.tau, wind_drag_1_s=0.3 if a.wind else 0.0),
+        pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
+        wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
+        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at), muted=muted, params=params)
+    if home:
+        cfg.origin_lla = home
+    return cfg
+
+
+async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None) -> int:
+    server = StubServer(cfg)
+    try:
+        await server.start()
+    except OSError as e:
+        print(f"sitl-stub: error: cannot open UDP port: {e.strerror or e}", file=sys.stderr)
+        return 2
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, server.stop)
+    info = json.dumps({"vehicles": server.ports, "speed_factor": cfg.speed_factor})
+    if ready_file:
+        with open(ready_file + ".tmp", "w") as f:
+            f.write(info)
+        import os
+
+        os.replace(ready_file + ".tmp", ready_file)
+    print(f"sitl-stub: {server.n} vehicle(s) ready {info}", flush=True)
+    try:
+        await server.run(duration)
+    finally:
+        server.close()
+    for e in server.errors[:5]:
+        print(f"sitl-stub: {e}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parser().parse_args(argv)
+    cfg = config_from_args(a)
+    return asyncio.run(_main(cfg, a.duration, a.ready_file))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""The PX4 parameters the stub uses, with PX4's names, types and defaults.
+
+PX4 sends integer parameters "bytewise": the int32's four bytes carried in PARAM_VALUE's
+float field (PX4-OFFBOARD.md), so encode/decode reinterpret rather than convert.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from pymavlink.dialects.v20 import common as mav
+
+INT32, REAL32 = mav.MAV_PARAM_TYPE_INT32, mav.MAV_PARAM_TYPE_REAL32
+
+# name: (type, default)
+DEFAULTS: dict[str, tuple[int, float]] = {
+    "COM_OF_LOSS_T": (REAL32, 1.0),      # offboard loss timeout, s
+    "COM_OBL_RC_ACT": (INT32, 0),        # offboard loss action: 0 position, 1 altitude, 2 manual, 3 RTL, 4 land, 5 hold, 6 terminate, 7 disarm
+    "COM_DISARM_PRFLT": (REAL32, 10.0),  # auto-disarm if armed on the ground without take-off, s
+    "COM_DISARM_LAND": (REAL32, 2.0),    # auto-disarm after landing, s
+    "MIS_TAKEOFF_ALT": (REAL32, 2.5),    # take-off altitude when none is given, m
+    "MPC_LAND_SPEED": (REAL32, 0.7),     # landing descent rate, m/s
+    "MPC_XY_VEL_MAX": (REAL32, 10.0),    # horizontal speed limit, m/s
+    "MPC_ACC_HOR": (REAL32, 5.0),        # horizontal acceleration limit, m/s^2
+    "MPC_Z_VEL_MAX_UP": (REAL32, 3.0),
+    "MPC_Z_VEL_MAX_DN": (REAL32, 1.5),
+    "RTL_RETURN_ALT": (REAL32, 30.0),    # m above home
+    "MAV_SYS_ID": (INT32, 1),
+}
+
+
+def encode(ptype: int, value: float) -> float:
+    """The float that carries `value` in PARAM_VALUE.param_value."""
+    if ptype == INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode(ptype: int, carried: float) -> float:
+    """Inverse of encode: the parameter's value from PARAM_SET/PARAM_VALUE's float."""
+    if ptype == INT32:
+        return float(struct.unpack("<i", struct.pack("<f", carried))[0])
+    return float(carried)
+
+
+class ParamTable:
+    """One vehicle's parameters, in PX4's index order (sorted by name)."""
+
+    def __init__(self, overrides: dict[str, float] | None = None):
+        self.names = sorted(DEFAULTS)
+        self.types = {n: DEFAULTS[n][0] for n in self.names}
+        self.values = {n: float(DEFAULTS[n][1]) for n in self.names}
+        for k, v in (overrides or {}).items():
+            self.values[k] = float(v)
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def set(self, name: str, carried: float, ptype: int) -> bool:
+        """Apply a PARAM_SET; False for an unknown name (PX4 ignores those)."""
+        if name not in self.values:
+            return False
+        self.values[name] = decode(self.types[name], carried)
+        return True
+
+    def message(self, name: str) -> mav.MAVLink_param_value_message:
+        t = self.types[name]
+        return mav.MAVLink_param_value_message(name.encode(), encode(t, self.values[name]), t,
+                                               len(self.names), self.names.index(name))

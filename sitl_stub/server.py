@@ -1,0 +1,182 @@
+"""The stub's MAVLink face: N vehicles in one process on PX4's SITL ports, a fixed-rate
+physics loop on a simulated clock (PX4_SIM_SPEED_FACTOR-like), asyncio UDP sockets."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl_stub import physics
+from sitl_stub.faults import Faults, FaultyPipe
+from sitl_stub.link import Link
+from sitl_stub.params import ParamTable
+from sitl_stub.vehicle import Px4Vehicle
+from sitl_stub.world import World, homes_from_spawns
+
+
+@dataclass
+class StubConfig:
+    spawns_ned_m: np.ndarray                       # (n, 2 or 3) spawn points in one common NED frame
+    origin_lla: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    bind: str = "127.0.0.1"
+    target_host: str = "127.0.0.1"
+    in_ports: list[int] | None = None               # default 14580 + i (0: ephemeral)
+    out_ports: list[int] | None = None              # default 14540 + i
+    gcs_link: bool = False                          # PX4's second link: listen 18570 + i, send to 14550
+    gcs_in_base: int = 18570
+    gcs_out_port: int = 14550
+    speed_factor: float = 1.0
+    physics_hz: float = 250.0
+    logic_hz: float = 50.0
+    vehicle: physics.VehicleParams = field(default_factory=physics.VehicleParams)
+    pos_sigma_m: float = 0.0
+    vel_sigma_m_s: float = 0.0
+    wind_ned_m_s: tuple[float, float, float] | None = None
+    seed: int = 0
+    faults: Faults = field(default_factory=Faults)
+    muted: tuple[int, ...] = ()                     # vehicle indices that never answer
+    ekf_ready_s: float = 3.0
+    params: dict[str, float] = field(default_factory=dict)
+
+
+class _Endpoint(asyncio.DatagramProtocol):
+    """One UDP socket of one link. Replies go to the configured peer until a datagram
+    arrives, then to its sender (as PX4 does)."""
+
+    def __init__(self, server: "StubServer", vehicle: Px4Vehicle, peer: tuple[str, int], faults: Faults, rng):
+        self.server, self.vehicle, self.peer = server, vehicle, peer
+        self.transport: asyncio.DatagramTransport | None = None
+        k = server.cfg.speed_factor
+        self.send_pipe = FaultyPipe(self._sendto, faults, server.now, k, rng) if faults.active else self._sendto
+        self.recv_pipe = FaultyPipe(self._deliver, faults, server.now, k, rng) if faults.active else self._deliver
+        self.link = Link(vehicle.sysid, self.send_pipe)
+        vehicle.links.append(self.link)
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def _sendto(self, data: bytes) -> None:
+        if self.transport is not None and not self.transport.is_closing():
+            self.transport.sendto(data, self.peer)
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.peer = addr
+        self.recv_pipe(data)
+
+    def _deliver(self, data: bytes) -> None:
+        now = self.server.now()
+        for msg in self.link.feed(data):
+            try:
+                self.vehicle.on_message(msg, self.link, now)
+            except Exception as e:                  # one bad message never takes the stub down
+                self.server.errors.append(f"vehicle {self.vehicle.sysid}: {type(e).__name__}: {e}")
+
+    def error_received(self, exc) -> None:
+        pass                                        # ICMP port unreachable while nobody listens
+
+
+class StubServer:
+    def __init__(self, cfg: StubConfig):
+        self.cfg = cfg
+        spawns = np.asarray(cfg.spawns_ned_m, float)
+        if spawns.shape[1] == 2:
+            spawns = np.hstack([spawns, np.zeros((len(spawns), 1))])
+        self.n = len(spawns)
+        self.world = World(homes_from_spawns(cfg.origin_lla, spawns), cfg.vehicle, cfg.seed,
+                           cfg.wind_ned_m_s, cfg.pos_sigma_m, cfg.vel_sigma_m_s)
+        self.vehicles = []
+        for i in range(self.n):
+            params = dict(cfg.params)
+            params["MAV_SYS_ID"] = i + 1
+            v = Px4Vehicle(i, i + 1, self.world, ParamTable(params), cfg.ekf_ready_s)
+            v.muted = i in cfg.muted
+            self.vehicles.append(v)
+        self.dt = 1.0 / cfg.physics_hz
+        self.ticks = 0
+        self.logic_every = max(1, int(round(cfg.physics_hz / cfg.logic_hz)))
+        self.endpoints: list[_Endpoint] = []
+        self.errors: list[str] = []
+        self.ports: list[dict] = []
+        self._stop = asyncio.Event()
+
+    def now(self) -> float:
+        """Simulated seconds since start."""
+        return self.ticks * self.dt
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        cfg = self.cfg
+        rng = np.random.default_rng(cfg.seed + 1)
+        for i, v in enumerate(self.vehicles):
+            in_port = cfg.in_ports[i] if cfg.in_ports else 14580 + i
+            out_port = cfg.out_ports[i] if cfg.out_ports else 14540 + i
+            links = [(in_port, (cfg.target_host, out_port), "offboard")]
+            if cfg.gcs_link:
+                links.append((cfg.gcs_in_base + i, (cfg.target_host, cfg.gcs_out_port), "gcs"))
+            entry = {"sysid": v.sysid}
+            for port, peer, name in links:
+                tr, ep = await loop.create_datagram_endpoint(
+                    lambda v=v, peer=peer: _Endpoint(self, v, peer, cfg.faults, rng), local_addr=(cfg.bind, port))
+                ep.link.name = name
+                self.endpoints.append(ep)
+                entry[f"{name}_listen"] = tr.get_extra_info("sockname")[1]
+                entry[f"{name}_target"] = peer[1]
+            self.ports.append(entry)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def tick(self) -> None:
+        """One physics step of every vehicle, their logic when due, and due telemetry."""
+        self.world.step(self.dt)
+        self.ticks += 1
+        now = self.now()
+        if self.ticks % self.logic_every == 0:
+            for v in self.vehicles:
+                v.update(now)
+        est = self.world.estimate()
+        lla = _LazyLLA(self.world, est)
+        for v in self.vehicles:
+            v.telemetry(now, est, lla)
+
+    async def run(self, duration_s: float | None = None) -> None:
+        """Run until stop() or duration_s of simulated time, paced to the speed factor."""
+        k = self.cfg.speed_factor
+        t0 = time.monotonic() - self.now() / k
+        max_burst = max(1, int(0.05 * self.cfg.physics_hz))
+        while not self._stop.is_set():
+            if duration_s is not None and self.now() >= duration_s:
+                break
+            behind = int((time.monotonic() - t0) * k / self.dt) - self.ticks
+            for _ in range(min(max(behind, 0), max_burst)):
+                self.tick()
+            if behind > 20 * max_burst:            # far behind (a stall): drop the backlog, keep going
+                t0 = time.monotonic() - self.now() / k
+            wait = t0 + (self.ticks + 1) * self.dt / k - time.monotonic()
+            if wait > 0:
+                try:
+                    await asyncio.wait_for(self._stop.wait(), timeout=wait)
+                except asyncio.TimeoutError:
+                    pass
+            else:
+                await asyncio.sleep(0)
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            if ep.transport is not None:
+                ep.transport.close()
+
+
+class _LazyLLA:
+    """The geodetic positions of this tick, computed once for all vehicles if any stream needs them."""
+
+    def __init__(self, world: World, est):
+        self.world, self.est, self._v = world, est, None
+
+    def __getitem__(self, idx):
+        if self._v is None:
+            self._v = self.world.geodetic(self.est)
+        return self._v[idx]

@@ -1,0 +1,416 @@
+"""One stub vehicle's PX4 behaviour (PX4-OFFBOARD.md): modes, arming, commands, offboard
+and its failsafe, landing, auto-disarm, parameters and telemetry.
+
+It reads and writes its row of the World's arrays and answers on its Links; time is
+simulated seconds passed in by the caller (DESIGN.md lesson 9). No sockets.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from gcs import px4
+from sitl_stub.link import Link
+from sitl_stub.params import ParamTable
+from sitl_stub.world import World
+
+ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_TEMPORARILY_REJECTED,
+                                                         mav.MAV_RESULT_DENIED, mav.MAV_RESULT_UNSUPPORTED,
+                                                         mav.MAV_RESULT_FAILED)
+FORCE_MAGIC = 21196
+_SETPOINT_GAP_S = 0.5              # a stream at more than 2 Hz has no gap longer than this
+_SETPOINT_WARMUP_S = 1.0           # PX4 wants setpoints for about a second before OFFBOARD
+_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS)
+_CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+
+class Px4Vehicle:
+    def __init__(self, index: int, sysid: int, world: World, params: ParamTable | None = None,
+                 ekf_ready_s: float = 3.0):
+        self.i, self.sysid, self.world = index, sysid, world
+        self.params = params or ParamTable({"MAV_SYS_ID": sysid})
+        self.ekf_ready_s = ekf_ready_s
+        self.links: list[Link] = []
+        self.mode = px4.HOLD_MODE                  # PX4 multicopter boots in AUTO.LOITER
+        self.failsafe = False
+        self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+        self.arm_time = -math.inf
+        self.touchdown_time: float | None = None
+        self.took_off = False
+        self.last_sp_time = -math.inf
+        self.stream_start = math.inf
+        self.takeoff_alt_m = 0.0
+        self.muted = False                         # fault: a vehicle that never answers
+        self.now = 0.0
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def armed(self) -> bool:
+        return bool(self.world.armed[self.i])
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self.world.state.pos_ned_m[self.i]
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_TAKEOFF,
+                                     mav.MAV_LANDED_STATE_LANDING)
+
+    def ekf_ready(self, now: float) -> bool:
+        return now >= self.ekf_ready_s
+
+    def stream_ok(self, now: float) -> bool:
+        """Setpoints flowing at > 2 Hz for about a second (PX4's condition for OFFBOARD)."""
+        return now - self.last_sp_time <= _SETPOINT_GAP_S and now - self.stream_start >= _SETPOINT_WARMUP_S
+
+    def statustext(self, severity: int, text: str) -> None:
+        for link in self.links:
+            if link.gcs_heard:
+                link.send(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    def _ack(self, link: Link, command: int, result: int) -> None:
+        link.send(mav.MAVLink_command_ack_message(command, result))
+
+    def _set_mode(self, mode: int) -> None:
+        if mode != self.mode:
+            self.mode = mode
+            self.failsafe = False
+            if mode in (px4.HOLD_MODE, px4.LAND_MODE, px4.RTL_MODE, px4.TAKEOFF_MODE) or px4.decode_mode(mode)[0] in (
+                    px4.POSCTL, px4.ALTCTL):
+                self._hold_here()
+
+    def _hold_here(self) -> None:
+        p = self.pos.copy()
+        self.world.pos_sp[self.i] = p if self.in_air else (p[0], p[1], 0.0)
+        self.world.vel_sp[self.i] = 0.0
+
+    def _arm(self, now: float) -> None:
+        self.world.armed[self.i] = True
+        self.arm_time = now
+        self.took_off = False
+        self._hold_here()
+
+    def _disarm(self, reason: str | None = None) -> None:
+        self.world.armed[self.i] = False
+        self.world.pos_sp[self.i] = (np.nan, np.nan, 0.0)
+        self.world.vel_sp[self.i] = 0.0
+        if reason:
+            self.statustext(mav.MAV_SEVERITY_INFO, reason)
+
+    # ------------------------------------------------------------------ input
+    def on_message(self, msg, link: Link, now: float) -> None:
+        """Handle one parsed message that arrived on `link`."""
+        if self.muted:
+            return
+        t = msg.get_type()
+        if t == "HEARTBEAT":
+            if msg.type == mav.MAV_TYPE_GCS:
+                link.gcs_heard = True
+            return
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            return                                 # for another system: ignored
+        handler = _HANDLERS.get(t)
+        if handler is not None:
+            handler(self, msg, link, now)
+
+    def _on_command_long(self, msg, link: Link, now: float) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(msg.command, p, link, now)
+
+    def _on_command_int(self, msg, link: Link, now: float) -> None:
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
+        self._command(msg.command, p, link, now)
+
+    def _command(self, cmd: int, p: tuple, link: Link, now: float) -> None:
+        C = mav
+        if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._cmd_arm(p, link, now)
+        elif cmd == C.MAV_CMD_DO_SET_MODE:
+            self._cmd_set_mode(p, link, now)
+        elif cmd == C.MAV_CMD_NAV_TAKEOFF:
+            home_alt = self.world.homes_lla[self.i, 2]
+            alt = self.params["MIS_TAKEOFF_ALT"] if math.isnan(p[6]) else max(0.5, p[6] - home_alt)
+            self.takeoff_alt_m = alt
+            self._ack(link, cmd, ACCEPTED)
+            self._set_mode(px4.TAKEOFF_MODE)
+        elif cmd == C.MAV_CMD_NAV_LAND:
+            self._ack(link, cmd, ACCEPTED)
+            self._set_mode(px4.LAND_MODE)
+        elif cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._ack(link, cmd, ACCEPTED)
+            self._set_mode(px4.RTL_MODE)
+        elif cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
+            ok = not math.isnan(p[1]) and link.set_interval(_int(p[0]), p[1], now)
+            self._ack(link, cmd, ACCEPTED if ok else DENIED)
+        elif cmd == C.MAV_CMD_REQUEST_MESSAGE:
+            msg = self._message(_int(p[0]), now)
+            self._ack(link, cmd, ACCEPTED if msg is not None else DENIED)
+            if msg is not None:
+                link.send(msg)
+        elif cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(link, cmd, ACCEPTED)
+            link.send(self._autopilot_version())
+        else:
+            self._ack(link, cmd, UNSUPPORTED)      # never ignored
+
+    def _cmd_arm(self, p: tuple, link: Link, now: float) -> None:
+        cmd = mav.MAV_CMD_COMPONENT_ARM_DISARM
+        force = _int(p[1]) == FORCE_MAGIC
+        if p[0] >= 0.5:
+            if self.armed:
+                return self._ack(link, cmd, ACCEPTED)
+            if not force and not self.ekf_ready(now):
+                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
+                return self._ack(link, cmd, TEMP_REJECTED)
+            if not force and self.mode == px4.OFFBOARD_MODE and not self.stream_ok(now):
+                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: offboard signal not available")
+                return self._ack(link, cmd, TEMP_REJECTED)
+            self._arm(now)
+            if self.mode == px4.OFFBOARD_MODE:
+                self._apply_setpoint_now()
+            return self._ack(link, cmd, ACCEPTED)
+        if not self.armed:
+            return self._ack(link, cmd, ACCEPTED)
+        if self.in_air and not force:
+            self.statustext(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return self._ack(link, cmd, DENIED)
+        self._disarm()
+        self._ack(link, cmd, ACCEPTED)
+
+    def _cmd_set_mode(self, p: tuple, link: Link, now: float) -> None:
+        cmd = mav.MAV_CMD_DO_SET_MODE
+        main, sub = _int(p[1]), _int(p[2])
+        self._ack(link, cmd, ACCEPTED)             # PX4's MAVLink receiver answers first ...
+        if main == px4.OFFBOARD:
+            if self.armed and not self.stream_ok(now):
+                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
+                return self._ack(link, cmd, TEMP_REJECTED)   # ... then the commander's real result
+            self._set_mode(px4.OFFBOARD_MODE)
+            self._apply_setpoint_now()
+        elif main == px4.AUTO and sub in (px4.AUTO_LOITER, px4.AUTO_LAND, px4.AUTO_RTL, px4.AUTO_TAKEOFF):
+            if sub == px4.AUTO_TAKEOFF and self.takeoff_alt_m <= 0:
+                self.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
+            self._set_mode(px4.custom_mode(main, sub))
+        elif main in (px4.POSCTL, px4.ALTCTL, px4.MANUAL, px4.STABILIZED):
+            self._set_mode(px4.custom_mode(main))
+        else:
+            return self._ack(link, cmd, UNSUPPORTED)
+        self._ack(link, cmd, ACCEPTED)
+
+    def _on_set_position_target_local_ned(self, msg, link: Link, now: float) -> None:
+        if msg.coordinate_frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED):
+            return
+        m = msg.type_mask
+        pos = np.array([msg.x, msg.y, msg.z], float)
+        vel = np.array([msg.vx, msg.vy, msg.vz], float)
+        use_pos = np.array([not m & 1, not m & 2, not m & 4])
+        use_vel = np.array([not m & 8, not m & 16, not m & 32])
+        if msg.coordinate_frame == mav.MAV_FRAME_BODY_NED:        # velocities about the current yaw
+            c, s = math.cos(self.world.yaw_rad[self.i]), math.sin(self.world.yaw_rad[self.i])
+            vel[:2] = (c * vel[0] - s * vel[1], s * vel[0] + c * vel[1])
+            pos[:2] = self.pos[:2] + (c * pos[0] - s * pos[1], s * pos[0] + c * pos[1])
+            pos[2] = self.pos[2] + pos[2]
+        if not (use_pos.any() or use_vel.any()):
+            return
+        if now - self.last_sp_time > _SETPOINT_GAP_S:
+            self.stream_start = now
+        self.last_sp_time = now
+        self._sp = (np.where(use_pos, pos, np.nan), np.where(use_vel, vel, 0.0))
+        if self.mode == px4.OFFBOARD_MODE and not self.failsafe:
+            self._apply_setpoint_now()
+
+    def _apply_setpoint_now(self) -> None:
+        sp = getattr(self, "_sp", None)
+        if sp is None or not self.armed:
+            return
+        pos, vel = sp
+        if not self.in_air and vel[2] >= 0 and np.isnan(pos[2]):
+            pos = pos.copy()
+            pos[2] = 0.0                            # on the ground: stay there until told to climb
+        self.world.pos_sp[self.i] = pos
+        self.world.vel_sp[self.i] = vel
+
+    def _on_param_request_list(self, msg, link: Link, now: float) -> None:
+        for name in self.params.names:
+            link.send(self.params.message(name))
+
+    def _on_param_request_read(self, msg, link: Link, now: float) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        if msg.param_index >= 0 and not name:
+            if msg.param_index < len(self.params.names):
+                link.send(self.params.message(self.params.names[msg.param_index]))
+            return
+        if name in self.params.values:
+            link.send(self.params.message(name))
+
+    def _on_param_set(self, msg, link: Link, now: float) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        if self.params.set(name, msg.param_value, msg.param_type):
+            msg_out = self.params.message(name)
+            for lk in self.links:                   # PX4 broadcasts the new value
+                lk.send(msg_out)
+
+    def _on_ping(self, msg, link: Link, now: float) -> None:
+        if msg.target_system == 0:                 # a ping request: answer it to its sender
+            link.send(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_timesync(self, msg, link: Link, now: float) -> None:
+        if msg.tc1 == 0:
+            link.send(mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1))
+
+    # ------------------------------------------------------------------ time
+    def update(self, now: float) -> None:
+        """Run PX4's timed logic: take-off, landing, failsafe, auto-disarm."""
+        self.now = now
+        z = self.pos[2]
+        vz = self.world.state.vel_ned_m_s[self.i, 2]
+        armed = self.armed
+        if armed and z < -0.5:
+            if not self.took_off:
+                self.took_off = True
+            if self.landed_state != mav.MAV_LANDED_STATE_LANDING:
+                self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+        main, sub = px4.decode_mode(self.mode)
+        if self.mode == px4.TAKEOFF_MODE and armed:
+            self.landed_state = mav.MAV_LANDED_STATE_TAKEOFF if z > -self.takeoff_alt_m + 0.3 else self.landed_state
+            self.world.pos_sp[self.i, 2] = -self.takeoff_alt_m
+            if abs(z + self.takeoff_alt_m) < 0.2:
+                self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+                self._set_mode(px4.HOLD_MODE)
+        descending = self.mode == px4.LAND_MODE or main in (px4.POSCTL, px4.ALTCTL) and self.failsafe
+        if self.mode == px4.RTL_MODE and armed and self.in_air:
+            rtl_z = -max(-z, self.params["RTL_RETURN_ALT"])
+            horiz = np.hypot(*self.pos[:2])
+            if horiz > 1.0:
+                self.world.pos_sp[self.i] = (0.0, 0.0, rtl_z) if abs(z - rtl_z) < 1.0 else (self.pos[0], self.pos[1], rtl_z)
+            else:
+                descending = True
+        if descending and armed and self.in_air:
+            self.world.pos_sp[self.i, 2] = np.nan
+            self.world.vel_sp[self.i] = (0.0, 0.0, self.params["MPC_LAND_SPEED"])
+            self.landed_state = mav.MAV_LANDED_STATE_LANDING
+        if armed and self.took_off and z >= -0.05 and abs(vz) < 0.2 and self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+            self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
+            self.touchdown_time = now
+            self.world.pos_sp[self.i] = (self.pos[0], self.pos[1], 0.0)
+            self.world.vel_sp[self.i] = 0.0
+            self.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
+        if armed and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+            if self.took_off and self.touchdown_time is not None and now - self.touchdown_time >= self.params["COM_DISARM_LAND"]:
+                self._disarm("Disarmed by landing")
+            elif not self.took_off and now - self.arm_time >= self.params["COM_DISARM_PRFLT"] > 0:
+                self._disarm("Disarmed by auto preflight disarming")
+        if not self.armed and self.took_off and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+            self.took_off = False
+        if (self.mode == px4.OFFBOARD_MODE and self.armed and not self.failsafe
+                and now - self.last_sp_time > self.params["COM_OF_LOSS_T"]):
+            self._offboard_lost()
+
+    def _offboard_lost(self) -> None:
+        """COM_OF_LOSS_T passed without a setpoint: PX4's failsafe runs COM_OBL_RC_ACT."""
+        self.statustext(mav.MAV_SEVERITY_CRITICAL, "Failsafe activated")
+        act = int(self.params["COM_OBL_RC_ACT"])
+        target = {px4.OBL_POSITION: px4.custom_mode(px4.POSCTL), px4.OBL_ALTITUDE: px4.custom_mode(px4.ALTCTL),
+                  px4.OBL_RTL: px4.RTL_MODE, px4.OBL_HOLD: px4.HOLD_MODE}.get(act, px4.LAND_MODE)
+        self._set_mode(target)
+        self.failsafe = True                       # after _set_mode, which clears it
+
+    # ------------------------------------------------------------------ output
+    def telemetry(self, now: float, est, lla: np.ndarray) -> None:
+        """Send every stream that is due on every link; est/lla: this tick's estimates."""
+        if self.muted:
+            return
+        for link in self.links:
+            for mid in link.due(now):
+                msg = self._message(mid, now, est, lla)
+                if msg is not None:
+                    link.send(msg)
+
+    def heartbeat(self):
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        main, _ = px4.decode_mode(self.mode)
+        base |= {px4.AUTO: 4 | 8 | 16, px4.OFFBOARD: 4 | 8 | 16, px4.POSCTL: 16 | 64 | 8, px4.ALTCTL: 16 | 64}.get(main, 64 | 16)
+        if self.armed:
+            base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+        status = (mav.MAV_STATE_CRITICAL if self.failsafe else
+                  mav.MAV_STATE_ACTIVE if self.armed and self.in_air else mav.MAV_STATE_STANDBY)
+        return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, self.mode, status, 3)
+
+    def _message(self, mid: int, now: float, est=None, lla=None):
+        i = self.i
+        w = self.world
+        if est is None:
+            est = w.state
+        if lla is None:
+            lla = w.geodetic(est)
+        t_ms = int(now * 1e3) & 0xFFFFFFFF
+        if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        if mid == mav.MAVLINK_MSG_ID_ATTITUDE:
+            a = w.accel_ned_m_s2[i]
+            yaw = w.yaw_rad[i]
+            c, s = math.cos(yaw), math.sin(yaw)
+            fwd, right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
+            return mav.MAVLink_attitude_message(t_ms, math.atan2(right, 9.81), -math.atan2(fwd, 9.81), yaw, 0, 0, 0)
+        p, v = est.pos_ned_m[i], est.vel_ned_m_s[i]
+        if mid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return mav.MAVLink_local_position_ned_message(t_ms, *p, *v)
+        if mid == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            hdg = int(math.degrees(w.yaw_rad[i]) % 360 * 100)
+            return mav.MAVLink_global_position_int_message(
+                t_ms, int(round(lla[i, 0] * 1e7)), int(round(lla[i, 1] * 1e7)), int(round(lla[i, 2] * 1e3)),
+                int(round(-p[2] * 1e3)), int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg)
+        if mid == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
+            ready = self.ekf_ready(now)
+            return mav.MAVLink_gps_raw_int_message(
+                int(now * 1e6), 3 if ready else 0, int(round(lla[i, 0] * 1e7)), int(round(lla[i, 1] * 1e7)),
+                int(round(lla[i, 2] * 1e3)), 70, 90, int(np.hypot(v[0], v[1]) * 100), 65535, 12 if ready else 0)
+        if mid == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            healthy = _SENSORS | (mav.MAV_SYS_STATUS_PREARM_CHECK if self.ekf_ready(now) else 0)
+            if not self.ekf_ready(now):
+                healthy &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
+            present = _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK
+            return mav.MAVLink_sys_status_message(present, present, healthy, 250, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
+        if mid == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
+        if mid == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            h = w.homes_lla[i]
+            return mav.MAVLink_home_position_message(int(round(h[0] * 1e7)), int(round(h[1] * 1e7)), int(round(h[2] * 1e3)),
+                                                     0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(now * 1e6))
+        if mid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        if mid == mav.MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            return mav.MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8))
+        return None
+
+    def _autopilot_version(self):
+        # flight_sw_version 1.16.0 release (0xFF): PX4's encoding major<<24 | minor<<16 | patch<<8 | type
+        return mav.MAVLink_autopilot_version_message(_CAPABILITIES, (1 << 24) | (16 << 16) | 0xFF, 0, 0, 0,
+                                                     bytes(8), bytes(8), bytes(8), 0, 0, 1000 + self.sysid, bytes(18))
+
+
+_HANDLERS = {
+    "COMMAND_LONG": Px4Vehicle._on_command_long,
+    "COMMAND_INT": Px4Vehicle._on_command_int,
+    "SET_POSITION_TARGET_LOCAL_NED": Px4Vehicle._on_set_position_target_local_ned,
+    "PARAM_REQUEST_LIST": Px4Vehicle._on_param_request_list,
+    "PARAM_REQUEST_READ": Px4Vehicle._on_param_request_read,
+    "PARAM_SET": Px4Vehicle._on_param_set,
+    "TIMESYNC": Px4Vehicle._on_timesync,
+    "PING": Px4Vehicle._on_ping,
+}
+
+
+def _int(x: float, default: int = -1) -> int:
+    """A command parameter as an integer; NaN (unused) becomes `default`."""
+    return default if math.isnan(x) else int(round(x))

@@ -1,0 +1,63 @@
+"""All of the stub's vehicles as arrays: physics state, the setpoints their PX4 logic
+asks for, and each one's geodetic home. Stepped once per physics tick for all."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+
+from sitl_stub import physics
+
+
+class World:
+    """n vehicles; vehicle i's local NED origin is its home on the ground at spawn."""
+
+    def __init__(self, homes_lla: np.ndarray, params: physics.VehicleParams, seed: int = 0,
+                 wind_ned_m_s=None, pos_sigma_m: float = 0.0, vel_sigma_m_s: float = 0.0):
+        self.homes_lla = np.asarray(homes_lla, float).reshape(-1, 3)      # (n, 3) lat deg, lon deg, alt m
+        n = len(self.homes_lla)
+        self.n = n
+        self.params = params
+        self.state = physics.State.at_rest(n)
+        self.pos_sp = np.full((n, 3), np.nan)                             # NaN: component not held
+        self.pos_sp[:, 2] = 0.0                                           # on the ground until told
+        self.vel_sp = np.zeros((n, 3))
+        self.armed = np.zeros(n, bool)
+        self.yaw_rad = np.zeros(n)
+        self.accel_ned_m_s2 = np.zeros((n, 3))
+        self.wind = None if wind_ned_m_s is None else np.asarray(wind_ned_m_s, float)
+        self.rng = np.random.default_rng(seed)
+        self.pos_sigma_m, self.vel_sigma_m_s = pos_sigma_m, vel_sigma_m_s
+        self._lla_cache: tuple[float, np.ndarray] | None = None
+
+    def step(self, dt_s: float) -> None:
+        before = self.state.vel_ned_m_s
+        cmd = physics.Command(self.pos_sp, self.vel_sp)
+        self.state = physics.step(self.state, cmd, dt_s, self.params, self.wind, self.armed)
+        self.accel_ned_m_s2 = (self.state.vel_ned_m_s - before) / dt_s
+        speed = np.linalg.norm(self.state.vel_ned_m_s[:, :2], axis=1)
+        moving = speed > 0.5                                              # nose follows the course
+        self.yaw_rad = np.where(moving, np.arctan2(self.state.vel_ned_m_s[:, 1], self.state.vel_ned_m_s[:, 0]),
+                                self.yaw_rad)
+        self._lla_cache = None
+
+    def estimate(self) -> physics.State:
+        """What the vehicles' estimators report (with the configured sensor noise)."""
+        if self.pos_sigma_m == 0 and self.vel_sigma_m_s == 0:
+            return self.state
+        return physics.measure(self.state, self.rng, self.pos_sigma_m, self.vel_sigma_m_s)
+
+    def geodetic(self, est: physics.State) -> np.ndarray:
+        """(n, 3) lat deg, lon deg, alt m (WGS-84) of every vehicle: its local NED from its home."""
+        p = est.pos_ned_m
+        lat, lon, alt = pymap3d.ned2geodetic(p[:, 0], p[:, 1], p[:, 2],
+                                             self.homes_lla[:, 0], self.homes_lla[:, 1], self.homes_lla[:, 2])
+        return np.stack([lat, lon, alt], axis=1)
+
+
+def homes_from_spawns(origin_lla, spawns_ned_m: np.ndarray) -> np.ndarray:
+    """Each vehicle's home: one reference lat/lon/alt plus its spawn offset (NED, m), through
+    a real geodetic conversion."""
+    s = np.asarray(spawns_ned_m, float).reshape(-1, 3)
+    lat, lon, alt = pymap3d.ned2geodetic(s[:, 0], s[:, 1], s[:, 2], origin_lla[0], origin_lla[1], origin_lla[2])
+    return np.stack([lat, lon, alt], axis=1)
