@@ -21,7 +21,8 @@ class VehicleParams:
     a_max_z_m_s2: float = 3.0        # vertical acceleration limit
     v_up_max_m_s: float = 3.0        # PX4 MPC_Z_VEL_MAX_UP
     v_down_max_m_s: float = 1.5      # PX4 MPC_Z_VEL_MAX_DN
-    k_pos_1_s: float = 1.0           # position-hold gain (PX4 MPC_XY_P / MPC_Z_P ~ 0.95-1)
+    k_pos_1_s: float = 0.3125        # position-hold gain: 1 / (4 tau), critically damped with tau, so a
+                                     # take-off or hold settles without overshoot, as PX4's does
     wind_drag_1_s: float = 0.0       # how strongly wind pushes the vehicle (0: no wind effect)
 
 

@@ -71,9 +71,16 @@ class Px4Vehicle:
         return now - self.last_sp_time <= _SETPOINT_GAP_S and now - self.stream_start >= _SETPOINT_WARMUP_S
 
     def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT on every link that has heard a GCS; texts over 50 bytes go in chunks
+        sharing an id, as MAVLink 2 defines."""
+        raw = text.encode()
+        chunks = [raw[k:k + 50] for k in range(0, len(raw), 50)] or [b""]
+        self._text_id = (getattr(self, "_text_id", 0) % 65535) + 1
+        text_id = self._text_id if len(chunks) > 1 else 0
         for link in self.links:
             if link.gcs_heard:
-                link.send(mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+                for seq, chunk in enumerate(chunks):
+                    link.send(mav.MAVLink_statustext_message(severity, chunk, text_id, seq))
 
     def _ack(self, link: Link, command: int, result: int) -> None:
         link.send(mav.MAVLink_command_ack_message(command, result))
@@ -287,6 +294,7 @@ class Px4Vehicle:
             if abs(z + self.takeoff_alt_m) < 0.2:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
                 self._set_mode(px4.HOLD_MODE)
+                self.world.pos_sp[self.i, 2] = -self.takeoff_alt_m     # hold the take-off altitude
         descending = self.mode == px4.LAND_MODE or main in (px4.POSCTL, px4.ALTCTL) and self.failsafe
         if self.mode == px4.RTL_MODE and armed and self.in_air:
             rtl_z = -max(-z, self.params["RTL_RETURN_ALT"])
