@@ -7,6 +7,7 @@ import asyncio
 import json
 import signal
 import sys
+import time
 
 import numpy as np
 
@@ -130,10 +131,14 @@ async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None)
 
         os.replace(ready_file + ".tmp", ready_file)
     print(f"sitl-stub: {server.n} vehicle(s) ready {info}", flush=True)
+    cpu0, wall0 = time.process_time(), time.monotonic()
     try:
         await server.run(duration)
     finally:
         server.close()
+    cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
+    print(f"sitl-stub: stopped: {server.now():.2f} simulated s in {wall:.2f} real s, CPU {cpu:.2f} s "
+          f"({100 * cpu / max(wall, 1e-9):.0f} % of one core)", flush=True)
     for e in server.errors[:5]:
         print(f"sitl-stub: {e}", file=sys.stderr)
     return 0

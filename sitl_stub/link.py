@@ -7,9 +7,15 @@ per link on simulated time, as PX4 keeps rates per link.
 
 from __future__ import annotations
 
+import struct
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
+
+try:                                               # the C CRC pymavlink itself uses when present
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:                                # pragma: no cover
+    _mcrf4xx = None
 
 M = mav
 # PX4 1.16's default rates on the offboard link (PX4-OFFBOARD.md), Hz
@@ -25,21 +31,46 @@ DEFAULT_RATES_HZ = {
 }
 
 
+# Telemetry packed here rather than by pymavlink's generic path (the stub's hot loop);
+# byte-identical to pymavlink's frames (tests/test_stub_link.py), unsigned links only.
+_FAST_IDS = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
+             M.MAVLINK_MSG_ID_GPS_RAW_INT}
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_MTU_PAYLOAD = 1400        # PX4 fills a UDP datagram up to about the MTU before sending
+
+
 class _Sink:
-    """File-like adapter so pymavlink's own send() packs, counts the sequence and signs."""
+    """File-like adapter so pymavlink's own send() packs, counts the sequence and signs;
+    frames are collected and leave as one datagram per flush, as PX4's UDP link does."""
 
     def __init__(self, write: Callable[[bytes], None]):
-        self.write = write
+        self._write = write
+        self.buf = bytearray()
+
+    def write(self, frame: bytes) -> None:
+        if len(self.buf) + len(frame) > _MTU_PAYLOAD:
+            self.flush()
+        self.buf += frame
+
+    def flush(self) -> None:
+        if self.buf:
+            data = bytes(self.buf)
+            self.buf.clear()
+            self._write(data)
 
 
 class Link:
     def __init__(self, sysid: int, write: Callable[[bytes], None], name: str = "offboard"):
         self.name = name
-        self.mav = mav.MAVLink(_Sink(write), srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1)
+        self._sink = _Sink(write)
+        self.mav = mav.MAVLink(self._sink, srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True            # bad bytes become BAD_DATA, never an exception
         self.gcs_heard = False                    # PX4 sends STATUSTEXT only after a GCS HEARTBEAT
         self.interval_s = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}
         self.next_due: dict[int, float] = {}
+        self._earliest = 0.0                      # no stream is due before this
         self.rx_bad = 0
         self.rx_ok = 0
 
@@ -58,10 +89,37 @@ class Link:
         return good
 
     def send(self, msg) -> None:
+        """Queue msg; it leaves at the next flush() (or when the datagram is full)."""
         try:
-            self.mav.send(msg)
+            if type(msg).id in _FAST_IDS and _mcrf4xx is not None and not self.mav.signing.sign_outgoing:
+                self._sink.write(self._frame(msg))
+            else:
+                self.mav.send(msg)
         except OSError:
             pass                                   # a peer that is gone: PX4 keeps flying
+
+    def _frame(self, msg) -> bytes:
+        """MAVLink 2 frame of msg, as pymavlink's _pack makes it (trailing zeros trimmed)."""
+        cls = type(msg)
+        payload = cls.unpacker.pack(*[getattr(msg, f) for f in cls.ordered_fieldnames])
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        m = self.mav
+        head = _HEADER.pack(0xFD, plen, 0, 0, m.seq, m.srcSystem, m.srcComponent, cls.id & 0xFFFF, cls.id >> 16)
+        body = head + payload[:plen]
+        crc = _mcrf4xx(body[1:] + bytes((cls.crc_extra,)), 0xFFFF)
+        m.seq = (m.seq + 1) % 256
+        m.total_packets_sent += 1
+        frame = body + _CRC.pack(crc)
+        m.total_bytes_sent += len(frame)
+        return frame
+
+    def flush(self) -> None:
+        try:
+            self._sink.flush()
+        except OSError:
+            pass
 
     def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops, 0 restores the default, else the interval."""
@@ -76,15 +134,23 @@ class Link:
         else:
             self.interval_s[msg_id] = interval_us * 1e-6
         self.next_due[msg_id] = now
+        self._earliest = now
         return True
 
     def due(self, now: float) -> list[int]:
         """Message ids whose stream is due at `now`; advances their schedule."""
+        if now + 1e-9 < self._earliest:
+            return []
         out = []
+        earliest = float("inf")
+        nd = self.next_due
         for mid, iv in self.interval_s.items():
-            t = self.next_due.get(mid, now)
+            t = nd.get(mid, now)
             if now + 1e-9 >= t:
                 out.append(mid)
                 # keep the average rate exact; after a long stall, restart rather than burst
-                self.next_due[mid] = t + iv if now - t < iv else now + iv
+                t = t + iv if now - t < iv else now + iv
+                nd[mid] = t
+            earliest = min(earliest, t)
+        self._earliest = earliest
         return out

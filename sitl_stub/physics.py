@@ -58,9 +58,10 @@ def velocity_setpoint(state: State, cmd: Command, p: VehicleParams) -> np.ndarra
     """(n, 3) velocity the controller tracks: position error through k_pos where a position
     setpoint is given, then limited like PX4's (horizontal norm, up and down separately)."""
     err = cmd.pos_sp_ned_m - state.pos_ned_m
-    v = cmd.vel_sp_ned_m_s + np.where(np.isnan(err), 0.0, p.k_pos_1_s * np.nan_to_num(err))
-    return np.concatenate([_clip_norm(v[:, :2], p.v_max_m_s),
-                           np.clip(v[:, 2:], -p.v_up_max_m_s, p.v_down_max_m_s)], axis=1)
+    v = cmd.vel_sp_ned_m_s + p.k_pos_1_s * np.where(np.isnan(err), 0.0, err)
+    _limit_xy(v, p.v_max_m_s)
+    np.clip(v[:, 2], -p.v_up_max_m_s, p.v_down_max_m_s, out=v[:, 2])
+    return v
 
 
 def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehicleParams(),
@@ -71,22 +72,25 @@ def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehiclePara
     armed (n,) bool: a disarmed vehicle has no thrust (it falls to and rests on the
     ground). Ground contact stops a vehicle at z = 0.
     """
-    n = len(state.pos_ned_m)
-    armed = np.ones(n, bool) if armed is None else np.asarray(armed, bool)
-    v_sp = velocity_setpoint(state, cmd, p)
-    acc = (v_sp - state.vel_ned_m_s) / p.tau_s
-    acc = np.concatenate([_clip_norm(acc[:, :2], p.a_max_m_s2),
-                          np.clip(acc[:, 2:], -p.a_max_z_m_s2, p.a_max_z_m_s2)], axis=1)
+    vel0 = state.vel_ned_m_s
+    acc = velocity_setpoint(state, cmd, p)
+    acc -= vel0
+    acc *= 1.0 / p.tau_s
+    _limit_xy(acc, p.a_max_m_s2)
+    np.clip(acc[:, 2], -p.a_max_z_m_s2, p.a_max_z_m_s2, out=acc[:, 2])
     if wind_ned_m_s is not None and p.wind_drag_1_s > 0:
-        acc = acc + p.wind_drag_1_s * (np.asarray(wind_ned_m_s, float) - state.vel_ned_m_s) * armed[:, None]
-    acc = np.where(armed[:, None], acc, np.array([0.0, 0.0, 9.81]))        # unpowered: gravity only
-    vel = state.vel_ned_m_s + acc * dt_s
-    vel = np.concatenate([_clip_norm(vel[:, :2], p.v_max_m_s), vel[:, 2:]], axis=1)
-    pos = state.pos_ned_m + 0.5 * (state.vel_ned_m_s + vel) * dt_s
+        acc += p.wind_drag_1_s * (np.asarray(wind_ned_m_s, float) - vel0)
+    if armed is not None and not armed.all():
+        acc[~armed] = (0.0, 0.0, 9.81)                                    # unpowered: gravity only
+    vel = vel0 + acc * dt_s
+    _limit_xy(vel, p.v_max_m_s)
+    pos = state.pos_ned_m + (0.5 * dt_s) * (vel0 + vel)
     ground = pos[:, 2] >= 0.0
-    pos[ground, 2] = 0.0
-    vel[ground & (vel[:, 2] > 0), 2] = 0.0
-    vel[ground & ~armed, :] = 0.0                                          # resting on the ground
+    if ground.any():
+        pos[ground, 2] = 0.0
+        vel[ground & (vel[:, 2] > 0), 2] = 0.0
+        if armed is not None:
+            vel[ground & ~armed] = 0.0                                    # resting on the ground
     return replace(state, pos_ned_m=pos, vel_ned_m_s=vel)
 
 
@@ -97,7 +101,9 @@ def measure(state: State, rng: np.random.Generator, pos_sigma_m: float = 0.2,
                  state.vel_ned_m_s + rng.normal(0.0, vel_sigma_m_s, state.vel_ned_m_s.shape))
 
 
-def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    """Scale rows of v down to a norm of at most limit."""
-    norm = np.linalg.norm(v, axis=1, keepdims=True)
-    return v * np.minimum(1.0, limit / np.maximum(norm, 1e-12))
+def _limit_xy(v: np.ndarray, limit: float) -> None:
+    """Scale the horizontal part of each row of v (in place) down to a norm of at most limit."""
+    n2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]
+    over = n2 > limit * limit
+    if over.any():
+        v[over, :2] *= (limit / np.sqrt(n2[over]))[:, None]

@@ -14,7 +14,7 @@ from sitl_stub.faults import Faults, FaultyPipe
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable
 from sitl_stub.vehicle import Px4Vehicle
-from sitl_stub.world import World, homes_from_spawns
+from sitl_stub.world import TelemetryFrame, World, homes_from_spawns
 
 
 @dataclass
@@ -29,8 +29,9 @@ class StubConfig:
     gcs_in_base: int = 18570
     gcs_out_port: int = 14550
     speed_factor: float = 1.0
-    physics_hz: float = 250.0
-    logic_hz: float = 50.0
+    physics_hz: float = 250.0                       # simulated time
+    logic_hz: float = 50.0                          # simulated time
+    io_hz: float = 100.0                            # real time: wake-ups that run the due ticks and send
     vehicle: physics.VehicleParams = field(default_factory=physics.VehicleParams)
     pos_sigma_m: float = 0.0
     vel_sigma_m_s: float = 0.0
@@ -73,6 +74,7 @@ class _Endpoint(asyncio.DatagramProtocol):
                 self.vehicle.on_message(msg, self.link, now)
             except Exception as e:                  # one bad message never takes the stub down
                 self.server.errors.append(f"vehicle {self.vehicle.sysid}: {type(e).__name__}: {e}")
+        self.server.flush()
 
     def error_received(self, exc) -> None:
         pass                                        # ICMP port unreachable while nobody listens
@@ -130,53 +132,50 @@ class StubServer:
         self._stop.set()
 
     def tick(self) -> None:
-        """One physics step of every vehicle, their logic when due, and due telemetry."""
+        """One physics step of every vehicle, their logic when due, and due telemetry
+        (queued on the links; flush() sends it)."""
         self.world.step(self.dt)
         self.ticks += 1
         now = self.now()
         if self.ticks % self.logic_every == 0:
             for v in self.vehicles:
                 v.update(now)
-        est = self.world.estimate()
-        lla = _LazyLLA(self.world, est)
+        frame = TelemetryFrame(self.world, self.world.estimate())
         for v in self.vehicles:
-            v.telemetry(now, est, lla)
+            v.telemetry(now, frame)
+
+    def flush(self) -> None:
+        """Send what every link has queued (one datagram per link per tick, as PX4)."""
+        for v in self.vehicles:
+            for link in v.links:
+                link.flush()
 
     async def run(self, duration_s: float | None = None) -> None:
-        """Run until stop() or duration_s of simulated time, paced to the speed factor."""
+        """Run until stop() or duration_s of simulated time, paced to the speed factor.
+
+        The loop wakes io_hz times a real second and runs every physics tick due since
+        the last wake-up, then sends: each message carries its own simulated time, and
+        wake-ups (costly system calls) do not grow with the physics rate or speed factor.
+        """
         k = self.cfg.speed_factor
+        period = 1.0 / self.cfg.io_hz
         t0 = time.monotonic() - self.now() / k
-        max_burst = max(1, int(0.05 * self.cfg.physics_hz))
+        max_burst = max(1, int(round(4 * period * k / self.dt)))
         while not self._stop.is_set():
-            if duration_s is not None and self.now() >= duration_s:
+            if duration_s is not None and self.now() >= duration_s - 1e-9:
                 break
-            behind = int((time.monotonic() - t0) * k / self.dt) - self.ticks
-            for _ in range(min(max(behind, 0), max_burst)):
+            due = int((time.monotonic() - t0) * k / self.dt + 1e-9) - self.ticks
+            if duration_s is not None:
+                due = min(due, int(round((duration_s - self.now()) / self.dt)))
+            for _ in range(min(max(due, 0), max_burst)):
                 self.tick()
-            if behind > 20 * max_burst:            # far behind (a stall): drop the backlog, keep going
+            self.flush()
+            if due > max_burst:                    # far behind (a stall): drop the backlog, keep going
                 t0 = time.monotonic() - self.now() / k
-            wait = t0 + (self.ticks + 1) * self.dt / k - time.monotonic()
-            if wait > 0:
-                try:
-                    await asyncio.wait_for(self._stop.wait(), timeout=wait)
-                except asyncio.TimeoutError:
-                    pass
-            else:
-                await asyncio.sleep(0)
+            wake = t0 + (self.now() / k) + period
+            await asyncio.sleep(max(0.0, min(period, wake - time.monotonic())))
 
     def close(self) -> None:
         for ep in self.endpoints:
             if ep.transport is not None:
                 ep.transport.close()
-
-
-class _LazyLLA:
-    """The geodetic positions of this tick, computed once for all vehicles if any stream needs them."""
-
-    def __init__(self, world: World, est):
-        self.world, self.est, self._v = world, est, None
-
-    def __getitem__(self, idx):
-        if self._v is None:
-            self._v = self.world.geodetic(self.est)
-        return self._v[idx]

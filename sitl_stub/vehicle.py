@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import common as mav
 from gcs import px4
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable
-from sitl_stub.world import World
+from sitl_stub.world import TelemetryFrame, World
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_TEMPORARILY_REJECTED,
                                                          mav.MAV_RESULT_DENIED, mav.MAV_RESULT_UNSUPPORTED,
@@ -334,13 +334,13 @@ class Px4Vehicle:
         self.failsafe = True                       # after _set_mode, which clears it
 
     # ------------------------------------------------------------------ output
-    def telemetry(self, now: float, est, lla: np.ndarray) -> None:
-        """Send every stream that is due on every link; est/lla: this tick's estimates."""
+    def telemetry(self, now: float, frame) -> None:
+        """Send every stream that is due on every link; frame: this tick's TelemetryFrame."""
         if self.muted:
             return
         for link in self.links:
             for mid in link.due(now):
-                msg = self._message(mid, now, est, lla)
+                msg = self._message(mid, now, frame)
                 if msg is not None:
                     link.send(msg)
 
@@ -354,35 +354,33 @@ class Px4Vehicle:
                   mav.MAV_STATE_ACTIVE if self.armed and self.in_air else mav.MAV_STATE_STANDBY)
         return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, self.mode, status, 3)
 
-    def _message(self, mid: int, now: float, est=None, lla=None):
+    def _message(self, mid: int, now: float, frame=None):
+        """The message `mid` as this vehicle would send it now (None if it has no such message)."""
         i = self.i
         w = self.world
-        if est is None:
-            est = w.state
-        if lla is None:
-            lla = w.geodetic(est)
+        if frame is None:
+            frame = TelemetryFrame(w, w.state)
         t_ms = int(now * 1e3) & 0xFFFFFFFF
         if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat()
         if mid == mav.MAVLINK_MSG_ID_ATTITUDE:
-            a = w.accel_ned_m_s2[i]
-            yaw = w.yaw_rad[i]
-            c, s = math.cos(yaw), math.sin(yaw)
-            fwd, right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
-            return mav.MAVLink_attitude_message(t_ms, math.atan2(right, 9.81), -math.atan2(fwd, 9.81), yaw, 0, 0, 0)
-        p, v = est.pos_ned_m[i], est.vel_ned_m_s[i]
+            roll, pitch = frame.roll_pitch[i]
+            return mav.MAVLink_attitude_message(t_ms, float(roll), float(pitch), float(w.yaw_rad[i]), 0.0, 0.0, 0.0)
         if mid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return mav.MAVLink_local_position_ned_message(t_ms, *p, *v)
+            p, v = frame.est.pos_ned_m[i], frame.est.vel_ned_m_s[i]
+            return mav.MAVLink_local_position_ned_message(t_ms, float(p[0]), float(p[1]), float(p[2]),
+                                                          float(v[0]), float(v[1]), float(v[2]))
         if mid == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            hdg = int(math.degrees(w.yaw_rad[i]) % 360 * 100)
-            return mav.MAVLink_global_position_int_message(
-                t_ms, int(round(lla[i, 0] * 1e7)), int(round(lla[i, 1] * 1e7)), int(round(lla[i, 2] * 1e3)),
-                int(round(-p[2] * 1e3)), int(round(v[0] * 100)), int(round(v[1] * 100)), int(round(v[2] * 100)), hdg)
+            ll, v = frame.lat_lon_e7[i], frame.vel_cm_s[i]
+            return mav.MAVLink_global_position_int_message(t_ms, int(ll[0]), int(ll[1]), int(frame.alt_mm[i]),
+                                                           int(frame.rel_alt_mm[i]), int(v[0]), int(v[1]), int(v[2]),
+                                                           int(frame.heading_cdeg[i]))
         if mid == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
             ready = self.ekf_ready(now)
-            return mav.MAVLink_gps_raw_int_message(
-                int(now * 1e6), 3 if ready else 0, int(round(lla[i, 0] * 1e7)), int(round(lla[i, 1] * 1e7)),
-                int(round(lla[i, 2] * 1e3)), 70, 90, int(np.hypot(v[0], v[1]) * 100), 65535, 12 if ready else 0)
+            ll = frame.lat_lon_e7[i]
+            return mav.MAVLink_gps_raw_int_message(int(now * 1e6), 3 if ready else 0, int(ll[0]), int(ll[1]),
+                                                   int(frame.alt_mm[i]), 70, 90, int(frame.ground_speed_cm_s[i]),
+                                                   65535, 12 if ready else 0)
         if mid == mav.MAVLINK_MSG_ID_SYS_STATUS:
             healthy = _SENSORS | (mav.MAV_SYS_STATUS_PREARM_CHECK if self.ekf_ready(now) else 0)
             if not self.ekf_ready(now):

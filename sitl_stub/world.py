@@ -3,6 +3,8 @@ asks for, and each one's geodetic home. Stepped once per physics tick for all.""
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import pymap3d
 
@@ -61,3 +63,47 @@ def homes_from_spawns(origin_lla, spawns_ned_m: np.ndarray) -> np.ndarray:
     s = np.asarray(spawns_ned_m, float).reshape(-1, 3)
     lat, lon, alt = pymap3d.ned2geodetic(s[:, 0], s[:, 1], s[:, 2], origin_lla[0], origin_lla[1], origin_lla[2])
     return np.stack([lat, lon, alt], axis=1)
+
+
+class TelemetryFrame:
+    """This tick's telemetry fields for every vehicle, each computed (vectorised) only if
+    some stream needs it: what the vehicles' estimators would report."""
+
+    def __init__(self, world: World, est):
+        self.world, self.est = world, est
+
+    @cached_property
+    def lla(self) -> np.ndarray:
+        return self.world.geodetic(self.est)
+
+    @cached_property
+    def lat_lon_e7(self) -> np.ndarray:
+        return np.rint(self.lla[:, :2] * 1e7).astype(np.int64)
+
+    @cached_property
+    def alt_mm(self) -> np.ndarray:
+        return np.rint(self.lla[:, 2] * 1e3).astype(np.int64)
+
+    @cached_property
+    def rel_alt_mm(self) -> np.ndarray:
+        return np.rint(-self.est.pos_ned_m[:, 2] * 1e3).astype(np.int64)
+
+    @cached_property
+    def vel_cm_s(self) -> np.ndarray:
+        return np.rint(self.est.vel_ned_m_s * 100).astype(np.int64)
+
+    @cached_property
+    def ground_speed_cm_s(self) -> np.ndarray:
+        return np.rint(np.hypot(self.est.vel_ned_m_s[:, 0], self.est.vel_ned_m_s[:, 1]) * 100).astype(np.int64)
+
+    @cached_property
+    def heading_cdeg(self) -> np.ndarray:
+        return (np.rint(np.degrees(self.world.yaw_rad) * 100).astype(np.int64) % 36000)
+
+    @cached_property
+    def roll_pitch(self) -> np.ndarray:
+        """(n, 2) tilt that produces the horizontal acceleration, about the current yaw."""
+        a, yaw = self.world.accel_ned_m_s2, self.world.yaw_rad
+        c, s = np.cos(yaw), np.sin(yaw)
+        fwd, right = c * a[:, 0] + s * a[:, 1], -s * a[:, 0] + c * a[:, 1]
+        return np.stack([np.arctan2(right, 9.81), -np.arctan2(fwd, 9.81)], axis=1)

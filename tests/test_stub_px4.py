@@ -111,9 +111,10 @@ def test_offboard_loss_failsafe(action, expected):
         hb = c.recv("HEARTBEAT", 3, cond=lambda m: m.custom_mode != px4.OFFBOARD_MODE)
         assert hb.custom_mode == expected and hb.system_status == mav.MAV_STATE_CRITICAL
         if expected == px4.HOLD_MODE:
+            time.sleep(1.5)                                                 # brake from the climb, settle
             z0 = srv.world.state.pos_ned_m[0, 2]
             time.sleep(0.4)
-            assert abs(srv.world.state.pos_ned_m[0, 2] - z0) < 0.3          # holds altitude
+            assert abs(srv.world.state.pos_ned_m[0, 2] - z0) < 0.1 and z0 < -4.0   # holds altitude
         else:
             assert wait_for(lambda: srv.world.state.pos_ned_m[0, 2] > -0.05, 10)   # descends and lands
 
