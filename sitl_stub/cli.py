@@ -48,8 +48,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--home", help="lat,lon,alt of the common reference point (default PX4's Zurich SITL home)")
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--target-host", default="127.0.0.1", help="where telemetry goes (default 127.0.0.1)")
-    p.add_argument("--in-ports", help="comma-separated listen ports, one per vehicle (0 = ephemeral)")
-    p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle")
+    p.add_argument("--base-in-port", type=int, default=14580, help="vehicle i listens on this + i (default 14580)")
+    p.add_argument("--base-out-port", type=int, default=14540, help="vehicle i sends to this + i (default 14540)")
+    p.add_argument("--in-ports", help="comma-separated listen ports, one per vehicle (0 = ephemeral); overrides the base")
+    p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle; overrides the base")
+    p.add_argument("--gcs-port", type=int, default=14550, help="with --gcs-link: where the GCS link sends (default 14550)")
     p.add_argument("--gcs-link", action="store_true", help="also open PX4's GCS link (18570+i -> 14550)")
     p.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per real second")
     p.add_argument("--physics-hz", type=float, default=250.0)
@@ -102,8 +105,9 @@ def config_from_args(a) -> StubConfig:
     muted = tuple(int(x) for x in a.mute.split(",")) if a.mute else ()
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
-        in_ports=_ports(a.in_ports, n, "--in-ports"), out_ports=_ports(a.out_ports, n, "--out-ports"),
-        gcs_link=a.gcs_link, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
+        in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
+        out_ports=_ports(a.out_ports, n, "--out-ports") or [a.base_out_port + i for i in range(n)],
+        gcs_link=a.gcs_link, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
         vehicle=physics.VehicleParams(tau_s=a.tau, wind_drag_1_s=0.3 if a.wind else 0.0),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,

@@ -157,15 +157,16 @@ class Streamer:
     """Sends velocity setpoints from a thread at `hz` real-time until stopped; change
     .vel_ned to change the command."""
 
-    def __init__(self, client: Client, vel_ned=(0.0, 0.0, 0.0), hz: float = 20.0):
+    def __init__(self, client: Client, vel_ned=(0.0, 0.0, 0.0), hz: float = 20.0, send=None):
         self.client, self.vel_ned, self.hz = client, tuple(vel_ned), hz
+        self.send = send or (lambda: self.client.velocity(*self.vel_ned))
         self._stop = threading.Event()
         self.last_sent_sim_s = None
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self.client.velocity(*self.vel_ned)
+            self.send()
             self.last_sent_sim_s = self.client.server.now()
             self._stop.wait(1.0 / self.hz)
 
