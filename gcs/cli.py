@@ -24,6 +24,19 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--plot", metavar="FILE.png", help="save a picture like the paper's Fig. 8")
     plan.set_defaults(run=_plan)
 
+    sim = sub.add_parser("sim", help="fly the mission in process (the paper's simulation) and print metrics",
+                         description="Simulate the formation flight with the improved method, the traditional "
+                                     "leader-follower baseline, or both, and print per-vehicle metrics.")
+    sim.add_argument("mission", help="mission JSON file")
+    sim.add_argument("--method", choices=("improved", "traditional", "both"), default="both")
+    sim.add_argument("--seed", type=int, help="noise seed (default: the mission's)")
+    sim.add_argument("--control-rate", type=float, metavar="HZ", help="control rate (default: the mission's)")
+    sim.add_argument("--settle", type=float, default=10.0, metavar="S",
+                     help="formation error statistics from this time on (default 10 s)")
+    sim.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
+    sim.set_defaults(run=_sim)
+
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
     check.add_argument("mission", help="mission JSON file")
@@ -62,6 +75,37 @@ def _plan(args) -> int:
         report.plan_table(summary, console)
         if args.plot:
             console.print(f"plot: {args.plot}")
+    return 0
+
+
+def _sim(args) -> int:
+    from gcs import metrics, mission, report
+    from gcs.sim import simulate
+
+    m = mission.load(args.mission)
+    if args.control_rate is not None and args.control_rate <= 0:
+        raise GcsError(f"--control-rate: must be > 0, got {args.control_rate:g}")
+    methods = ("improved", "traditional") if args.method == "both" else (args.method,)
+    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate) for k in methods}
+    summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}
+    if len(methods) == 2:
+        summary["ratio_improved_to_traditional"] = metrics.ratios(summary["methods"]["improved"],
+                                                                 summary["methods"]["traditional"])
+    pictures = []
+    if args.plot:
+        from gcs import plot
+
+        pictures = plot.sim_figures(m, results, args.plot)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        from rich.console import Console
+
+        console = Console()
+        report.sim_table(summary, console, m)
+        for p in pictures:
+            console.print(f"plot: {p}")
     return 0
 
 

@@ -124,6 +124,8 @@ class ControlParams:
     vehicle_repulsion: Repulsion
     obstacle_b: float
     obstacle_c_m: float
+    moving_obstacle_b: float
+    moving_obstacle_c_m: float
     leak_tau_s: float
     mass_factor: float
     traditional_kp: float
@@ -378,9 +380,10 @@ def _control(o: Obj) -> ControlParams:
     r_min = rep.pos("r_min_m", 5.0)
     repulsion = Repulsion(rep.pos("b", 1.0), rep.pos("c_m", 5.0), r_min, rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
     rep.done()
-    c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, o.pos("obstacle_b", 1.0),
-                      o.pos("obstacle_c_m", 10.0), o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0),
-                      o.pos("traditional_kp", 0.5))
+    ob, oc = o.pos("obstacle_b", 1.0), o.pos("obstacle_c_m", 10.0)
+    c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, ob, oc,
+                      o.pos("moving_obstacle_b", ob), o.pos("moving_obstacle_c_m", oc),
+                      o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5))
     o.done()
     return c
 

@@ -1,0 +1,113 @@
+"""Artificial potential field avoidance (eq. 20-24, NOTES 8), vectorised.
+
+Repulsion is the force -grad J of J = b / tanh((d - R_min) / c) on R_min < d < R_max
+(eq. 20): magnitude (b / c)(1 - tanh^2) / tanh^2 (eq. 21), pointing from the source to
+the vehicle; summed over neighbours with a_ij (eq. 22) and over every obstacle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+def repulsion(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
+    """Force on a vehicle from sources at offsets delta = p_vehicle - p_source (..., 2);
+    r_min, r_max, b, c broadcast against delta[..., 0]. Zero outside (R_min, R_max); at or
+    inside R_min the force is that of a point just outside it (the cap comes later)."""
+    d = np.linalg.norm(delta, axis=-1)
+    x = np.maximum((d - r_min) / c, 1e-3)
+    th = np.tanh(x)
+    mag = (b / c) * (1.0 - th * th) / (th * th)                      # eq. 21
+    mag = np.where(d < r_max, mag, 0.0)
+    return (mag / np.maximum(d, _EPS))[..., None] * delta
+
+
+def potential(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
+    """J of eq. 20 (for tests: repulsion is its negative gradient)."""
+    d = np.linalg.norm(delta, axis=-1)
+    return np.where((d > r_min) & (d < r_max), b / np.tanh(np.maximum(d - r_min, 1e-12) / c), 0.0)
+
+
+def vehicle_repulsion(pos: np.ndarray, adjacency: np.ndarray, r_min, r_max, b, c, cap: float = np.inf) -> np.ndarray:
+    """F_i = sum_j a_ij F_ij (eq. 22), pos (n, 2) -> (n, 2), by broadcasting; each pair's
+    force capped at `cap`."""
+    delta = pos[:, None, :] - pos[None, :, :]                        # (n, n, 2): p_i - p_j
+    f = cap_norm(repulsion(delta, r_min, r_max, b, c), cap)
+    return np.einsum("ij,ijk->ik", adjacency, f)
+
+
+def obstacle_repulsion(pos: np.ndarray, centres: np.ndarray, r_min: np.ndarray, r_max: np.ndarray,
+                       b: float, c: float, cap: float = np.inf) -> np.ndarray:
+    """Sum of eq. 21 over obstacles (k, 2) for vehicles (n, 2) -> (n, 2), each obstacle's
+    force first capped at `cap` (so one strong source cannot drown a near one)."""
+    if len(centres) == 0:
+        return np.zeros_like(pos)
+    return cap_norm(repulsion(pos[:, None, :] - centres[None], r_min[None], r_max[None], b, c), cap).sum(axis=1)
+
+
+def predicted_offset(delta: np.ndarray, v_rel: np.ndarray, horizon_s: float) -> np.ndarray:
+    """Vehicle-minus-obstacle offsets (n, 2) at their closest approach within horizon_s,
+    both moving at constant velocity (relative velocity v_rel (n, 2)): the path prediction
+    that section 3.2 pairs with the potential field, so a fast encounter is felt earlier.
+    horizon_s = 0 gives the present offset (eq. 20 as printed)."""
+    if horizon_s <= 0:
+        return delta
+    vv = np.sum(v_rel * v_rel, axis=1)
+    t_cpa = np.clip(-np.sum(delta * v_rel, axis=1) / np.maximum(vv, 1e-9), 0.0, horizon_s)
+    return delta + t_cpa[:, None] * v_rel
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2-D cross product a x b in (north, east): > 0 when b is clockwise from a seen from above."""
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def rotate(v: np.ndarray, deg: np.ndarray) -> np.ndarray:
+    """Rotate (..., 2) NED vectors by deg about the down axis (positive: clockwise from above)."""
+    r = np.radians(deg)
+    c, s = np.cos(r), np.sin(r)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+def moving_obstacle_rule(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_target: np.ndarray,
+                         rule: str = "front", turn: str = "behind") -> np.ndarray:
+    """The 90-degree rule (eq. 23-24, NOTES 8) on the repulsion u (n, 2) from a moving
+    obstacle with velocity v_b (2,), for vehicles commanding v_r (n, 2); to_target (n, 2)
+    is the unit vector from the obstacle centre to each vehicle's target.
+
+    When it applies (`rule`):
+    - "printed": eq. 23 as NOTES reads it, c1 = v_r x u, c2 = u x v_b, c1 c2 <= 0.
+    - "front" (default): u has a component along v_b, i.e. the vehicle is in front of the
+      obstacle and plain repulsion would push it along the obstacle's track. Why: under
+      "printed" a pure head-on encounter (v_b = -v_r) gives c1 c2 = (v_r x u)^2 >= 0, so
+      the rule never acts in the most dangerous case.
+    Which way u turns (`turn`):
+    - "behind" (default): the 90 degrees that leave no component along v_b, so the vehicle
+      slides round and passes behind the obstacle, NOTES 8's stated intent: turning u by
+      +90 leaves the component u x v_b = c2 along v_b, so +90 when c2 < 0, else -90.
+    - "printed": eq. 24, R(90) u when the angle from to_target to v_b is in (0, 180), read
+      as a direction cosine matrix (as NOTES 5 reads eq. 13's), i.e. the vector turned -90.
+      In some crossings this pushes the vehicle along the track (tests/test_control.py).
+    """
+    c2 = cross(u, v_b[None])
+    if rule == "printed":
+        apply = cross(v_r, u) * c2 <= 0.0
+    elif rule == "front":
+        apply = u @ v_b > 0.0
+    else:
+        raise ValueError(f"unknown moving-obstacle rule {rule!r} (front or printed)")
+    apply &= np.linalg.norm(u, axis=1) > 0.0
+    if turn == "behind":
+        deg = np.where(c2 < 0.0, 90.0, -90.0)
+    elif turn == "printed":
+        deg = np.where(cross(to_target, v_b[None]) > 0.0, -90.0, 90.0)
+    else:
+        raise ValueError(f"unknown moving-obstacle turn {turn!r} (behind or printed)")
+    return np.where(apply[:, None], rotate(u, deg), u)
+
+
+def cap_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(n, _EPS))

@@ -1,0 +1,156 @@
+"""One control tick for the whole swarm: V_out for every vehicle (eq. 17-25, NOTES 7-10).
+
+control_step is a pure function of (time, measured state arrays, controller state, path
+tables, obstacles, gains) with no per-vehicle Python loop; gcs.sim and gcs fly both call
+it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.control import avoid
+from gcs.control.coordinate import coordinate
+from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
+from gcs.formation import PathTables, formation_error, from_sf
+
+METHODS = ("improved", "traditional")
+
+
+@dataclass(frozen=True)
+class Gains:
+    v_des: float                   # desired speed, m/s
+    v_min: float
+    v_max: float
+    a_max: float
+    delta_v: float                 # coordinator authority (eq. 18-19)
+    l1_m: float
+    coord_gain_1_m: float          # scale of the along-track error inside f (eq. 19); 1 as printed
+    rep_b: float                   # eq. 20 between vehicles
+    rep_c_m: float
+    rep_r_min_m: float
+    rep_r_max_m: float
+    obs_b: float                   # eq. 20 for static obstacles
+    obs_c_m: float
+    mov_b: float                   # eq. 20 for moving obstacles
+    mov_c_m: float
+    leak_tau_s: float              # leak of the avoidance integral (NOTES 8)
+    mass_factor: float             # f_m of eq. 25
+    kp_traditional: float          # the baseline's position gain (NOTES 10)
+    predict_s: float = 2.0         # path prediction for moving obstacles (section 3.2), s; 0: none
+    arrive_m: float = 10.0         # speed tapers to zero over the last arrive_m of the path
+    moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
+
+    @classmethod
+    def of(cls, mission) -> "Gains":
+        lim, c = mission.limits, mission.control
+        r = c.vehicle_repulsion
+        return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
+                   1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
+                   c.moving_obstacle_c_m, c.leak_tau_s,
+                   c.mass_factor, c.traditional_kp)
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """What the controller avoids: static circles (k,) and constant-velocity movers (m,)."""
+    static_centre_m: np.ndarray    # (k, 2)
+    static_r_min_m: np.ndarray     # (k,) safe radius
+    static_r_max_m: np.ndarray     # (k,) influence radius
+    moving_start_m: np.ndarray     # (m, 2)
+    moving_vel_m_s: np.ndarray     # (m, 2)
+    moving_r_min_m: np.ndarray     # (m,)
+    moving_r_max_m: np.ndarray     # (m,)
+
+    @classmethod
+    def of(cls, static, moving) -> "Obstacles":
+        st, mv = list(static), list(moving)
+        return cls(np.array([o.center_m for o in st], float).reshape(-1, 2),
+                   np.array([o.safe_radius_m for o in st], float), np.array([o.influence_m for o in st], float),
+                   np.array([o.start_m for o in mv], float).reshape(-1, 2),
+                   np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
+                   np.array([o.safe_radius_m for o in mv], float), np.array([o.influence_m for o in mv], float))
+
+    def moving_at(self, t_s: float) -> np.ndarray:
+        """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
+        return self.moving_start_m + t_s * self.moving_vel_m_s
+
+
+@dataclass(frozen=True)
+class CtrlState:
+    idx: np.ndarray                # (n,) progress on the shared leader arc-length grid
+    course_rad: np.ndarray         # (n,) course of V_d (the L1 integral, eq. 18)
+    w_avoid_m_s: np.ndarray        # (n, 2) the avoidance integral of eq. 25
+    v_out_m_s: np.ndarray          # (n, 2) last command (for the acceleration limit)
+
+
+@dataclass(frozen=True)
+class Diag:
+    zeta_sf_m: np.ndarray          # (n, 2) formation error in the leader's SF frame
+    cross_track_m: np.ndarray      # (n,) distance to own path
+    ref_m: np.ndarray              # (n, 2) L1 reference points
+
+
+def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray) -> CtrlState:
+    """Progress found over the whole table; V_d starts along each vehicle's velocity."""
+    d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
+    return CtrlState(np.argmin(d2, axis=1), np.arctan2(vel[:, 1], vel[:, 0]), np.zeros_like(pos), vel.copy())
+
+
+def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
+    """After a re-plan: everybody's progress found again on the new tables (NOTES 4)."""
+    d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
+    return CtrlState(np.argmin(d2, axis=1), st.course_rad, st.w_avoid_m_s, st.v_out_m_s)
+
+
+def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: PathTables,
+                 obs: Obstacles, g: Gains, adjacency: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
+                 dt_s: float, method: str = "improved") -> tuple[np.ndarray, CtrlState, Diag]:
+    """V_out (n, 2) for every vehicle, the next controller state and diagnostics."""
+    n = len(pos)
+    idx, cross_m = nearest(tables.points_m, pos, st.idx)
+    remaining = tables.s_m[-1] - tables.s_m[idx]
+    speed = g.v_des * np.clip(remaining / g.arrive_m, 0.0, 1.0)            # stop at the goal
+    ref = l1_reference(tables.points_m, pos, idx, cross_m, g.l1_m)
+    course = st.course_rad + l1_course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s   # eq. 17-18
+    v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
+    t_lead = tables.tangents[leader, idx[leader]]
+    zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
+    if method == "improved":
+        v_r = coordinate(v_d, zeta[:, 0], g.delta_v, g.coord_gain_1_m)                     # eq. 19
+    elif method == "traditional":
+        # NOTES 10: followers chase the leader's position plus the offset rotated by the
+        # leader's heading (from its velocity); no shared path, no consensus
+        lam = vel[leader] / max(np.linalg.norm(vel[leader]), 1e-6)
+        slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
+        v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
+        v_r[leader] = v_d[leader]
+    else:
+        raise ValueError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
+    # each source's force is capped at a_max before the sum (NOTES 8 caps the acceleration)
+    cap = g.a_max * g.mass_factor
+    force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
+    force += avoid.obstacle_repulsion(pos, obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
+                                      g.obs_b, g.obs_c_m, cap)
+    centres = obs.moving_at(t_s)
+    for j in range(len(centres)):                 # a loop over moving obstacles, not vehicles
+        rel = avoid.predicted_offset(pos - centres[j], v_r - obs.moving_vel_m_s[j], g.predict_s)
+        u = avoid.repulsion(rel, obs.moving_r_min_m[j], obs.moving_r_max_m[j], g.mov_b, g.mov_c_m)
+        to_target = ref - centres[j]
+        to_target /= np.maximum(np.linalg.norm(to_target, axis=1, keepdims=True), 1e-9)
+        force += avoid.cap_norm(avoid.moving_obstacle_rule(u, v_r, obs.moving_vel_m_s[j], to_target,
+                                                           g.moving_rule), cap)                # eq. 23-24
+    acc = avoid.cap_norm(force / g.mass_factor, g.a_max)
+    w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
+    v_out = _speed_band(v_r + w, g.v_min, g.v_max)                          # eq. 25: |V_out| in (v_min, v_max)
+    v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
+    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+
+
+def _speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
+    s = np.linalg.norm(v, axis=1, keepdims=True)
+    scale = np.where(s > v_max, v_max / np.maximum(s, 1e-9), 1.0)
+    scale = np.where((s < v_min) & (s > 1e-9), v_min / np.maximum(s, 1e-9), scale)
+    return v * scale

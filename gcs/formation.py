@@ -1,0 +1,144 @@
+"""Formation geometry (section 2.2, eq. 13-16, NOTES 5-6): Serret-Frenet frame, follower
+paths on the leader's path parameter, and the formation error of every vehicle.
+
+Frames: mission NED, (north, east). The SF frame's x axis is the leader path's tangent,
+its y axis the normal to the right of travel, (-t_e, t_n): an offset y > 0 is to the
+right. All vehicles' paths are tabulated on one grid of the leader's arc length s, so
+sample k of every table is the same path parameter (NOTES 5: one shared parameter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.planning.hermite import HermitePath
+
+TABLE_STEP_M = 0.5            # leader arc length between table samples
+_FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
+
+
+def normal_of(tangent: np.ndarray) -> np.ndarray:
+    """SF y axis from the x axis (..., 2): the tangent turned 90 degrees to the right (NED)."""
+    return np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
+
+
+def to_sf(vec_ne: np.ndarray, tangent: np.ndarray) -> np.ndarray:
+    """NED (north, east) vectors (..., 2) into the SF frame of `tangent` (along, right)."""
+    n = normal_of(tangent)
+    return np.stack([np.sum(vec_ne * tangent, -1), np.sum(vec_ne * n, -1)], axis=-1)
+
+
+def from_sf(vec_sf: np.ndarray, tangent: np.ndarray) -> np.ndarray:
+    """SF (along, right) vectors (..., 2) into NED: R(lambda) d (eq. 13, NOTES 5)."""
+    return vec_sf[..., :1] * tangent + vec_sf[..., 1:2] * normal_of(tangent)
+
+
+@dataclass(frozen=True)
+class PathTables:
+    """Every vehicle's path sampled on the leader's arc-length grid: sample k of vehicle i
+    corresponds to the leader's point at s_k (eq. 13). Shapes (n, N, 2) and (N,)."""
+    points_m: np.ndarray          # (n, N, 2)
+    tangents: np.ndarray          # (n, N, 2) unit
+    s_m: np.ndarray               # (N,) leader arc length of each sample
+    leader: HermitePath
+    curves: tuple                 # per vehicle: a HermitePath refitted through its path (the leader's own)
+    folded: np.ndarray            # (n, N) bool: samples replaced by fold smoothing
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.s_m)
+
+
+def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,
+                    obstacles=None, margin_m: float = 2.0) -> PathTables:
+    """Omega_i = Omega + R(lambda(s)) d_0i on the leader's s grid, for offsets (n, 2) in the
+    SF frame (the leader's row is zero), with folds on tight inside turns smoothed, and,
+    given obstacles (gcs.planning.grid.ObstacleArrays), the samples that fall within a safe
+    radius plus margin_m moved out of it (beyond the paper: it plans and repairs only the
+    leader's path, so an offset path can run through an obstacle the leader skirts)."""
+    d = np.asarray(offsets_sf_m, float)[:, :2]
+    s = np.append(np.arange(0.0, leader.length_m, step_m), leader.length_m)
+    u = leader.u_at(s)
+    p0, t0, kappa = leader.position(u), leader.tangent(u), leader.curvature(u)
+    # kappa > 0 turns right; the right-hand offset (y > 0) is then on the inside
+    stretch = 1.0 - kappa[None, :] * d[:, 1:2]                  # (n, N): ds_i / ds, <= 0 where it folds
+    pts = p0[None] + from_sf(d[:, None, :], t0[None])            # eq. 13
+    tan = np.broadcast_to(t0, pts.shape).copy()
+    folded = stretch < _FOLD_MARGIN
+    for i in np.flatnonzero(folded.any(axis=1)):
+        pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s)
+    if obstacles is not None and len(obstacles.safe_radius_m):
+        for i in np.flatnonzero(np.any(d != 0, axis=1)):
+            pts[i], tan[i] = _clear_obstacles(pts[i], tan[i], obstacles, margin_m)
+    curves = tuple(leader if not d[i].any() else _refit(pts[i], tan[i]) for i in range(len(d)))
+    return PathTables(pts, tan, s, leader, curves, folded)
+
+
+def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray):
+    """Replace each run of folding samples (plus a margin) by a cubic Hermite bridge between
+    its clean ends, spread evenly over the run's samples, so the path parameter is kept."""
+    pts, tan = pts.copy(), tan.copy()
+    n = len(pts)
+    margin = max(2, int(round(2.0 / max(s[1] - s[0], 1e-9))))
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
+    for a, b in zip(runs[::2], runs[1::2]):
+        a, b = max(0, a - margin), min(n - 1, b + margin)
+        if b - a < 2:
+            continue
+        bridge = HermitePath.through(pts[[a, b]], tan[[a, b]])
+        uu = np.linspace(*bridge.u_range, b - a + 1)
+        pts[a:b + 1] = bridge.position(uu)
+        tan[a:b + 1] = bridge.tangent(uu)
+    return pts, tan
+
+
+def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
+    """Push samples inside (safe radius + margin) radially out to it, then smooth the
+    dents so the path stays flyable; tangents follow the new polyline."""
+    pts = pts.copy()
+    for _ in range(3):                            # pushing out of one circle may enter another
+        moved = False
+        for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
+            off = pts - c
+            dist = np.linalg.norm(off, axis=1)
+            inside = dist < r
+            if inside.any():
+                pts[inside] = c + off[inside] / np.maximum(dist[inside], 1e-9)[:, None] * r
+                moved = True
+        if not moved:
+            break
+        k = np.ones(9) / 9.0                       # a 4 m moving average over the dents
+        pad = np.pad(pts, ((4, 4), (0, 0)), mode="edge")
+        smooth = np.stack([np.convolve(pad[:, j], k, mode="valid") for j in range(2)], axis=1)
+        near = np.zeros(len(pts), bool)
+        for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
+            near |= np.linalg.norm(pts - c, axis=1) < r + 6.0
+        pts[near] = smooth[near]
+    d = np.gradient(pts, axis=0)
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    tan = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), tan)
+    return pts, tan
+
+
+def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePath:
+    """The follower's path as a Hermite curve again (NOTES 5), knots about every_m apart."""
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    keep = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], every_m)), [len(pts) - 1]]))
+    keep = keep[np.concatenate([[True], np.diff(arc[keep]) > 1e-6])]
+    return HermitePath.through(pts[keep], tan[keep])
+
+
+def formation_error(pos_ne_m: np.ndarray, leader_pos_ne_m: np.ndarray, leader_tangent: np.ndarray,
+                    offsets_sf_m: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
+    """zeta (n, 2) in the leader's SF frame (eq. 15-16, NOTES 6).
+
+    D_i: vehicle i in the SF frame at the leader; zeta_i = D_i - (1/deg_i) sum_j a_ij
+    (D_j - d_ij), d_ij = d_0j - d_0i; as one expression: E = D - d0, zeta = E - A E / deg.
+    """
+    D = to_sf(pos_ne_m - leader_pos_ne_m, leader_tangent)
+    E = D - offsets_sf_m[:, :2]
+    deg = np.maximum(adjacency.sum(axis=1, keepdims=True), 1e-12)
+    return E - (adjacency @ E) / deg

@@ -1,0 +1,191 @@
+"""Each control law on its own (eq. 17-25), and the vectorised step against per-vehicle loops."""
+
+import numpy as np
+import pytest
+
+from gcs.control import avoid
+from gcs.control.coordinate import coordinate, sigmoid
+from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
+from gcs.control.step import CtrlState, Gains, Obstacles, control_step, initial_state
+from gcs.formation import follower_tables, formation_error, from_sf, to_sf
+from gcs.planning.hermite import HermitePath
+
+
+def fly_l1(points, pos, course, speed=5.0, l1=15.0, a_max=5.0, dt=0.02, seconds=40.0):
+    """A point vehicle that flies exactly its commanded course (the L1 law alone)."""
+    tab = points[None]
+    idx = np.array([0])
+    pos = np.array([pos], float)
+    course = np.array([course], float)
+    track = []
+    for _ in range(int(seconds / dt)):
+        idx, cross = nearest(tab, pos, idx)
+        ref = l1_reference(tab, pos, idx, cross, l1)
+        course = course + l1_course_rate(course, np.array([speed]), pos, ref, a_max) * dt
+        pos = pos + speed * dt * np.stack([np.cos(course), np.sin(course)], axis=1)
+        track.append((pos[0].copy(), cross[0]))
+    return track
+
+
+def test_l1_converges_onto_a_straight_line_from_an_offset():
+    line = np.stack([np.linspace(0, 400, 801), np.zeros(801)], axis=1)     # due north along east = 0
+    track = fly_l1(line, (0.0, 12.0), course=0.3)
+    east = np.array([p[1] for p, _ in track])                              # the true offset from the line
+    assert east[0] > 10 and np.abs(east[-200:]).max() < 0.1
+
+
+def test_l1_converges_onto_a_circle_from_an_offset():
+    r = 40.0
+    a = np.linspace(0, 4 * np.pi, 2000)
+    circle = np.stack([r * np.sin(a), r - r * np.cos(a)], axis=1)         # clockwise from above
+    track = fly_l1(circle, (0.0, -8.0), course=0.0, seconds=60.0)
+    late = np.array([p for p, _ in track[-500:]])
+    radius = np.linalg.norm(late - [0.0, r], axis=1)
+    assert np.abs(radius - r).max() < 1.0                                  # on the circle (L1 cuts a little)
+
+
+def test_coordinator_slows_a_vehicle_ahead_and_speeds_one_behind():
+    v_d = np.array([[5.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+    v_r = coordinate(v_d, np.array([3.0, -3.0, 0.0]), delta_v=2.0)
+    speeds = np.linalg.norm(v_r, axis=1)
+    assert speeds[0] < 5.0 < speeds[1] and speeds[2] == pytest.approx(5.0)
+    assert 3.0 < speeds[0] and speeds[1] < 7.0                             # within (v - dv, v + dv), eq. 19
+    np.testing.assert_allclose(v_r[:, 0] * v_d[:, 1] - v_r[:, 1] * v_d[:, 0], 0.0)   # along V_d
+    f = sigmoid(np.array([-50.0, -1.0, 0.0, 1.0, 50.0]))
+    assert f[2] == 0.0 and np.all(np.diff(f) > 0) and np.all(np.abs(f) <= 1.0)
+
+
+def test_repulsion_is_the_negative_gradient_of_eq20():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        delta = rng.uniform(-14, 14, 2)
+        d = np.linalg.norm(delta)
+        if not 5.3 < d < 14.7:
+            continue
+        f = avoid.repulsion(delta, 5.0, 15.0, 1.5, 4.0)
+        h = 1e-6
+        grad = np.array([(avoid.potential(delta + e, 5.0, 15.0, 1.5, 4.0) - avoid.potential(delta - e, 5.0, 15.0, 1.5, 4.0))
+                         / (2 * h) for e in (np.array([h, 0]), np.array([0, h]))])
+        np.testing.assert_allclose(f, -grad, rtol=1e-5, atol=1e-9)
+    assert np.all(avoid.repulsion(np.array([16.0, 0.0]), 5.0, 15.0, 1.0, 4.0) == 0)
+
+
+def test_ninety_degree_rule_crossing_sends_the_vehicle_behind():
+    """Obstacle moving east; the vehicle south of it and a little ahead along its track,
+    heading north for a target far north."""
+    v_b = np.array([0.0, 4.0])
+    rel = np.array([[-30.0, 5.0]])                                        # vehicle - obstacle
+    u = avoid.repulsion(rel, 25.0, 40.0, 1.0, 10.0)
+    assert u[0] @ v_b > 0                                                  # plain: pushed along the track
+    for rule in ("front", "printed"):
+        un = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), rule, "behind")
+        assert un[0] @ v_b < 0, rule                                      # behind the obstacle
+        assert np.linalg.norm(un) == pytest.approx(np.linalg.norm(u))
+    # eq. 24's own angle test turns it the other way here: along the track, in front
+    printed = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "printed")
+    assert printed[0] @ v_b > 0
+
+
+def test_ninety_degree_rule_head_on_sidesteps_where_the_printed_test_does_not():
+    v_b = np.array([-4.0, 0.0])                                           # coming south, at the vehicle
+    for side in (3.0, -3.0):
+        rel = np.array([[-35.0, side]])
+        u = avoid.repulsion(rel, 25.0, 40.0, 1.0, 10.0)
+        along = u[0] @ v_b / (np.linalg.norm(u) * 4.0)
+        assert along > 0.99                                                # plain: shoved back along the track
+        un = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "behind")
+        assert abs(un[0] @ v_b) / (np.linalg.norm(un) * 4.0) < 0.1          # sideways ...
+        assert np.sign(un[0, 1]) == np.sign(side)                          # ... away from the track
+        printed = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "printed")
+        np.testing.assert_allclose(printed, u)                             # eq. 23 as printed never acts here
+
+
+def test_sf_frame_and_formation_error_match_a_per_vehicle_reference():
+    rng = np.random.default_rng(8)
+    n = 7
+    pos = rng.uniform(-50, 50, (n, 2))
+    t = np.array([np.cos(0.7), np.sin(0.7)])
+    offsets = rng.uniform(-20, 20, (n, 2))
+    offsets[0] = 0
+    a = (rng.random((n, n)) < 0.6).astype(float)
+    np.fill_diagonal(a, 0)
+    a[np.arange(n), (np.arange(n) + 1) % n] = 1.0                           # everybody hears somebody
+    zeta = formation_error(pos, pos[0], t, offsets, a)
+    for i in range(n):                                                     # eq. 15, one vehicle at a time
+        D = lambda k: np.array([(pos[k] - pos[0]) @ t, (pos[k] - pos[0]) @ np.array([-t[1], t[0]])])
+        s = sum(a[i, j] * (D(j) - (offsets[j] - offsets[i])) for j in range(n))
+        np.testing.assert_allclose(zeta[i], D(i) - s / a[i].sum(), atol=1e-9)
+    np.testing.assert_allclose(from_sf(to_sf(pos, t), t), pos, atol=1e-9)
+
+
+def test_vehicle_repulsion_matches_pairwise_loop():
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(0, 30, (6, 2))
+    adj = (rng.random((6, 6)) < 0.7).astype(float)
+    np.fill_diagonal(adj, 0)
+    f = avoid.vehicle_repulsion(pos, adj, 5.0, 15.0, 1.0, 5.0)
+    for i in range(6):
+        ref = sum(adj[i, j] * avoid.repulsion(pos[i] - pos[j], 5.0, 15.0, 1.0, 5.0) for j in range(6) if j != i)
+        np.testing.assert_allclose(f[i], ref, atol=1e-12)
+
+
+def _gains(**kw):
+    base = dict(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, coord_gain_1_m=1.0,
+                rep_b=1.0, rep_c_m=5.0, rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=50.0,
+                mov_c_m=10.0, leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5)
+    base.update(kw)
+    return Gains(**base)
+
+
+def test_control_step_is_per_vehicle_independent_of_ordering_and_respects_limits():
+    """The vectorised step equals itself on a permuted swarm (no vehicle sees another's row
+    except through the declared couplings), and V_out keeps the speed and rate limits."""
+    leader = HermitePath.through(np.array([[0.0, 0.0], [60.0, 40.0], [150.0, 60.0], [220.0, 160.0]]))
+    offsets = np.array([[0.0, 0.0], [0.0, -20.0], [0.0, 20.0], [-20.0, 0.0]])
+    tables = follower_tables(leader, offsets)
+    rng = np.random.default_rng(4)
+    pos = tables.points_m[:, 40] + rng.normal(0, 3, (4, 2))
+    vel = rng.normal(0, 2, (4, 2)) + [3, 2]
+    obs = Obstacles(np.array([[60.0, 60.0]]), np.array([5.0]), np.array([30.0]), np.array([[80.0, 20.0]]),
+                    np.array([[-2.0, 2.0]]), np.array([25.0]), np.array([40.0]))
+    g = _gains()
+    adj = np.ones((4, 4)) - np.eye(4)
+    st = initial_state(tables, pos, vel)
+    v1, st1, d1 = control_step(3.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02)
+    perm = np.array([2, 0, 3, 1])
+    tab_p = type(tables)(tables.points_m[perm], tables.tangents[perm], tables.s_m, tables.leader,
+                         tuple(tables.curves[k] for k in perm), tables.folded[perm])
+    st_p = CtrlState(st.idx[perm], st.course_rad[perm], st.w_avoid_m_s[perm], st.v_out_m_s[perm])
+    v2, _, d2 = control_step(3.0, pos[perm], vel[perm], st_p, tab_p, obs, g, adj[np.ix_(perm, perm)],
+                             offsets[perm], int(np.flatnonzero(perm == 0)[0]), 0.02)
+    np.testing.assert_allclose(v2, v1[perm], atol=1e-9)
+    np.testing.assert_allclose(d2.zeta_sf_m, d1.zeta_sf_m[perm], atol=1e-9)
+    assert np.all(np.linalg.norm(v1, axis=1) <= g.v_max + 1e-9)
+    assert np.all(np.linalg.norm(v1 - st.v_out_m_s, axis=1) <= g.a_max * 0.02 + 1e-9)
+    vt, _, _ = control_step(3.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02, "traditional")
+    assert vt.shape == (4, 2) and np.all(np.isfinite(vt))
+    with pytest.raises(ValueError, match="unknown method"):
+        control_step(3.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02, "magic")
+
+
+def test_follower_paths_share_the_parameter_and_smooth_a_fold():
+    # a 30 m radius turn to the right: the +40 m (inside) offset would fold
+    a = np.linspace(0, np.pi, 40)
+    pts = np.stack([30 * np.sin(a), 30 - 30 * np.cos(a)], axis=1)
+    pts = np.vstack([[[-60.0, 0.0]], pts, [[-60.0, 60.0]]])
+    leader = HermitePath.through(pts)
+    tables = follower_tables(leader, np.array([[0.0, 0.0], [0.0, -20.0], [0.0, 40.0]]))
+    assert tables.points_m.shape[:2] == (3, len(tables.s_m))
+    k = len(tables.s_m) // 5
+    straight = ~tables.folded[2]
+    lead_pt, lead_t = tables.points_m[0, k], tables.tangents[0, k]
+    np.testing.assert_allclose(to_sf(tables.points_m[1, k] - lead_pt, lead_t), [0, -20], atol=1e-6)
+    assert tables.folded[2].any() and not tables.folded[1].any()
+    step = np.diff(tables.points_m[2], axis=0)
+    assert straight.sum() > 0 and np.linalg.norm(step, axis=1).max() < 5.0   # no jump
+    turn = np.einsum("ij,ij->i", step[1:], step[:-1])
+    assert np.all(turn > 0)                                                # no reversal: the loop is gone
+    raw = tables.points_m[0] + from_sf(np.array([[0.0, 40.0]]), tables.tangents[0])
+    raw_step = np.diff(raw, axis=0)
+    assert np.any(np.einsum("ij,ij->i", raw_step[1:], raw_step[:-1]) < 0) or \
+        np.any(np.einsum("ij,ij->i", raw_step, tables.tangents[0, 1:]) < 0)   # unsmoothed, it would loop

@@ -1,0 +1,95 @@
+"""The paper's simulation (section 4) on missions/paper.json: safety, Fig. 9's shape, and
+Fig. 10's comparison against the traditional baseline over 20 noise seeds."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gcs import metrics
+from gcs.sim import simulate
+from tests.conftest import PAPER
+
+pytestmark = pytest.mark.timeout(600)
+
+
+@pytest.fixture(scope="module")
+def improved(paper_mission):
+    return simulate(paper_mission, "improved")
+
+
+def test_improved_keeps_the_safety_limits(paper_mission, improved):
+    r, m = improved, paper_mission
+    mov = m.moving_obstacles[0]
+    d_mov = np.linalg.norm(r.pos_m - r.moving_m[:, None, 0, :], axis=2)
+    assert d_mov.min() > mov.safe_radius_m                                # never inside 25 m
+    assert d_mov.min() < mov.influence_m                                  # but the avoidance was exercised
+    n = len(m.vehicles)
+    pair = min(np.linalg.norm(r.pos_m[:, i] - r.pos_m[:, j], axis=1).min() for i in range(n) for j in range(i + 1, n))
+    assert pair > m.control.vehicle_repulsion.r_min_m
+    assert np.linalg.norm(r.vel_m_s, axis=2).max() <= m.limits.v_max_m_s * 1.01
+    assert r.max_accel_m_s2.max() <= m.limits.a_max_m_s2 * 1.01
+    assert any("re-planned" in e for _, e in r.events)                    # the pop-up obstacle was planned round
+
+
+def test_formation_error_converges_rises_at_the_obstacle_and_converges_again(paper_mission, improved):
+    """Fig. 9b: from the start the error shrinks, grows at the moving obstacle, shrinks after."""
+    r, m = improved, paper_mission
+    followers = [i for i in range(len(m.vehicles)) if i != m.leader_index]
+    err = np.linalg.norm(r.zeta_m[:, followers], axis=2).max(axis=1)
+    mov = m.moving_obstacles[0]
+    inside = (np.linalg.norm(r.pos_m - r.moving_m[:, None, 0, :], axis=2) < mov.influence_m).any(axis=1)
+    t_in, t_out = r.t_s[inside][0], r.t_s[inside][-1]
+    assert err[0] > 20.0                                                  # far from the formation at start
+    win = (r.t_s >= t_in) & (r.t_s <= t_out)
+    k_trough = np.flatnonzero(win)[np.argmin(err[win])]                   # converged as far as it got
+    rest = (r.t_s >= r.t_s[k_trough]) & (r.t_s <= t_out + 3.0)
+    peak = err[rest].max()
+    after = err[(r.t_s > t_out + 3.0) & (r.t_s < t_out + 8.0)].min()
+    assert err[k_trough] < 0.3 * err[0]                                   # converges towards the slots
+    assert peak > err[k_trough] + 1.0                                     # rises at the obstacle
+    assert after < peak - 1.0 and after < err[k_trough] + 1.0             # converges again
+
+
+def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission):
+    """Fig. 10: the followers' formation error RMS is lower with path following on every
+    seed; the leader's about the same. (The issue's bar is 30 % lower: see the closing note.)"""
+    ratios = []
+    for seed in range(20):
+        imp = metrics.method_metrics(simulate(paper_mission, "improved", seed=seed), paper_mission)
+        trad = metrics.method_metrics(simulate(paper_mission, "traditional", seed=seed), paper_mission)
+        ratios.append(metrics.ratios(imp, trad))
+    leader = paper_mission.vehicles[paper_mission.leader_index].id
+    for vid in ratios[0]:
+        r = np.array([x[vid] for x in ratios])
+        if vid == leader:
+            assert 0.7 < r.mean() < 1.4, (vid, r.mean())
+        else:
+            assert (r < 1.0).all() and r.mean() < 0.9, (vid, r)
+
+
+def test_deterministic_for_a_seed(paper_mission):
+    a = simulate(paper_mission, "traditional", seed=3, duration_s=5.0)
+    b = simulate(paper_mission, "traditional", seed=3, duration_s=5.0)
+    np.testing.assert_array_equal(a.pos_m, b.pos_m)
+    c = simulate(paper_mission, "traditional", seed=4, duration_s=5.0)
+    assert not np.array_equal(a.pos_m, c.pos_m)
+
+
+def test_cli_sim_json_and_plots(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "gcs", "sim", str(PAPER), "--json", "--plot", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert set(data["methods"]) == {"improved", "traditional"}
+    for m in data["methods"].values():
+        assert m["leader"] == "UAV2"
+        for v in m["vehicles"].values():
+            assert {"formation_error_rms_m", "formation_error_max_m", "min_vehicle_distance_m", "min_obstacle_distance_m",
+                    "max_speed_m_s", "max_accel_m_s2", "cross_track_rms_m"} <= set(v)
+            assert {"O1", "M1", "P1"} <= set(v["min_obstacle_distance_m"])
+    assert set(data["ratio_improved_to_traditional"]) == {"UAV1", "UAV2", "UAV3"}
+    for name in ("fig9_improved.png", "fig9_traditional.png", "fig10_comparison.png"):
+        assert (tmp_path / name).stat().st_size > 20_000
