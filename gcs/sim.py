@@ -12,6 +12,7 @@ from gcs.control.step import Gains, Obstacles, control_step, initial_state, resy
 from gcs.errors import GcsError
 from gcs.formation import PathTables, follower_tables, formation_error
 from gcs.planning import plan_leader_path
+from gcs.planning.replan import replan_from
 from sitl_stub import physics
 
 _ALT_GAIN_1_S = 1.0
@@ -103,12 +104,12 @@ def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, off
     known = mission.obstacles_known_at(t)
     obs = Obstacles.of(known, mission.moving_obstacles)
     try:
-        plan = plan_leader_path(mission, start_m=state.pos_ned_m[leader, :2], obstacles=known)
+        plan, path = replan_from(mission, tables.leader, state.pos_ned_m[leader, :2], known)
     except GcsError as e:
         res.events.append((t, f"re-plan for {pop.id} failed, keeping the old path: {e}"))
         return tables, obs
-    new = follower_tables(plan.fitted.path, offsets, obstacles=plan.grid.obstacles)
+    new = follower_tables(path, offsets, obstacles=plan.grid.obstacles)
     res.tables.append((t, new))
     res.events.append((t, f"{pop.id} known: re-planned from ({state.pos_ned_m[leader, 0]:.1f}, "
-                          f"{state.pos_ned_m[leader, 1]:.1f}) m, {plan.fitted.path.length_m:.0f} m to go"))
+                          f"{state.pos_ned_m[leader, 1]:.1f}) m, {path.length_m:.0f} m to go"))
     return new, obs

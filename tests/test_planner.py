@@ -96,10 +96,22 @@ def test_repair_that_cannot_converge_is_a_clear_error():
 
 
 def test_turn_limit_that_cannot_be_met_is_a_clear_error():
-    poly = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])   # a 2 m hairpin
+    """A 4 m hairpin round an obstacle between its legs: no chord is clear and no curve
+    through the points turns at 5 m."""
+    from gcs.planning.grid import ObstacleArrays
+
+    poly = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]])
+    wall = ObstacleArrays(np.array([[5.0, 2.0]]), np.array([1.0]), np.array([3.0]), np.array([1.0]))
+    assert clearance(poly, wall).min() > 0
+    with pytest.raises(PlanningError, match="tighter than 5.00 m"):
+        fit_route(poly, wall, 5.0, max_iterations=20, reduce=False)
+
+
+def test_turn_kink_is_dropped_where_the_chord_is_clear():
     from gcs.planning.grid import ObstacleArrays
 
     empty = ObstacleArrays(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
-    with pytest.raises(PlanningError, match="tighter than 5.00 m"):
-        fit_route(poly, empty, 5.0, max_iterations=20, reduce=False)
-    assert fit_route(poly, empty, 5.0).min_turn_radius_m > 1e6    # knot reduction flies it straight
+    poly = np.array([[0.0, 0.0], [40.0, 0.0], [41.0, 1.0], [41.0, 40.0]])   # a 1 m kink in a long corner
+    fitted = fit_route(poly, empty, 5.0, reduce=False)
+    assert fitted.min_turn_radius_m >= 5.0 and fitted.repairs >= 1
+    np.testing.assert_allclose(fitted.knots_m[[0, -1]], poly[[0, -1]])

@@ -15,6 +15,7 @@ from gcs.planning.grid import ObstacleArrays, clearance, densify, threat_integra
 from gcs.planning.hermite import HermitePath, turning_points
 
 _CHECK_STEP_M = 0.25
+_MIN_KNOT_GAP_M = 0.5          # the repair never puts knots closer than this
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,8 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
     for it in range(max_iterations + 1):
         knots = _on_polyline(poly, s_vert, np.array(kept))
         curve = HermitePath.through(knots)
-        u, pts = curve.sample(_CHECK_STEP_M)
+        u = _check_params(curve)
+        pts = curve.position(u)
         clear = clearance(pts, obstacles)
         radius = 1.0 / np.maximum(np.abs(curve.curvature(u)), 1e-12)
         bad = clear < 0.0
@@ -67,14 +69,27 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
         if it == max_iterations:
             break
         seg = int(np.clip(np.searchsorted(curve.params.u, u[first], side="right") - 1, 0, len(kept) - 2))
-        added = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
-        if not added:
+        # a turn fault: first drop the kink if the chord is clear (more knots only sharpen a
+        # turn); an obstacle fault, or a kink that cannot go: Fig. 5, put points back
+        fixed = clear[first] >= 0.0 and _drop_kink(kept, seg, u[first], curve.params.u, poly, s_vert, obstacles)
+        if not fixed:
+            fixed = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
+        if not fixed:
             break
     p = pts[first]
     why = (f"enters an obstacle's safe radius by {-clear[first]:.2f} m" if clear[first] < 0
            else f"turns with radius {radius[first]:.2f} m, tighter than {turn_radius_m:.2f} m")
     raise PlanningError(f"Hermite repair did not converge after {it} iterations: the curve near "
                         f"({p[0]:.1f}, {p[1]:.1f}) m {why}")
+
+
+def _check_params(curve: HermitePath) -> np.ndarray:
+    """Where the curve is checked: every _CHECK_STEP_M of arc, every knot, and every
+    segment's quarter points, so that no short segment slips between the samples."""
+    u_knots = curve.params.u
+    quarter = (u_knots[:-1, None] + np.array([0.25, 0.5, 0.75])[None] * np.diff(u_knots)[:, None]).ravel()
+    u, _ = curve.sample(_CHECK_STEP_M)
+    return np.unique(np.concatenate([u, u_knots, quarter]))
 
 
 def _reduce(poly: np.ndarray, idx: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
@@ -112,11 +127,25 @@ def _put_back(kept: list, seg: int, s_vert: np.ndarray, s_bad: float) -> bool:
         new = [0.5 * (s_vert[k - 1] + s_vert[k]), s_vert[k], 0.5 * (s_vert[k] + s_vert[k + 1])]
     else:
         new = [0.5 * (a + b)]                     # between two original vertices: halve it
-    new = [s for s in new if a + 1e-6 < s < b - 1e-6 and min(s - a, b - s) > 1e-3]
+    new = [s for s in new if min(s - a, b - s) > _MIN_KNOT_GAP_M]
     if not new:
         return False
     kept[seg + 1:seg + 1] = sorted(new)
     return True
+
+
+def _drop_kink(kept: list, seg: int, u_bad: float, u_knots: np.ndarray, poly: np.ndarray, s_vert: np.ndarray,
+               obs: ObstacleArrays) -> bool:
+    """Remove the inner knot nearest a tight turn when the chord between its neighbours is
+    clear of every safe radius (the turn limit's repair; Fig. 5 covers obstacles)."""
+    order = sorted((seg, seg + 1), key=lambda k: abs(u_knots[k] - u_bad))
+    for k in order:
+        if 0 < k < len(kept) - 1:
+            chord = _on_polyline(poly, s_vert, np.array([kept[k - 1], kept[k + 1]]))
+            if len(obs.weight) == 0 or clearance(densify(chord, _CHECK_STEP_M), obs).min() >= 0.0:
+                del kept[k]
+                return True
+    return False
 
 
 def _on_polyline(poly: np.ndarray, s_vert: np.ndarray, s: np.ndarray) -> np.ndarray:

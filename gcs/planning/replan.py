@@ -1,0 +1,56 @@
+"""Re-planning in flight (section 2.2, NOTES 4): when an obstacle becomes known, the leader
+plans again from where it is and the formation carries on along the new path.
+
+The new route is planned from a join point a short way ahead on the current path and
+spliced on there, so the path, and with it the leader's Serret-Frenet frame, turns
+smoothly instead of jumping to the new route's first grid direction.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.errors import PlanningError
+from gcs.planning.grid import clearance
+from gcs.planning.hermite import HermitePath, PathParams
+from gcs.planning.leader import plan_leader_path
+
+JOIN_AHEAD_M = 10.0
+KEEP_BEHIND_M = 30.0
+
+
+def replan_from(mission, current: HermitePath, leader_pos_m, obstacles, join_ahead_m: float = JOIN_AHEAD_M,
+                keep_behind_m: float = KEEP_BEHIND_M):
+    """(LeaderPlan, spliced HermitePath): the current path from keep_behind_m behind the
+    leader (so followers that lag their slots still have a path under them) to
+    join_ahead_m ahead of it, then the newly planned route. Falls back to the unspliced
+    plan from the leader's position where the splice would not be clear."""
+    u0 = float(current.nearest(np.asarray(leader_pos_m, float)[None])[0])
+    u_back = float(current.u_at(max(0.0, float(current.arc_length(u0)) - keep_behind_m)))
+    u_join = float(current.point_ahead(u0, join_ahead_m))
+    join = current.position(u_join)
+    try:
+        plan = plan_leader_path(mission, start_m=join, obstacles=obstacles)
+    except PlanningError:
+        plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
+        return plan, plan.fitted.path
+    new = plan.fitted.path.params
+    inner = current.params.u[(current.params.u > u_back + 1e-6) & (current.params.u < u0 - 1e-6)]
+    lead_u = np.unique(np.concatenate([[u_back], inner, [u0, 0.5 * (u0 + u_join), u_join]]))
+    pts = np.vstack([current.position(lead_u), new.points_m[1:]])
+    tan = np.vstack([current.tangent(lead_u), new.derivs[1:] / np.linalg.norm(new.derivs[1:], axis=1, keepdims=True)])
+    keep = [0]
+    for k in range(1, len(pts)):                  # drop knots crowding the one before
+        if np.linalg.norm(pts[k] - pts[keep[-1]]) > 1.0 or k == len(pts) - 1:
+            keep.append(k)
+    pts, tan = pts[keep], tan[keep]
+    u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    spliced = HermitePath(PathParams(u, pts, tan))
+    _, samples = spliced.sample(0.25)
+    if len(plan.grid.obstacles.weight) and clearance(samples, plan.grid.obstacles).min() < 0.0:
+        plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
+        return plan, plan.fitted.path
+    return plan, spliced
+
+
+__all__ = ["replan_from"]
