@@ -1,0 +1,65 @@
+"""Simulation speed: the paper mission (50 s, three vehicles) with control and physics
+both at the paper's 1 ms step, against real time; and one control step's time against
+the number of vehicles. Prints a table; asserts nothing.
+
+    .venv/bin/python benchmarks/sim.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gcs import mission  # noqa: E402
+from gcs.control.step import Gains, Obstacles, control_step, initial_state  # noqa: E402
+from gcs.formation import follower_tables  # noqa: E402
+from gcs.planning import plan_leader_path  # noqa: E402
+from gcs.sim import simulate  # noqa: E402
+
+
+def step_time(m, n: int, repeat: int) -> float:
+    """Median wall time (ms) of one control_step for n vehicles in a grid formation."""
+    plan = plan_leader_path(m)
+    side = int(np.ceil(np.sqrt(n)))
+    offsets = np.array([[-(k // side) * 8.0, (k % side - side // 2) * 8.0] for k in range(n)])
+    offsets -= offsets[0]
+    tables = follower_tables(plan.fitted.path, offsets, obstacles=plan.grid.obstacles)
+    rng = np.random.default_rng(0)
+    pos = tables.points_m[:, 100] + rng.normal(0, 1.0, (n, 2))
+    vel = np.tile([3.5, 3.5], (n, 1))
+    obs = Obstacles.of(m.obstacles, m.moving_obstacles)
+    g = Gains.of(m)
+    adj = np.ones((n, n)) - np.eye(n)
+    st = initial_state(tables, pos, vel)
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times))
+
+
+def main() -> None:
+    m = mission.load(ROOT / "missions" / "paper.json")
+    simulate(m, duration_s=1.0)                     # warm caches
+    print("## The paper mission: 50 s of flight, three vehicles")
+    for label, rate in (("control at the mission's rate", None), ("control and physics at 1 ms", 1000.0)):
+        t0 = time.perf_counter()
+        simulate(m, "improved", control_rate_hz=rate)
+        el = time.perf_counter() - t0
+        print(f"{label:<32} {el:6.2f} s wall   {m.sim.duration_s / el:6.1f}x real time"
+              f"   (target for 1 ms: >= 20x, < 2.5 s)")
+    print("\n## One control step (L1, coordination, avoidance, V_out) against vehicle count")
+    print(f"{'n':>6} {'median ms':>10}   (target: under 1 ms at n = 100)")
+    for n in (3, 10, 100, 1000):
+        print(f"{n:>6} {step_time(m, n, 200 if n <= 100 else 20):>10.3f}")
+
+
+if __name__ == "__main__":
+    main()
