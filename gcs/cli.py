@@ -37,6 +37,16 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
     sim.set_defaults(run=_sim)
 
+    fly = sub.add_parser("fly", help="fly the formation over MAVLink (the bundled stub or real PX4 vehicles)",
+                         description="Connect, arm, take off, fly the formation in OFFBOARD, land; writes a run folder.")
+    fly.add_argument("mission", help="mission JSON file")
+    fly.add_argument("--speed-factor", type=float, default=1.0, metavar="K",
+                     help="simulated seconds per real second (stub vehicles only)")
+    fly.add_argument("--out", metavar="DIR", help="run folder (default runs/<timestamp>/)")
+    fly.add_argument("--hold", action="store_true", help="hold at the end instead of landing")
+    fly.add_argument("--quiet", action="store_true", help="no live view, only the result")
+    fly.set_defaults(run=_fly)
+
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
     check.add_argument("mission", help="mission JSON file")
@@ -107,6 +117,42 @@ def _sim(args) -> int:
         for p in pictures:
             console.print(f"plot: {p}")
     return 0
+
+
+def _fly(args) -> int:
+    import asyncio
+    import signal
+    import time as _time
+    from pathlib import Path
+
+    from gcs import mission, report
+    from gcs.fly import Flight
+
+    m = mission.load(args.mission)
+    if args.speed_factor <= 0:
+        raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
+    if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
+        raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
+    out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
+    flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
+                    log=lambda s: print(s, flush=True))
+
+    async def go():
+        task = asyncio.current_task()
+        asyncio.get_running_loop().add_signal_handler(signal.SIGINT, task.cancel)
+        return await flight.run()
+
+    try:
+        summary = asyncio.run(go())
+    except asyncio.CancelledError:
+        raise GcsError(f"interrupted: vehicles left in {m.flight.on_abort}; run folder {out}") from None
+    if "metrics" in summary:
+        from rich.console import Console
+
+        if not args.quiet:
+            report.sim_table({"methods": {"flight": summary["metrics"]}}, Console(), m)
+    print(f"run folder: {out}" + ("" if summary["completed"] else " (flight did not complete)"))
+    return 0 if summary["completed"] else 3
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,326 @@
+"""`gcs fly`: the formation flown over MAVLink, on the bundled stub or real PX4 vehicles.
+
+Structure (DESIGN.md lesson 4): one TaskGroup with the links' heartbeat, the control loop
+(which streams setpoints to every vehicle at the control rate, whatever else is being
+awaited), and the status display; the flight sequence awaits commands beside them. Any
+failure, or Ctrl-C, leaves every airborne vehicle in hold or landing before exit.
+The control step is gcs.control.step.control_step, the very one `gcs sim` runs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from gcs import metrics, px4
+from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
+from gcs.errors import GcsError
+from gcs.formation import follower_tables, formation_error
+from gcs.link.tlog import TlogWriter
+from gcs.link.urls import parse
+from gcs.link.vehicle import VehicleLink
+from gcs.planning import plan_leader_path
+from gcs.planning.replan import replan_from
+from gcs.stubproc import StubProcess
+
+_CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
+
+
+@dataclass
+class FlightRecord:
+    """What was flown, shaped like gcs.sim.SimResult so metrics and plots serve both."""
+    control_rate_hz: float
+    seed: None = None
+    t: list = field(default_factory=list)
+    pos: list = field(default_factory=list)
+    vel: list = field(default_factory=list)
+    cmd: list = field(default_factory=list)
+    zeta: list = field(default_factory=list)
+    cross: list = field(default_factory=list)
+    moving: list = field(default_factory=list)
+    tables: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+
+    def arrays(self):
+        self.t_s, self.pos_m, self.vel_m_s = np.array(self.t), np.array(self.pos), np.array(self.vel)
+        self.cmd_m_s, self.zeta_m, self.cross_m = np.array(self.cmd), np.array(self.zeta), np.array(self.cross)
+        self.moving_m = np.array(self.moving)
+        # telemetry arrives asynchronously (50 Hz GLOBAL_POSITION_INT, cm/s): difference it
+        # over spans of at least 0.1 s, not tick by tick, or sample timing reads as acceleration
+        keep = [0]
+        for k in range(1, len(self.t_s)):
+            if self.t_s[k] - self.t_s[keep[-1]] >= 0.1:
+                keep.append(k)
+        t, v = self.t_s[keep], self.vel_m_s[keep]
+        dv = np.linalg.norm(np.diff(v, axis=0), axis=2) / np.maximum(np.diff(t), 1e-6)[:, None]
+        self.max_accel_m_s2 = dv.max(axis=0) if len(dv) else np.zeros(self.pos_m.shape[1])
+        return self
+
+
+class Flight:
+    def __init__(self, mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
+                 quiet: bool = False, log=print):
+        self.m, self.out, self.k = mission, out_dir, speed_factor
+        self.on_finish = on_finish or mission.flight.on_finish
+        self.quiet, self.log = quiet, log
+        self.n = len(mission.vehicles)
+        self.leader = mission.leader_index
+        self.rate = mission.control.rate_hz
+        self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+        self.alt = np.array([v.altitude_m for v in mission.vehicles])
+        self.phase = "connect"
+        self.v_cmd = np.zeros((self.n, 3))
+        self.record = FlightRecord(self.rate)
+        self.links: list[VehicleLink] = []
+        self.stub: StubProcess | None = None
+        self.t_start = time.monotonic()
+        self.done = asyncio.Event()
+
+    # -------------------------------------------------------------- clock
+    def now(self) -> float:
+        """Mission time: the vehicles' (simulated) seconds since the flight started."""
+        return (time.monotonic() - self.t_start) * self.k
+
+    def event(self, text: str) -> None:
+        self.record.events.append((self.now(), text))
+        with open(self.out / "events.log", "a") as f:
+            f.write(f"{self.now():9.3f} s  {text}\n")
+        if not self.quiet:
+            self.log(f"[{self.now():7.2f} s] {text}")
+
+    # -------------------------------------------------------------- run
+    async def run(self) -> dict:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.tlog = TlogWriter(self.out / "flight.tlog")
+        try:
+            await self._connect()
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._heartbeats())
+                tg.create_task(self._control_loop())
+                tg.create_task(self._sequence())
+        except BaseException as e:
+            await self._abort(e)
+            raise _unwrap(e) from None
+        finally:
+            for link in self.links:
+                link.close()
+            self.tlog.close()
+            if self.stub is not None:
+                self.stub.stop()
+            self._write_outputs()
+        return self.summary
+
+    async def _connect(self) -> None:
+        m = self.m
+        origin = (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
+        stub_idx = [i for i, v in enumerate(m.vehicles) if v.connection == "stub"]
+        urls = [v.connection for v in m.vehicles]
+        expect = [None] * self.n
+        if stub_idx:
+            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k)
+            await self.stub.start()
+            for j, i in enumerate(stub_idx):
+                urls[i], expect[i] = self.stub.urls()[j], j + 1
+        self.links = [VehicleLink(v.id, parse(u), origin, self.tlog, expect[i]) for i, (v, u) in
+                      enumerate(zip(m.vehicles, urls))]
+        for link in self.links:
+            await link.open()
+        self.t_start = time.monotonic()
+        await asyncio.gather(*(link.wait_heartbeat(m.flight.connect_timeout_s) for link in self.links))
+        self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links))
+
+    async def _heartbeats(self) -> None:
+        while not self.done.is_set():
+            for link in self.links:
+                link.heartbeat()
+            await self._sleep_mission(1.0)
+
+    async def _sleep_mission(self, seconds: float) -> None:
+        try:
+            await asyncio.wait_for(self.done.wait(), seconds / self.k)
+        except asyncio.TimeoutError:
+            pass
+
+    async def _wait_for(self, pred, mission_s: float, what: str) -> None:
+        end = self.now() + mission_s
+        while not pred():
+            if self.now() > end:
+                raise GcsError(what)
+            await asyncio.sleep(0.01 / self.k)
+
+    # -------------------------------------------------------------- sequence
+    async def _sequence(self) -> None:
+        m, links = self.m, self.links
+        await self._wait_for(lambda: all(lk.state.pos_ned_m is not None and lk.state.prearm_ok for lk in links), 20.0,
+                             "preflight: " + ", ".join(lk.name for lk in links if not lk.state.prearm_ok
+                                                       or lk.state.pos_ned_m is None) + " never reported a valid position")
+        for lk in links:
+            loss_t, act = await lk.param("COM_OF_LOSS_T"), await lk.param("COM_OBL_RC_ACT")
+            if act is not None and int(act) not in (px4.OBL_LAND, px4.OBL_HOLD):
+                self.event(f"warning: {lk.name} COM_OBL_RC_ACT = {int(act)}: on offboard loss it will not hold "
+                           f"or land (4 land, 5 hold are safe for a formation)")
+            if loss_t is not None and loss_t > 2.0:
+                self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
+        self.plan = plan_leader_path(m)                   # an infeasible mission stops here, nothing armed
+        self.tables = follower_tables(self.plan.fitted.path, self.offsets, obstacles=self.plan.grid.obstacles)
+        self.record.tables.append((self.now(), self.tables))
+        self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
+        await self._sleep_mission(1.2)
+        for lk in links:
+            result = await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            if result != mav.MAV_RESULT_ACCEPTED:
+                raise GcsError(f"vehicle {lk.name} refused to arm: {lk.last_text() or f'result {result}'}")
+        self.event("armed: all")
+        await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 3.0 / self.k + 1.0) for lk in links))
+        self.event("OFFBOARD: all")
+        self.phase = "climb"
+        await self._wait_for(lambda: all(abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)),
+                             30.0, "climb: not every vehicle reached its altitude")
+        pos = self._positions()
+        self.cst = initial_state(self.tables, pos[:, :2], self._velocities()[:, :2])
+        self.obs = Obstacles.of(m.obstacles, m.moving_obstacles)
+        self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
+        self.t_formation = self.now()
+        self.event("formation: flying")
+        self.phase = "formation"
+        await self._wait_for(lambda: self.phase == "arrived", m.sim.duration_s + 5.0, "formation: did not finish")
+        await self._finish()
+
+    async def _finish(self) -> None:
+        if self.on_finish == "hold":
+            await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in self.links))
+            self.event("finished: holding")
+        else:
+            for lk in self.links:
+                await lk.command(mav.MAV_CMD_NAV_LAND)
+            self.phase = "landing"
+            await self._wait_for(lambda: all(not lk.state.armed for lk in self.links), 60.0,
+                                 "landing: not every vehicle disarmed")
+            self.event("finished: landed and disarmed")
+        self.phase = "done"
+        self.done.set()
+
+    async def _abort(self, why: BaseException) -> None:
+        """Leave every vehicle safe: airborne ones hold or land, armed ones on the ground disarm."""
+        self.done.set()
+        self.event(f"abort: {type(why).__name__}: {_unwrap(why)}")
+        for lk in self.links:
+            if not lk.state.armed:
+                continue
+            try:
+                if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
+                    await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
+                elif self.m.flight.on_abort == "land":
+                    await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
+                else:
+                    await lk.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.AUTO,
+                                     px4.AUTO_LOITER, timeout_s=0.5)
+            except GcsError as e:
+                self.event(f"abort: {lk.name}: {e}")
+
+    # -------------------------------------------------------------- control
+    def _positions(self) -> np.ndarray:
+        return np.array([lk.state.pos_ned_m for lk in self.links])
+
+    def _velocities(self) -> np.ndarray:
+        return np.array([lk.state.vel_ned_m_s for lk in self.links])
+
+    async def _control_loop(self) -> None:
+        """Stream a setpoint to every vehicle every control period (never paused)."""
+        period = 1.0 / (self.rate * self.k)
+        next_t = time.monotonic()
+        csv_f = open(self.out / "timeseries.csv", "w", newline="")
+        writer = csv.writer(csv_f)
+        writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in
+                                            ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "cmd_n_m_s", "cmd_e_m_s",
+                                             "cmd_d_m_s", "zeta_along_m", "zeta_right_m")])
+        try:
+            while not self.done.is_set():
+                if self.phase in ("stream", "climb", "formation", "arrived"):
+                    self._tick(writer)
+                    for lk, v in zip(self.links, self.v_cmd):
+                        lk.velocity(v)
+                    csv_f.flush()
+                next_t += period
+                await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+        finally:
+            csv_f.close()
+
+    def _tick(self, writer) -> None:
+        t = self.now()
+        pos, vel = self._positions(), self._velocities()
+        vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
+        zeta = np.zeros((self.n, 2))
+        if self.phase == "stream":
+            self.v_cmd = np.zeros((self.n, 3))
+        elif self.phase == "climb":
+            self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
+        elif self.phase == "formation":
+            tm = t - self.t_formation
+            while self.pending and self.pending[0].known_at_s <= tm:
+                self._replan(self.pending.pop(0), pos, tm)
+            v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
+                                                 Gains.of(self.m), self.m.adjacency, self.offsets, self.leader,
+                                                 1.0 / self.rate)
+            self.v_cmd = np.column_stack([v_out, vz])
+            zeta = diag.zeta_sf_m
+            r = self.record
+            r.t.append(tm)
+            r.pos.append(pos[:, :2].copy())
+            r.vel.append(vel[:, :2].copy())
+            r.cmd.append(v_out.copy())
+            r.zeta.append(zeta)
+            r.cross.append(diag.cross_track_m.copy())
+            r.moving.append(self.obs.moving_at(tm))
+            li = self.cst.idx[self.leader]
+            done = self.tables.s_m[-1] - self.tables.s_m[li] < 1.0 and np.linalg.norm(vel[self.leader, :2]) < 0.5
+            if done or tm > self.m.sim.duration_s:
+                self.phase = "arrived"
+                self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over")
+        elif self.phase == "arrived":
+            self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
+        writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in
+                                                    (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
+
+    def _replan(self, pop, pos, tm) -> None:
+        known = self.m.obstacles_known_at(tm)
+        self.obs = Obstacles.of(known, self.m.moving_obstacles)
+        try:
+            plan, path = replan_from(self.m, self.tables.leader, pos[self.leader, :2], known)
+        except GcsError as e:
+            self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
+            return
+        self.tables = follower_tables(path, self.offsets, obstacles=plan.grid.obstacles)
+        self.cst = resync(self.tables, pos[:, :2], self.cst)
+        self.record.tables.append((tm, self.tables))
+        self.event(f"{pop.id} known: re-planned, {path.length_m:.0f} m to go")
+
+    # -------------------------------------------------------------- outputs
+    def _write_outputs(self) -> None:
+        r = self.record
+        self.summary = {"completed": self.phase == "done", "run_dir": str(self.out)}
+        if len(r.t) >= 2:
+            r.arrays()
+            self.summary["metrics"] = metrics.method_metrics(r, self.m, min(10.0, float(r.t_s[-1]) / 2))
+            (self.out / "metrics.json").write_text(json.dumps(self.summary["metrics"], indent=2))
+            try:
+                from gcs import plot
+
+                plot.sim_figures(self.m, {"flight": r}, self.out)
+            except Exception as e:                  # a picture never costs the flight's data
+                self.summary["plot_error"] = str(e)
+
+
+def _unwrap(e: BaseException) -> BaseException:
+    """The first real error inside a TaskGroup's ExceptionGroup."""
+    while isinstance(e, BaseExceptionGroup):
+        inner = [x for x in e.exceptions if not isinstance(x, asyncio.CancelledError)]
+        e = (inner or list(e.exceptions))[0]
+    return e

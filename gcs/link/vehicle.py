@@ -1,0 +1,207 @@
+"""One vehicle's MAVLink link (DESIGN.md lessons 1-3): one parser/encoder, one reader (the
+datagram callback), commands awaited through futures with timeout and retries, the mode
+confirmed from HEARTBEAT, parameters, and the vehicle's state in the mission's common
+NED frame from GLOBAL_POSITION_INT (each vehicle's LOCAL_POSITION_NED has its own origin).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import struct
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymap3d
+from pymavlink.dialects.v20 import common as mav
+
+from gcs import px4
+from gcs.errors import GcsError
+from gcs.link.tlog import TlogWriter
+from gcs.link.urls import Endpoint
+
+GCS_SYSID, GCS_COMPID = 255, mav.MAV_COMP_ID_MISSIONPLANNER
+
+
+@dataclass
+class VehicleState:
+    sysid: int | None = None
+    custom_mode: int | None = None
+    armed: bool = False
+    system_status: int = 0
+    landed_state: int = 0
+    prearm_ok: bool = False
+    pos_ned_m: np.ndarray | None = None       # mission NED frame
+    vel_ned_m_s: np.ndarray | None = None
+    pos_rx_s: float = -math.inf               # monotonic receive time of pos
+    heartbeat_rx_s: float = -math.inf
+    texts: list = field(default_factory=list)
+
+    def age_s(self, now: float) -> float:
+        return now - self.pos_rx_s
+
+
+class VehicleLink(asyncio.DatagramProtocol):
+    def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple, tlog: TlogWriter | None,
+                 expect_sysid: int | None = None):
+        self.name, self.endpoint, self.origin, self.tlog = name, endpoint, origin_lla, tlog
+        self.expect_sysid = expect_sysid
+        self.state = VehicleState()
+        self._rx = mav.MAVLink(None)
+        self._rx.robust_parsing = True
+        self._tx = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self._transport = None
+        self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
+        self._acks: dict[int, list] = {}
+        self._params: dict[str, list] = {}
+        self._first_heartbeat = asyncio.get_event_loop().create_future()
+        self.t0 = time.monotonic()
+        self.rx_bad = 0
+
+    # ----------------------------------------------------------------- transport
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        if ep.kind == "udpin":
+            await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
+        elif ep.kind == "udpout":
+            await loop.create_datagram_endpoint(lambda: self, remote_addr=(ep.host, ep.port))
+        else:
+            raise GcsError(f"vehicle {self.name}: {ep.kind} links are not supported yet (use a UDP URL)")
+
+    def connection_made(self, transport) -> None:
+        self._transport = transport
+
+    def error_received(self, exc) -> None:
+        pass
+
+    def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        try:
+            msgs = self._rx.parse_buffer(data) or []
+        except Exception:                           # garbage never takes the link down
+            self._rx.buf, self._rx.buf_index = bytearray(), 0
+            self.rx_bad += 1
+            return
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.rx_bad += 1
+                continue
+            sysid = m.get_srcSystem()
+            if self.state.sysid is None:
+                if m.get_type() != "HEARTBEAT" or m.type == mav.MAV_TYPE_GCS or \
+                        (self.expect_sysid is not None and sysid != self.expect_sysid):
+                    continue
+                self.state.sysid = sysid
+            if sysid != self.state.sysid:
+                continue                            # traffic from systems this link does not fly
+            if self._peer is None or self.endpoint.kind == "udpin":
+                self._peer = addr
+            if self.tlog is not None:
+                self.tlog.write(bytes(m.get_msgbuf()))
+            self._handle(m)
+
+    def _handle(self, m) -> None:
+        t = m.get_type()
+        now = time.monotonic()
+        s = self.state
+        if t == "HEARTBEAT":
+            s.custom_mode, s.system_status = m.custom_mode, m.system_status
+            s.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            s.heartbeat_rx_s = now
+            if not self._first_heartbeat.done():
+                self._first_heartbeat.set_result(m)
+        elif t == "GLOBAL_POSITION_INT":
+            n, e, d = pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *self.origin)
+            s.pos_ned_m = np.array([n, e, d])
+            s.vel_ned_m_s = np.array([m.vx, m.vy, m.vz]) * 0.01
+            s.pos_rx_s = now
+        elif t == "EXTENDED_SYS_STATE":
+            s.landed_state = m.landed_state
+        elif t == "SYS_STATUS":
+            s.prearm_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+        elif t == "STATUSTEXT":
+            s.texts.append((now, m.severity, m.text))
+        elif t == "COMMAND_ACK":
+            self._acks.setdefault(m.command, []).append(m.result)
+        elif t == "PARAM_VALUE":
+            self._params.setdefault(m.param_id, []).append(m)
+
+    # ----------------------------------------------------------------- sending
+    def send(self, msg) -> None:
+        if self._transport is None or self._peer is None:
+            return
+        frame = msg.pack(self._tx)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        self._transport.sendto(frame, self._peer)
+
+    def heartbeat(self) -> None:
+        self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                mav.MAV_STATE_ACTIVE, 3))
+
+    def velocity(self, vel_ned_m_s) -> None:
+        """An offboard velocity setpoint (PX4-OFFBOARD.md: type_mask 0x0DC7, LOCAL_NED)."""
+        v = vel_ned_m_s
+        t_ms = int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF
+        self.send(mav.MAVLink_set_position_target_local_ned_message(
+            t_ms, self.state.sysid or 1, 1, mav.MAV_FRAME_LOCAL_NED, px4.TYPE_MASK_VELOCITY,
+            0, 0, 0, float(v[0]), float(v[1]), float(v[2]), 0, 0, 0, 0, 0))
+
+    async def wait_heartbeat(self, timeout_s: float) -> None:
+        try:
+            await asyncio.wait_for(asyncio.shield(self._first_heartbeat), timeout_s)
+        except asyncio.TimeoutError:
+            raise GcsError(f"vehicle {self.name} ({self.endpoint.kind}:{self.endpoint.host}:{self.endpoint.port}): "
+                           f"no heartbeat within {timeout_s:g} s") from None
+
+    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3,
+                      settle_s: float = 0.25) -> int:
+        """COMMAND_LONG until acknowledged; the last ACK within settle_s of the first (PX4
+        may answer twice). Raises GcsError naming the vehicle when nothing answers."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            self._acks[command] = []
+            self.send(mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command, attempt, *p))
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and not self._acks[command]:
+                await asyncio.sleep(0.005)
+            if self._acks[command]:
+                await asyncio.sleep(settle_s)
+                return self._acks[command][-1]
+        raise GcsError(f"vehicle {self.name}: no COMMAND_ACK for command {command} after {retries} tries")
+
+    async def set_mode(self, custom: int, timeout_s: float) -> None:
+        """DO_SET_MODE, then trust the HEARTBEAT (PX4-OFFBOARD.md), not the ACK alone."""
+        main, sub = px4.decode_mode(custom)
+        result = await self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if self.state.custom_mode == custom:
+                return
+            await asyncio.sleep(0.01)
+        why = self.last_text() or f"COMMAND_ACK result {result}"
+        raise GcsError(f"vehicle {self.name}: did not switch to {px4.mode_name(custom)} ({why})")
+
+    async def param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
+        """A parameter's value (int32 ones reinterpreted bytewise), None if it never answers."""
+        for _ in range(retries):
+            self._params[name] = []
+            self.send(mav.MAVLink_param_request_read_message(self.state.sysid or 1, 1, name.encode(), -1))
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and not self._params[name]:
+                await asyncio.sleep(0.005)
+            if self._params[name]:
+                m = self._params[name][-1]
+                if m.param_type == mav.MAV_PARAM_TYPE_INT32:
+                    return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+                return float(m.param_value)
+        return None
+
+    def last_text(self) -> str | None:
+        return self.state.texts[-1][2] if self.state.texts else None
