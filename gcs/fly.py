@@ -169,7 +169,10 @@ class Flight:
             if loss_t is not None and loss_t > 2.0:
                 self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
         self.plan = plan_leader_path(m)                   # an infeasible mission stops here, nothing armed
-        self.tables = follower_tables(self.plan.fitted.path, self.offsets, obstacles=self.plan.grid.obstacles)
+        # the paths are built in the worker thread that re-plans in flight, so its start-up
+        # (thread, planner) is paid now and not inside the setpoint stream
+        self.tables = await asyncio.get_running_loop().run_in_executor(
+            None, _initial_tables, m, self.offsets)
         self.record.tables.append((self.now(), self.tables))
         self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
         await self._sleep_mission(1.2)
@@ -264,8 +267,7 @@ class Flight:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         elif self.phase == "formation":
             tm = t - self.t_formation
-            while self.pending and self.pending[0].known_at_s <= tm:
-                self._replan(self.pending.pop(0), pos, tm)
+            self._replan_step(pos, tm)
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
                                                  Gains.of(self.m), self.m.adjacency, self.offsets, self.leader,
                                                  1.0 / self.rate)
@@ -289,18 +291,29 @@ class Flight:
         writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in
                                                     (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
 
-    def _replan(self, pop, pos, tm) -> None:
-        known = self.m.obstacles_known_at(tm)
-        self.obs = Obstacles.of(known, self.m.moving_obstacles)
-        try:
-            plan, path = replan_from(self.m, self.tables.leader, pos[self.leader, :2], known)
-        except GcsError as e:
-            self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
-            return
-        self.tables = follower_tables(path, self.offsets, obstacles=plan.grid.obstacles)
-        self.cst = resync(self.tables, pos[:, :2], self.cst)
-        self.record.tables.append((tm, self.tables))
-        self.event(f"{pop.id} known: re-planned, {path.length_m:.0f} m to go")
+    def _replan_step(self, pos, tm) -> None:
+        """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the
+        stream must never wait on planning), and swap the paths in when it is done."""
+        job = getattr(self, "_replan_job", None)
+        if job is None and self.pending and self.pending[0].known_at_s <= tm:
+            pop = self.pending.pop(0)
+            known = self.m.obstacles_known_at(tm)
+            self.obs = Obstacles.of(known, self.m.moving_obstacles)       # avoid it at once
+            fut = asyncio.get_running_loop().run_in_executor(
+                None, _plan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
+            self._replan_job = (pop, fut)
+        elif job is not None and job[1].done():
+            pop, fut = job
+            self._replan_job = None
+            try:
+                path, tables = fut.result()
+            except GcsError as e:
+                self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
+                return
+            self.tables = tables
+            self.cst = resync(self.tables, pos[:, :2], self.cst)
+            self.record.tables.append((tm, self.tables))
+            self.event(f"{pop.id} known: re-planned, {path.length_m:.0f} m to go")
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
@@ -316,6 +329,17 @@ class Flight:
                 plot.sim_figures(self.m, {"flight": r}, self.out)
             except Exception as e:                  # a picture never costs the flight's data
                 self.summary["plot_error"] = str(e)
+
+
+def _initial_tables(mission, offsets):
+    plan = plan_leader_path(mission)
+    return follower_tables(plan.fitted.path, offsets, obstacles=plan.grid.obstacles)
+
+
+def _plan_tables(mission, leader_path, leader_pos, known, offsets):
+    """The re-plan and the new path tables (runs in a worker thread)."""
+    plan, path = replan_from(mission, leader_path, leader_pos, known)
+    return path, follower_tables(path, offsets, obstacles=plan.grid.obstacles)
 
 
 def _unwrap(e: BaseException) -> BaseException:

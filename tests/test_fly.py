@@ -1,0 +1,135 @@
+"""gcs fly end to end against sitl-stub over UDP loopback, and its failure paths."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from gcs import px4  # noqa: E402
+from tests.conftest import PAPER  # noqa: E402
+from tests.stubkit import free_udp_port  # noqa: E402
+
+K = 2.0
+pytestmark = pytest.mark.timeout(300)
+
+
+def _tlog(path):
+    conn = mavutil.mavlink_connection(str(path))
+    out = []
+    while True:
+        m = conn.recv_match()
+        if m is None:
+            return out
+        out.append(m)
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet",
+                           "--out", str(out)], capture_output=True, text=True, timeout=280)
+    return proc, out
+
+
+def test_fly_completes_and_writes_the_run_folder(flown):
+    proc, out = flown
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert f"run folder: {out}" in proc.stdout
+    for name in ("flight.tlog", "timeseries.csv", "metrics.json", "events.log", "fig9_flight.png"):
+        assert (out / name).stat().st_size > 0, name
+    events = (out / "events.log").read_text()
+    for step in ("connected", "armed: all", "OFFBOARD: all", "formation: flying", "re-planned",
+                 "finished: landed and disarmed"):
+        assert step in events, step
+
+
+def test_fly_keeps_the_papers_safety_results_and_matches_sim(flown, paper_mission):
+    proc, out = flown
+    met = json.loads((out / "metrics.json").read_text())
+    m = paper_mission
+    for vid, v in met["vehicles"].items():
+        assert v["min_obstacle_distance_m"]["M1"] > m.moving_obstacles[0].safe_radius_m, vid
+        assert v["min_vehicle_distance_m"] > m.control.vehicle_repulsion.r_min_m, vid
+        assert v["max_speed_m_s"] <= m.limits.v_max_m_s * 1.01, vid
+    sim = subprocess.run([sys.executable, "-m", "gcs", "sim", str(PAPER), "--method", "improved", "--json"],
+                         capture_output=True, text=True, timeout=200)
+    ref = json.loads(sim.stdout)["methods"]["improved"]["vehicles"]
+    for i, v in enumerate(m.vehicles):
+        if i != m.leader_index:
+            fly_rms, sim_rms = met["vehicles"][v.id]["formation_error_rms_m"], ref[v.id]["formation_error_rms_m"]
+            assert abs(fly_rms - sim_rms) <= 0.25 * sim_rms, (v.id, fly_rms, sim_rms)
+
+
+def test_tlog_setpoint_stream_offboard_and_landed_disarmed(flown, paper_mission):
+    _, out = flown
+    msgs = _tlog(out / "flight.tlog")
+    period = 1.0 / paper_mission.control.rate_hz
+    n = len(paper_mission.vehicles)
+    land_cmds = [m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.command == 21]
+    t_land = min(land_cmds)
+    for sysid in range(1, n + 1):
+        hb = [(m._timestamp, m) for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid]
+        t_off = min(t for t, m in hb if m.custom_mode == px4.OFFBOARD_MODE)
+        sp = np.array([m._timestamp for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+                       and m.target_system == sysid])
+        window = sp[(sp >= t_off - 1.0) & (sp <= t_land)]
+        gaps_vehicle_s = np.diff(window) * K
+        assert len(window) > 100 and gaps_vehicle_s.max() <= 2 * period, (sysid, gaps_vehicle_s.max())
+        during = [m for t, m in hb if t_off <= t <= t_land]
+        assert during and all(m.custom_mode == px4.OFFBOARD_MODE for m in during), sysid
+        last = hb[-1][1]
+        assert not last.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, sysid
+        ext = [m for m in msgs if m.get_type() == "EXTENDED_SYS_STATE" and m.get_srcSystem() == sysid]
+        assert ext[-1].landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND, sysid
+
+
+def test_a_vehicle_that_never_answers_is_named_and_nothing_is_armed(tmp_path, paper_doc):
+    paper_doc["vehicles"][1]["connection"] = f"udpin:127.0.0.1:{free_udp_port()}"
+    for v in (0, 2):
+        paper_doc["vehicles"][v]["connection"] = f"udpin:127.0.0.1:{free_udp_port()}"
+    paper_doc["flight"]["connect_timeout_s"] = 1.0
+    bad = tmp_path / "silent.json"
+    bad.write_text(json.dumps(paper_doc))
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(bad), "--quiet", "--out", str(tmp_path / "run")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("gcs: error: vehicle UAV1") and "no heartbeat within 1 s" in line
+    sent = [m for m in _tlog(tmp_path / "run" / "flight.tlog") if m.get_type() == "COMMAND_LONG"]
+    assert sent == []                                                     # nothing was even asked to arm
+
+
+def test_ctrl_c_mid_flight_leaves_vehicles_holding(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            log = out / "events.log"
+            if log.exists() and "formation: flying" in log.read_text():
+                break
+            time.sleep(0.2)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 2 and "interrupted" in stderr and "Traceback" not in stderr
+    assert "abort" in (out / "events.log").read_text()
+    msgs = _tlog(out / "flight.tlog")
+    for sysid in (1, 2, 3):
+        cmds = [m for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid]
+        last = cmds[-1]
+        assert last.command == 176 and int(last.param2) == px4.AUTO and int(last.param3) == px4.AUTO_LOITER
+        acks = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid]
+        assert acks[-1].custom_mode == px4.HOLD_MODE                       # and the vehicle did hold
+    assert (out / "metrics.json").exists()                                 # the log of what flew is kept
