@@ -17,13 +17,15 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/gcs plan missions/paper.json
+	$(BIN)/gcs fly missions/paper.json
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plan.py
+	$(BIN)/python benchmarks/stub.py
+	$(BIN)/python benchmarks/sim.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

@@ -12,6 +12,8 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from gcs.mavframes import parse_datagram
+
 try:                                               # the C CRC pymavlink itself uses when present
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:                                # pragma: no cover
@@ -75,16 +77,10 @@ class Link:
         self.rx_ok = 0
 
     def feed(self, data: bytes) -> list:
-        """Parse one datagram; returns the valid messages (bad frames are counted and dropped)."""
-        try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception:                          # pymavlink can still raise on pathological input
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
-            self.rx_bad += 1
-            return []
-        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
-        self.rx_bad += len(msgs) - len(good)
+        """Parse one datagram on its own; returns the valid messages (bad frames are counted
+        and dropped)."""
+        good, bad = parse_datagram(self.mav, data)
+        self.rx_bad += bad
         self.rx_ok += len(good)
         return good
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
-import socket
 import threading
 import time
 
@@ -15,15 +14,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")              # pymavlink's mavutil speaks MAVLink 1 otherwise
 from pymavlink import mavutil  # noqa: E402
 
+from gcs.stubproc import free_udp_port  # noqa: E402,F401  (re-exported for the tests)
 from sitl_stub.server import StubConfig, StubServer  # noqa: E402
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @contextlib.contextmanager

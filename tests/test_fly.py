@@ -17,7 +17,9 @@ from gcs import px4  # noqa: E402
 from tests.conftest import PAPER  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
-K = 2.0
+K = 2.0                  # speed factor of the Ctrl-C test
+K_FLOWN = 1.0            # the measured flight runs in real time: its setpoint gaps are judged on a
+                         # loaded 2-core machine, where 10 ms real-time periods jitter past 2 of them
 pytestmark = pytest.mark.timeout(300)
 
 
@@ -34,7 +36,7 @@ def _tlog(path):
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet",
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K_FLOWN), "--quiet",
                            "--out", str(out)], capture_output=True, text=True, timeout=280)
     return proc, out
 
@@ -81,7 +83,7 @@ def test_tlog_setpoint_stream_offboard_and_landed_disarmed(flown, paper_mission)
         sp = np.array([m._timestamp for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
                        and m.target_system == sysid])
         window = sp[(sp >= t_off - 1.0) & (sp <= t_land)]
-        gaps_vehicle_s = np.diff(window) * K
+        gaps_vehicle_s = np.diff(window) * K_FLOWN
         assert len(window) > 100 and gaps_vehicle_s.max() <= 2 * period, (sysid, gaps_vehicle_s.max())
         during = [m for t, m in hb if t_off <= t <= t_land]
         assert during and all(m.custom_mode == px4.OFFBOARD_MODE for m in during), sysid

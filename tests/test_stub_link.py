@@ -65,3 +65,12 @@ def test_garbage_is_counted_and_dropped():
         assert all(m.get_type() != "BAD_DATA" for m in link.feed(bytes(rng.randrange(256) for _ in range(40))))
     good = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav.MAVLink(None, 255, 190))
     assert [m.get_type() for m in link.feed(good)] == ["HEARTBEAT"]
+
+
+def test_a_datagram_ending_in_a_false_header_does_not_swallow_the_next():
+    """Garbage whose last bytes look like the start of a long MAVLink 2 frame, then a valid
+    datagram: over UDP frames never span datagrams, so the valid one is parsed."""
+    link = Link(1, lambda b: None)
+    good = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav.MAVLink(None, 255, 190))
+    assert link.feed(b"\x00\x11\x22" + bytes([0xFD, 250, 0, 0, 7, 255, 190, 0, 0, 0])) == []
+    assert [m.get_type() for m in link.feed(good)] == ["HEARTBEAT"]

@@ -284,7 +284,7 @@ def test_fuzzed_input_leaves_every_vehicle_answering():
             sock.sendto(frame, addr)
         time.sleep(0.3)
         assert srv.errors == []
-        for c in (victim, other):
+        for c in (victim, other):                 # the very next request is answered
             k = c.mark()
             c.mav.param_request_read_send(c.target, 1, b"MAV_SYS_ID", -1)
             assert c.recv("PARAM_VALUE", 3, since=k) is not None

@@ -20,6 +20,7 @@ from gcs import px4
 from gcs.errors import GcsError
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint
+from gcs.mavframes import parse_datagram
 
 GCS_SYSID, GCS_COMPID = 255, mav.MAV_COMP_ID_MISSIONPLANNER
 
@@ -81,16 +82,9 @@ class VehicleLink(asyncio.DatagramProtocol):
             self._transport.close()
 
     def datagram_received(self, data: bytes, addr) -> None:
-        try:
-            msgs = self._rx.parse_buffer(data) or []
-        except Exception:                           # garbage never takes the link down
-            self._rx.buf, self._rx.buf_index = bytearray(), 0
-            self.rx_bad += 1
-            return
+        msgs, bad = parse_datagram(self._rx, data)    # garbage never takes the link down
+        self.rx_bad += bad
         for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                self.rx_bad += 1
-                continue
             sysid = m.get_srcSystem()
             if self.state.sysid is None:
                 if m.get_type() != "HEARTBEAT" or m.type == mav.MAV_TYPE_GCS or \
