@@ -105,6 +105,8 @@ class Flight:
                 tg.create_task(self._heartbeats())
                 tg.create_task(self._control_loop())
                 tg.create_task(self._sequence())
+                if not self.quiet:
+                    tg.create_task(self._status())
         except BaseException as e:
             await self._abort(e)
             raise _unwrap(e) from None
@@ -135,6 +137,22 @@ class Flight:
         self.t_start = time.monotonic()
         await asyncio.gather(*(link.wait_heartbeat(m.flight.connect_timeout_s) for link in self.links))
         self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links))
+
+    async def _status(self) -> None:
+        """The live view (rich): per vehicle mode, armed, position, speed, formation error
+        and link age, and the flight's phase and progress."""
+        from rich.live import Live
+
+        from gcs.report import flight_status
+
+        with Live(flight_status(self), refresh_per_second=4, transient=True) as live:
+            self.log = live.console.print
+            while not self.done.is_set():
+                live.update(flight_status(self))
+                try:
+                    await asyncio.wait_for(self.done.wait(), 0.25)
+                except asyncio.TimeoutError:
+                    pass
 
     async def _heartbeats(self) -> None:
         while not self.done.is_set():

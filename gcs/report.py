@@ -75,3 +75,32 @@ def sim_table(summary: dict, console: Console, mission) -> None:
     if "ratio_improved_to_traditional" in summary:
         console.print("formation error RMS, improved / traditional: " + ", ".join(
             f"{k} {v:.2f}" for k, v in summary["ratio_improved_to_traditional"].items()))
+
+
+def flight_status(flight) -> Table:
+    """The live table of `gcs fly` (reads the flight's state; computes nothing)."""
+    import time
+
+    from gcs import px4
+
+    now = time.monotonic()
+    progress = ""
+    tables = getattr(flight, "tables", None)
+    cst = getattr(flight, "cst", None)
+    if tables is not None and cst is not None:
+        progress = f", {tables.s_m[cst.idx[flight.leader]]:.0f} of {tables.s_m[-1]:.0f} m"
+    t = Table(title=f"{flight.m.name}: {flight.phase} at {flight.now():.1f} s{progress}", title_justify="left")
+    for col in ("vehicle", "mode", "armed", "north (m)", "east (m)", "alt (m)", "speed (m/s)", "form. err (m)",
+                "link age (s)"):
+        t.add_column(col, justify="left" if col in ("vehicle", "mode") else "right")
+    zeta = flight.record.zeta[-1] if flight.record.zeta else None
+    for i, lk in enumerate(flight.links):
+        s = lk.state
+        pos = s.pos_ned_m
+        t.add_row(lk.name + (" *" if i == flight.leader else ""),
+                  "-" if s.custom_mode is None else px4.mode_name(s.custom_mode), "yes" if s.armed else "no",
+                  *(("-",) * 3 if pos is None else (f"{pos[0]:.1f}", f"{pos[1]:.1f}", f"{-pos[2]:.1f}")),
+                  "-" if s.vel_ned_m_s is None else f"{(s.vel_ned_m_s[0] ** 2 + s.vel_ned_m_s[1] ** 2) ** 0.5:.1f}",
+                  "-" if zeta is None else f"{(zeta[i][0] ** 2 + zeta[i][1] ** 2) ** 0.5:.1f}",
+                  f"{(now - s.pos_rx_s) * flight.k:.2f}" if s.pos_rx_s > 0 else "-")
+    return t

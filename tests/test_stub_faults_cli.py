@@ -90,3 +90,30 @@ def test_cli_bad_arguments_are_one_line():
                          capture_output=True, text=True, timeout=30)
     assert out.returncode != 0 and "Traceback" not in out.stderr
     assert "--out-ports: expected 2 ports" in out.stderr
+
+
+def test_gcs_link_streams_to_its_own_port_and_answers_there():
+    import socket as _socket
+
+    gcs_port = free_udp_port()
+    sock = _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", gcs_port))
+    sock.settimeout(3.0)
+    gcs_in = free_udp_port()
+    try:
+        with running_stub(1, speed_factor=2.0, gcs_link=True, gcs_out_port=gcs_port, gcs_in_base=gcs_in) as srv:
+            assert srv.ports[0]["gcs_listen"] == gcs_in and srv.ports[0]["gcs_target"] == gcs_port
+            parser = mav.MAVLink(None)
+            seen = set()
+            end = time.monotonic() + 3
+            while "HEARTBEAT" not in seen and time.monotonic() < end:
+                seen |= {m.get_type() for m in parser.parse_buffer(sock.recv(4096)) or []}
+            assert "HEARTBEAT" in seen
+            enc = mav.MAVLink(None, 255, 190)
+            sock.sendto(mav.MAVLink_param_request_read_message(1, 1, b"MAV_SYS_ID", -1).pack(enc), ("127.0.0.1", gcs_in))
+            end = time.monotonic() + 3
+            while "PARAM_VALUE" not in seen and time.monotonic() < end:
+                seen |= {m.get_type() for m in parser.parse_buffer(sock.recv(4096)) or []}
+            assert "PARAM_VALUE" in seen                                   # answered on the GCS link
+    finally:
+        sock.close()
