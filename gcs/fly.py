@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import csv
+import gc
 import json
 import time
 from dataclasses import dataclass, field
@@ -25,12 +26,18 @@ from gcs.errors import GcsError
 from gcs.formation import follower_tables, formation_error
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import parse
-from gcs.link.vehicle import VehicleLink
+from gcs.link.vehicle import VehicleLink, to_ned
 from gcs.planning import plan_leader_path
 from gcs.planning.replan import replan_from
 from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
+LOST_AFTER_S = 3.0        # mission seconds without a HEARTBEAT before a vehicle is declared lost
+# what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
+# default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
+STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+              mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 5.0,
+              mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
 
 
 @dataclass
@@ -66,7 +73,7 @@ class FlightRecord:
 
 class Flight:
     def __init__(self, mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
-                 quiet: bool = False, log=print):
+                 quiet: bool = False, log=print, stub_args: list[str] | None = None):
         self.m, self.out, self.k = mission, out_dir, speed_factor
         self.on_finish = on_finish or mission.flight.on_finish
         self.quiet, self.log = quiet, log
@@ -80,8 +87,11 @@ class Flight:
         self.record = FlightRecord(self.rate)
         self.links: list[VehicleLink] = []
         self.stub: StubProcess | None = None
+        self.stub_args = stub_args or []
         self.t_start = time.monotonic()
         self.done = asyncio.Event()
+        self.lost: set[int] = set()
+        self.adjacency = mission.adjacency.copy()
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
@@ -97,6 +107,21 @@ class Flight:
 
     # -------------------------------------------------------------- run
     async def run(self) -> dict:
+        # a full collection over the flight's growing records can stall the setpoint stream
+        # for tens of ms: freeze what exists, and collect only the young generations in flight
+        # (what the flight allocates is freed by reference counting)
+        gc.collect()
+        gc.freeze()
+        old = gc.get_threshold()
+        gc.set_threshold(old[0], old[1], 1_000_000)
+        try:
+            return await self._run()
+        finally:
+            gc.set_threshold(*old)
+            gc.unfreeze()
+
+    async def _run(self) -> dict:
+        self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self.out.mkdir(parents=True, exist_ok=True)
         self.tlog = TlogWriter(self.out / "flight.tlog")
         try:
@@ -126,7 +151,7 @@ class Flight:
         urls = [v.connection for v in m.vehicles]
         expect = [None] * self.n
         if stub_idx:
-            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k)
+            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, self.stub_args)
             await self.stub.start()
             for j, i in enumerate(stub_idx):
                 urls[i], expect[i] = self.stub.urls()[j], j + 1
@@ -179,6 +204,7 @@ class Flight:
         await self._wait_for(lambda: all(lk.state.pos_ned_m is not None and lk.state.prearm_ok for lk in links), 20.0,
                              "preflight: " + ", ".join(lk.name for lk in links if not lk.state.prearm_ok
                                                        or lk.state.pos_ned_m is None) + " never reported a valid position")
+        await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
         for lk in links:
             loss_t, act = await lk.param("COM_OF_LOSS_T"), await lk.param("COM_OBL_RC_ACT")
             if act is not None and int(act) not in (px4.OBL_LAND, px4.OBL_HOLD):
@@ -186,11 +212,9 @@ class Flight:
                            f"or land (4 land, 5 hold are safe for a formation)")
             if loss_t is not None and loss_t > 2.0:
                 self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
-        self.plan = plan_leader_path(m)                   # an infeasible mission stops here, nothing armed
-        # the paths are built in the worker thread that re-plans in flight, so its start-up
-        # (thread, planner) is paid now and not inside the setpoint stream
-        self.tables = await asyncio.get_running_loop().run_in_executor(
-            None, _initial_tables, m, self.offsets)
+        # planned in the worker thread that re-plans in flight (so its start-up is paid now,
+        # not inside the setpoint stream); an infeasible mission stops here, nothing armed
+        self.tables = await asyncio.get_running_loop().run_in_executor(None, _initial_tables, m, self.offsets)
         self.record.tables.append((self.now(), self.tables))
         self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
         await self._sleep_mission(1.2)
@@ -215,16 +239,18 @@ class Flight:
         await self._finish()
 
     async def _finish(self) -> None:
+        live = [lk for i, lk in enumerate(self.links) if i not in self.lost]
         if self.on_finish == "hold":
-            await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in self.links))
+            await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in live))
             self.event("finished: holding")
         else:
-            for lk in self.links:
+            for lk in live:
                 await lk.command(mav.MAV_CMD_NAV_LAND)
             self.phase = "landing"
-            await self._wait_for(lambda: all(not lk.state.armed for lk in self.links), 60.0,
+            await self._wait_for(lambda: all(not lk.state.armed for lk in live), 60.0,
                                  "landing: not every vehicle disarmed")
-            self.event("finished: landed and disarmed")
+            self.event("finished: landed and disarmed" + (f" (lost: {', '.join(self.links[i].name for i in sorted(self.lost))})"
+                                                          if self.lost else ""))
         self.phase = "done"
         self.done.set()
 
@@ -232,22 +258,36 @@ class Flight:
         """Leave every vehicle safe: airborne ones hold or land, armed ones on the ground disarm."""
         self.done.set()
         self.event(f"abort: {type(why).__name__}: {_unwrap(why)}")
+        wanted = {}
         for lk in self.links:
             if not lk.state.armed:
                 continue
             try:
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
                     await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
+                    wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
                 elif self.m.flight.on_abort == "land":
                     await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
+                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.LAND_MODE, "landing")
                 else:
                     await lk.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.AUTO,
                                      px4.AUTO_LOITER, timeout_s=0.5)
+                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.HOLD_MODE, "holding")
             except GcsError as e:
                 self.event(f"abort: {lk.name}: {e}")
+        end = time.monotonic() + 3.0                # confirm from HEARTBEAT, not the ACK alone
+        while wanted and time.monotonic() < end:
+            for name, (lk, ok, what) in list(wanted.items()):
+                if ok(lk.state):
+                    self.event(f"abort: {name} {what}")
+                    del wanted[name]
+            await asyncio.sleep(0.02)
+        for name, (_, _, what) in wanted.items():
+            self.event(f"abort: {name} NOT confirmed {what}")
 
     # -------------------------------------------------------------- control
     def _positions(self) -> np.ndarray:
+        to_ned(self.links)
         return np.array([lk.state.pos_ned_m for lk in self.links])
 
     def _velocities(self) -> np.ndarray:
@@ -262,12 +302,15 @@ class Flight:
         writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in
                                             ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "cmd_n_m_s", "cmd_e_m_s",
                                              "cmd_d_m_s", "zeta_along_m", "zeta_right_m")])
+        self.lateness_s = []
         try:
             while not self.done.is_set():
                 if self.phase in ("stream", "climb", "formation", "arrived"):
+                    self.lateness_s.append(time.monotonic() - next_t)
                     self._tick(writer)
-                    for lk, v in zip(self.links, self.v_cmd):
-                        lk.velocity(v)
+                    for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
+                        if i not in self.lost:
+                            lk.velocity(v)
                     csv_f.flush()
                 next_t += period
                 await asyncio.sleep(max(0.0, next_t - time.monotonic()))
@@ -285,9 +328,10 @@ class Flight:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         elif self.phase == "formation":
             tm = t - self.t_formation
+            self._watch_links()
             self._replan_step(pos, tm)
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
-                                                 Gains.of(self.m), self.m.adjacency, self.offsets, self.leader,
+                                                 Gains.of(self.m), self.adjacency, self.offsets, self.leader,
                                                  1.0 / self.rate)
             self.v_cmd = np.column_stack([v_out, vz])
             zeta = diag.zeta_sf_m
@@ -308,6 +352,28 @@ class Flight:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in
                                                     (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
+
+    def _watch_links(self) -> None:
+        """A vehicle silent for LOST_AFTER_S is lost: it leaves the graph (nobody hears it
+        or is repelled by its stale position) and is no longer commanded; the rest carry on
+        or hold by the mission's policy; without the leader the formation ends."""
+        now = time.monotonic()
+        for i, lk in enumerate(self.links):
+            if i in self.lost or (now - lk.state.heartbeat_rx_s) * self.k < LOST_AFTER_S:
+                continue
+            self.lost.add(i)
+            self.adjacency[i, :] = 0.0
+            self.adjacency[:, i] = 0.0
+            policy = self.m.flight.vehicle_loss
+            if i == self.leader:
+                self.event(f"{lk.name} (the leader) lost: no heartbeat for {LOST_AFTER_S:g} s; the formation ends")
+                self.phase = "arrived"
+            elif policy == "hold":
+                self.event(f"{lk.name} lost: no heartbeat for {LOST_AFTER_S:g} s; policy hold: all hold")
+                self.on_finish, self.phase = "hold", "arrived"
+            else:
+                self.event(f"{lk.name} lost: no heartbeat for {LOST_AFTER_S:g} s; policy continue: "
+                           f"{', '.join(l.name for j, l in enumerate(self.links) if j not in self.lost)} fly on")
 
     def _replan_step(self, pos, tm) -> None:
         """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the
@@ -336,7 +402,15 @@ class Flight:
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         r = self.record
-        self.summary = {"completed": self.phase == "done", "run_dir": str(self.out)}
+        self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
+                        "lost": [self.links[i].name for i in sorted(self.lost)]}
+        late = np.array(getattr(self, "lateness_s", []) or [0.0]) * 1e3
+        self.summary["tick_lateness_ms"] = {"p50": round(float(np.percentile(late, 50)), 3),
+                                            "p99": round(float(np.percentile(late, 99)), 3),
+                                            "max": round(float(late.max()), 3), "ticks": int(len(late))}
+        self.summary["gcs_cpu_s"] = round(time.process_time() - self._cpu0, 3)   # this process only
+        self.summary["wall_s"] = round(time.monotonic() - self._wall0, 3)
+        (self.out / "summary.json").write_text(json.dumps(self.summary, indent=2))
         if len(r.t) >= 2:
             r.arrays()
             self.summary["metrics"] = metrics.method_metrics(r, self.m, min(10.0, float(r.t_s[-1]) / 2))

@@ -39,7 +39,7 @@ class StubProcess:
         spawn = ";".join(f"{n},{e}" for n, e in self.spawns)
         cmd = [sys.executable, "-m", "sitl_stub", "--spawn", spawn, "--home", ",".join(map(str, self.origin)),
                "--in-ports", ",".join("0" * len(self.spawns)), "--out-ports", ",".join(map(str, self.out_ports)),
-               "--speed-factor", str(self.k), "--ready-file", str(ready), *self.extra]
+               "--speed-factor", str(self.k), "--ready-file", str(ready), "--exit-with-parent", *self.extra]
         self._log = open(self.log_path, "w")
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
         loop = asyncio.get_running_loop()

@@ -66,8 +66,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--jitter-ms", type=float, default=0.0, help="fault: extra uniform latency")
     p.add_argument("--dead-at", type=float, help="fault: every link goes dead at this simulated time, s")
     p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
+    p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
+    p.add_argument("--dead-vehicles", help="with --dead-at: only these comma-separated vehicle indices go dead")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a PX4 parameter")
     p.add_argument("--ready-file", help="write the bound ports as JSON here once listening")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop when the process that started this one is gone (how gcs fly runs it)")
     return p
 
 
@@ -103,6 +107,8 @@ def config_from_args(a) -> StubConfig:
     if not 0 <= a.loss <= 1:
         raise SystemExit("sitl-stub: error: --loss: must be in [0, 1]")
     muted = tuple(int(x) for x in a.mute.split(",")) if a.mute else ()
+    deny = tuple(int(x) for x in a.deny_arm.split(",")) if a.deny_arm else ()
+    dead = tuple(int(x) for x in a.dead_vehicles.split(",")) if a.dead_vehicles else None
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
@@ -111,13 +117,28 @@ def config_from_args(a) -> StubConfig:
         vehicle=physics.VehicleParams(tau_s=a.tau, wind_drag_1_s=0.3 if a.wind else 0.0),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
-        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at), muted=muted, params=params)
+        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at), muted=muted, deny_arm=deny,
+        dead_vehicles=dead, params=params)
     if home:
         cfg.origin_lla = home
     return cfg
 
 
-async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None) -> int:
+async def _watch_parent(server: StubServer) -> None:
+    """Stop the stub once its parent has died (even by SIGKILL): the vehicles then stop
+    with it instead of running on, orphaned."""
+    import os
+
+    parent = os.getppid()
+    while True:
+        await asyncio.sleep(0.5)
+        if os.getppid() != parent:
+            print("sitl-stub: parent process gone, stopping", file=sys.stderr, flush=True)
+            server.stop()
+            return
+
+
+async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None, exit_with_parent: bool = False) -> int:
     server = StubServer(cfg)
     try:
         await server.start()
@@ -136,10 +157,13 @@ async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None)
         os.replace(ready_file + ".tmp", ready_file)
     print(f"sitl-stub: {server.n} vehicle(s) ready {info}", flush=True)
     cpu0, wall0 = time.process_time(), time.monotonic()
+    watcher = asyncio.create_task(_watch_parent(server)) if exit_with_parent else None
     try:
         await server.run(duration)
     finally:
         server.close()
+        if watcher is not None:
+            watcher.cancel()
     cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
     print(f"sitl-stub: stopped: {server.now():.2f} simulated s in {wall:.2f} real s, CPU {cpu:.2f} s "
           f"({100 * cpu / max(wall, 1e-9):.0f} % of one core)", flush=True)
@@ -151,7 +175,7 @@ async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None)
 def main(argv: list[str] | None = None) -> int:
     a = parser().parse_args(argv)
     cfg = config_from_args(a)
-    return asyncio.run(_main(cfg, a.duration, a.ready_file))
+    return asyncio.run(_main(cfg, a.duration, a.ready_file, a.exit_with_parent))
 
 
 if __name__ == "__main__":

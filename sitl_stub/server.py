@@ -39,6 +39,8 @@ class StubConfig:
     seed: int = 0
     faults: Faults = field(default_factory=Faults)
     muted: tuple[int, ...] = ()                     # vehicle indices that never answer
+    deny_arm: tuple[int, ...] = ()                  # vehicle indices whose preflight check fails
+    dead_vehicles: tuple[int, ...] | None = None    # faults.dead_at_s applies to these only (None: all)
     ekf_ready_s: float = 3.0
     params: dict[str, float] = field(default_factory=dict)
 
@@ -95,6 +97,7 @@ class StubServer:
             params["MAV_SYS_ID"] = i + 1
             v = Px4Vehicle(i, i + 1, self.world, ParamTable(params), cfg.ekf_ready_s)
             v.muted = i in cfg.muted
+            v.deny_arm = i in cfg.deny_arm
             self.vehicles.append(v)
         self.dt = 1.0 / cfg.physics_hz
         self.ticks = 0
@@ -119,9 +122,12 @@ class StubServer:
             if cfg.gcs_link:
                 links.append((cfg.gcs_in_base + i, (cfg.target_host, cfg.gcs_out_port), "gcs"))
             entry = {"sysid": v.sysid}
+            faults = cfg.faults
+            if cfg.dead_vehicles is not None and i not in cfg.dead_vehicles:
+                faults = Faults(faults.loss, faults.latency_s, faults.jitter_s, None)
             for port, peer, name in links:
                 tr, ep = await loop.create_datagram_endpoint(
-                    lambda v=v, peer=peer: _Endpoint(self, v, peer, cfg.faults, rng), local_addr=(cfg.bind, port))
+                    lambda v=v, peer=peer, f=faults: _Endpoint(self, v, peer, f, rng), local_addr=(cfg.bind, port))
                 ep.link.name = name
                 self.endpoints.append(ep)
                 entry[f"{name}_listen"] = tr.get_extra_info("sockname")[1]

@@ -47,6 +47,7 @@ class Px4Vehicle:
         self.stream_start = math.inf
         self.takeoff_alt_m = 0.0
         self.muted = False                         # fault: a vehicle that never answers
+        self.deny_arm = False                      # fault: a preflight check that fails
         self.now = 0.0
 
     # ------------------------------------------------------------------ helpers
@@ -75,6 +76,8 @@ class Px4Vehicle:
         sharing an id, as MAVLink 2 defines."""
         raw = text.encode()
         chunks = [raw[k:k + 50] for k in range(0, len(raw), 50)] or [b""]
+        if len(chunks) > 1 and len(chunks[-1]) == 50:
+            chunks.append(b"")                      # a short last chunk marks the end
         self._text_id = (getattr(self, "_text_id", 0) % 65535) + 1
         text_id = self._text_id if len(chunks) > 1 else 0
         for link in self.links:
@@ -174,6 +177,9 @@ class Px4Vehicle:
         if p[0] >= 0.5:
             if self.armed:
                 return self._ack(link, cmd, ACCEPTED)
+            if not force and self.deny_arm:
+                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: Preflight Fail: accel sensor 0 missing")
+                return self._ack(link, cmd, DENIED)
             if not force and not self.ekf_ready(now):
                 self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
                 return self._ack(link, cmd, TEMP_REJECTED)

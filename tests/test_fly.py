@@ -135,3 +135,58 @@ def test_ctrl_c_mid_flight_leaves_vehicles_holding(tmp_path):
         acks = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid]
         assert acks[-1].custom_mode == px4.HOLD_MODE                       # and the vehicle did hold
     assert (out / "metrics.json").exists()                                 # the log of what flew is kept
+
+
+def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
+                           "--out", str(out), "--stub-arg=--deny-arm=1"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("gcs: error: vehicle UAV2 refused to arm: Arming denied: Preflight Fail"), line
+    msgs = _tlog(out / "flight.tlog")
+    for sysid in (1, 2, 3):
+        hb = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid]
+        assert not hb[-1].base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, sysid   # nobody left armed
+    assert "abort" in (out / "events.log").read_text()
+
+
+def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path):
+    """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
+    which fly on (policy continue), and the others land and disarm."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
+                           "--out", str(out), "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2"],
+                          capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stderr
+    events = (out / "events.log").read_text()
+    assert "UAV3 lost: no heartbeat for 3 s; policy continue: UAV1, UAV2 fly on" in events
+    assert "finished: landed and disarmed (lost: UAV3)" in events
+    assert json.loads((out / "summary.json").read_text())["lost"] == ["UAV3"]
+    msgs = _tlog(out / "flight.tlog")
+    t_lost_cmds = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3]
+    t_last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3)
+    assert max(m._timestamp for m in t_lost_cmds) < t_last_hb + 1.5       # no longer commanded once lost
+
+
+def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
+    """gcs fly killed with SIGKILL: the sitl-stub it started stops by itself."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not ((out / "events.log").exists() and "armed" in (out / "events.log").read_text()):
+            time.sleep(0.1)
+        children = subprocess.run(["pgrep", "-f", f"sitl_stub.*--exit-with-parent"], capture_output=True, text=True).stdout.split()
+        mine = [int(p) for p in children if os.path.exists(f"/proc/{p}") and
+                open(f"/proc/{p}/stat").read().split()[3] == str(proc.pid)]
+        assert mine, "no stub child found"
+        proc.kill()
+        proc.wait(10)
+        end = time.monotonic() + 5
+        while time.monotonic() < end and any(os.path.exists(f"/proc/{p}") for p in mine):
+            time.sleep(0.1)
+        assert not any(os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split()[2] != "Z" for p in mine)
+    finally:
+        proc.kill()

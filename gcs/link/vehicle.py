@@ -36,11 +36,27 @@ class VehicleState:
     pos_ned_m: np.ndarray | None = None       # mission NED frame
     vel_ned_m_s: np.ndarray | None = None
     pos_rx_s: float = -math.inf               # monotonic receive time of pos
+    lla: tuple | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
+    fresh: bool = False                       # lla newer than pos_ned_m
     heartbeat_rx_s: float = -math.inf
     texts: list = field(default_factory=list)
 
     def age_s(self, now: float) -> float:
         return now - self.pos_rx_s
+
+
+def to_ned(links) -> None:
+    """Convert every link's newest geodetic fix to the mission's NED frame, in one
+    vectorised call for all vehicles (a real geodetic conversion, not flat earth)."""
+    todo = [lk for lk in links if lk.state.fresh and lk.state.lla is not None]
+    if not todo:
+        return
+    lla = np.array([lk.state.lla for lk in todo])
+    o = todo[0].origin
+    n, e, d = pymap3d.geodetic2ned(lla[:, 0], lla[:, 1], lla[:, 2], *o)
+    for k, lk in enumerate(todo):
+        lk.state.pos_ned_m = np.array([n[k], e[k], d[k]])
+        lk.state.fresh = False
 
 
 class VehicleLink(asyncio.DatagramProtocol):
@@ -56,6 +72,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
         self._acks: dict[int, list] = {}
         self._params: dict[str, list] = {}
+        self._chunks: dict[int, dict] = {}
         self._first_heartbeat = asyncio.get_event_loop().create_future()
         self.t0 = time.monotonic()
         self.rx_bad = 0
@@ -110,20 +127,36 @@ class VehicleLink(asyncio.DatagramProtocol):
             if not self._first_heartbeat.done():
                 self._first_heartbeat.set_result(m)
         elif t == "GLOBAL_POSITION_INT":
-            n, e, d = pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, *self.origin)
-            s.pos_ned_m = np.array([n, e, d])
+            s.lla = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)       # converted in to_ned(), once per tick
             s.vel_ned_m_s = np.array([m.vx, m.vy, m.vz]) * 0.01
             s.pos_rx_s = now
+            s.fresh = True
+            if s.pos_ned_m is None:
+                to_ned([self])
         elif t == "EXTENDED_SYS_STATE":
             s.landed_state = m.landed_state
         elif t == "SYS_STATUS":
             s.prearm_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
         elif t == "STATUSTEXT":
-            s.texts.append((now, m.severity, m.text))
+            text = self._statustext(m)
+            if text is not None:
+                s.texts.append((now, m.severity, text))
         elif t == "COMMAND_ACK":
             self._acks.setdefault(m.command, []).append(m.result)
         elif t == "PARAM_VALUE":
             self._params.setdefault(m.param_id, []).append(m)
+
+    def _statustext(self, m) -> str | None:
+        """Whole texts from STATUSTEXT chunks (MAVLink 2: chunks share a nonzero id; a chunk
+        shorter than 50 bytes ends the text). None while a text is incomplete."""
+        if not getattr(m, "id", 0):
+            return m.text
+        parts = self._chunks.setdefault(m.id, {})
+        parts[m.chunk_seq] = m.text
+        if len(m.text.encode()) < 50:
+            del self._chunks[m.id]
+            return "".join(parts[k] for k in sorted(parts))
+        return None
 
     # ----------------------------------------------------------------- sending
     def send(self, msg) -> None:
@@ -196,6 +229,12 @@ class VehicleLink(asyncio.DatagramProtocol):
                     return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
                 return float(m.param_value)
         return None
+
+    async def request_streams(self, rates_hz: dict[int, float]) -> None:
+        """SET_MESSAGE_INTERVAL for each message id (rate <= 0 stops it): the ground station
+        asks for what it uses, so a hundred vehicles do not flood it."""
+        for msg_id, hz in rates_hz.items():
+            await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1, settle_s=0.0)
 
     def last_text(self) -> str | None:
         return self.state.texts[-1][2] if self.state.texts else None

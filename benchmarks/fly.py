@@ -1,0 +1,98 @@
+"""`gcs fly` at scale: for 3, 10, 50 and 100 stub vehicles in formation at 50 Hz (real
+time), the achieved setpoint rate per vehicle, the control tick's p50/p99/max lateness
+and the ground station's CPU. Prints a table; asserts nothing.
+
+    .venv/bin/python benchmarks/fly.py [--counts 3,10,50,100] [--seconds 20]
+
+Each run generates a mission: the leader and a square grid of followers 20 m apart, an
+open 600 m area, no obstacles; flies it with `gcs fly --quiet`; and reads the run
+folder (summary.json, flight.tlog).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+ROOT = Path(__file__).resolve().parents[1]
+from pymavlink import mavutil  # noqa: E402
+
+
+def mission(n: int, seconds: float) -> dict:
+    base = json.loads((ROOT / "missions" / "paper.json").read_text())
+    side = int(np.ceil(np.sqrt(n)))
+    vehicles = []
+    for k in range(n):
+        row, col = divmod(k, side)
+        off = [-20.0 * row, 20.0 * (col - side // 2) if k else 0.0, 0.0]
+        if k == 0:
+            off = [0.0, 0.0, 0.0]
+        pos = [100.0 + off[0] * 0.7071 - off[1] * 0.7071, 100.0 + off[0] * 0.7071 + off[1] * 0.7071]
+        vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos,
+                         "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": off, "connection": "stub"})
+    # followers never on the leader's slot: shift the grid row of the leader by half a spacing
+    for v in vehicles[1:]:
+        if v["offset_m"][:2] == [0.0, 0.0]:
+            v["offset_m"][1] = 10.0
+    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": [100, 100], "goal_m": [520, 520]},
+                obstacles=[], popup_obstacles=[], moving_obstacles=[], vehicles=vehicles)
+    base["sim"]["duration_s"] = seconds
+    base["flight"]["connect_timeout_s"] = 30
+    return base
+
+
+def run(n: int, seconds: float) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "m.json"
+        path.write_text(json.dumps(mission(n, seconds)))
+        out = Path(tmp) / "run"
+        proc = subprocess.run([str(ROOT / ".venv" / "bin" / "gcs"), "fly", str(path), "--quiet", "--out", str(out)],
+                              capture_output=True, text=True, timeout=600)
+        if proc.returncode != 0:
+            return {"n": n, "error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
+        summary = json.loads((out / "summary.json").read_text())
+        conn = mavutil.mavlink_connection(str(out / "flight.tlog"))
+        stamps = {}
+        while True:
+            m = conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")
+            if m is None:
+                break
+            stamps.setdefault(m.target_system, []).append(m._timestamp)
+        rates, gaps = [], []
+        for ts in stamps.values():
+            ts = np.array(ts)
+            rates.append((len(ts) - 1) / (ts[-1] - ts[0]))
+            gaps.append(np.diff(ts).max())
+        return {"n": n, "rate_min": min(rates), "rate_mean": float(np.mean(rates)), "max_gap_ms": 1e3 * max(gaps),
+                **summary["tick_lateness_ms"], "cpu": summary["gcs_cpu_s"] / summary["wall_s"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--counts", default="3,10,50,100")
+    ap.add_argument("--seconds", type=float, default=20.0, help="formation flight time per run")
+    a = ap.parse_args()
+    print("## gcs fly on the bundled stub, 50 Hz control, real time")
+    print(f"{'N':>4} {'setpoint Hz (min/mean)':>24} {'max gap ms':>11} {'late p50 ms':>12} {'p99 ms':>8} {'max ms':>8}"
+          f" {'gcs CPU':>8}")
+    for n in (int(x) for x in a.counts.split(",")):
+        r = run(n, a.seconds)
+        if "error" in r:
+            print(f"{n:>4}  failed: {r['error']}")
+            continue
+        print(f"{n:>4} {r['rate_min']:>11.1f} / {r['rate_mean']:<10.1f} {r['max_gap_ms']:>11.1f} {r['p50']:>12.2f}"
+              f" {r['p99']:>8.2f} {r['max']:>8.2f} {100 * r['cpu']:>7.0f}%")
+    print("(target: 100 vehicles at 50 Hz with p99 lateness under 5 ms and no setpoint gap over 2 periods, 40 ms;"
+          " CPU is the gcs process alone, the stub runs beside it)")
+
+
+if __name__ == "__main__":
+    main()
