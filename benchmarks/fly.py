@@ -35,14 +35,14 @@ def mission(n: int, seconds: float) -> dict:
         off = [-20.0 * row, 20.0 * (col - side // 2) if k else 0.0, 0.0]
         if k == 0:
             off = [0.0, 0.0, 0.0]
-        pos = [100.0 + off[0] * 0.7071 - off[1] * 0.7071, 100.0 + off[0] * 0.7071 + off[1] * 0.7071]
+        pos = [250.0 + off[0] * 0.7071 - off[1] * 0.7071, 250.0 + off[0] * 0.7071 + off[1] * 0.7071]
         vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos,
                          "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": off, "connection": "stub"})
     # followers never on the leader's slot: shift the grid row of the leader by half a spacing
     for v in vehicles[1:]:
         if v["offset_m"][:2] == [0.0, 0.0]:
             v["offset_m"][1] = 10.0
-    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": [100, 100], "goal_m": [520, 520]},
+    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": [250, 250], "goal_m": [560, 560]},
                 obstacles=[], popup_obstacles=[], moving_obstacles=[], vehicles=vehicles)
     base["sim"]["duration_s"] = seconds
     base["flight"]["connect_timeout_s"] = 30

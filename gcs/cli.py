@@ -164,6 +164,10 @@ def main(argv: list[str] | None = None) -> int:
     except GcsError as e:
         print(f"gcs: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:                          # a socket, a file: one line, never a traceback
+        print(f"gcs: error: {e.strerror or e}{f': {e.filename}' if getattr(e, 'filename', None) else ''}",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("gcs: interrupted", file=sys.stderr)
         return 130

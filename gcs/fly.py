@@ -25,7 +25,7 @@ from gcs.control.step import Gains, Obstacles, control_step, initial_state, resy
 from gcs.errors import GcsError
 from gcs.formation import follower_tables, formation_error
 from gcs.link.tlog import TlogWriter
-from gcs.link.urls import parse
+from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink, to_ned
 from gcs.planning import plan_leader_path
 from gcs.planning.replan import replan_from
@@ -148,17 +148,21 @@ class Flight:
         m = self.m
         origin = (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
         stub_idx = [i for i, v in enumerate(m.vehicles) if v.connection == "stub"]
-        urls = [v.connection for v in m.vehicles]
         expect = [None] * self.n
-        if stub_idx:
-            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, self.stub_args)
-            await self.stub.start()
-            for j, i in enumerate(stub_idx):
-                urls[i], expect[i] = self.stub.urls()[j], j + 1
-        self.links = [VehicleLink(v.id, parse(u), origin, self.tlog, expect[i]) for i, (v, u) in
-                      enumerate(zip(m.vehicles, urls))]
+        for j, i in enumerate(stub_idx):
+            expect[i] = j + 1                             # the stub's instance j has sysid j + 1
+        # stub vehicles: our sockets are bound first (ephemeral loopback ports) and the stub is
+        # told to send there, so no other socket can take a port between choice and bind
+        endpoints = [Endpoint("udpin", "127.0.0.1", 0) if v.connection == "stub" else parse(v.connection)
+                     for v in m.vehicles]
+        self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i]) for i, (v, ep) in
+                      enumerate(zip(m.vehicles, endpoints))]
         for link in self.links:
             await link.open()
+        if stub_idx:
+            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, self.stub_args,
+                                    out_ports=[self.links[i].local_port for i in stub_idx])
+            await self.stub.start()
         self.t_start = time.monotonic()
         await asyncio.gather(*(link.wait_heartbeat(m.flight.connect_timeout_s) for link in self.links))
         self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links))
@@ -218,16 +222,22 @@ class Flight:
         self.record.tables.append((self.now(), self.tables))
         self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
         await self._sleep_mission(1.2)
-        for lk in links:
-            result = await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        # all at once: one after the other, the first would sit armed on the ground past
+        # COM_DISARM_PRFLT in a large swarm and PX4 would disarm them again
+        results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links))
+        for lk, result in zip(links, results):
             if result != mav.MAV_RESULT_ACCEPTED:
                 raise GcsError(f"vehicle {lk.name} refused to arm: {lk.last_text() or f'result {result}'}")
         self.event("armed: all")
         await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 3.0 / self.k + 1.0) for lk in links))
         self.event("OFFBOARD: all")
         self.phase = "climb"
-        await self._wait_for(lambda: all(abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)),
-                             30.0, "climb: not every vehicle reached its altitude")
+        at_alt = lambda: [abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)]  # noqa: E731
+        try:
+            await self._wait_for(lambda: all(at_alt()), 30.0, "")
+        except GcsError:
+            low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
+            raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         pos = self._positions()
         self.cst = initial_state(self.tables, pos[:, :2], self._velocities()[:, :2])
         self.obs = Obstacles.of(m.obstacles, m.moving_obstacles)

@@ -26,10 +26,13 @@ def free_udp_port() -> int:
 class StubProcess:
     """`sitl-stub` for vehicles at spawn points (n, 2), sending to ports this side listens on."""
 
-    def __init__(self, spawns_m, origin_lla, speed_factor: float, extra_args: list[str] | None = None):
+    def __init__(self, spawns_m, origin_lla, speed_factor: float, extra_args: list[str] | None = None,
+                 out_ports: list[int] | None = None):
+        """out_ports: where the vehicles send, ports the caller already holds bound (so
+        nothing can take them between choosing and binding)."""
         self.spawns, self.origin, self.k = spawns_m, origin_lla, speed_factor
         self.extra = extra_args or []
-        self.out_ports = [free_udp_port() for _ in spawns_m]
+        self.out_ports = out_ports or [free_udp_port() for _ in spawns_m]
         self.proc: subprocess.Popen | None = None
         self._dir = tempfile.TemporaryDirectory(prefix="gcs-stub-")
         self.log_path = Path(self._dir.name) / "stub.log"
@@ -52,9 +55,6 @@ class StubProcess:
                 raise GcsError(f"sitl-stub did not start within {timeout_s:g} s")
             await asyncio.sleep(0.05)
         self.info = json.loads(ready.read_text())
-
-    def urls(self) -> list[str]:
-        return [f"udpin:127.0.0.1:{p}" for p in self.out_ports]
 
     def stop(self) -> None:
         if self.proc is not None and self.proc.poll() is None:

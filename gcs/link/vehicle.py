@@ -91,6 +91,10 @@ class VehicleLink(asyncio.DatagramProtocol):
     def connection_made(self, transport) -> None:
         self._transport = transport
 
+    @property
+    def local_port(self) -> int:
+        return self._transport.get_extra_info("sockname")[1]
+
     def error_received(self, exc) -> None:
         pass
 
