@@ -45,6 +45,24 @@ class VehicleState:
         return now - self.pos_rx_s
 
 
+class _StreamTransport:
+    """The part of a transport the link uses, over a byte stream (TCP, serial)."""
+
+    def __init__(self, write, close):
+        self.write, self._close, self._closed = write, close, False
+
+    def is_closing(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            try:
+                self._close()
+            except Exception:
+                pass
+
+
 def to_ned(links) -> None:
     """Convert every link's newest geodetic fix to the mission's NED frame, in one
     vectorised call for all vehicles (a real geodetic conversion, not flat earth)."""
@@ -85,8 +103,47 @@ class VehicleLink(asyncio.DatagramProtocol):
             await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
         elif ep.kind == "udpout":
             await loop.create_datagram_endpoint(lambda: self, remote_addr=(ep.host, ep.port))
+        elif ep.kind == "tcp":
+            try:
+                reader, writer = await asyncio.open_connection(ep.host, ep.port)
+            except OSError as e:
+                raise GcsError(f"vehicle {self.name}: cannot connect to tcp:{ep.host}:{ep.port} "
+                               f"({e.strerror or e})") from None
+            self._transport = _StreamTransport(writer.write, writer.close)
+            self._peer = "stream"
+            self._reader_task = asyncio.create_task(self._read_stream(reader))
+        elif ep.kind == "serial":
+            import serial                            # pyserial; only needed for serial links
+
+            try:
+                port = serial.Serial(ep.device, ep.port, timeout=0.05)
+            except (serial.SerialException, OSError) as e:
+                raise GcsError(f"vehicle {self.name}: cannot open serial port {ep.device} ({e})") from None
+            self._transport = _StreamTransport(port.write, port.close)
+            self._peer = "stream"
+            self._serial_thread(port, loop)
         else:
-            raise GcsError(f"vehicle {self.name}: {ep.kind} links are not supported yet (use a UDP URL)")
+            raise GcsError(f"vehicle {self.name}: unsupported link {ep.kind}")
+
+    async def _read_stream(self, reader) -> None:
+        while True:
+            data = await reader.read(4096)
+            if not data:
+                return
+            self._on_bytes(data, stream=True)
+
+    def _serial_thread(self, port, loop) -> None:
+        import threading
+
+        def run():
+            while self._transport is not None and not self._transport.is_closing():
+                try:
+                    data = port.read(4096)
+                except Exception:
+                    return
+                if data:
+                    loop.call_soon_threadsafe(self._on_bytes, data, True)
+        threading.Thread(target=run, name=f"serial-{self.name}", daemon=True).start()
 
     def connection_made(self, transport) -> None:
         self._transport = transport
@@ -101,9 +158,23 @@ class VehicleLink(asyncio.DatagramProtocol):
     def close(self) -> None:
         if self._transport is not None:
             self._transport.close()
+        task = getattr(self, "_reader_task", None)
+        if task is not None:
+            task.cancel()
 
     def datagram_received(self, data: bytes, addr) -> None:
-        msgs, bad = parse_datagram(self._rx, data)    # garbage never takes the link down
+        self._on_bytes(data, addr=addr)
+
+    def _on_bytes(self, data: bytes, stream: bool = False, addr=None) -> None:
+        """Parse what arrived: a datagram on its own, stream bytes (TCP, serial) in order."""
+        if stream:
+            try:
+                msgs = [m for m in (self._rx.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+                bad = 0
+            except Exception:
+                msgs, bad = [], 1
+        else:
+            msgs, bad = parse_datagram(self._rx, data)    # garbage never takes the link down
         self.rx_bad += bad
         for m in msgs:
             sysid = m.get_srcSystem()
@@ -114,7 +185,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 self.state.sysid = sysid
             if sysid != self.state.sysid:
                 continue                            # traffic from systems this link does not fly
-            if self._peer is None or self.endpoint.kind == "udpin":
+            if addr is not None and (self._peer is None or self.endpoint.kind == "udpin"):
                 self._peer = addr
             if self.tlog is not None:
                 self.tlog.write(bytes(m.get_msgbuf()))
@@ -170,7 +241,10 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._tx.seq = (self._tx.seq + 1) % 256
         if self.tlog is not None:
             self.tlog.write(frame)
-        self._transport.sendto(frame, self._peer)
+        if isinstance(self._transport, _StreamTransport):
+            self._transport.write(frame)
+        else:
+            self._transport.sendto(frame, self._peer)
 
     def heartbeat(self) -> None:
         self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -233,6 +307,27 @@ class VehicleLink(asyncio.DatagramProtocol):
                     return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
                 return float(m.param_value)
         return None
+
+    async def param_set(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """Set a parameter and return the value the vehicle confirms; int32 parameters are
+        carried bytewise (PX4-OFFBOARD.md). Raises GcsError naming the vehicle and parameter."""
+        current = await self.param(name, timeout_s, retries)
+        if current is None:
+            raise GcsError(f"vehicle {self.name}: parameter {name} does not answer")
+        ptype = self._params[name][-1].param_type
+        carried = (struct.unpack("<f", struct.pack("<i", int(value)))[0] if ptype == mav.MAV_PARAM_TYPE_INT32
+                   else float(value))
+        for _ in range(retries):
+            self._params[name] = []
+            self.send(mav.MAVLink_param_set_message(self.state.sysid or 1, 1, name.encode(), carried, ptype))
+            end = time.monotonic() + timeout_s
+            while time.monotonic() < end and not self._params[name]:
+                await asyncio.sleep(0.005)
+            if self._params[name]:
+                got = await self.param(name, timeout_s, retries)
+                if got is not None and abs(got - float(value)) < 1e-6 * max(1.0, abs(value)):
+                    return got
+        raise GcsError(f"vehicle {self.name}: parameter {name} was not set to {value:g}")
 
     async def request_streams(self, rates_hz: dict[int, float]) -> None:
         """SET_MESSAGE_INTERVAL for each message id (rate <= 0 stops it): the ground station

@@ -1,0 +1,129 @@
+"""gcs.link: parameters set bytewise over UDP (against the stub), and the TCP and serial
+transports (a loopback TCP peer and a pseudo-terminal pair, no hardware)."""
+
+import asyncio
+import os
+import tty
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from gcs.errors import GcsError
+from gcs.link.urls import Endpoint, parse
+from gcs.link.vehicle import VehicleLink
+from tests.stubkit import running_stub
+
+ORIGIN = (47.397742, 8.545594, 488.0)
+pytestmark = pytest.mark.timeout(60)
+
+
+def _vehicle_frames(enc):
+    return [mav.MAVLink_heartbeat_message(2, 12, 29, 0x03040000, 3, 3).pack(enc)]
+
+
+def test_param_set_int_bytewise_and_float_against_the_stub():
+    async def go(srv):
+        link = VehicleLink("UAV1", Endpoint("udpin", "127.0.0.1", srv.out_ports[0]), ORIGIN, None, expect_sysid=1)
+        await link.open()
+        await link.wait_heartbeat(5)
+        assert await link.param_set("COM_OBL_RC_ACT", 5) == 5.0
+        assert await link.param_set("COM_OF_LOSS_T", 1.5) == 1.5
+        with pytest.raises(GcsError, match="parameter NOPE does not answer"):
+            await link.param_set("NOPE", 1, timeout_s=0.2, retries=1)
+        link.close()
+    with running_stub(1, speed_factor=2.0) as srv:
+        asyncio.run(go(srv))
+        assert srv.vehicles[0].params["COM_OBL_RC_ACT"] == 5
+        assert srv.vehicles[0].params["COM_OF_LOSS_T"] == pytest.approx(1.5)
+
+
+def test_tcp_link_hears_heartbeats_and_gets_acks():
+    async def go():
+        enc = mav.MAVLink(None, 1, 1)
+        parser = mav.MAVLink(None)
+
+        async def vehicle(reader, writer):
+            for f in _vehicle_frames(enc):
+                writer.write(f)
+            half = mav.MAVLink_heartbeat_message(2, 12, 29, 0, 3, 3).pack(enc)
+            writer.write(half[:7])                                   # a frame split across reads
+            await asyncio.sleep(0.05)
+            writer.write(half[7:])
+            while True:
+                data = await reader.read(1024)
+                if not data:
+                    return
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "COMMAND_LONG":
+                        writer.write(mav.MAVLink_command_ack_message(m.command, 0).pack(enc))
+        server = await asyncio.start_server(vehicle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        link = VehicleLink("TCP1", parse(f"tcp://127.0.0.1:{port}"), ORIGIN, None)
+        await link.open()
+        await link.wait_heartbeat(3)
+        assert link.state.sysid == 1
+        assert await link.command(mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST, 1) == 0
+        await asyncio.sleep(0.1)
+        assert link.state.custom_mode == 0                           # the split frame arrived whole
+        link.close()
+        server.close()
+    asyncio.run(go())
+
+
+def test_tcp_link_refused_is_a_clear_error():
+    async def go():
+        link = VehicleLink("TCP2", parse("tcp://127.0.0.1:9"), ORIGIN, None)
+        with pytest.raises(GcsError, match="vehicle TCP2: cannot connect to tcp:127.0.0.1:9"):
+            await link.open()
+    asyncio.run(go())
+
+
+def test_serial_link_over_a_pseudo_terminal():
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    name = os.ttyname(slave)
+
+    async def go():
+        enc = mav.MAVLink(None, 7, 1)
+        link = VehicleLink("SER", parse(f"serial://{name}:57600"), ORIGIN, None)
+        await link.open()
+        os.write(master, _vehicle_frames(enc)[0])
+        await link.wait_heartbeat(3)
+        assert link.state.sysid == 7
+        link.heartbeat()
+        loop = asyncio.get_running_loop()
+        data = await asyncio.wait_for(loop.run_in_executor(None, os.read, master, 1024), 3)
+        got = [m.get_type() for m in mav.MAVLink(None).parse_buffer(data) or []]
+        assert got == ["HEARTBEAT"]
+        link.close()
+    try:
+        asyncio.run(go())
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_serial_port_that_does_not_exist_is_a_clear_error():
+    async def go():
+        link = VehicleLink("SER2", parse("serial:///dev/does-not-exist:57600"), ORIGIN, None)
+        with pytest.raises(GcsError, match="vehicle SER2: cannot open serial port /dev/does-not-exist"):
+            await link.open()
+    asyncio.run(go())
+
+
+def test_geodesy_puts_spawn_offsets_in_the_common_frame():
+    async def go(srv):
+        links = [VehicleLink(f"V{i}", Endpoint("udpin", "127.0.0.1", srv.out_ports[i]), ORIGIN, None,
+                             expect_sysid=i + 1) for i in range(2)]
+        for lk in links:
+            await lk.open()
+        for lk in links:
+            await lk.wait_heartbeat(5)
+        await asyncio.sleep(0.3)
+        return [lk.state.pos_ned_m[:2] for lk in links]
+    spawns = np.array([[0.0, 0.0], [30.0, -40.0]])
+    with running_stub(2, speed_factor=2.0, spawns_ned_m=spawns) as srv:
+        pos = asyncio.run(go(srv))
+    np.testing.assert_allclose(np.array(pos), spawns, atol=0.05)
