@@ -91,12 +91,22 @@ class Flight:
         self.t_start = time.monotonic()
         self.done = asyncio.Event()
         self.lost: set[int] = set()
+        self._vt0 = None
         self.adjacency = mission.adjacency.copy()
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
-        """Mission time: the vehicles' (simulated) seconds since the flight started."""
-        return (time.monotonic() - self.t_start) * self.k
+        """Mission time: seconds on the vehicles' clock (the leader's) since the flight
+        started, so at a speed factor the moving obstacle and every duration follow the
+        vehicles' time; real time times K until the first timestamp arrives."""
+        mono = time.monotonic()
+        if self.links:
+            vt = self.links[self.leader].state.vehicle_time_s(mono, self.k)
+            if vt is not None:
+                if self._vt0 is None:
+                    self._vt0 = vt - (mono - self.t_start) * self.k
+                return vt - self._vt0
+        return (mono - self.t_start) * self.k
 
     def event(self, text: str) -> None:
         self.record.events.append((self.now(), text))

@@ -10,6 +10,7 @@ import asyncio
 import math
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,11 +39,20 @@ class VehicleState:
     pos_rx_s: float = -math.inf               # monotonic receive time of pos
     lla: tuple | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
     fresh: bool = False                       # lla newer than pos_ned_m
+    clock: deque = field(default_factory=lambda: deque(maxlen=100))   # (vehicle s, monotonic s) samples
     heartbeat_rx_s: float = -math.inf
     texts: list = field(default_factory=list)
 
     def age_s(self, now: float) -> float:
         return now - self.pos_rx_s
+
+    def vehicle_time_s(self, now: float, rate: float) -> float | None:
+        """The vehicle's clock now, from its message timestamps: of the recent samples, the
+        least delayed one (transport delay only ever makes a sample look older); `rate` is
+        vehicle seconds per real second (the stub's speed factor, 1 for a real vehicle)."""
+        if not self.clock:
+            return None
+        return max(tb + (now - rx) * rate for tb, rx in self.clock)
 
 
 class _StreamTransport:
@@ -203,6 +213,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 self._first_heartbeat.set_result(m)
         elif t == "GLOBAL_POSITION_INT":
             s.lla = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)       # converted in to_ned(), once per tick
+            s.clock.append((m.time_boot_ms * 1e-3, now))
             s.vel_ned_m_s = np.array([m.vx, m.vy, m.vz]) * 0.01
             s.pos_rx_s = now
             s.fresh = True
