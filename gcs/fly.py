@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mav
 from gcs import metrics, px4
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
 from gcs.errors import GcsError
-from gcs.formation import follower_tables, formation_error
+from gcs.formation import follower_tables
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink, to_ned

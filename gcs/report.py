@@ -39,7 +39,7 @@ def plan_table(summary: dict, console: Console) -> None:
     for label, key, fmt in rows:
         table.add_row(label, *(fmt.format(v[key]) for v in modes.values()))
         if base is not None and key != "time_ms":
-            table.add_row(f"  vs plain", *(_ratio(v[key], base[key]) for v in modes.values()), style="dim")
+            table.add_row("  vs plain", *(_ratio(v[key], base[key]) for v in modes.values()), style="dim")
     table.add_row("curve length (m)", *(f"{v['curve_length_m']:.2f}" for v in modes.values()))
     table.add_row("curve knots / repairs", *(f"{v['curve_knots']} / {v['curve_repairs']}" for v in modes.values()))
     table.add_row("min clearance (m)", *(f"{v['curve_min_clearance_m']:.2f}" for v in modes.values()))

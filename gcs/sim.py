@@ -15,7 +15,6 @@ from gcs.planning import plan_leader_path
 from gcs.planning.replan import replan_from
 from sitl_stub import physics
 
-_ALT_GAIN_1_S = 1.0
 
 
 @dataclass

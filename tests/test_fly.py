@@ -178,7 +178,7 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
         end = time.monotonic() + 60
         while time.monotonic() < end and not ((out / "events.log").exists() and "armed" in (out / "events.log").read_text()):
             time.sleep(0.1)
-        children = subprocess.run(["pgrep", "-f", f"sitl_stub.*--exit-with-parent"], capture_output=True, text=True).stdout.split()
+        children = subprocess.run(["pgrep", "-f", "sitl_stub.*--exit-with-parent"], capture_output=True, text=True).stdout.split()
         mine = [int(p) for p in children if os.path.exists(f"/proc/{p}") and
                 open(f"/proc/{p}/stat").read().split()[3] == str(proc.pid)]
         assert mine, "no stub child found"

@@ -109,7 +109,6 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
                  obs: Obstacles, g: Gains, adjacency: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
                  dt_s: float, method: str = "improved") -> tuple[np.ndarray, CtrlState, Diag]:
     """V_out (n, 2) for every vehicle, the next controller state and diagnostics."""
-    n = len(pos)
     idx, cross_m = nearest(tables.points_m, pos, st.idx)
     remaining = tables.s_m[-1] - tables.s_m[idx]
     speed = g.v_des * np.clip(remaining / g.arrive_m, 0.0, 1.0)            # stop at the goal
