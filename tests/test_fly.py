@@ -18,8 +18,7 @@ from tests.conftest import PAPER  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 2.0                  # speed factor of the Ctrl-C test
-K_FLOWN = 1.0            # the measured flight runs in real time: its setpoint gaps are judged on a
-                         # loaded 2-core machine, where 10 ms real-time periods jitter past 2 of them
+K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods (worst gap seen: 14 ms)
 pytestmark = pytest.mark.timeout(300)
 
 
@@ -190,3 +189,21 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
         assert not any(os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split()[2] != "Z" for p in mine)
     finally:
         proc.kill()
+
+
+def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, paper_doc):
+    paper_doc["flight"]["vehicle_loss"] = "hold"
+    m = tmp_path / "hold.json"
+    m.write_text(json.dumps(paper_doc))
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(m), "--speed-factor", "4", "--quiet",
+                           "--out", str(out), "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2"],
+                          capture_output=True, text=True, timeout=200)
+    assert proc.returncode == 0, proc.stderr
+    events = (out / "events.log").read_text()
+    assert "UAV3 lost: no heartbeat for 3 s; policy hold: all hold" in events
+    assert "finished: holding" in events
+    msgs = _tlog(out / "flight.tlog")
+    for sysid in (1, 2):
+        hb = [x for x in msgs if x.get_type() == "HEARTBEAT" and x.get_srcSystem() == sysid]
+        assert hb[-1].custom_mode == px4.HOLD_MODE, sysid                 # the others hold
