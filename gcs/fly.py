@@ -433,6 +433,9 @@ class Flight:
         (self.out / "summary.json").write_text(json.dumps(self.summary, indent=2))
         if len(r.t) >= 2:
             r.arrays()
+            # the series runs on formation time; so do its events (events.log keeps mission time)
+            t0 = getattr(self, "t_formation", 0.0)
+            r.events = [(t - t0, e) for t, e in r.events if 0.0 <= t - t0 <= r.t_s[-1]]
             self.summary["metrics"] = metrics.method_metrics(r, self.m, min(10.0, float(r.t_s[-1]) / 2))
             (self.out / "metrics.json").write_text(json.dumps(self.summary["metrics"], indent=2))
             try:

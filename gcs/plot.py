@@ -55,7 +55,8 @@ def plan_figure(mission, plans: dict, out: str | Path) -> Path:
 def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
     """Fig. 9 (trajectories over the threat map with obstacles, the moving obstacle's track
     and the formation at a few instants; formation error over time) for each method, and
-    Fig. 10 (per vehicle, traditional against improved) when both ran."""
+    Fig. 10 (per vehicle, the formation error of every method that ran: traditional
+    against improved when both did)."""
     import numpy as np
 
     from gcs.planning.grid import build_grid
@@ -103,11 +104,13 @@ def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
         fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
-    if {"improved", "traditional"} <= set(results):
-        fig, axes = plt.subplots(1, len(ids), figsize=(5 * len(ids), 3.6), sharey=True)
+    if results:                                   # Fig. 10: per vehicle, every method that ran
+        fig, axes = plt.subplots(1, len(ids), figsize=(5 * len(ids), 3.6), sharey=True, squeeze=False)
+        axes = axes[0]
+        styles = {"traditional": "r-", "improved": "b-"}
         for i, vid in enumerate(ids):
-            for method, style in (("traditional", "r-"), ("improved", "b-")):
-                r = results[method]
+            for method, r in results.items():
+                style = styles.get(method, "g-")
                 axes[i].plot(r.t_s, np.maximum(np.linalg.norm(r.zeta_m[:, i], axis=1), 0.05), style, lw=1,
                              label=method)
             lead = " (leader)" if i == mission.leader_index else ""

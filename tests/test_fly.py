@@ -44,7 +44,7 @@ def test_fly_completes_and_writes_the_run_folder(flown):
     proc, out = flown
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert f"run folder: {out}" in proc.stdout
-    for name in ("flight.tlog", "timeseries.csv", "metrics.json", "events.log", "fig9_flight.png"):
+    for name in ("flight.tlog", "timeseries.csv", "metrics.json", "events.log", "fig9_flight.png", "fig10_comparison.png"):
         assert (out / name).stat().st_size > 0, name
     events = (out / "events.log").read_text()
     for step in ("connected", "armed: all", "OFFBOARD: all", "formation: flying", "re-planned",
