@@ -23,12 +23,10 @@ from pymavlink.dialects.v20 import common as mav
 from gcs import metrics, px4
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
 from gcs.errors import GcsError
-from gcs.formation import follower_tables
+from gcs.formation import plan_tables, replan_tables
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink, to_ned
-from gcs.planning import plan_leader_path
-from gcs.planning.replan import replan_from
 from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
@@ -228,7 +226,7 @@ class Flight:
                 self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
-        self.tables = await asyncio.get_running_loop().run_in_executor(None, _initial_tables, m, self.offsets)
+        self.tables = await asyncio.get_running_loop().run_in_executor(None, plan_tables, m, self.offsets)
         self.record.tables.append((self.now(), self.tables))
         self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
         await self._sleep_mission(1.2)
@@ -404,20 +402,20 @@ class Flight:
             known = self.m.obstacles_known_at(tm)
             self.obs = Obstacles.of(known, self.m.moving_obstacles)       # avoid it at once
             fut = asyncio.get_running_loop().run_in_executor(
-                None, _plan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
+                None, replan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
             self._replan_job = (pop, fut)
         elif job is not None and job[1].done():
             pop, fut = job
             self._replan_job = None
             try:
-                path, tables = fut.result()
+                tables = fut.result()
             except GcsError as e:
                 self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
                 return
             self.tables = tables
             self.cst = resync(self.tables, pos[:, :2], self.cst)
             self.record.tables.append((tm, self.tables))
-            self.event(f"{pop.id} known: re-planned, {path.length_m:.0f} m to go")
+            self.event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
@@ -444,17 +442,6 @@ class Flight:
                 plot.sim_figures(self.m, {"flight": r}, self.out)
             except Exception as e:                  # a picture never costs the flight's data
                 self.summary["plot_error"] = str(e)
-
-
-def _initial_tables(mission, offsets):
-    plan = plan_leader_path(mission)
-    return follower_tables(plan.fitted.path, offsets, obstacles=plan.grid.obstacles)
-
-
-def _plan_tables(mission, leader_path, leader_pos, known, offsets):
-    """The re-plan and the new path tables (runs in a worker thread)."""
-    plan, path = replan_from(mission, leader_path, leader_pos, known)
-    return path, follower_tables(path, offsets, obstacles=plan.grid.obstacles)
 
 
 def _unwrap(e: BaseException) -> BaseException:

@@ -76,6 +76,23 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     return PathTables(pts, tan, s, leader, curves, folded)
 
 
+def plan_tables(mission, offsets_sf_m: np.ndarray) -> PathTables:
+    """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
+    from gcs.planning import plan_leader_path
+
+    plan = plan_leader_path(mission)
+    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
+
+
+def replan_tables(mission, current: HermitePath, leader_pos_m, obstacles, offsets_sf_m: np.ndarray) -> PathTables:
+    """Re-plan from the leader's position around `obstacles` (spliced onto the current
+    path, gcs.planning.replan) and rebuild every vehicle's path table."""
+    from gcs.planning.replan import replan_from
+
+    plan, path = replan_from(mission, current, leader_pos_m, obstacles)
+    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles)
+
+
 def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray):
     """Replace each run of folding samples (plus a margin) by a cubic Hermite bridge between
     its clean ends, spread evenly over the run's samples, so the path parameter is kept."""

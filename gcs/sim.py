@@ -10,9 +10,7 @@ import numpy as np
 
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
 from gcs.errors import GcsError
-from gcs.formation import PathTables, follower_tables, formation_error
-from gcs.planning import plan_leader_path
-from gcs.planning.replan import replan_from
+from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
 from sitl_stub import physics
 
 
@@ -48,8 +46,7 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
     n, leader = len(mission.vehicles), mission.leader_index
     offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
     alt = np.array([v.altitude_m for v in mission.vehicles])
-    plan = plan_leader_path(mission)
-    tables = follower_tables(plan.fitted.path, offsets, obstacles=plan.grid.obstacles)
+    tables = plan_tables(mission, offsets)
     obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
     vp = physics.VehicleParams(a_max_m_s2=mission.limits.a_max_m_s2, v_max_m_s=mission.limits.v_max_m_s)
     pos0 = np.array([v.position_m for v in mission.vehicles])
@@ -103,12 +100,11 @@ def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, off
     known = mission.obstacles_known_at(t)
     obs = Obstacles.of(known, mission.moving_obstacles)
     try:
-        plan, path = replan_from(mission, tables.leader, state.pos_ned_m[leader, :2], known)
+        new = replan_tables(mission, tables.leader, state.pos_ned_m[leader, :2], known, offsets)
     except GcsError as e:
         res.events.append((t, f"re-plan for {pop.id} failed, keeping the old path: {e}"))
         return tables, obs
-    new = follower_tables(path, offsets, obstacles=plan.grid.obstacles)
     res.tables.append((t, new))
     res.events.append((t, f"{pop.id} known: re-planned from ({state.pos_ned_m[leader, 0]:.1f}, "
-                          f"{state.pos_ned_m[leader, 1]:.1f}) m, {path.length_m:.0f} m to go"))
+                          f"{state.pos_ned_m[leader, 1]:.1f}) m, {new.leader.length_m:.0f} m to go"))
     return new, obs

@@ -22,6 +22,12 @@ K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods 
 pytestmark = pytest.mark.timeout(300)
 
 
+def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200):
+    """Run `gcs fly --quiet` to completion; the CompletedProcess."""
+    return subprocess.run([sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
+                           "--out", str(out), *extra], capture_output=True, text=True, timeout=timeout)
+
+
 def _tlog(path):
     conn = mavutil.mavlink_connection(str(path))
     out = []
@@ -35,8 +41,7 @@ def _tlog(path):
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K_FLOWN), "--quiet",
-                           "--out", str(out)], capture_output=True, text=True, timeout=280)
+    proc = _fly(PAPER, out, k=K_FLOWN, timeout=280)
     return proc, out
 
 
@@ -99,8 +104,7 @@ def test_a_vehicle_that_never_answers_is_named_and_nothing_is_armed(tmp_path, pa
     paper_doc["flight"]["connect_timeout_s"] = 1.0
     bad = tmp_path / "silent.json"
     bad.write_text(json.dumps(paper_doc))
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(bad), "--quiet", "--out", str(tmp_path / "run")],
-                          capture_output=True, text=True, timeout=60)
+    proc = _fly(bad, tmp_path / "run", k=1.0, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith("gcs: error: vehicle UAV1") and "no heartbeat within 1 s" in line
@@ -138,8 +142,7 @@ def test_ctrl_c_mid_flight_leaves_vehicles_holding(tmp_path):
 
 def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
-                           "--out", str(out), "--stub-arg=--deny-arm=1"], capture_output=True, text=True, timeout=120)
+    proc = _fly(PAPER, out, "--stub-arg=--deny-arm=1", timeout=120)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith("gcs: error: vehicle UAV2 refused to arm: Arming denied: Preflight Fail"), line
@@ -154,9 +157,7 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path):
     """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
     which fly on (policy continue), and the others land and disarm."""
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
-                           "--out", str(out), "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2"],
-                          capture_output=True, text=True, timeout=200)
+    proc = _fly(PAPER, out, "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
     assert "UAV3 lost: no heartbeat for 3 s; policy continue: UAV1, UAV2 fly on" in events
@@ -196,9 +197,7 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
     m = tmp_path / "hold.json"
     m.write_text(json.dumps(paper_doc))
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(m), "--speed-factor", "4", "--quiet",
-                           "--out", str(out), "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2"],
-                          capture_output=True, text=True, timeout=200)
+    proc = _fly(m, out, "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
     assert "UAV3 lost: no heartbeat for 3 s; policy hold: all hold" in events
