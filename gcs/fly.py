@@ -91,6 +91,7 @@ class Flight:
         self.lost: set[int] = set()
         self._vt0 = None
         self.adjacency = mission.adjacency.copy()
+        self.gains = Gains.of(mission)
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
@@ -349,7 +350,7 @@ class Flight:
             self._watch_links()
             self._replan_step(pos, tm)
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
-                                                 Gains.of(self.m), self.adjacency, self.offsets, self.leader,
+                                                 self.gains, self.adjacency, self.offsets, self.leader,
                                                  1.0 / self.rate)
             self.v_cmd = np.column_stack([v_out, vz])
             zeta = diag.zeta_sf_m

@@ -22,6 +22,9 @@ K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods 
 pytestmark = pytest.mark.timeout(300)
 
 
+LOSE_UAV3 = ("--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 30 s
+
+
 def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200):
     """Run `gcs fly --quiet` to completion; the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
@@ -157,7 +160,7 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path):
     """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
     which fly on (policy continue), and the others land and disarm."""
     out = tmp_path / "run"
-    proc = _fly(PAPER, out, "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")
+    proc = _fly(PAPER, out, *LOSE_UAV3)
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
     assert "UAV3 lost: no heartbeat for 3 s; policy continue: UAV1, UAV2 fly on" in events
@@ -197,7 +200,7 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
     m = tmp_path / "hold.json"
     m.write_text(json.dumps(paper_doc))
     out = tmp_path / "run"
-    proc = _fly(m, out, "--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")
+    proc = _fly(m, out, *LOSE_UAV3)
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
     assert "UAV3 lost: no heartbeat for 3 s; policy hold: all hold" in events

@@ -101,6 +101,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._acks: dict[int, list] = {}
         self._params: dict[str, list] = {}
         self._chunks: dict[int, dict] = {}
+        self._waiters: dict[tuple, asyncio.Future] = {}     # replies awaited, set by the reader
         self._first_heartbeat = asyncio.get_event_loop().create_future()
         self.t0 = time.monotonic()
         self.rx_bad = 0
@@ -229,8 +230,24 @@ class VehicleLink(asyncio.DatagramProtocol):
                 s.texts.append((now, m.severity, text))
         elif t == "COMMAND_ACK":
             self._acks.setdefault(m.command, []).append(m.result)
+            self._wake(("ack", m.command))
         elif t == "PARAM_VALUE":
             self._params.setdefault(m.param_id, []).append(m)
+            self._wake(("param", m.param_id))
+
+    def _wake(self, key) -> None:
+        fut = self._waiters.pop(key, None)
+        if fut is not None and not fut.done():
+            fut.set_result(None)
+
+    async def _reply(self, key, timeout_s: float) -> bool:
+        """Wait for the reply `key` (set by the reader); False at timeout."""
+        fut = self._waiters.setdefault(key, asyncio.get_running_loop().create_future())
+        try:
+            await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+            return True
+        except asyncio.TimeoutError:
+            return False
 
     def _statustext(self, m) -> str | None:
         """Whole texts from STATUSTEXT chunks (MAVLink 2: chunks share a nonzero id; a chunk
@@ -283,11 +300,10 @@ class VehicleLink(asyncio.DatagramProtocol):
         p = list(params) + [0.0] * (7 - len(params))
         for attempt in range(retries):
             self._acks[command] = []
+            self._waiters.pop(("ack", command), None)
+            reply = asyncio.ensure_future(self._reply(("ack", command), timeout_s))
             self.send(mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command, attempt, *p))
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end and not self._acks[command]:
-                await asyncio.sleep(0.005)
-            if self._acks[command]:
+            if await reply:
                 await asyncio.sleep(settle_s)
                 return self._acks[command][-1]
         raise GcsError(f"vehicle {self.name}: no COMMAND_ACK for command {command} after {retries} tries")
@@ -308,11 +324,10 @@ class VehicleLink(asyncio.DatagramProtocol):
         """A parameter's value (int32 ones reinterpreted bytewise), None if it never answers."""
         for _ in range(retries):
             self._params[name] = []
+            self._waiters.pop(("param", name), None)
+            reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
             self.send(mav.MAVLink_param_request_read_message(self.state.sysid or 1, 1, name.encode(), -1))
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end and not self._params[name]:
-                await asyncio.sleep(0.005)
-            if self._params[name]:
+            if await reply:
                 m = self._params[name][-1]
                 if m.param_type == mav.MAV_PARAM_TYPE_INT32:
                     return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
@@ -330,11 +345,10 @@ class VehicleLink(asyncio.DatagramProtocol):
                    else float(value))
         for _ in range(retries):
             self._params[name] = []
+            self._waiters.pop(("param", name), None)
+            reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
             self.send(mav.MAVLink_param_set_message(self.state.sysid or 1, 1, name.encode(), carried, ptype))
-            end = time.monotonic() + timeout_s
-            while time.monotonic() < end and not self._params[name]:
-                await asyncio.sleep(0.005)
-            if self._params[name]:
+            if await reply:
                 got = await self.param(name, timeout_s, retries)
                 if got is not None and abs(got - float(value)) < 1e-6 * max(1.0, abs(value)):
                     return got
