@@ -129,6 +129,8 @@ class ControlParams:
     leak_tau_s: float
     mass_factor: float
     traditional_kp: float
+    obstacle_guard: bool               # braking guard on static obstacles (gcs.control.avoid.braking_guard)
+    response_s: float                  # the vehicles' velocity response time, s (for the guard)
 
 
 @dataclass(frozen=True)
@@ -383,7 +385,8 @@ def _control(o: Obj) -> ControlParams:
     ob, oc = o.pos("obstacle_b", 1.0), o.pos("obstacle_c_m", 10.0)
     c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, ob, oc,
                       o.pos("moving_obstacle_b", ob), o.pos("moving_obstacle_c_m", oc),
-                      o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5))
+                      o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5),
+                      o.bool("obstacle_guard", True), o.pos("response_s", 0.8))
     o.done()
     return c
 

@@ -189,3 +189,30 @@ def test_follower_paths_share_the_parameter_and_smooth_a_fold():
     raw_step = np.diff(raw, axis=0)
     assert np.any(np.einsum("ij,ij->i", raw_step[1:], raw_step[:-1]) < 0) or \
         np.any(np.einsum("ij,ij->i", raw_step, tables.tangents[0, 1:]) < 0)   # unsmoothed, it would loop
+
+
+def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
+    """Straight at an obstacle at 10 m/s through the stub's velocity loop (tau 0.8 s,
+    a_max 5): the guarded command keeps the vehicle outside the safe radius, and a
+    vehicle passing tangentially keeps its speed."""
+    from sitl_stub import physics
+
+    centre, r_safe = np.array([[50.0, 0.0]]), np.array([7.0])
+    vp = physics.VehicleParams(a_max_m_s2=5.0, v_max_m_s=10.0)
+    st = physics.State(np.array([[0.0, 0.0, -10.0]]), np.array([[10.0, 0.0, 0.0]]))
+    cmd_prev = np.array([[10.0, 0.0]])
+    closest = np.inf
+    for _ in range(400):                                   # 8 s at 50 Hz
+        v = avoid.braking_guard(np.array([[10.0, 0.0]]), st.pos_ned_m[:, :2], st.vel_ned_m_s[:, :2], centre, r_safe,
+                                2.5, 0.8)
+        cmd_prev = cmd_prev + avoid.cap_norm(v - cmd_prev, 5.0 * 0.02)
+        for _ in range(20):
+            st = physics.step(st, physics.Command.velocity(np.column_stack([cmd_prev, [0.0]])), 0.001, vp)
+        closest = min(closest, np.linalg.norm(st.pos_ned_m[0, :2] - centre[0]))
+    assert 7.0 < closest < 9.0, closest                   # stopped outside, and not far off
+    side = avoid.braking_guard(np.array([[0.0, -10.0]]), np.array([[50.0, -8.0]]), np.array([[0.0, -10.0]]), centre,
+                               r_safe, 2.5, 0.8)
+    assert np.allclose(side, [[0.0, -10.0]])             # moving away: untouched
+    graze = avoid.braking_guard(np.array([[10.0, 0.0]]), np.array([[42.0, -9.0]]), np.array([[10.0, 0.0]]), centre,
+                                r_safe, 2.5, 0.8)
+    assert np.linalg.norm(graze) > 5.0 and graze[0, 1] < 0.0     # slides round, not stopped

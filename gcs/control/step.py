@@ -42,6 +42,8 @@ class Gains:
     predict_s: float = 2.0         # path prediction for moving obstacles (section 3.2), s; 0: none
     arrive_m: float = 10.0         # speed tapers to zero over the last arrive_m of the path
     moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
+    guard: bool = True             # braking guard on static obstacles (avoid.braking_guard)
+    response_s: float = 0.8        # the vehicles' velocity response time, for the guard
 
     @classmethod
     def of(cls, mission) -> "Gains":
@@ -50,7 +52,7 @@ class Gains:
         return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
                    1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
                    c.moving_obstacle_c_m, c.leak_tau_s,
-                   c.mass_factor, c.traditional_kp)
+                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s)
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,9 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     acc = avoid.cap_norm(force / g.mass_factor, g.a_max)
     w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
     v_out = _speed_band(v_r + w, g.v_min, g.v_max)                          # eq. 25: |V_out| in (v_min, v_max)
+    if g.guard:
+        v_out = avoid.braking_guard(v_out, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max,
+                                    g.response_s)
     v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
 
