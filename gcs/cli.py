@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--quiet", action="store_true", help="no live view, only the result")
     fly.add_argument("--stub-arg", action="append", default=[], metavar="ARG",
                      help="pass ARG to the bundled sitl-stub (fault injection, e.g. --stub-arg=--deny-arm=1)")
+    fly.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
+                     "passphrase, mode 600); overrides the mission's flight.signing_key_file")
     fly.set_defaults(run=_fly)
 
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
@@ -131,6 +133,10 @@ def _fly(args) -> int:
     from gcs.fly import Flight
 
     m = mission.load(args.mission)
+    if args.signing_key:
+        from dataclasses import replace
+
+        m = replace(m, flight=replace(m.flight, signing_key_file=args.signing_key))
     if args.speed_factor <= 0:
         raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
     if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):

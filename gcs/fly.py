@@ -157,24 +157,32 @@ class Flight:
         m = self.m
         origin = (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
         stub_idx = [i for i, v in enumerate(m.vehicles) if v.connection == "stub"]
-        expect = [None] * self.n
+        expect = [v.sysid for v in m.vehicles]
         for j, i in enumerate(stub_idx):
             expect[i] = j + 1                             # the stub's instance j has sysid j + 1
+        key_file = m.flight.signing_key_file
+        key = None
+        if key_file is not None:
+            from gcs import signing
+
+            key = signing.load_key(key_file)
         # stub vehicles: our sockets are bound first (ephemeral loopback ports) and the stub is
         # told to send there, so no other socket can take a port between choice and bind
         endpoints = [Endpoint("udpin", "127.0.0.1", 0) if v.connection == "stub" else parse(v.connection)
                      for v in m.vehicles]
-        self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i]) for i, (v, ep) in
+        self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i], key, link_id=i) for i, (v, ep) in
                       enumerate(zip(m.vehicles, endpoints))]
         for link in self.links:
             await link.open()
         if stub_idx:
-            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, self.stub_args,
+            extra = self.stub_args + (["--signing-key", str(key_file)] if key is not None else [])
+            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, extra,
                                     out_ports=[self.links[i].local_port for i in stub_idx])
             await self.stub.start()
         self.t_start = time.monotonic()
         await asyncio.gather(*(link.wait_heartbeat(m.flight.connect_timeout_s) for link in self.links))
-        self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links))
+        self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links)
+                   + (" (MAVLink 2 signed)" if key is not None else ""))
 
     async def _status(self) -> None:
         """The live view (rich): per vehicle mode, armed, position, speed, formation error
@@ -338,6 +346,9 @@ class Flight:
 
     def _tick(self, writer) -> None:
         t = self.now()
+        for lk in self.links:
+            while lk.notices:
+                self.event(lk.notices.pop(0))
         pos, vel = self._positions(), self._velocities()
         vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
         zeta = np.zeros((self.n, 2))

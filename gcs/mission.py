@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -84,6 +84,7 @@ class Vehicle:
     altitude_m: float                  # flight altitude above the origin (positive up)
     offset_m: tuple[float, float, float]  # d_0i in the leader's SF frame (along, right, down)
     connection: str                    # "stub" or a MAVLink URL
+    sysid: int | None = None           # the MAVLink system id to fly (None: the first autopilot heard)
 
 
 @dataclass(frozen=True)
@@ -161,6 +162,7 @@ class FlightParams:
     on_abort: str                      # land | hold
     vehicle_loss: str                  # continue | hold
     stale_state_s: float
+    signing_key_file: str | None = None  # MAVLink 2 signing key file (gcs.signing); None: unsigned
 
 
 @dataclass(frozen=True)
@@ -206,9 +208,13 @@ def load(path: str | Path) -> Mission:
     except json.JSONDecodeError as e:
         raise MissionError(f"{p}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
     try:
-        return parse(data)
+        m = parse(data)
     except MissionError as e:
         raise MissionError(f"{p}: {e}") from None
+    key = m.flight.signing_key_file
+    if key is not None and not Path(key).is_absolute():       # relative to the mission file
+        m = replace(m, flight=replace(m.flight, signing_key_file=str(p.parent / key)))
+    return m
 
 
 def parse(data) -> Mission:
@@ -291,6 +297,11 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
         role = o.str("role", "follower", choices=("leader", "follower"))
         v = Vehicle(o.str("id"), role, o.vec("position_m", 2), o.vec("velocity_m_s", 2, [0.0, 0.0]),
                     o.pos("altitude_m", 10.0), o.vec("offset_m", 3, [0.0, 0.0, 0.0]), o.str("connection", "stub"))
+        sysid = o.raw("sysid", None)
+        if sysid is not None:
+            v = replace(v, sysid=o.int("sysid", lo=1))
+            if v.sysid > 255:
+                raise MissionError(f"vehicles[{i}].sysid: must be at most 255, got {v.sysid}")
         o.done()
         if not area.contains(v.position_m):
             raise MissionError(f"vehicles[{i}].position_m: {list(v.position_m)} is outside the area "
@@ -422,6 +433,9 @@ def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
                      o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5))
+    key = o.raw("signing_key_file", None)
+    if key is not None:
+        f = replace(f, signing_key_file=o.str("signing_key_file"))
     o.done()
     return f
 

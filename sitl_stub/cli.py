@@ -69,6 +69,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
     p.add_argument("--dead-vehicles", help="with --dead-at: only these comma-separated vehicle indices go dead")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a PX4 parameter")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing: key file (64 hex digits or a "
+                   "passphrase; mode 600); then only correctly signed frames are obeyed")
     p.add_argument("--ready-file", help="write the bound ports as JSON here once listening")
     p.add_argument("--exit-with-parent", action="store_true",
                    help="stop when the process that started this one is gone (how gcs fly runs it)")
@@ -121,6 +123,14 @@ def config_from_args(a) -> StubConfig:
         dead_vehicles=dead, params=params)
     if home:
         cfg.origin_lla = home
+    if a.signing_key:
+        from gcs import signing
+        from gcs.errors import GcsError
+
+        try:
+            cfg.signing_key = signing.load_key(a.signing_key)
+        except GcsError as e:
+            raise SystemExit(f"sitl-stub: error: {e}")
     return cfg
 
 

@@ -7,6 +7,7 @@ per link on simulated time, as PX4 keeps rates per link.
 
 from __future__ import annotations
 
+import hashlib
 import struct
 from typing import Callable
 
@@ -34,12 +35,15 @@ DEFAULT_RATES_HZ = {
 
 
 # Telemetry packed here rather than by pymavlink's generic path (the stub's hot loop);
-# byte-identical to pymavlink's frames (tests/test_stub_link.py), unsigned links only.
+# byte-identical to pymavlink's frames, signed or not (tests/test_stub_link.py).
 _FAST_IDS = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
              M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE,
              M.MAVLINK_MSG_ID_GPS_RAW_INT}
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
+_SIG = struct.Struct("<BQ")
+# PX4 with signing on accepts only RADIO_STATUS unsigned (from a telemetry radio)
+ACCEPT_UNSIGNED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS})
 _MTU_PAYLOAD = 1400        # PX4 fills a UDP datagram up to about the MTU before sending
 
 
@@ -76,6 +80,12 @@ class Link:
         self.rx_bad = 0
         self.rx_ok = 0
 
+    def enable_signing(self, key: bytes, link_id: int) -> None:
+        """MAVLink 2 signing on this link: sign all, accept only signed (gcs.signing)."""
+        from gcs import signing
+
+        signing.enable(self.mav, key, link_id, ACCEPT_UNSIGNED)
+
     def feed(self, data: bytes) -> list:
         """Parse one datagram on its own; returns the valid messages (bad frames are counted
         and dropped)."""
@@ -87,7 +97,7 @@ class Link:
     def send(self, msg) -> None:
         """Queue msg; it leaves at the next flush() (or when the datagram is full)."""
         try:
-            if type(msg).id in _FAST_IDS and _mcrf4xx is not None and not self.mav.signing.sign_outgoing:
+            if type(msg).id in _FAST_IDS and _mcrf4xx is not None:
                 self._sink.write(self._frame(msg))
             else:
                 self.mav.send(msg)
@@ -102,12 +112,18 @@ class Link:
         while plen > 1 and payload[plen - 1] == 0:
             plen -= 1
         m = self.mav
-        head = _HEADER.pack(0xFD, plen, 0, 0, m.seq, m.srcSystem, m.srcComponent, cls.id & 0xFFFF, cls.id >> 16)
+        sg = m.signing
+        head = _HEADER.pack(0xFD, plen, 1 if sg.sign_outgoing else 0, 0, m.seq, m.srcSystem, m.srcComponent,
+                            cls.id & 0xFFFF, cls.id >> 16)
         body = head + payload[:plen]
         crc = _mcrf4xx(body[1:] + bytes((cls.crc_extra,)), 0xFFFF)
         m.seq = (m.seq + 1) % 256
         m.total_packets_sent += 1
         frame = body + _CRC.pack(crc)
+        if sg.sign_outgoing:                       # as MAVLink_message.sign_packet does
+            frame += _SIG.pack(sg.link_id, sg.timestamp)[:7]
+            frame += hashlib.sha256(sg.secret_key + frame).digest()[:6]
+            sg.timestamp += 1
         m.total_bytes_sent += len(frame)
         return frame
 

@@ -43,6 +43,7 @@ class StubConfig:
     dead_vehicles: tuple[int, ...] | None = None    # faults.dead_at_s applies to these only (None: all)
     ekf_ready_s: float = 3.0
     params: dict[str, float] = field(default_factory=dict)
+    signing_key: bytes | None = None                # MAVLink 2 signing on every link (gcs.signing)
 
 
 class _Endpoint(asyncio.DatagramProtocol):
@@ -129,6 +130,8 @@ class StubServer:
                 tr, ep = await loop.create_datagram_endpoint(
                     lambda v=v, peer=peer, f=faults: _Endpoint(self, v, peer, f, rng), local_addr=(cfg.bind, port))
                 ep.link.name = name
+                if cfg.signing_key is not None:
+                    ep.link.enable_signing(cfg.signing_key, len(self.endpoints))
                 self.endpoints.append(ep)
                 entry[f"{name}_listen"] = tr.get_extra_info("sockname")[1]
                 entry[f"{name}_target"] = peer[1]

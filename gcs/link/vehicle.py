@@ -89,13 +89,24 @@ def to_ned(links) -> None:
 
 class VehicleLink(asyncio.DatagramProtocol):
     def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple, tlog: TlogWriter | None,
-                 expect_sysid: int | None = None):
+                 expect_sysid: int | None = None, signing_key: bytes | None = None, link_id: int = 0):
+        """expect_sysid: the only system this link flies (None: the first autopilot heard);
+        signing_key: sign everything sent and accept only frames signed with it."""
         self.name, self.endpoint, self.origin, self.tlog = name, endpoint, origin_lla, tlog
         self.expect_sysid = expect_sysid
         self.state = VehicleState()
         self._rx = mav.MAVLink(None)
         self._rx.robust_parsing = True
         self._tx = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.signed = signing_key is not None
+        if self.signed:
+            from gcs import signing
+
+            # a telemetry radio's RADIO_STATUS is the one frame PX4 also takes unsigned
+            signing.enable(self._tx, signing_key, link_id)
+            signing.enable(self._rx, signing_key, link_id, frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS}))
+        self.ignored: dict[int, int] = {}                   # frames from other systems, per sysid
+        self.notices: list[str] = []                        # for the flight's event log
         self._transport = None
         self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
         self._acks: dict[int, list] = {}
@@ -190,17 +201,25 @@ class VehicleLink(asyncio.DatagramProtocol):
         for m in msgs:
             sysid = m.get_srcSystem()
             if self.state.sysid is None:
-                if m.get_type() != "HEARTBEAT" or m.type == mav.MAV_TYPE_GCS or \
-                        (self.expect_sysid is not None and sysid != self.expect_sysid):
+                if self.expect_sysid is not None and sysid != self.expect_sysid:
+                    self._ignore(sysid, self.expect_sysid)
+                    continue
+                if m.get_type() != "HEARTBEAT" or m.type == mav.MAV_TYPE_GCS:
                     continue
                 self.state.sysid = sysid
-            if sysid != self.state.sysid:
-                continue                            # traffic from systems this link does not fly
+            if sysid != self.state.sysid:                # traffic from systems this link does not fly
+                self._ignore(sysid, self.state.sysid)
+                continue
             if addr is not None and (self._peer is None or self.endpoint.kind == "udpin"):
                 self._peer = addr
             if self.tlog is not None:
                 self.tlog.write(bytes(m.get_msgbuf()))
             self._handle(m)
+
+    def _ignore(self, sysid: int, flies: int) -> None:
+        if sysid not in self.ignored and sysid != GCS_SYSID:
+            self.notices.append(f"{self.name}: ignoring traffic from system {sysid} (this link flies system {flies})")
+        self.ignored[sysid] = self.ignored.get(sysid, 0) + 1
 
     def _handle(self, m) -> None:
         t = m.get_type()
@@ -290,8 +309,15 @@ class VehicleLink(asyncio.DatagramProtocol):
         try:
             await asyncio.wait_for(asyncio.shield(self._first_heartbeat), timeout_s)
         except asyncio.TimeoutError:
+            sg = self._rx.signing
+            why = ""
+            if self.signed and sg.reject_count + sg.badsig_count:
+                why = (f" ({sg.reject_count + sg.badsig_count} unsigned or wrongly signed frames rejected: "
+                       f"does the vehicle have the same signing key?)")
+            elif self.ignored:
+                why = f" (heard only system(s) {', '.join(map(str, sorted(self.ignored)))})"
             raise GcsError(f"vehicle {self.name} ({self.endpoint.kind}:{self.endpoint.host}:{self.endpoint.port}): "
-                           f"no heartbeat within {timeout_s:g} s") from None
+                           f"no heartbeat within {timeout_s:g} s{why}") from None
 
     async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3,
                       settle_s: float = 0.25) -> int:
