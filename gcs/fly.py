@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import metrics, px4
+from gcs import metrics, px4, safety
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
 from gcs.errors import GcsError
 from gcs.formation import plan_tables, replan_tables
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink, to_ned
+from gcs.safety_watch import SafetyWatch
 from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
@@ -92,6 +93,11 @@ class Flight:
         self._vt0 = None
         self.adjacency = mission.adjacency.copy()
         self.gains = Gains.of(mission)
+        self.watch = SafetyWatch(mission)
+        self.grounded: set[int] = set()        # landed by the safety policy land_offender
+        self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
+        self.violations: list[str] = []
+        self._side_tasks: list[asyncio.Task] = []
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
@@ -226,17 +232,17 @@ class Flight:
                              "preflight: " + ", ".join(lk.name for lk in links if not lk.state.prearm_ok
                                                        or lk.state.pos_ned_m is None) + " never reported a valid position")
         await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
-        for lk in links:
-            loss_t, act = await lk.param("COM_OF_LOSS_T"), await lk.param("COM_OBL_RC_ACT")
-            if act is not None and int(act) not in (px4.OBL_LAND, px4.OBL_HOLD):
-                self.event(f"warning: {lk.name} COM_OBL_RC_ACT = {int(act)}: on offboard loss it will not hold "
-                           f"or land (4 land, 5 hold are safe for a formation)")
-            if loss_t is not None and loss_t > 2.0:
-                self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
+        await asyncio.gather(*(self._offboard_loss_action(lk) for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
         self.tables = await asyncio.get_running_loop().run_in_executor(None, plan_tables, m, self.offsets)
         self.record.tables.append((self.now(), self.tables))
+        report = safety.check_plan(m, self.tables)
+        for w in report.warnings:
+            self.event(f"pre-arm warning: {w}")
+        if report.errors:
+            raise GcsError(f"pre-arm: mission refused, nothing armed: {'; '.join(report.errors)}")
+        self.event("pre-arm: plan checked (geofence, obstacles, turn radius, altitudes, separation)")
         self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
         await self._sleep_mission(1.2)
         # all at once: one after the other, the first would sit armed on the ground past
@@ -265,8 +271,23 @@ class Flight:
         await self._wait_for(lambda: self.phase == "arrived", m.sim.duration_s + 5.0, "formation: did not finish")
         await self._finish()
 
+    async def _offboard_loss_action(self, lk: VehicleLink) -> None:
+        """What the vehicle does when our setpoints stop (this process killed, the link cut):
+        COM_OBL_RC_ACT set to the mission's flight.offboard_loss (hold or land), or, with
+        "vehicle", left as it is with a warning unless it already holds or lands."""
+        want = {"hold": px4.OBL_HOLD, "land": px4.OBL_LAND}.get(self.m.flight.offboard_loss)
+        loss_t, act = await lk.param("COM_OF_LOSS_T"), await lk.param("COM_OBL_RC_ACT")
+        if want is not None and (act is None or int(act) != want):
+            await lk.param_set("COM_OBL_RC_ACT", want)
+            self.event(f"{lk.name}: COM_OBL_RC_ACT set to {want} ({self.m.flight.offboard_loss} on offboard loss)")
+        elif want is None and act is not None and int(act) not in (px4.OBL_LAND, px4.OBL_HOLD):
+            self.event(f"warning: {lk.name} COM_OBL_RC_ACT = {int(act)}: on offboard loss it will not hold "
+                       f"or land (4 land, 5 hold are safe for a formation)")
+        if loss_t is not None and loss_t > 2.0:
+            self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
+
     async def _finish(self) -> None:
-        live = [lk for i, lk in enumerate(self.links) if i not in self.lost]
+        live = [lk for i, lk in enumerate(self.links) if i not in self.lost and i not in self.grounded]
         if self.on_finish == "hold":
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in live))
             self.event("finished: holding")
@@ -274,7 +295,8 @@ class Flight:
             for lk in live:
                 await lk.command(mav.MAV_CMD_NAV_LAND)
             self.phase = "landing"
-            await self._wait_for(lambda: all(not lk.state.armed for lk in live), 60.0,
+            down = live + [self.links[i] for i in self.grounded]
+            await self._wait_for(lambda: all(not lk.state.armed for lk in down), 60.0,
                                  "landing: not every vehicle disarmed")
             self.event("finished: landed and disarmed" + (f" (lost: {', '.join(self.links[i].name for i in sorted(self.lost))})"
                                                           if self.lost else ""))
@@ -284,16 +306,18 @@ class Flight:
     async def _abort(self, why: BaseException) -> None:
         """Leave every vehicle safe: airborne ones hold or land, armed ones on the ground disarm."""
         self.done.set()
-        self.event(f"abort: {type(why).__name__}: {_unwrap(why)}")
+        self.event(f"abort: {type(_unwrap(why)).__name__}: {_unwrap(why)}")
         wanted = {}
         for lk in self.links:
             if not lk.state.armed:
                 continue
             try:
+                if lk.state.custom_mode == px4.LAND_MODE and self.links.index(lk) in self.grounded:
+                    continue                                 # already landing by the safety policy
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
                     await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
                     wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
-                elif self.m.flight.on_abort == "land":
+                elif (self.abort_mode or self.m.flight.on_abort) == "land":
                     await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
                     wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.LAND_MODE, "landing")
                 else:
@@ -336,7 +360,7 @@ class Flight:
                     self.lateness_s.append(time.monotonic() - next_t)
                     self._tick(writer)
                     for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
-                        if i not in self.lost:
+                        if i not in self.lost and i not in self.grounded:
                             lk.velocity(v)
                     csv_f.flush()
                 next_t += period
@@ -380,8 +404,39 @@ class Flight:
                 self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over")
         elif self.phase == "arrived":
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
+        if self.phase in ("climb", "formation", "arrived"):
+            self._monitor(t, pos, vel)
         writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in
                                                     (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
+
+    def _monitor(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
+        """The safety monitor on this tick's state and commands; the mission's policy on a
+        violation: hold_all or land_all end the flight (raised, so every task stops and
+        _abort acts), land_offender lands the offender and the rest fly on."""
+        active = np.array([i not in self.lost and i not in self.grounded for i in range(self.n)])
+        tob = t - self.t_formation if self.phase != "climb" else None
+        names = [lk.name for lk in self.links]
+        for v in self.watch.step(t, tob, pos, vel, self.v_cmd, active):
+            text = f"{v.text(names)} (t = {t:.2f} s)"
+            self.violations.append(text)
+            policy = self.m.safety.policy
+            if policy == "land_offender" and self.leader not in v.vehicles:
+                fresh = [i for i in v.vehicles if i not in self.grounded]
+                self.event(f"{text}; policy land_offender: {', '.join(names[i] for i in fresh)} landing, "
+                           f"the rest fly on")
+                for i in fresh:
+                    self._ground(i)
+                continue
+            self.abort_mode = "hold" if policy == "hold_all" else "land"
+            why = " (the leader is the offender)" if policy == "land_offender" else ""
+            raise GcsError(f"{text}; policy {policy}{why}: all {'holding' if self.abort_mode == 'hold' else 'landing'}")
+
+    def _ground(self, i: int) -> None:
+        """Land vehicle i and take it out of the formation (as a lost one)."""
+        self.grounded.add(i)
+        self.adjacency[i, :] = 0.0
+        self.adjacency[:, i] = 0.0
+        self._side_tasks.append(asyncio.ensure_future(self.links[i].command(mav.MAV_CMD_NAV_LAND)))
 
     def _watch_links(self) -> None:
         """A vehicle silent for LOST_AFTER_S is lost: it leaves the graph (nobody hears it
@@ -433,7 +488,9 @@ class Flight:
     def _write_outputs(self) -> None:
         r = self.record
         self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
-                        "lost": [self.links[i].name for i in sorted(self.lost)]}
+                        "lost": [self.links[i].name for i in sorted(self.lost)],
+                        "landed_by_safety": [self.links[i].name for i in sorted(self.grounded)],
+                        "safety_violations": self.violations}
         late = np.array(getattr(self, "lateness_s", []) or [0.0]) * 1e3
         self.summary["tick_lateness_ms"] = {"p50": round(float(np.percentile(late, 50)), 3),
                                             "p99": round(float(np.percentile(late, 99)), 3),

@@ -153,6 +153,8 @@ class Safety:
     altitude_band_m: tuple[float, float]
     horizon_s: float
     policy: str                        # hold_all | land_all | land_offender
+    geofence_margin_m: float = 5.0     # how far outside the area a vehicle may fly
+    tolerance: float = 0.1             # speed and acceleration may exceed v_max, a_max by this fraction
 
 
 @dataclass(frozen=True)
@@ -163,6 +165,7 @@ class FlightParams:
     vehicle_loss: str                  # continue | hold
     stale_state_s: float
     signing_key_file: str | None = None  # MAVLink 2 signing key file (gcs.signing); None: unsigned
+    offboard_loss: str = "hold"        # COM_OBL_RC_ACT set before arming: hold | land | vehicle (leave it)
 
 
 @dataclass(frozen=True)
@@ -422,7 +425,8 @@ def _sim(o: Obj, control: ControlParams) -> SimParams:
 def _safety(o: Obj, control: ControlParams) -> Safety:
     band = o.vec("altitude_band_m", 2, [1.0, 120.0])
     s = Safety(o.pos("min_separation_m", control.vehicle_repulsion.r_min_m), band,
-               o.pos("horizon_s", 1.0), o.str("policy", "hold_all", choices=("hold_all", "land_all", "land_offender")))
+               o.pos("horizon_s", 1.0), o.str("policy", "hold_all", choices=("hold_all", "land_all", "land_offender")),
+               o.nonneg("geofence_margin_m", 5.0), o.nonneg("tolerance", 0.1))
     o.done()
     if not 0 <= band[0] < band[1]:
         raise MissionError(f"safety.altitude_band_m: expected [low, high] with 0 <= low < high, got {list(band)}")
@@ -433,6 +437,7 @@ def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
                      o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5))
+    f = replace(f, offboard_loss=o.str("offboard_loss", "hold", choices=("hold", "land", "vehicle")))
     key = o.raw("signing_key_file", None)
     if key is not None:
         f = replace(f, signing_key_file=o.str("signing_key_file"))

@@ -67,6 +67,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--dead-at", type=float, help="fault: every link goes dead at this simulated time, s")
     p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
     p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
+    p.add_argument("--flyaway", action="append", default=[], metavar="I@T:VN,VE",
+                   help="fault: from simulated time T, vehicle I flies (VN, VE) m/s while in OFFBOARD, whatever "
+                        "it is sent (other modes still work)")
     p.add_argument("--dead-vehicles", help="with --dead-at: only these comma-separated vehicle indices go dead")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="override a PX4 parameter")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing: key file (64 hex digits or a "
@@ -111,6 +114,17 @@ def config_from_args(a) -> StubConfig:
     muted = tuple(int(x) for x in a.mute.split(",")) if a.mute else ()
     deny = tuple(int(x) for x in a.deny_arm.split(",")) if a.deny_arm else ()
     dead = tuple(int(x) for x in a.dead_vehicles.split(",")) if a.dead_vehicles else None
+    flyaway = {}
+    for spec in a.flyaway:
+        try:
+            who, _, rest = spec.partition("@")
+            when, _, vel = rest.partition(":")
+            vn, ve = (float(x) for x in vel.split(","))
+            flyaway[int(who)] = (float(when), vn, ve)
+        except ValueError:
+            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
+        if not 0 <= int(who) < n:
+            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: no vehicle {who} (0..{n - 1})")
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
@@ -120,7 +134,7 @@ def config_from_args(a) -> StubConfig:
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
         faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at), muted=muted, deny_arm=deny,
-        dead_vehicles=dead, params=params)
+        dead_vehicles=dead, params=params, flyaway=flyaway)
     if home:
         cfg.origin_lla = home
     if a.signing_key:

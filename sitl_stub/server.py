@@ -43,6 +43,7 @@ class StubConfig:
     dead_vehicles: tuple[int, ...] | None = None    # faults.dead_at_s applies to these only (None: all)
     ekf_ready_s: float = 3.0
     params: dict[str, float] = field(default_factory=dict)
+    flyaway: dict[int, tuple[float, float, float]] = field(default_factory=dict)   # index: (from s, vn, ve)
     signing_key: bytes | None = None                # MAVLink 2 signing on every link (gcs.signing)
 
 
@@ -99,6 +100,7 @@ class StubServer:
             v = Px4Vehicle(i, i + 1, self.world, ParamTable(params), cfg.ekf_ready_s)
             v.muted = i in cfg.muted
             v.deny_arm = i in cfg.deny_arm
+            v.flyaway = cfg.flyaway.get(i)
             self.vehicles.append(v)
         self.dt = 1.0 / cfg.physics_hz
         self.ticks = 0

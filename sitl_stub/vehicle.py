@@ -48,6 +48,8 @@ class Px4Vehicle:
         self.takeoff_alt_m = 0.0
         self.muted = False                         # fault: a vehicle that never answers
         self.deny_arm = False                      # fault: a preflight check that fails
+        self.flyaway: tuple[float, float, float] | None = None   # fault: (from s, vn, ve): in OFFBOARD
+        # it flies (vn, ve) m/s whatever it is sent (a bad estimate, a frame bug); modes still work
         self.now = 0.0
 
     # ------------------------------------------------------------------ helpers
@@ -240,9 +242,13 @@ class Px4Vehicle:
         if self.mode == px4.OFFBOARD_MODE and not self.failsafe:
             self._apply_setpoint_now()
 
+    def _flying_away(self) -> bool:
+        fa = self.flyaway
+        return fa is not None and self.now >= fa[0] and self.mode == px4.OFFBOARD_MODE and self.in_air
+
     def _apply_setpoint_now(self) -> None:
         sp = getattr(self, "_sp", None)
-        if sp is None or not self.armed:
+        if sp is None or not self.armed or self._flying_away():
             return
         pos, vel = sp
         if not self.in_air and vel[2] >= 0 and np.isnan(pos[2]):
@@ -329,6 +335,9 @@ class Px4Vehicle:
         if (self.mode == px4.OFFBOARD_MODE and self.armed and not self.failsafe
                 and now - self.last_sp_time > self.params["COM_OF_LOSS_T"]):
             self._offboard_lost()
+        if self._flying_away() and not self.failsafe:
+            self.world.pos_sp[self.i] = (np.nan, np.nan, self.pos[2])
+            self.world.vel_sp[self.i] = (self.flyaway[1], self.flyaway[2], 0.0)
 
     def _offboard_lost(self) -> None:
         """COM_OF_LOSS_T passed without a setpoint: PX4's failsafe runs COM_OBL_RC_ACT."""

@@ -1,0 +1,214 @@
+"""The safety monitor: limits from the mission, checked on the measured state and, a
+short horizon ahead, on the state the current commands lead to. Independent of the
+controller (it shares no code with gcs.control), pure functions over (n, 3) arrays in
+the mission's NED frame; gcs fly acts on what it returns (policy) and logs it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+KINDS = ("separation", "obstacle", "geofence", "altitude", "speed", "accel")
+
+
+@dataclass(frozen=True)
+class Limits:
+    min_separation_m: float
+    area_m: tuple[float, float]          # the mission area, north x east from the origin
+    geofence_margin_m: float             # how far outside the area a vehicle may be
+    altitude_band_m: tuple[float, float]  # above the origin, positive up
+    v_max_m_s: float
+    a_max_m_s2: float
+    tolerance: float                     # speed and acceleration may exceed their limits by this fraction
+    horizon_s: float
+    response_s: float                    # the vehicles' velocity response time (prediction)
+    static_centre_m: np.ndarray          # (k, 2)
+    static_safe_m: np.ndarray            # (k,)
+    static_ids: tuple[str, ...]
+    moving_start_m: np.ndarray           # (m, 2)
+    moving_vel_m_s: np.ndarray           # (m, 2)
+    moving_safe_m: np.ndarray            # (m,)
+    moving_ids: tuple[str, ...]
+
+    @classmethod
+    def of(cls, mission, static=None) -> "Limits":
+        """From a mission; `static`: the static obstacles known now (default: the fixed ones)."""
+        s, m = mission.safety, mission
+        st = list(m.obstacles if static is None else static)
+        mv = list(m.moving_obstacles)
+        return cls(s.min_separation_m, m.area.size_m, s.geofence_margin_m, s.altitude_band_m,
+                   m.limits.v_max_m_s, m.limits.a_max_m_s2, s.tolerance, s.horizon_s, m.control.response_s,
+                   np.array([o.center_m for o in st], float).reshape(-1, 2), np.array([o.safe_radius_m for o in st]),
+                   tuple(o.id for o in st), np.array([o.start_m for o in mv], float).reshape(-1, 2),
+                   np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
+                   np.array([o.safe_radius_m for o in mv]), tuple(o.id for o in mv))
+
+
+@dataclass(frozen=True)
+class Violation:
+    kind: str                            # one of KINDS
+    vehicles: tuple[int, ...]            # who: one index, or the pair for separation
+    value: float                         # what was measured or predicted
+    limit: float
+    predicted: bool                      # True: a horizon ahead on the current commands
+    what: str = ""                       # the obstacle id, or which side of the fence
+
+    def text(self, names) -> str:
+        """One line naming what, who and by how much (the caller adds when)."""
+        who = "-".join(names[i] for i in self.vehicles)
+        head = f"safety: {'predicted' if self.predicted else 'actual'} {self.kind} violation: {who}"
+        if self.kind == "obstacle":
+            return f"{head} {self.value:.2f} m from {self.what}'s centre, inside its {self.limit:g} m safe radius"
+        if self.kind == "geofence":
+            return f"{head} {self.value:.2f} m beyond the area's {self.what} fence"
+        if self.kind == "altitude":
+            side = "above" if self.value > self.limit else "below"
+            return f"{head} at {self.value:.2f} m, {side} the band's {self.limit:g} m"
+        unit = {"separation": "m", "speed": "m/s", "accel": "m/s^2"}[self.kind]
+        cmp = "<" if self.kind == "separation" else ">"
+        return f"{head}{' ' + self.what if self.what else ''} {self.value:.2f} {unit} {cmp} {self.limit:.2f} {unit}"
+
+
+def predict(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_s: np.ndarray, h_s: float,
+            response_s: float) -> np.ndarray:
+    """(n, 3) positions h_s ahead when each vehicle's velocity follows its command with a
+    first-order lag response_s (the stub's and, roughly, PX4's velocity loop)."""
+    lag = response_s * (1.0 - np.exp(-h_s / response_s)) if response_s > 0 else 0.0
+    return pos_ned_m + cmd_ned_m_s * h_s + (vel_ned_m_s - cmd_ned_m_s) * lag
+
+
+def check(t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_s: np.ndarray,
+          accel_m_s2: np.ndarray | None, lim: Limits, active: np.ndarray | None = None,
+          at_altitude: np.ndarray | None = None) -> list[Violation]:
+    """Every violation now and a horizon ahead. pos, vel, cmd (n, 3) NED; accel_m_s2 (n,)
+    horizontal acceleration measured over a short window (None: not checked); active (n,)
+    bool: vehicles still flown (default all); at_altitude (n,) bool: vehicles past their
+    climb, to which the altitude band's floor applies (default all)."""
+    n = len(pos_ned_m)
+    active = np.ones(n, bool) if active is None else np.asarray(active, bool)
+    at_altitude = np.ones(n, bool) if at_altitude is None else np.asarray(at_altitude, bool)
+    out: list[Violation] = []
+    for predicted, h in ((False, 0.0), (True, lim.horizon_s)):
+        p = pos_ned_m if not predicted else predict(pos_ned_m, vel_ned_m_s, cmd_ned_m_s, h, lim.response_s)
+        out += _geometry(p, t_s + h, lim, active, at_altitude, predicted)
+    speed = np.linalg.norm(vel_ned_m_s[:, :2], axis=1)
+    cmd_speed = np.linalg.norm(cmd_ned_m_s[:, :2], axis=1)
+    v_lim = lim.v_max_m_s * (1.0 + lim.tolerance)
+    for i in np.flatnonzero(active & (speed > v_lim)):
+        out.append(Violation("speed", (int(i),), float(speed[i]), v_lim, False))
+    for i in np.flatnonzero(active & (cmd_speed > v_lim)):
+        out.append(Violation("speed", (int(i),), float(cmd_speed[i]), v_lim, True, "commanded"))
+    if accel_m_s2 is not None:
+        a_lim = lim.a_max_m_s2 * (1.0 + lim.tolerance)
+        for i in np.flatnonzero(active & (accel_m_s2 > a_lim)):
+            out.append(Violation("accel", (int(i),), float(accel_m_s2[i]), a_lim, False))
+    return out
+
+
+def _geometry(p: np.ndarray, t_s: float, lim: Limits, active, at_altitude, predicted: bool) -> list[Violation]:
+    out = []
+    idx = np.flatnonzero(active)
+    xy = p[:, :2]
+    # separation, every active pair at once
+    d = np.linalg.norm(xy[idx, None, :] - xy[None, idx, :], axis=-1)
+    iu = np.triu_indices(len(idx), 1)
+    for a, b in zip(*iu):
+        if d[a, b] < lim.min_separation_m:
+            out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d[a, b]), lim.min_separation_m,
+                                 predicted))
+    # static and moving obstacles: the safe radius
+    centres = [(lim.static_centre_m, lim.static_safe_m, lim.static_ids),
+               (lim.moving_start_m + t_s * lim.moving_vel_m_s, lim.moving_safe_m, lim.moving_ids)]
+    for c, r, ids in centres:
+        if len(c) == 0:
+            continue
+        dist = np.linalg.norm(xy[idx, None, :] - c[None], axis=-1)           # (a, k)
+        for a, k in zip(*np.nonzero(dist < r[None])):
+            out.append(Violation("obstacle", (int(idx[a]),), float(dist[a, k]), float(r[k]), predicted, ids[k]))
+    # geofence: the area plus its margin, and the altitude band
+    m = lim.geofence_margin_m
+    for i in idx:
+        n_, e_ = xy[i]
+        beyond = {"south": -m - n_, "north": n_ - lim.area_m[0] - m, "west": -m - e_, "east": e_ - lim.area_m[1] - m}
+        side = max(beyond, key=beyond.get)
+        if beyond[side] > 0:
+            out.append(Violation("geofence", (int(i),), float(beyond[side]), 0.0, predicted, side))
+        alt = -p[i, 2]
+        lo, hi = lim.altitude_band_m
+        if alt > hi or (at_altitude[i] and alt < lo):
+            out.append(Violation("altitude", (int(i),), float(alt), hi if alt > hi else lo, predicted))
+    return out
+
+
+@dataclass(frozen=True)
+class PlanReport:
+    errors: list[str]                    # any one refuses the mission
+    warnings: list[str]
+
+
+def check_plan(mission, tables, static=None) -> PlanReport:
+    """The pre-arm check of the whole plan: the leader's path and every follower's
+    (tables.points_m, (n, N, 2)) against the geofence, the known static obstacles' safe
+    radii and the turn-radius limit v_des^2 / a_max (NOTES 4); the mission's altitudes
+    against the band, and its formation slots and spawn points against the minimum
+    separation. A follower path that turns tighter than the limit only warns: a
+    multicopter slows there and the coordinator (eq. 19) lets it catch up after."""
+    m, s = mission, mission.safety
+    names = [v.id for v in m.vehicles]
+    errors, warnings = [], []
+    static = list(m.obstacles if static is None else static)
+    pts = tables.points_m
+    size_n, size_e = m.area.size_m
+    g = s.geofence_margin_m                             # the same fence as the monitor's
+    for i, name in enumerate(names):
+        p = pts[i]
+        out = (p[:, 0] < -g) | (p[:, 0] > size_n + g) | (p[:, 1] < -g) | (p[:, 1] > size_e + g)
+        if out.any():
+            k = int(np.flatnonzero(out)[0])
+            errors.append(f"{name}'s path leaves the geofence (the area plus {g:g} m) at "
+                          f"({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
+        for o in static:
+            d = np.linalg.norm(p - np.asarray(o.center_m), axis=1)
+            if d.min() < o.safe_radius_m:
+                k = int(d.argmin())
+                errors.append(f"{name}'s path passes {d[k]:.1f} m from {o.id}'s centre, inside its "
+                              f"{o.safe_radius_m:g} m safe radius, at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
+        r, k = _min_turn_radius(p)
+        limit = m.limits.turn_radius_m
+        if r < limit:
+            text = (f"{name}'s path turns at a {r:.1f} m radius at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m, tighter than "
+                    f"v_des^2 / a_max = {limit:.1f} m")
+            (errors if i == m.leader_index else warnings).append(text + ("" if i == m.leader_index else
+                                                                        ": it will slow there"))
+        alt = m.vehicles[i].altitude_m
+        lo, hi = s.altitude_band_m
+        if not lo <= alt <= hi:
+            errors.append(f"{name}'s altitude {alt:g} m is outside the safety band {lo:g}-{hi:g} m")
+    for what, xy in (("formation slots", np.array([v.offset_m[:2] for v in m.vehicles])),
+                     ("spawn points", np.array([v.position_m for v in m.vehicles]))):
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.diag(np.full(len(xy), np.inf))
+        a, b = np.unravel_index(np.argmin(d), d.shape)
+        if d[a, b] < s.min_separation_m:
+            errors.append(f"{what} of {names[a]} and {names[b]} are {d[a, b]:.1f} m apart, under the "
+                          f"{s.min_separation_m:g} m minimum separation")
+    return PlanReport(errors, warnings)
+
+
+def _min_turn_radius(p: np.ndarray, window_m: float = 3.0) -> tuple[float, int]:
+    """Smallest turn radius of a polyline (N, 2): heading change over window_m of arc,
+    resampled at 1 m so sample spacing does not read as curvature; and the sample index."""
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    if arc[-1] < 2 * window_m:
+        return np.inf, 0
+    u = np.arange(0.0, arc[-1], 1.0)
+    q = np.column_stack([np.interp(u, arc, p[:, 0]), np.interp(u, arc, p[:, 1])])
+    d = np.diff(q, axis=0)
+    th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    w = int(window_m)
+    turn = np.abs(th[w:] - th[:-w]) / w
+    j = int(np.argmax(turn))
+    radius = 1.0 / turn[j] if turn[j] > 0 else np.inf
+    return float(radius), int(np.searchsorted(arc, u[j]))

@@ -1,0 +1,161 @@
+"""The safety monitor (gcs.safety) on constructed states, the pre-arm plan check, and both
+in flight: a vehicle that flies away (stub fault) under each policy."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gcs import mission, safety
+from gcs.formation import plan_tables
+from tests.test_fly import _tlog
+
+pytestmark = pytest.mark.timeout(200)
+
+
+def _lim(paper_mission, **kw):
+    lim = safety.Limits.of(paper_mission)
+    return safety.Limits(**{**lim.__dict__, **kw})
+
+
+def _state(pos_ne, vel_ne=None, cmd_ne=None, alt=10.0):
+    pos = np.column_stack([np.asarray(pos_ne, float), np.full(len(pos_ne), -alt)])
+    vel = np.zeros_like(pos) if vel_ne is None else np.column_stack([np.asarray(vel_ne, float), np.zeros(len(pos_ne))])
+    cmd = vel if cmd_ne is None else np.column_stack([np.asarray(cmd_ne, float), np.zeros(len(pos_ne))])
+    return pos, vel, cmd
+
+
+def _kinds(found):
+    return sorted((v.kind, v.vehicles, v.predicted, v.what) for v in found)
+
+
+def test_a_clear_state_has_no_violation(paper_mission):
+    pos, vel, cmd = _state([[20, 100], [40, 100]], [[3, 0], [3, 0]])
+    assert safety.check(0.0, pos, vel, cmd, np.array([1.0, 1.0]), _lim(paper_mission)) == []
+
+
+def test_each_limit_actual_and_predicted(paper_mission):
+    lim = _lim(paper_mission, moving_start_m=np.zeros((0, 2)), moving_vel_m_s=np.zeros((0, 2)),
+               moving_safe_m=np.zeros(0), moving_ids=())
+    # two vehicles 4 m apart (actual); two 8 m apart closing at 6 m/s (predicted within 1 s)
+    pos, vel, cmd = _state([[20, 100], [24, 100], [150, 20], [158, 20]], [[0, 0], [0, 0], [3, 0], [-3, 0]])
+    found = _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
+    assert ("separation", (0, 1), False, "") in found and ("separation", (2, 3), True, "") in found
+    assert ("separation", (2, 3), False, "") not in found
+    # inside O1's safe radius; heading into O2's at 8 m/s
+    pos, vel, cmd = _state([[55, 57], [92, 100]], [[0, 0], [0, -8]])
+    found = _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
+    assert ("obstacle", (0,), False, "O1") in found and ("obstacle", (1,), True, "O2") in found
+    # beyond the west fence; about to cross the north one; too high; below the floor
+    pos, vel, cmd = _state([[100, -6], [203, 100]], [[0, 0], [4, 0]])
+    found = _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
+    assert ("geofence", (0,), False, "west") in found and ("geofence", (1,), True, "north") in found
+    pos, vel, cmd = _state([[100, 100]], alt=70.0)
+    assert ("altitude", (0,), False, "") in _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
+    pos, vel, cmd = _state([[100, 100]], alt=1.0)
+    assert safety.check(0.0, pos, vel, cmd, None, lim, at_altitude=np.array([False])) == []   # still climbing
+    assert ("altitude", (0,), False, "") in _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
+    # too fast, commanded too fast, accelerating too hard
+    pos, vel, cmd = _state([[100, 100], [100, 140]], [[11.5, 0], [0, 0]], [[11.5, 0], [0, 12]])
+    found = _kinds(safety.check(0.0, pos, vel, cmd, np.array([0.0, 6.0]), lim))
+    assert ("speed", (0,), False, "") in found and ("speed", (1,), True, "commanded") in found
+    assert ("accel", (1,), False, "") in found
+    # an inactive vehicle (lost, or landed by policy) is not judged
+    pos, vel, cmd = _state([[100, -6], [100, 100]])
+    assert safety.check(0.0, pos, vel, cmd, None, lim, active=np.array([False, True])) == []
+
+
+def test_the_moving_obstacle_is_judged_where_it_will_be(paper_mission):
+    lim = _lim(paper_mission)
+    mo = paper_mission.moving_obstacles[0]
+    t = 10.0
+    centre = np.asarray(mo.start_m) + t * mo.velocity_ne_m_s
+    pos, vel, cmd = _state([centre + [0, 24.0]])
+    found = safety.check(t, pos, vel, cmd, None, lim)
+    assert any(v.kind == "obstacle" and v.what == "M1" and not v.predicted for v in found)
+    text = found[0].text(["UAV1"])
+    assert text.startswith("safety: actual obstacle violation: UAV1") and "M1" in text
+
+
+def test_prediction_is_the_first_order_response():
+    pos, vel, cmd = np.zeros((1, 3)), np.array([[2.0, 0, 0]]), np.array([[6.0, 0, 0]])
+    p, v = pos.copy(), vel.copy()
+    for _ in range(1000):
+        v += (cmd - v) / 0.8 * 1e-3
+        p += v * 1e-3
+    assert np.allclose(safety.predict(pos, vel, cmd, 1.0, 0.8), p, atol=1e-2)
+
+
+def test_pre_arm_passes_the_paper_plan_and_refuses_infeasible_ones(paper_doc):
+    m = mission.parse(paper_doc)
+    offsets = np.array([v.offset_m[:2] for v in m.vehicles])
+    tables = plan_tables(m, offsets)
+    report = safety.check_plan(m, tables)
+    assert report.errors == []
+    paper_doc["safety"]["altitude_band_m"] = [2, 13]
+    paper_doc["safety"]["min_separation_m"] = 25
+    bad = mission.parse(paper_doc)
+    errors = " | ".join(safety.check_plan(bad, tables).errors)
+    assert "UAV3's altitude 14 m is outside the safety band 2-13 m" in errors
+    assert "formation slots of UAV1 and UAV2 are 20.0 m apart" in errors
+    # a follower's path 20 m beyond the fence: the right slot moved to 45 m
+    far = offsets.copy()
+    far[2, 1] = 45.0
+    errors = " | ".join(safety.check_plan(m, plan_tables(m, far)).errors)
+    assert "UAV3's path leaves the geofence" in errors
+
+
+def _fly(tmp_path, doc, *extra, k=4.0):
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--speed-factor", str(k), "--quiet",
+                           "--out", str(out), *extra], capture_output=True, text=True, timeout=180)
+    return proc, out
+
+
+def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
+    paper_doc["safety"]["altitude_band_m"] = [2, 13]
+    proc, out = _fly(tmp_path, paper_doc)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("gcs: error: pre-arm: mission refused, nothing armed:") and "UAV3's altitude" in line
+    arms = [m for m in _tlog(out / "flight.tlog") if m.get_type() == "COMMAND_LONG" and m.command == 400]
+    assert arms == []
+
+
+def test_a_vehicle_flying_away_makes_all_hold_under_hold_all(tmp_path, paper_doc):
+    """UAV1 flies west at 8 m/s from 16 s whatever it is sent: the monitor predicts it
+    crossing the fence, and the policy holds everybody, confirmed from HEARTBEAT."""
+    paper_doc["sim"]["duration_s"] = 20
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@16:0,-8")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "safety: predicted geofence violation: UAV1" in line and "policy hold_all: all holding" in line
+    events = (out / "events.log").read_text()
+    for name in ("UAV1", "UAV2", "UAV3"):
+        assert f"abort: {name} holding" in events, events
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False and summary["safety_violations"]
+    # it was caught before it got there: no recorded position beyond the fence
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert ts["UAV1_e_m"].min() > -paper_doc["safety"].get("geofence_margin_m", 5.0)
+
+
+def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
+    paper_doc["sim"]["duration_s"] = 20
+    paper_doc["safety"]["policy"] = "land_offender"
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@16:0,8")
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    events = (out / "events.log").read_text()
+    assert "predicted geofence violation: UAV3" in events and "UAV3 landing, the rest fly on" in events
+    assert "finished: landed and disarmed" in events
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["landed_by_safety"] == ["UAV3"]
+    ext = {}
+    for m in _tlog(out / "flight.tlog"):
+        if m.get_type() == "HEARTBEAT" and m.get_srcSystem() in (1, 2, 3):
+            ext[m.get_srcSystem()] = m
+    assert all(not (hb.base_mode & 128) for hb in ext.values())        # all disarmed at the end
