@@ -31,7 +31,7 @@ from gcs.safety_watch import SafetyWatch
 from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
-LOST_AFTER_S = 3.0        # mission seconds without a HEARTBEAT before a vehicle is declared lost
+LOST_AFTER_S = 3.0        # mission seconds without a frame (HEARTBEAT, position, ...) before a vehicle is lost
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
 STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
@@ -97,6 +97,8 @@ class Flight:
         self.grounded: set[int] = set()        # landed by the safety policy land_offender
         self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
         self.violations: list[str] = []
+        self.ages_s = np.zeros(self.n)
+        self._stale = np.zeros(self.n, bool)
         self._side_tasks: list[asyncio.Task] = []
 
     # -------------------------------------------------------------- clock
@@ -207,9 +209,11 @@ class Flight:
                     pass
 
     async def _heartbeats(self) -> None:
+        """1 Hz GCS heartbeat and TIMESYNC (the round trip gives each link's latency)."""
         while not self.done.is_set():
             for link in self.links:
                 link.heartbeat()
+                link.timesync()
             await self._sleep_mission(1.0)
 
     async def _sleep_mission(self, seconds: float) -> None:
@@ -308,24 +312,26 @@ class Flight:
         self.done.set()
         self.event(f"abort: {type(_unwrap(why)).__name__}: {_unwrap(why)}")
         wanted = {}
-        for lk in self.links:
-            if not lk.state.armed:
-                continue
+
+        async def make_safe(i: int, lk: VehicleLink) -> None:
+            if not lk.state.armed or (i in self.grounded and lk.state.custom_mode == px4.LAND_MODE):
+                return                                       # disarmed, or already landing by the safety policy
             try:
-                if lk.state.custom_mode == px4.LAND_MODE and self.links.index(lk) in self.grounded:
-                    continue                                 # already landing by the safety policy
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
-                    await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
                     wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
+                    await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
                 elif (self.abort_mode or self.m.flight.on_abort) == "land":
-                    await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
                     wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.LAND_MODE, "landing")
+                    await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
                 else:
+                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.HOLD_MODE, "holding")
                     await lk.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.AUTO,
                                      px4.AUTO_LOITER, timeout_s=0.5)
-                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.HOLD_MODE, "holding")
             except GcsError as e:
                 self.event(f"abort: {lk.name}: {e}")
+
+        # all at once: on lossy links each command may take several tries
+        await asyncio.gather(*(make_safe(i, lk) for i, lk in enumerate(self.links)))
         end = time.monotonic() + 3.0                # confirm from HEARTBEAT, not the ACK alone
         while wanted and time.monotonic() < end:
             for name, (lk, ok, what) in list(wanted.items()):
@@ -338,8 +344,15 @@ class Flight:
 
     # -------------------------------------------------------------- control
     def _positions(self) -> np.ndarray:
+        """(n, 3) positions now: each vehicle's last fix moved on by its velocity over the
+        fix's age (time since arrival plus the link's latency), so a late or lost sample
+        does not read as the vehicle standing still. Sets self.ages_s (mission s)."""
         to_ned(self.links)
-        return np.array([lk.state.pos_ned_m for lk in self.links])
+        now = time.monotonic()
+        self.ages_s = np.array([lk.state.age_s(now) for lk in self.links]) * self.k
+        pos = np.array([lk.state.pos_ned_m for lk in self.links])
+        vel = np.array([lk.state.vel_ned_m_s for lk in self.links])
+        return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None]
 
     def _velocities(self) -> np.ndarray:
         return np.array([lk.state.vel_ned_m_s for lk in self.links])
@@ -385,7 +398,7 @@ class Flight:
             self._watch_links()
             self._replan_step(pos, tm)
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
-                                                 self.gains, self.adjacency, self.offsets, self.leader,
+                                                 self.gains, self._fresh_adjacency(), self.offsets, self.leader,
                                                  1.0 / self.rate)
             self.v_cmd = np.column_stack([v_out, vz])
             zeta = diag.zeta_sf_m
@@ -438,13 +451,31 @@ class Flight:
         self.adjacency[:, i] = 0.0
         self._side_tasks.append(asyncio.ensure_future(self.links[i].command(mav.MAV_CMD_NAV_LAND)))
 
+    def _fresh_adjacency(self) -> np.ndarray:
+        """The graph for this tick: a follower whose state is older than flight.stale_state_s
+        leaves the consensus (nobody steers by it) until a fresh sample comes; the leader is
+        kept, extrapolated, as every follower's reference."""
+        stale = self.ages_s > self.m.flight.stale_state_s
+        stale[self.leader] = False
+        for i in np.flatnonzero(stale != self._stale):
+            if i not in self.lost:
+                self.event(f"{self.links[i].name} state {self.ages_s[i]:.2f} s old: out of the consensus"
+                           if stale[i] else f"{self.links[i].name} state fresh again: back in the consensus")
+        self._stale = stale
+        if not stale.any():
+            return self.adjacency
+        a = self.adjacency.copy()
+        a[stale, :] = 0.0
+        a[:, stale] = 0.0
+        return a
+
     def _watch_links(self) -> None:
         """A vehicle silent for LOST_AFTER_S is lost: it leaves the graph (nobody hears it
         or is repelled by its stale position) and is no longer commanded; the rest carry on
         or hold by the mission's policy; without the leader the formation ends."""
         now = time.monotonic()
         for i, lk in enumerate(self.links):
-            if i in self.lost or (now - lk.state.heartbeat_rx_s) * self.k < LOST_AFTER_S:
+            if i in self.lost or (now - lk.state.rx_s) * self.k < LOST_AFTER_S:
                 continue
             self.lost.add(i)
             self.adjacency[i, :] = 0.0

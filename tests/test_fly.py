@@ -77,6 +77,30 @@ def test_fly_keeps_the_papers_safety_results_and_matches_sim(flown, paper_missio
             assert abs(fly_rms - sim_rms) <= 0.25 * sim_rms, (v.id, fly_rms, sim_rms)
 
 
+def _safe_and_rms(out, m):
+    """Check the safety limits on a run's metrics; its per-vehicle formation error RMS."""
+    met = json.loads((out / "metrics.json").read_text())
+    safe = {o.id: o.safe_radius_m for o in m.obstacles_known_at(np.inf) + m.moving_obstacles}
+    for vid, v in met["vehicles"].items():
+        assert v["min_vehicle_distance_m"] > m.safety.min_separation_m, vid
+        for oid, d in v["min_obstacle_distance_m"].items():
+            assert d > safe[oid], (vid, oid, d)
+    assert json.loads((out / "summary.json").read_text())["safety_violations"] == []
+    return {vid: v["formation_error_rms_m"] for vid, v in met["vehicles"].items()}
+
+
+def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, tmp_path):
+    """20 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
+    completes, inside every safety limit, with formation error RMS within 2x the clean run's."""
+    out = tmp_path / "lossy"
+    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=K_FLOWN, timeout=280)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    clean = _safe_and_rms(flown[1], paper_mission)
+    lossy = _safe_and_rms(out, paper_mission)
+    for vid in clean:
+        assert lossy[vid] <= 2.0 * clean[vid], (vid, lossy[vid], clean[vid])
+
+
 def test_tlog_setpoint_stream_offboard_and_landed_disarmed(flown, paper_mission):
     _, out = flown
     msgs = _tlog(out / "flight.tlog")

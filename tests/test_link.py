@@ -127,3 +127,27 @@ def test_geodesy_puts_spawn_offsets_in_the_common_frame():
     with running_stub(2, speed_factor=2.0, spawns_ned_m=spawns) as srv:
         pos = asyncio.run(go(srv))
     np.testing.assert_allclose(np.array(pos), spawns, atol=0.05)
+
+
+def test_timesync_measures_the_links_latency_and_commands_survive_loss():
+    """Against the stub with 100 ms each way (simulated, speed factor 2: 50 ms real) and 20 %
+    loss: the TIMESYNC round trip gives the one-way latency, a position's age includes it,
+    and commands and parameters still get through on retries."""
+    from sitl_stub.faults import Faults
+
+    async def go(srv):
+        link = VehicleLink("UAV1", Endpoint("udpin", "127.0.0.1", srv.out_ports[0]), ORIGIN, None, expect_sysid=1)
+        await link.open()
+        await link.wait_heartbeat(5)
+        for _ in range(20):
+            link.timesync()
+            await asyncio.sleep(0.05)
+        assert 0.045 < link.state.latency_s < 0.08, link.state.latency_s
+        import time
+        assert link.state.age_s(time.monotonic()) >= link.state.latency_s
+        for _ in range(5):
+            assert await link.param_set("COM_OBL_RC_ACT", 4) == 4.0
+            assert await link.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 20000) == mav.MAV_RESULT_ACCEPTED
+        link.close()
+    with running_stub(1, speed_factor=2.0, faults=Faults(loss=0.2, latency_s=0.1)) as srv:
+        asyncio.run(go(srv))

@@ -49,7 +49,7 @@ def test_each_limit_actual_and_predicted(paper_mission):
     found = _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
     assert ("obstacle", (0,), False, "O1") in found and ("obstacle", (1,), True, "O2") in found
     # beyond the west fence; about to cross the north one; too high; below the floor
-    pos, vel, cmd = _state([[100, -6], [203, 100]], [[0, 0], [4, 0]])
+    pos, vel, cmd = _state([[100, -12], [207, 100]], [[0, 0], [4, 0]])
     found = _kinds(safety.check(0.0, pos, vel, cmd, None, lim))
     assert ("geofence", (0,), False, "west") in found and ("geofence", (1,), True, "north") in found
     pos, vel, cmd = _state([[100, 100]], alt=70.0)
@@ -63,7 +63,7 @@ def test_each_limit_actual_and_predicted(paper_mission):
     assert ("speed", (0,), False, "") in found and ("speed", (1,), True, "commanded") in found
     assert ("accel", (1,), False, "") in found
     # an inactive vehicle (lost, or landed by policy) is not judged
-    pos, vel, cmd = _state([[100, -6], [100, 100]])
+    pos, vel, cmd = _state([[100, -12], [100, 100]])
     assert safety.check(0.0, pos, vel, cmd, None, lim, active=np.array([False, True])) == []
 
 

@@ -41,10 +41,14 @@ class VehicleState:
     fresh: bool = False                       # lla newer than pos_ned_m
     clock: deque = field(default_factory=lambda: deque(maxlen=100))   # (vehicle s, monotonic s) samples
     heartbeat_rx_s: float = -math.inf
+    rx_s: float = -math.inf                   # monotonic time of the last frame of any kind
+    latency_s: float = 0.0                    # one-way transport delay, real s (half the best TIMESYNC round trip)
     texts: list = field(default_factory=list)
 
     def age_s(self, now: float) -> float:
-        return now - self.pos_rx_s
+        """How old the position is, real seconds: time since it arrived plus the time it
+        spent on the way."""
+        return now - self.pos_rx_s + self.latency_s
 
     def vehicle_time_s(self, now: float, rate: float) -> float | None:
         """The vehicle's clock now, from its message timestamps: of the recent samples, the
@@ -116,6 +120,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._first_heartbeat = asyncio.get_event_loop().create_future()
         self.t0 = time.monotonic()
         self.rx_bad = 0
+        self.retries = 8                                    # per command or parameter: lossy links need them
+        self._rtts: deque = deque(maxlen=10)
 
     # ----------------------------------------------------------------- transport
     async def open(self) -> None:
@@ -225,6 +231,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         t = m.get_type()
         now = time.monotonic()
         s = self.state
+        s.rx_s = now
         if t == "HEARTBEAT":
             s.custom_mode, s.system_status = m.custom_mode, m.system_status
             s.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -253,6 +260,12 @@ class VehicleLink(asyncio.DatagramProtocol):
         elif t == "PARAM_VALUE":
             self._params.setdefault(m.param_id, []).append(m)
             self._wake(("param", m.param_id))
+        elif t == "TIMESYNC":
+            if m.tc1 == 0:                                  # the vehicle's own request: answer it
+                self.send(mav.MAVLink_timesync_message(time.monotonic_ns(), m.ts1))
+            elif 0 < now * 1e9 - m.ts1 < 10e9:              # our request answered: the round trip
+                self._rtts.append(now - m.ts1 * 1e-9)
+                s.latency_s = 0.5 * min(self._rtts)         # the least queued of recent round trips
 
     def _wake(self, key) -> None:
         fut = self._waiters.pop(key, None)
@@ -297,6 +310,10 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                                                 mav.MAV_STATE_ACTIVE, 3))
 
+    def timesync(self) -> None:
+        """A TIMESYNC request; the answer measures the round trip (VehicleState.latency_s)."""
+        self.send(mav.MAVLink_timesync_message(0, time.monotonic_ns()))
+
     def velocity(self, vel_ned_m_s) -> None:
         """An offboard velocity setpoint (PX4-OFFBOARD.md: type_mask 0x0DC7, LOCAL_NED)."""
         v = vel_ned_m_s
@@ -319,11 +336,12 @@ class VehicleLink(asyncio.DatagramProtocol):
             raise GcsError(f"vehicle {self.name} ({self.endpoint.kind}:{self.endpoint.host}:{self.endpoint.port}): "
                            f"no heartbeat within {timeout_s:g} s{why}") from None
 
-    async def command(self, command: int, *params: float, timeout_s: float = 1.0, retries: int = 3,
+    async def command(self, command: int, *params: float, timeout_s: float = 0.5, retries: int | None = None,
                       settle_s: float = 0.25) -> int:
         """COMMAND_LONG until acknowledged; the last ACK within settle_s of the first (PX4
         may answer twice). Raises GcsError naming the vehicle when nothing answers."""
         p = list(params) + [0.0] * (7 - len(params))
+        retries = retries or self.retries
         for attempt in range(retries):
             self._acks[command] = []
             self._waiters.pop(("ack", command), None)
@@ -346,9 +364,9 @@ class VehicleLink(asyncio.DatagramProtocol):
         why = self.last_text() or f"COMMAND_ACK result {result}"
         raise GcsError(f"vehicle {self.name}: did not switch to {px4.mode_name(custom)} ({why})")
 
-    async def param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
+    async def param(self, name: str, timeout_s: float = 0.5, retries: int | None = None) -> float | None:
         """A parameter's value (int32 ones reinterpreted bytewise), None if it never answers."""
-        for _ in range(retries):
+        for _ in range(retries or self.retries):
             self._params[name] = []
             self._waiters.pop(("param", name), None)
             reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
@@ -360,7 +378,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 return float(m.param_value)
         return None
 
-    async def param_set(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
+    async def param_set(self, name: str, value: float, timeout_s: float = 0.5, retries: int | None = None) -> float:
         """Set a parameter and return the value the vehicle confirms; int32 parameters are
         carried bytewise (PX4-OFFBOARD.md). Raises GcsError naming the vehicle and parameter."""
         current = await self.param(name, timeout_s, retries)
@@ -369,7 +387,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         ptype = self._params[name][-1].param_type
         carried = (struct.unpack("<f", struct.pack("<i", int(value)))[0] if ptype == mav.MAV_PARAM_TYPE_INT32
                    else float(value))
-        for _ in range(retries):
+        for _ in range(retries or self.retries):
             self._params[name] = []
             self._waiters.pop(("param", name), None)
             reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
