@@ -98,6 +98,8 @@ class Flight:
         self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
         self.violations: list[str] = []
         self.ages_s = np.zeros(self.n)
+        self._returning: set[int] = set()      # lost vehicles heard again, being brought back
+        self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
         self._stale = np.zeros(self.n, bool)
         self._side_tasks: list[asyncio.Task] = []
 
@@ -275,6 +277,14 @@ class Flight:
         await self._wait_for(lambda: self.phase == "arrived", m.sim.duration_s + 5.0, "formation: did not finish")
         await self._finish()
 
+    async def _try_land(self, lk: VehicleLink) -> None:
+        try:
+            await lk.command(mav.MAV_CMD_NAV_LAND, retries=2)
+            self.event(f"{lk.name} (lost) told to land")
+        except GcsError:
+            self.event(f"{lk.name} (lost) does not answer: left to its failsafe "
+                       f"(COM_OBL_RC_ACT: {self.m.flight.offboard_loss}, then PX4's data link loss action)")
+
     async def _offboard_loss_action(self, lk: VehicleLink) -> None:
         """What the vehicle does when our setpoints stop (this process killed, the link cut):
         COM_OBL_RC_ACT set to the mission's flight.offboard_loss (hold or land), or, with
@@ -292,6 +302,8 @@ class Flight:
 
     async def _finish(self) -> None:
         live = [lk for i, lk in enumerate(self.links) if i not in self.lost and i not in self.grounded]
+        if self.lost:                              # if one can still hear us, it lands; else its own failsafe
+            await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(self.lost)))
         if self.on_finish == "hold":
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in live))
             self.event("finished: holding")
@@ -373,7 +385,7 @@ class Flight:
                     self.lateness_s.append(time.monotonic() - next_t)
                     self._tick(writer)
                     for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
-                        if i not in self.lost and i not in self.grounded:
+                        if (i not in self.lost or i in self._streaming_to) and i not in self.grounded:
                             lk.velocity(v)
                     csv_f.flush()
                 next_t += period
@@ -472,24 +484,65 @@ class Flight:
     def _watch_links(self) -> None:
         """A vehicle silent for LOST_AFTER_S is lost: it leaves the graph (nobody hears it
         or is repelled by its stale position) and is no longer commanded; the rest carry on
-        or hold by the mission's policy; without the leader the formation ends."""
+        or hold by flight.vehicle_loss; without the leader the formation ends. A lost one
+        heard again is brought back in or landed, by flight.vehicle_return."""
         now = time.monotonic()
         for i, lk in enumerate(self.links):
-            if i in self.lost or (now - lk.state.rx_s) * self.k < LOST_AFTER_S:
+            silent_s = (now - lk.state.rx_s) * self.k
+            if i in self.lost:
+                if silent_s < 1.0 and i not in self._returning and i != self.leader:
+                    self._returning.add(i)
+                    self._side_tasks.append(asyncio.ensure_future(self._vehicle_back(i)))
+                continue
+            if silent_s < LOST_AFTER_S:
                 continue
             self.lost.add(i)
             self.adjacency[i, :] = 0.0
             self.adjacency[:, i] = 0.0
             policy = self.m.flight.vehicle_loss
             if i == self.leader:
-                self.event(f"{lk.name} (the leader) lost: no heartbeat for {LOST_AFTER_S:g} s; the formation ends")
+                self.event(f"{lk.name} (the leader) lost: nothing heard for {LOST_AFTER_S:g} s; the formation ends")
                 self.phase = "arrived"
             elif policy == "hold":
-                self.event(f"{lk.name} lost: no heartbeat for {LOST_AFTER_S:g} s; policy hold: all hold")
+                self.event(f"{lk.name} lost: nothing heard for {LOST_AFTER_S:g} s; policy hold: all hold")
                 self.on_finish, self.phase = "hold", "arrived"
             else:
-                self.event(f"{lk.name} lost: no heartbeat for {LOST_AFTER_S:g} s; policy continue: "
+                self.event(f"{lk.name} lost: nothing heard for {LOST_AFTER_S:g} s; policy continue: "
                            f"{', '.join(l.name for j, l in enumerate(self.links) if j not in self.lost)} fly on")
+
+    async def _vehicle_back(self, i: int) -> None:
+        """Vehicle i is heard again after being lost. Policy rejoin: if it is armed and in
+        the air (holding, or still high while landing, in its own failsafe), stream it setpoints, switch it to OFFBOARD
+        and give it back its edges; policy land, or a vehicle already down: land it, or
+        leave it where it is, out of the formation."""
+        lk, policy = self.links[i], self.m.flight.vehicle_return
+        try:
+            airborne = lk.state.armed and lk.state.landed_state in (mav.MAV_LANDED_STATE_IN_AIR,
+                                                                    mav.MAV_LANDED_STATE_LANDING) \
+                and -lk.state.pos_ned_m[2] > 2.0
+            if self.phase != "formation" or policy == "land" or not airborne:
+                why = f"policy {policy}" if policy == "land" or self.phase != "formation" else "not in the air"
+                self.event(f"{lk.name} heard again ({why}): landing it, it stays out of the formation")
+                self.grounded.add(i)
+                self.lost.discard(i)
+                if lk.state.armed:
+                    await lk.command(mav.MAV_CMD_NAV_LAND)
+                return
+            self.event(f"{lk.name} heard again: policy rejoin: streaming setpoints, then OFFBOARD")
+            self._streaming_to.add(i)
+            await self._sleep_mission(1.2)                    # PX4 wants the stream first
+            await lk.set_mode(px4.OFFBOARD_MODE, 3.0 / self.k + 1.0)
+            full = self.m.adjacency
+            back = [j for j in range(self.n) if j not in self.lost and j not in self.grounded] + [i]
+            self.adjacency[i, back] = full[i, back]
+            self.adjacency[back, i] = full[back, i]
+            self.lost.discard(i)
+            self.event(f"{lk.name} back in the formation")
+        except GcsError as e:
+            self.event(f"{lk.name} could not rejoin ({e}); it stays out")
+        finally:
+            self._streaming_to.discard(i)
+            self._returning.discard(i)
 
     def _replan_step(self, pos, tm) -> None:
         """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the

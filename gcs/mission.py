@@ -165,7 +165,8 @@ class FlightParams:
     vehicle_loss: str                  # continue | hold
     stale_state_s: float
     signing_key_file: str | None = None  # MAVLink 2 signing key file (gcs.signing); None: unsigned
-    offboard_loss: str = "hold"        # COM_OBL_RC_ACT set before arming: hold | land | vehicle (leave it)
+    offboard_loss: str = "land"        # COM_OBL_RC_ACT set before arming: land | hold | vehicle (leave it)
+    vehicle_return: str = "rejoin"     # a lost vehicle heard again: rejoin | land
 
 
 @dataclass(frozen=True)
@@ -437,7 +438,8 @@ def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
                      o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5))
-    f = replace(f, offboard_loss=o.str("offboard_loss", "hold", choices=("hold", "land", "vehicle")))
+    f = replace(f, offboard_loss=o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
+                vehicle_return=o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
     key = o.raw("signing_key_file", None)
     if key is not None:
         f = replace(f, signing_key_file=o.str("signing_key_file"))

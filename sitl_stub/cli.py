@@ -54,6 +54,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle; overrides the base")
     p.add_argument("--gcs-port", type=int, default=14550, help="with --gcs-link: where the GCS link sends (default 14550)")
     p.add_argument("--gcs-link", action="store_true", help="also open PX4's GCS link (18570+i -> 14550)")
+    p.add_argument("--gcs-in-base", type=int, default=18570, help="with --gcs-link: vehicle i's GCS link listens on "
+                   "this + i (0: ephemeral ports)")
     p.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per real second")
     p.add_argument("--physics-hz", type=float, default=250.0)
     p.add_argument("--duration", type=float, help="exit after this many simulated seconds")
@@ -65,6 +67,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--latency-ms", type=float, default=0.0, help="fault: one-way latency")
     p.add_argument("--jitter-ms", type=float, default=0.0, help="fault: extra uniform latency")
     p.add_argument("--dead-at", type=float, help="fault: every link goes dead at this simulated time, s")
+    p.add_argument("--back-at", type=float, help="with --dead-at: the links come back at this simulated time, s")
     p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
     p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
     p.add_argument("--flyaway", action="append", default=[], metavar="I@T:VN,VE",
@@ -129,11 +132,11 @@ def config_from_args(a) -> StubConfig:
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
         out_ports=_ports(a.out_ports, n, "--out-ports") or [a.base_out_port + i for i in range(n)],
-        gcs_link=a.gcs_link, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
+        gcs_link=a.gcs_link, gcs_in_base=a.gcs_in_base, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
         vehicle=physics.VehicleParams(tau_s=a.tau, wind_drag_1_s=0.3 if a.wind else 0.0),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
-        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at), muted=muted, deny_arm=deny,
+        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at, a.back_at), muted=muted, deny_arm=deny,
         dead_vehicles=dead, params=params, flyaway=flyaway)
     if home:
         cfg.origin_lla = home

@@ -16,11 +16,16 @@ class Faults:
     loss: float = 0.0              # probability a datagram is dropped, each direction
     latency_s: float = 0.0         # one-way delay, simulated seconds
     jitter_s: float = 0.0          # uniform extra delay in [0, jitter]
-    dead_at_s: float | None = None  # from then on nothing passes
+    dead_at_s: float | None = None  # from then on nothing passes...
+    back_at_s: float | None = None  # ...until then (None: for good)
 
     @property
     def active(self) -> bool:
         return self.loss > 0 or self.latency_s > 0 or self.jitter_s > 0 or self.dead_at_s is not None
+
+    def dead(self, now_s: float) -> bool:
+        return self.dead_at_s is not None and now_s >= self.dead_at_s and (self.back_at_s is None
+                                                                          or now_s < self.back_at_s)
 
 
 class FaultyPipe:
@@ -33,7 +38,7 @@ class FaultyPipe:
 
     def __call__(self, data: bytes) -> None:
         f = self.faults
-        if (f.dead_at_s is not None and self.now() >= f.dead_at_s) or (f.loss > 0 and self.rng.random() < f.loss):
+        if f.dead(self.now()) or (f.loss > 0 and self.rng.random() < f.loss):
             self.dropped += 1
             return
         delay = f.latency_s + (self.rng.uniform(0, f.jitter_s) if f.jitter_s > 0 else 0.0)

@@ -26,7 +26,7 @@ class StubConfig:
     in_ports: list[int] | None = None               # default 14580 + i (0: ephemeral)
     out_ports: list[int] | None = None              # default 14540 + i
     gcs_link: bool = False                          # PX4's second link: listen 18570 + i, send to 14550
-    gcs_in_base: int = 18570
+    gcs_in_base: int = 18570                        # 0: ephemeral listen ports for every GCS link
     gcs_out_port: int = 14550
     speed_factor: float = 1.0
     physics_hz: float = 250.0                       # simulated time
@@ -123,11 +123,12 @@ class StubServer:
             out_port = cfg.out_ports[i] if cfg.out_ports else 14540 + i
             links = [(in_port, (cfg.target_host, out_port), "offboard")]
             if cfg.gcs_link:
-                links.append((cfg.gcs_in_base + i, (cfg.target_host, cfg.gcs_out_port), "gcs"))
+                links.append((cfg.gcs_in_base + i if cfg.gcs_in_base else 0, (cfg.target_host, cfg.gcs_out_port),
+                              "gcs"))
             entry = {"sysid": v.sysid}
             faults = cfg.faults
             if cfg.dead_vehicles is not None and i not in cfg.dead_vehicles:
-                faults = Faults(faults.loss, faults.latency_s, faults.jitter_s, None)
+                faults = Faults(faults.loss, faults.latency_s, faults.jitter_s, None, None)
             for port, peer, name in links:
                 tr, ep = await loop.create_datagram_endpoint(
                     lambda v=v, peer=peer, f=faults: _Endpoint(self, v, peer, f, rng), local_addr=(cfg.bind, port))

@@ -187,7 +187,7 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path):
     proc = _fly(PAPER, out, *LOSE_UAV3)
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
-    assert "UAV3 lost: no heartbeat for 3 s; policy continue: UAV1, UAV2 fly on" in events
+    assert "UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on" in events
     assert "finished: landed and disarmed (lost: UAV3)" in events
     assert json.loads((out / "summary.json").read_text())["lost"] == ["UAV3"]
     msgs = _tlog(out / "flight.tlog")
@@ -227,9 +227,40 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
     proc = _fly(m, out, *LOSE_UAV3)
     assert proc.returncode == 0, proc.stderr
     events = (out / "events.log").read_text()
-    assert "UAV3 lost: no heartbeat for 3 s; policy hold: all hold" in events
+    assert "UAV3 lost: nothing heard for 3 s; policy hold: all hold" in events
     assert "finished: holding" in events
     msgs = _tlog(out / "flight.tlog")
     for sysid in (1, 2):
         hb = [x for x in msgs if x.get_type() == "HEARTBEAT" and x.get_srcSystem() == sysid]
         assert hb[-1].custom_mode == px4.HOLD_MODE, sysid                 # the others hold
+
+
+BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes back at 36 s
+
+
+def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path):
+    out = tmp_path / "run"
+    proc = _fly(PAPER, out, *BLINK_UAV3)
+    assert proc.returncode == 0, proc.stderr
+    events = (out / "events.log").read_text()
+    for step in ("UAV3 lost: nothing heard for 3 s", "UAV3 heard again: policy rejoin", "UAV3 back in the formation",
+                 "finished: landed and disarmed\n"):
+        assert step in events, (step, events)
+    assert json.loads((out / "summary.json").read_text())["lost"] == []
+    msgs = _tlog(out / "flight.tlog")
+    back = max(m._timestamp for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3)
+    hb3 = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3]
+    assert any(m.custom_mode == px4.OFFBOARD_MODE for m in hb3 if m._timestamp > back - 20)   # flown again
+    assert not hb3[-1].base_mode & 128                                                         # and landed
+
+
+def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, paper_doc):
+    paper_doc["flight"]["vehicle_return"] = "land"
+    m = tmp_path / "land.json"
+    m.write_text(json.dumps(paper_doc))
+    out = tmp_path / "run"
+    proc = _fly(m, out, *BLINK_UAV3)
+    assert proc.returncode == 0, proc.stderr
+    events = (out / "events.log").read_text()
+    assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
+    assert "finished: landed and disarmed" in events
