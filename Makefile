@@ -26,6 +26,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/plan.py
 	$(BIN)/python benchmarks/stub.py
 	$(BIN)/python benchmarks/sim.py
+	$(BIN)/python benchmarks/faults.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

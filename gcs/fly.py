@@ -183,6 +183,7 @@ class Flight:
         self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i], key, link_id=i) for i, (v, ep) in
                       enumerate(zip(m.vehicles, endpoints))]
         for link in self.links:
+            link.time_scale = self.k
             await link.open()
         if stub_idx:
             extra = self.stub_args + (["--signing-key", str(key_file)] if key is not None else [])
@@ -258,7 +259,7 @@ class Flight:
             if result != mav.MAV_RESULT_ACCEPTED:
                 raise GcsError(f"vehicle {lk.name} refused to arm: {lk.last_text() or f'result {result}'}")
         self.event("armed: all")
-        await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 3.0 / self.k + 1.0) for lk in links))
+        await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
         self.event("OFFBOARD: all")
         self.phase = "climb"
         at_alt = lambda: [abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)]  # noqa: E731
@@ -305,7 +306,7 @@ class Flight:
         if self.lost:                              # if one can still hear us, it lands; else its own failsafe
             await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(self.lost)))
         if self.on_finish == "hold":
-            await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 2.0) for lk in live))
+            await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 5.0) for lk in live))
             self.event("finished: holding")
         else:
             for lk in live:
@@ -441,7 +442,8 @@ class Flight:
         active = np.array([i not in self.lost and i not in self.grounded for i in range(self.n)])
         tob = t - self.t_formation if self.phase != "climb" else None
         names = [lk.name for lk in self.links]
-        for v in self.watch.step(t, tob, pos, vel, self.v_cmd, active):
+        stamps = np.array([lk.state.pos_time_s for lk in self.links])
+        for v in self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps):
             text = f"{v.text(names)} (t = {t:.2f} s)"
             self.violations.append(text)
             policy = self.m.safety.policy
@@ -531,7 +533,7 @@ class Flight:
             self.event(f"{lk.name} heard again: policy rejoin: streaming setpoints, then OFFBOARD")
             self._streaming_to.add(i)
             await self._sleep_mission(1.2)                    # PX4 wants the stream first
-            await lk.set_mode(px4.OFFBOARD_MODE, 3.0 / self.k + 1.0)
+            await lk.set_mode(px4.OFFBOARD_MODE, 5.0)
             full = self.m.adjacency
             back = [j for j in range(self.n) if j not in self.lost and j not in self.grounded] + [i]
             self.adjacency[i, back] = full[i, back]

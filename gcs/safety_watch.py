@@ -11,6 +11,8 @@ import numpy as np
 from gcs import safety
 
 ACCEL_WINDOW_S = 0.5          # acceleration from velocity differences over this span (telemetry is 50 Hz, cm/s)
+FLOOR_MARGIN_M = 1.0          # the altitude floor holds once a vehicle has been this far above it
+HISTORY = 200                 # control ticks of velocity kept (4 s at 50 Hz)
 REPORT_EVERY_S = 5.0          # the same violation is logged again at most this often
 
 
@@ -19,7 +21,7 @@ class SafetyWatch:
         self.m = mission
         self.limits = safety.Limits.of(mission)
         self.n = len(mission.vehicles)
-        self._hist: deque = deque()
+        self._hist: deque = deque(maxlen=HISTORY)
         self.at_altitude = np.zeros(self.n, bool)
         self._reported: dict[tuple, float] = {}
 
@@ -27,16 +29,29 @@ class SafetyWatch:
         """The static obstacles known from now on (a pop-up one became known)."""
         self.limits = safety.Limits.of(self.m, static)
 
+    def accel(self, sample_t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> np.ndarray:
+        """(n,) horizontal acceleration of each vehicle over the last ACCEL_WINDOW_S of its
+        own sample times (the vehicle's clock, so a late or lost sample does not stretch or
+        shrink the span); 0 until a vehicle has that much history."""
+        self._hist.append((np.asarray(sample_t_s, float).copy(), vel_ned_m_s[:, :2].copy()))
+        ts = np.array([h[0] for h in self._hist])                    # (H, n)
+        vs = np.array([h[1] for h in self._hist])                    # (H, n, 2)
+        span = ts[-1][None, :] - ts                                  # (H, n)
+        ok = span >= ACCEL_WINDOW_S
+        k = np.where(ok.any(axis=0), ok.shape[0] - 1 - np.argmax(ok[::-1], axis=0), -1)   # newest old-enough
+        cols = np.arange(ts.shape[1])
+        dv = np.linalg.norm(vs[-1] - vs[k, cols], axis=1)
+        return np.where(k >= 0, dv / np.where(k >= 0, span[k, cols], 1.0), 0.0)
+
     def step(self, t_s: float, t_obstacles_s: float | None, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
-             cmd_ned_m_s: np.ndarray, active: np.ndarray) -> list[safety.Violation]:
+             cmd_ned_m_s: np.ndarray, active: np.ndarray, sample_t_s: np.ndarray | None = None) -> list[safety.Violation]:
         """The violations to act on this tick, each reported once per REPORT_EVERY_S.
-        t_s: mission time; t_obstacles_s: the moving obstacles' clock (None before they move)."""
-        self.at_altitude |= -pos_ned_m[:, 2] >= self.m.safety.altitude_band_m[0]
-        self._hist.append((t_s, vel_ned_m_s[:, :2].copy()))
-        while len(self._hist) > 2 and t_s - self._hist[1][0] >= ACCEL_WINDOW_S:
-            self._hist.popleft()
-        t0, v0 = self._hist[0]
-        accel = np.linalg.norm(vel_ned_m_s[:, :2] - v0, axis=1) / (t_s - t0) if t_s - t0 >= ACCEL_WINDOW_S else None
+        t_s: mission time; t_obstacles_s: the moving obstacles' clock (None before they move);
+        sample_t_s (n,): each state's own timestamp (default t_s for all)."""
+        # the floor applies once a vehicle is clearly above it (a margin, so a climb that just
+        # crosses it, or the extrapolation of a sample, does not read as falling below)
+        self.at_altitude |= -pos_ned_m[:, 2] >= self.m.safety.altitude_band_m[0] + FLOOR_MARGIN_M
+        accel = self.accel(np.full(self.n, t_s) if sample_t_s is None else sample_t_s, vel_ned_m_s)
         lim = self.limits
         if t_obstacles_s is None:                      # moving obstacles not yet under way
             lim = safety.Limits(**{**lim.__dict__, "moving_start_m": np.zeros((0, 2)),

@@ -31,6 +31,21 @@ def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200):
                            "--out", str(out), *extra], capture_output=True, text=True, timeout=timeout)
 
 
+def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
+    """Fly a mission document (a variant of the paper's); (CompletedProcess, run folder)."""
+    path = tmp_path / "mission.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "run"
+    return _fly(path, out, *extra, k=k), out
+
+
+def _flown_ok(tmp_path, doc: dict, *extra):
+    """_fly_doc that must exit 0; (run folder, events.log text)."""
+    proc, out = _fly_doc(tmp_path, doc, *extra)
+    assert proc.returncode == 0, proc.stderr
+    return out, (out / "events.log").read_text()
+
+
 def _tlog(path):
     conn = mavutil.mavlink_connection(str(path))
     out = []
@@ -221,12 +236,7 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
 
 def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, paper_doc):
     paper_doc["flight"]["vehicle_loss"] = "hold"
-    m = tmp_path / "hold.json"
-    m.write_text(json.dumps(paper_doc))
-    out = tmp_path / "run"
-    proc = _fly(m, out, *LOSE_UAV3)
-    assert proc.returncode == 0, proc.stderr
-    events = (out / "events.log").read_text()
+    out, events = _flown_ok(tmp_path, paper_doc, *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy hold: all hold" in events
     assert "finished: holding" in events
     msgs = _tlog(out / "flight.tlog")
@@ -238,11 +248,8 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
 BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes back at 36 s
 
 
-def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path):
-    out = tmp_path / "run"
-    proc = _fly(PAPER, out, *BLINK_UAV3)
-    assert proc.returncode == 0, proc.stderr
-    events = (out / "events.log").read_text()
+def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_doc):
+    out, events = _flown_ok(tmp_path, paper_doc, *BLINK_UAV3)
     for step in ("UAV3 lost: nothing heard for 3 s", "UAV3 heard again: policy rejoin", "UAV3 back in the formation",
                  "finished: landed and disarmed\n"):
         assert step in events, (step, events)
@@ -256,11 +263,6 @@ def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path):
 
 def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, paper_doc):
     paper_doc["flight"]["vehicle_return"] = "land"
-    m = tmp_path / "land.json"
-    m.write_text(json.dumps(paper_doc))
-    out = tmp_path / "run"
-    proc = _fly(m, out, *BLINK_UAV3)
-    assert proc.returncode == 0, proc.stderr
-    events = (out / "events.log").read_text()
+    _, events = _flown_ok(tmp_path, paper_doc, *BLINK_UAV3)
     assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
     assert "finished: landed and disarmed" in events

@@ -2,15 +2,13 @@
 in flight: a vehicle that flies away (stub fault) under each policy."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from gcs import mission, safety
 from gcs.formation import plan_tables
-from tests.test_fly import _tlog
+from tests.test_fly import _fly_doc as _fly, _tlog
 
 pytestmark = pytest.mark.timeout(200)
 
@@ -107,15 +105,6 @@ def test_pre_arm_passes_the_paper_plan_and_refuses_infeasible_ones(paper_doc):
     assert "UAV3's path leaves the geofence" in errors
 
 
-def _fly(tmp_path, doc, *extra, k=4.0):
-    path = tmp_path / "m.json"
-    path.write_text(json.dumps(doc))
-    out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--speed-factor", str(k), "--quiet",
-                           "--out", str(out), *extra], capture_output=True, text=True, timeout=180)
-    return proc, out
-
-
 def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
     paper_doc["safety"]["altitude_band_m"] = [2, 13]
     proc, out = _fly(tmp_path, paper_doc)
@@ -126,17 +115,19 @@ def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
     assert arms == []
 
 
-def test_a_vehicle_flying_away_makes_all_hold_under_hold_all(tmp_path, paper_doc):
+@pytest.mark.parametrize("policy, doing", [("hold_all", "holding"), ("land_all", "landing")])
+def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_path, paper_doc, policy, doing):
     """UAV1 flies west at 8 m/s from 16 s whatever it is sent: the monitor predicts it
-    crossing the fence, and the policy holds everybody, confirmed from HEARTBEAT."""
+    crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
     paper_doc["sim"]["duration_s"] = 20
+    paper_doc["safety"]["policy"] = policy
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@16:0,-8")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
-    assert "safety: predicted geofence violation: UAV1" in line and "policy hold_all: all holding" in line
+    assert "safety: predicted geofence violation: UAV1" in line and f"policy {policy}: all {doing}" in line
     events = (out / "events.log").read_text()
     for name in ("UAV1", "UAV2", "UAV3"):
-        assert f"abort: {name} holding" in events, events
+        assert f"abort: {name} {doing}" in events, events
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] is False and summary["safety_violations"]
     # it was caught before it got there: no recorded position beyond the fence
@@ -159,3 +150,20 @@ def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_pat
         if m.get_type() == "HEARTBEAT" and m.get_srcSystem() in (1, 2, 3):
             ext[m.get_srcSystem()] = m
     assert all(not (hb.base_mode & 128) for hb in ext.values())        # all disarmed at the end
+
+
+def test_acceleration_is_measured_on_the_vehicles_own_sample_times(paper_mission):
+    """2 m/s^2 along north, samples arriving late or not at all (the same sample seen on
+    several ticks): the estimate stays 2, where ticks' times would read up to 3."""
+    from gcs.safety_watch import SafetyWatch
+
+    w = SafetyWatch(paper_mission)
+    rng = np.random.default_rng(3)
+    t_sample, got = 0.0, []
+    for tick in range(200):
+        if rng.random() > 0.3:                             # a fresh sample this tick, else the old one again
+            t_sample = tick * 0.02 - rng.uniform(0, 0.01)
+        vel = np.tile([2.0 * t_sample, 0.0, 0.0], (3, 1))
+        got.append(w.accel(np.full(3, t_sample), vel))
+    got = np.array(got[50:])
+    assert np.allclose(got, 2.0, atol=0.05), (got.min(), got.max())

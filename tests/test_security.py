@@ -146,6 +146,18 @@ def test_the_ground_station_rejects_unsigned_telemetry_and_names_the_key():
         await link.wait_heartbeat(2.0)
         await asyncio.sleep(0.1)
         assert link.state.sysid == 1 and link.state.lla is not None
+        # a replayed signed frame (an old position) is refused: its timestamp is not newer
+        old = bytes(good.mav.global_position_int_encode(1000, 470000000, 85455940, 500000, 0, 0, 0, 0, 0)
+                    .pack(good.mav))
+        good.write(old)
+        await asyncio.sleep(0.1)
+        assert link.state.lla[0] == pytest.approx(47.0)
+        _telemetry(good)                                  # newer frames move it on
+        await asyncio.sleep(0.1)
+        bad_before = link._rx.signing.badsig_count
+        good.write(old)
+        await asyncio.sleep(0.1)
+        assert link.state.lla[0] == pytest.approx(47.397742) and link._rx.signing.badsig_count == bad_before + 1
         # frames the link sends are signed: a keyed pymavlink parser accepts them
         rx = mav.MAVLink(None)
         signing.enable(rx, KEY)
@@ -185,16 +197,11 @@ def test_the_ground_station_flies_only_the_named_system_and_ignores_the_rest():
 def test_a_signed_flight_end_to_end(tmp_path, paper_doc):
     """gcs fly with a key file (relative to the mission): the bundled stub gets the same
     file, the flight completes, and every frame in the tlog is signed."""
-    import json
-    import subprocess
-    import sys
+    from tests.test_fly import _fly_doc
 
     _key_file(tmp_path, "formation passphrase")
     doc = dict(paper_doc, sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"], signing_key_file="key"))
-    (tmp_path / "m.json").write_text(json.dumps(doc))
-    out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(tmp_path / "m.json"), "--speed-factor", "4",
-                           "--quiet", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    proc, out = _fly_doc(tmp_path, doc)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
     assert "MAVLink 2 signed" in events and "finished: landed and disarmed" in events

@@ -37,6 +37,7 @@ class VehicleState:
     pos_ned_m: np.ndarray | None = None       # mission NED frame
     vel_ned_m_s: np.ndarray | None = None
     pos_rx_s: float = -math.inf               # monotonic receive time of pos
+    pos_time_s: float = math.nan              # the vehicle's timestamp of pos (its boot clock), s
     lla: tuple | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
     fresh: bool = False                       # lla newer than pos_ned_m
     clock: deque = field(default_factory=lambda: deque(maxlen=100))   # (vehicle s, monotonic s) samples
@@ -120,7 +121,10 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._first_heartbeat = asyncio.get_event_loop().create_future()
         self.t0 = time.monotonic()
         self.rx_bad = 0
-        self.retries = 8                                    # per command or parameter: lossy links need them
+        self.retries = 12                                   # per command or parameter: lossy links need them
+        # vehicle seconds per real second (the stub's speed factor; 1 for a real vehicle):
+        # every timeout below is in the vehicle's seconds
+        self.time_scale = 1.0
         self._rtts: deque = deque(maxlen=10)
 
     # ----------------------------------------------------------------- transport
@@ -243,6 +247,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             s.clock.append((m.time_boot_ms * 1e-3, now))
             s.vel_ned_m_s = np.array([m.vx, m.vy, m.vz]) * 0.01
             s.pos_rx_s = now
+            s.pos_time_s = m.time_boot_ms * 1e-3
             s.fresh = True
             if s.pos_ned_m is None:
                 to_ned([self])
@@ -276,7 +281,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         """Wait for the reply `key` (set by the reader); False at timeout."""
         fut = self._waiters.setdefault(key, asyncio.get_running_loop().create_future())
         try:
-            await asyncio.wait_for(asyncio.shield(fut), timeout_s)
+            await asyncio.wait_for(asyncio.shield(fut), timeout_s / self.time_scale)
             return True
         except asyncio.TimeoutError:
             return False
@@ -348,7 +353,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             reply = asyncio.ensure_future(self._reply(("ack", command), timeout_s))
             self.send(mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command, attempt, *p))
             if await reply:
-                await asyncio.sleep(settle_s)
+                await asyncio.sleep(settle_s / self.time_scale)
                 return self._acks[command][-1]
         raise GcsError(f"vehicle {self.name}: no COMMAND_ACK for command {command} after {retries} tries")
 
@@ -356,7 +361,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         """DO_SET_MODE, then trust the HEARTBEAT (PX4-OFFBOARD.md), not the ACK alone."""
         main, sub = px4.decode_mode(custom)
         result = await self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-        end = time.monotonic() + timeout_s
+        end = time.monotonic() + timeout_s / self.time_scale
         while time.monotonic() < end:
             if self.state.custom_mode == custom:
                 return

@@ -1,0 +1,50 @@
+"""How gcs fly turns link state into the control step's input: each position moved on by
+its age (arrival time plus the link's latency), and stale followers out of the consensus."""
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+from gcs.fly import Flight
+from gcs.link.vehicle import VehicleState
+
+
+def _flight(paper_mission, tmp_path, ages_s, latency_s=0.0, k=1.0):
+    f = Flight(paper_mission, tmp_path, speed_factor=k, quiet=True)
+    f.event = lambda text: f.record.events.append((0.0, text))
+    now = time.monotonic()
+    f.links = []
+    for i, age in enumerate(ages_s):
+        st = VehicleState(sysid=i + 1, pos_ned_m=np.array([10.0 * i, 0.0, -10.0]), vel_ned_m_s=np.array([2.0, 1.0, 0.0]),
+                          pos_rx_s=now - age, latency_s=latency_s)
+        f.links.append(SimpleNamespace(name=f"V{i}", state=st))
+    return f
+
+
+def test_positions_are_moved_on_by_their_age_and_latency(paper_mission, tmp_path):
+    f = _flight(paper_mission, tmp_path, [0.0, 0.2, 5.0], latency_s=0.05, k=2.0)
+    pos = f._positions()
+    # mission-time ages: (age + latency) * k; extrapolation capped at flight.stale_state_s
+    age = np.array([0.05, 0.25, 5.05]) * 2.0
+    assert np.allclose(f.ages_s, age, atol=0.02)
+    moved = np.minimum(age, paper_mission.flight.stale_state_s)
+    assert np.allclose(pos[:, :2] - [[0, 0], [10, 0], [20, 0]], moved[:, None] * [2.0, 1.0], atol=0.05)
+
+
+def test_a_stale_follower_leaves_the_consensus_and_comes_back(paper_mission, tmp_path):
+    leader = paper_mission.leader_index
+    stale = [i for i in range(3) if i != leader][0]
+    ages = [0.0, 0.0, 0.0]
+    ages[stale] = 2.0
+    ages[leader] = 2.0                                    # the leader is never dropped
+    f = _flight(paper_mission, tmp_path, ages)
+    f._positions()
+    a = f._fresh_adjacency()
+    assert (a[stale] == 0).all() and (a[:, stale] == 0).all()
+    assert a[leader].sum() > 0 and (f.adjacency == paper_mission.adjacency).all()   # the mission's graph kept
+    assert any("out of the consensus" in e for _, e in f.record.events)
+    f.links[stale].state.pos_rx_s = time.monotonic()
+    f._positions()
+    assert (f._fresh_adjacency() == paper_mission.adjacency).all()
+    assert any("back in the consensus" in e for _, e in f.record.events)
