@@ -1,6 +1,7 @@
 """Simulation speed: the paper mission (50 s, three vehicles) with control and physics
 both at the paper's 1 ms step, against real time; and one control step's time against
-the number of vehicles. Prints a table; asserts nothing.
+the number of vehicles; each for the compiled kernels and, as the baseline in the same
+run, the numpy reference. Prints a table; asserts nothing.
 
     .venv/bin/python benchmarks/sim.py
 """
@@ -23,7 +24,7 @@ from gcs.planning import plan_leader_path  # noqa: E402
 from gcs.sim import simulate  # noqa: E402
 
 
-def step_time(m, n: int, repeat: int) -> float:
+def step_time(m, n: int, repeat: int, backend: str) -> float:
     """Median wall time (ms) of one control_step for n vehicles in a grid formation."""
     plan = plan_leader_path(m)
     side = int(np.ceil(np.sqrt(n)))
@@ -40,25 +41,31 @@ def step_time(m, n: int, repeat: int) -> float:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02)
+        control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02, backend=backend)
         times.append((time.perf_counter() - t0) * 1e3)
     return float(np.median(times))
 
 
 def main() -> None:
     m = mission.load(ROOT / "missions" / "paper.json")
-    simulate(m, duration_s=1.0)                     # warm caches
+    simulate(m, duration_s=1.0)                     # warm caches (and the compiled kernels' disk cache)
     print("## The paper mission: 50 s of flight, three vehicles")
+    print(f"{'':<32} {'compiled':>20} {'numpy (baseline)':>24} {'ratio':>7}")
     for label, rate in (("control at the mission's rate", None), ("control and physics at 1 ms", 1000.0)):
-        t0 = time.perf_counter()
-        simulate(m, "improved", control_rate_hz=rate)
-        el = time.perf_counter() - t0
-        print(f"{label:<32} {el:6.2f} s wall   {m.sim.duration_s / el:6.1f}x real time"
-              f"   (target for 1 ms: >= 20x, < 2.5 s)")
+        el = {}
+        for backend in ("compiled", "numpy"):
+            t0 = time.perf_counter()
+            simulate(m, "improved", control_rate_hz=rate, backend=backend)
+            el[backend] = time.perf_counter() - t0
+        print(f"{label:<32} {el['compiled']:6.2f} s {m.sim.duration_s / el['compiled']:6.0f}x real"
+              f"   {el['numpy']:6.2f} s {m.sim.duration_s / el['numpy']:6.1f}x real {el['numpy'] / el['compiled']:6.0f}x")
+    print("(target for 1 ms, compiled: >= 20x real time, < 2.5 s)")
     print("\n## One control step (L1, coordination, avoidance, V_out) against vehicle count")
-    print(f"{'n':>6} {'median ms':>10}   (target: under 1 ms at n = 100)")
+    print(f"{'n':>6} {'compiled ms':>12} {'numpy ms':>10} {'ratio':>7}   (target: under 1 ms at n = 100)")
     for n in (3, 10, 100, 1000):
-        print(f"{n:>6} {step_time(m, n, 200 if n <= 100 else 20):>10.3f}")
+        rep = 200 if n <= 100 else 20
+        c, p = step_time(m, n, rep, "compiled"), step_time(m, n, rep, "numpy")
+        print(f"{n:>6} {c:>12.3f} {p:>10.3f} {p / c:>7.0f}x")
 
 
 if __name__ == "__main__":

@@ -34,6 +34,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--settle", type=float, default=10.0, metavar="S",
                      help="formation error statistics from this time on (default 10 s)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    sim.add_argument("--backend", choices=("compiled", "numpy"), default="compiled",
+                     help="compiled kernels (default) or the numpy reference (same result, ~100x slower)")
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
     sim.set_defaults(run=_sim)
 
@@ -100,7 +102,7 @@ def _sim(args) -> int:
     if args.control_rate is not None and args.control_rate <= 0:
         raise GcsError(f"--control-rate: must be > 0, got {args.control_rate:g}")
     methods = ("improved", "traditional") if args.method == "both" else (args.method,)
-    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate) for k in methods}
+    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend) for k in methods}
     summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}
     if len(methods) == 2:
         summary["ratio_improved_to_traditional"] = metrics.ratios(summary["methods"]["improved"],

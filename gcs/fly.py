@@ -242,7 +242,8 @@ class Flight:
         await asyncio.gather(*(self._offboard_loss_action(lk) for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
-        self.tables = await asyncio.get_running_loop().run_in_executor(None, plan_tables, m, self.offsets)
+        self.tables = await asyncio.get_running_loop().run_in_executor(None, _plan_and_warm, m, self.offsets,
+                                                                       self.gains)
         self.record.tables.append((self.now(), self.tables))
         report = safety.check_plan(m, self.tables)
         for w in report.warnings:
@@ -597,6 +598,18 @@ class Flight:
                 plot.sim_figures(self.m, {"flight": r}, self.out)
             except Exception as e:                  # a picture never costs the flight's data
                 self.summary["plot_error"] = str(e)
+
+
+def _plan_and_warm(mission, offsets: np.ndarray, gains: Gains):
+    """The plan, and one control step on it, so the compiled kernel is loaded (or built,
+    the first time on a machine) here, in the worker thread, not in the first formation tick."""
+    tables = plan_tables(mission, offsets)
+    n = len(offsets)
+    pos = tables.points_m[:, 0]
+    st = initial_state(tables, pos, np.zeros((n, 2)))
+    control_step(0.0, pos, np.zeros((n, 2)), st, tables, Obstacles.of(mission.obstacles, mission.moving_obstacles),
+                 gains, mission.adjacency, offsets, mission.leader_index, 1.0 / mission.control.rate_hz)
+    return tables
 
 
 def _unwrap(e: BaseException) -> BaseException:

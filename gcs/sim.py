@@ -33,66 +33,159 @@ class SimResult:
 
 
 def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
-             dt_s: float | None = None, duration_s: float | None = None) -> SimResult:
+             dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
-    mission's), physics every dt_s (default the mission's, the paper's 1 ms)."""
+    mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
+    "compiled" runs the loop in gcs._simkernel; "numpy" steps sitl_stub.physics.step and
+    control_step from Python (the reference: the same draws, the same result)."""
     seed = mission.noise.seed if seed is None else seed
     rate = control_rate_hz or mission.control.rate_hz
     dt = dt_s or mission.sim.dt_s
     duration = duration_s or mission.sim.duration_s
     every = max(1, int(round(1.0 / (rate * dt))))
-    rng = np.random.default_rng(seed)
-    g = Gains.of(mission)
     n, leader = len(mission.vehicles), mission.leader_index
     offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
     alt = np.array([v.altitude_m for v in mission.vehicles])
     tables = plan_tables(mission, offsets)
-    obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
-    vp = physics.VehicleParams(a_max_m_s2=mission.limits.a_max_m_s2, v_max_m_s=mission.limits.v_max_m_s)
     pos0 = np.array([v.position_m for v in mission.vehicles])
     vel0 = np.array([v.velocity_m_s for v in mission.vehicles])
-    state = physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)]))
-    cst = initial_state(tables, pos0, vel0)
-    v_out = vel0.copy()
-    pending = sorted(mission.popup_obstacles, key=lambda o: o.known_at_s)
-    res = SimResult(method, seed, rate, tables=[(0.0, tables)])
+    run = _Run(mission, method, Gains.of(mission), np.random.default_rng(seed), offsets, alt, leader, dt, every,
+               int(round(duration / dt)), SimResult(method, seed, rate, tables=[(0.0, tables)]),
+               physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)])),
+               initial_state(tables, pos0, vel0), vel0.copy(), tables,
+               Obstacles.of(mission.obstacles, mission.moving_obstacles))
+    if backend == "compiled":
+        _loop_compiled(run)
+    elif backend == "numpy":
+        _loop_numpy(run)
+    else:
+        raise ValueError(f"unknown backend {backend!r} (compiled or numpy)")
+    return run.res
+
+
+@dataclass
+class _Run:
+    """What a simulation carries from step to step."""
+    mission: object
+    method: str
+    g: Gains
+    rng: np.random.Generator
+    offsets: np.ndarray
+    alt: np.ndarray
+    leader: int
+    dt: float
+    every: int
+    steps: int
+    res: SimResult
+    state: physics.State
+    cst: object
+    v_out: np.ndarray
+    tables: PathTables
+    obs: Obstacles
+
+    @property
+    def vp(self) -> physics.VehicleParams:
+        lim = self.mission.limits
+        return physics.VehicleParams(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s)
+
+    @property
+    def sigmas(self) -> tuple[float, float]:
+        return self.mission.noise.position_sigma_m, self.mission.noise.velocity_sigma_m_s
+
+    def events_until(self, t: float) -> None:
+        """Pop-up obstacles known by t: re-plan and find everybody's progress again."""
+        pending = getattr(self, "_pending", None)
+        if pending is None:
+            pending = self._pending = sorted(self.mission.popup_obstacles, key=lambda o: o.known_at_s)
+        while pending and pending[0].known_at_s <= t:
+            pop = pending.pop(0)
+            self.tables, self.obs = _replan(self.mission, self.state, self.tables, self.obs, self.leader,
+                                            self.offsets, t, pop, self.res)
+            self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
+
+    def next_event_s(self) -> float:
+        self.events_until(-np.inf)
+        return self._pending[0].known_at_s if self._pending else np.inf
+
+
+def _loop_numpy(r: _Run) -> None:
+    n, leader, m = len(r.alt), r.leader, r.mission
     rec = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving")}
     max_acc = np.zeros(n)
-    pos_sp = np.column_stack([np.full((n, 2), np.nan), -alt])
-    steps = int(round(duration / dt))
-    sig_p, sig_v = mission.noise.position_sigma_m, mission.noise.velocity_sigma_m_s
-    for k in range(steps + 1):
-        t = k * dt
-        if k % every == 0:
-            while pending and pending[0].known_at_s <= t:
-                pop = pending.pop(0)
-                tables, obs = _replan(mission, state, tables, obs, leader, offsets, t, pop, res)
-                cst = resync(tables, state.pos_ned_m[:, :2], cst)
-            meas_p = state.pos_ned_m[:, :2] + rng.normal(0.0, sig_p, (n, 2))
-            meas_v = state.vel_ned_m_s[:, :2] + rng.normal(0.0, sig_v, (n, 2))
-            v_out, cst, diag = control_step(t, meas_p, meas_v, cst, tables, obs, g, mission.adjacency, offsets,
-                                            leader, every * dt, method)
-            true_p = state.pos_ned_m[:, :2]
+    pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
+    sig_p, sig_v = r.sigmas
+    vp = r.vp
+    for k in range(r.steps + 1):
+        t = k * r.dt
+        if k % r.every == 0:
+            r.events_until(t)
+            meas_p = r.state.pos_ned_m[:, :2] + r.rng.normal(0.0, sig_p, (n, 2))
+            meas_v = r.state.vel_ned_m_s[:, :2] + r.rng.normal(0.0, sig_v, (n, 2))
+            r.v_out, r.cst, diag = control_step(t, meas_p, meas_v, r.cst, r.tables, r.obs, r.g, m.adjacency,
+                                                r.offsets, leader, r.every * r.dt, r.method, backend="numpy")
+            true_p = r.state.pos_ned_m[:, :2]
             rec["t"].append(t)
             rec["pos"].append(true_p.copy())
-            rec["vel"].append(state.vel_ned_m_s[:, :2].copy())
-            rec["cmd"].append(v_out.copy())
-            rec["zeta"].append(formation_error(true_p, true_p[leader], tables.tangents[leader, cst.idx[leader]],
-                                               offsets, mission.adjacency))
+            rec["vel"].append(r.state.vel_ned_m_s[:, :2].copy())
+            rec["cmd"].append(r.v_out.copy())
+            rec["zeta"].append(formation_error(true_p, true_p[leader], r.tables.tangents[leader, r.cst.idx[leader]],
+                                               r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
-            rec["moving"].append(obs.moving_at(t))
-        if k == steps:
+            rec["moving"].append(r.obs.moving_at(t))
+        if k == r.steps:
             break
-        vel_sp = np.column_stack([v_out, np.zeros(n)])
-        new = physics.step(state, physics.Command(pos_sp, vel_sp), dt, vp)
-        max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - state.vel_ned_m_s[:, :2], axis=1) / dt)
-        state = new
+        vel_sp = np.column_stack([r.v_out, np.zeros(n)])
+        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp)
+        max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - r.state.vel_ned_m_s[:, :2], axis=1)
+                             / r.dt)
+        r.state = new
+    res = r.res
     res.t_s = np.array(rec["t"])
     for key, attr in (("pos", "pos_m"), ("vel", "vel_m_s"), ("cmd", "cmd_m_s"), ("zeta", "zeta_m"),
                       ("cross", "cross_m"), ("moving", "moving_m")):
         setattr(res, attr, np.array(rec[key]))
     res.max_accel_m_s2 = max_acc
-    return res
+
+
+def _loop_compiled(r: _Run) -> None:
+    """The same loop in gcs._simkernel.run, called once per stretch between events."""
+    from gcs import _simkernel
+
+    n, m = len(r.alt), r.mission
+    ticks = r.steps // r.every + 1
+    noise = r.rng.standard_normal((ticks, 2, n, 2))      # the numpy loop's draws, in its order
+    n_mov = len(m.moving_obstacles)
+    res = r.res
+    res.t_s, res.cross_m = np.empty(ticks), np.empty((ticks, n))
+    res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m = (np.empty((ticks, n, 2)) for _ in range(4))
+    res.moving_m = np.empty((ticks, n_mov, 2))
+    res.max_accel_m_s2 = np.zeros(n)
+    pos, vel = r.state.pos_ned_m.copy(), r.state.vel_ned_m_s.copy()
+    idx, course = r.cst.idx.astype(np.int64), r.cst.course_rad.astype(float)
+    w, v_out = r.cst.w_avoid_m_s.astype(float), r.v_out.astype(float)
+    pp = np.array([float(getattr(r.vp, f)) for f in _simkernel.PHYS_FIELDS])
+    sig_p, sig_v = r.sigmas
+    k = 0
+    while k <= r.steps:
+        t_event = r.next_event_s()
+        k_end = r.steps + 1
+        if np.isfinite(t_event):                          # stop before the first tick at or after it
+            tick = int(np.ceil(t_event / (r.every * r.dt) - 1e-9))
+            k_end = min(k_end, max(tick * r.every, k))
+        if k_end == k:                                    # at the event's tick: re-plan, then go on
+            r.state = physics.State(pos.copy(), vel.copy())
+            r.cst = type(r.cst)(idx, course, w, v_out)
+            r.events_until(k * r.dt)
+            idx = r.cst.idx.astype(np.int64)
+            continue
+        ob, tb = r.obs, r.tables
+        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, -r.alt, noise, sig_p, sig_v, idx, course, w,
+                           v_out, tb.points_m, tb.tangents, tb.s_m, ob.static_centre_m, ob.static_r_min_m,
+                           ob.static_r_max_m, ob.moving_start_m, ob.moving_vel_m_s, ob.moving_r_min_m,
+                           ob.moving_r_max_m, r.g.array, r.method == "traditional", r.g.moving_rule == "printed",
+                           r.g.guard, m.adjacency, r.offsets, r.leader, pp, res.t_s, res.pos_m, res.vel_m_s,
+                           res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m, res.max_accel_m_s2)
+    r.state = physics.State(pos, vel)
 
 
 def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult):

@@ -136,9 +136,9 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
-    paper_doc["sim"]["duration_s"] = 20
+    paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = "land_offender"
-    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@16:0,8")
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@15:0,10")
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
     assert "predicted geofence violation: UAV3" in events and "UAV3 landing, the rest fly on" in events

@@ -93,3 +93,37 @@ def test_cli_sim_json_and_plots(tmp_path):
     assert set(data["ratio_improved_to_traditional"]) == {"UAV1", "UAV2", "UAV3"}
     for name in ("fig9_improved.png", "fig9_traditional.png", "fig10_comparison.png"):
         assert (tmp_path / name).stat().st_size > 20_000
+
+
+@pytest.mark.parametrize("method, rate", [("improved", None), ("traditional", None), ("improved", 1000.0)])
+def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate):
+    """gcs._simkernel against the Python loop over sitl_stub.physics.step and the numpy
+    control step: the same noise draws, the re-plan at 20 s, every recorded series."""
+    dur = 22.0 if rate is None else 1.0
+    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, backend="numpy")
+    b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur)
+    assert a.events == b.events and len(a.tables) == len(b.tables)
+    for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "max_accel_m_s2"):
+        np.testing.assert_allclose(getattr(b, key), getattr(a, key), atol=1e-9, err_msg=key)
+
+
+def test_the_compiled_vehicle_model_is_the_stubs(paper_mission):
+    """gcs._simkernel.physics_step against sitl_stub.physics.step on random states: climbs,
+    descents, ground contact, speed and acceleration limits."""
+    from gcs import _simkernel
+    from sitl_stub import physics
+
+    rng = np.random.default_rng(1)
+    vp = physics.VehicleParams(a_max_m_s2=5.0, v_max_m_s=10.0)
+    pp = np.array([float(getattr(vp, f)) for f in _simkernel.PHYS_FIELDS])
+    for _ in range(50):
+        n = 6
+        pos = np.column_stack([rng.normal(0, 50, (n, 2)), -np.abs(rng.normal(0, 5, n)) * (rng.random(n) < 0.8)])
+        vel = rng.normal(0, 6, (n, 3))
+        z_sp, v_sp = -np.abs(rng.normal(8, 5, n)), rng.normal(0, 8, (n, 2))
+        want = physics.step(physics.State(pos.copy(), vel.copy()),
+                            physics.Command(np.column_stack([np.full((n, 2), np.nan), z_sp]),
+                                            np.column_stack([v_sp, np.zeros(n)])), 0.01, vp)
+        _simkernel.physics_step(pos, vel, z_sp, v_sp, 0.01, pp)
+        np.testing.assert_allclose(pos, want.pos_ned_m, atol=1e-12)
+        np.testing.assert_allclose(vel, want.vel_ned_m_s, atol=1e-12)

@@ -8,6 +8,7 @@ it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED fra
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -44,6 +45,13 @@ class Gains:
     moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
     guard: bool = True             # braking guard on static obstacles (avoid.braking_guard)
     response_s: float = 0.8        # the vehicles' velocity response time, for the guard
+
+    @cached_property
+    def array(self) -> np.ndarray:
+        """The gains as the compiled kernel takes them (gcs.control._kernel.GAIN_FIELDS)."""
+        from gcs.control._kernel import GAIN_FIELDS
+
+        return np.array([float(getattr(self, f)) for f in GAIN_FIELDS])
 
     @classmethod
     def of(cls, mission) -> "Gains":
@@ -109,8 +117,14 @@ def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
 
 def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: PathTables,
                  obs: Obstacles, g: Gains, adjacency: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
-                 dt_s: float, method: str = "improved") -> tuple[np.ndarray, CtrlState, Diag]:
-    """V_out (n, 2) for every vehicle, the next controller state and diagnostics."""
+                 dt_s: float, method: str = "improved", backend: str = "compiled") -> tuple[np.ndarray, CtrlState, Diag]:
+    """V_out (n, 2) for every vehicle, the next controller state and diagnostics.
+    backend "compiled" runs gcs.control._kernel (the same laws, compiled); "numpy" runs
+    the expression below, which is the one to read against the paper."""
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
+    if backend == "compiled":
+        return _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method)
     idx, cross_m = nearest(tables.points_m, pos, st.idx)
     remaining = tables.s_m[-1] - tables.s_m[idx]
     speed = g.v_des * np.clip(remaining / g.arrive_m, 0.0, 1.0)            # stop at the goal
@@ -151,6 +165,24 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
                                     g.response_s)
     v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+
+
+def _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
+    from gcs.control._kernel import control_kernel
+
+    n = len(pos)
+    v_out, w, zeta, ref = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    idx, course, cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
+    if g.moving_rule not in ("front", "printed"):
+        raise ValueError(f"unknown moving-obstacle rule {g.moving_rule!r} (front or printed)")
+    control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float),
+                   st.idx.astype(np.int64), st.course_rad, st.w_avoid_m_s, st.v_out_m_s, tables.points_m,
+                   tables.tangents, tables.s_m, obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
+                   obs.moving_start_m, obs.moving_vel_m_s, obs.moving_r_min_m, obs.moving_r_max_m, g.array,
+                   method == "traditional", g.moving_rule == "printed", g.guard, adjacency,
+                   np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s),
+                   v_out, idx, course, w, zeta, cross, ref)
+    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross, ref)
 
 
 def _speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:

@@ -1,0 +1,102 @@
+"""gcs.sim's inner loop compiled (numba, cached on disk): between two events (a pop-up
+obstacle becoming known) every physics step and control tick runs here, so the paper's
+1 ms step costs microseconds. The vehicle model is sitl_stub.physics.step for velocity
+commands with an altitude hold (no wind, always armed), the control tick is
+gcs.control._kernel.control_kernel; tests check both against their numpy originals.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from gcs.control._kernel import control_kernel, formation_error
+
+# physics parameters, in this order (sitl_stub.physics.VehicleParams)
+PHYS_FIELDS = ("a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s", "k_pos_1_s")
+
+
+@njit(cache=True, inline="always")
+def _limit_xy(x, y, limit):
+    n2 = x * x + y * y
+    if n2 > limit * limit:
+        s = limit / math.sqrt(n2)
+        return x * s, y * s
+    return x, y
+
+
+@njit(cache=True)
+def physics_step(pos, vel, z_sp, vel_sp, dt, pp):
+    """sitl_stub.physics.step in place for velocity setpoints vel_sp (n, 2) and an
+    altitude setpoint z_sp (n,) (NED down): eq. 1-2 under the first-order velocity loop."""
+    a_max, v_max, tau, a_max_z, v_up, v_down, k_pos = pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6]
+    for i in range(pos.shape[0]):
+        sx, sy = _limit_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
+        sz = min(max(k_pos * (z_sp[i] - pos[i, 2]), -v_up), v_down)
+        ax, ay = _limit_xy((sx - vel[i, 0]) * (1.0 / tau), (sy - vel[i, 1]) * (1.0 / tau), a_max)
+        az = min(max((sz - vel[i, 2]) * (1.0 / tau), -a_max_z), a_max_z)
+        nx, ny = _limit_xy(vel[i, 0] + ax * dt, vel[i, 1] + ay * dt, v_max)
+        nz = vel[i, 2] + az * dt
+        pos[i, 0] += (0.5 * dt) * (vel[i, 0] + nx)
+        pos[i, 1] += (0.5 * dt) * (vel[i, 1] + ny)
+        pos[i, 2] += (0.5 * dt) * (vel[i, 2] + nz)
+        if pos[i, 2] >= 0.0:
+            pos[i, 2] = 0.0
+            if nz > 0.0:
+                nz = 0.0
+        vel[i, 0], vel[i, 1], vel[i, 2] = nx, ny, nz
+
+
+@njit(cache=True)
+def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
+        s_m, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
+        adjacency, offsets, leader, pp, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
+    """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
+    last step, `steps`, only records), updating the state arrays in place. Returns the
+    next step. noise (ticks, 2, n, 2): standard normal draws for position and velocity."""
+    n = pos.shape[0]
+    meas_p, meas_v = np.empty((n, 2)), np.empty((n, 2))
+    o_idx, o_course, o_cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
+    o_w, o_zeta, o_ref, o_v = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    true_p, zeta, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    k = k0
+    while k < k_end:
+        t = k * dt
+        if k % every == 0:
+            tick = k // every
+            for i in range(n):
+                for c in range(2):
+                    meas_p[i, c] = pos[i, c] + sig_p * noise[tick, 0, i, c]
+                    meas_v[i, c] = vel[i, c] + sig_v * noise[tick, 1, i, c]
+            control_kernel(t, meas_p, meas_v, idx, course, w, v_out, points, tangents, s_m, st_c, st_rmin,
+                           st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
+                           adjacency, offsets, leader, every * dt, o_v, o_idx, o_course, o_w, o_zeta, o_cross, o_ref)
+            idx[:] = o_idx
+            course[:] = o_course
+            w[:, :] = o_w
+            v_out[:, :] = o_v
+            for i in range(n):
+                true_p[i, 0], true_p[i, 1] = pos[i, 0], pos[i, 1]
+            formation_error(true_p, leader, tangents[leader, idx[leader], 0], tangents[leader, idx[leader], 1],
+                            offsets, adjacency, zeta)
+            rec_t[tick] = t
+            rec_pos[tick] = true_p
+            rec_vel[tick] = vel[:, :2]
+            rec_cmd[tick] = v_out
+            rec_zeta[tick] = zeta
+            rec_cross[tick] = o_cross
+            for j in range(mv_start.shape[0]):
+                rec_moving[tick, j, 0] = mv_start[j, 0] + t * mv_vel[j, 0]
+                rec_moving[tick, j, 1] = mv_start[j, 1] + t * mv_vel[j, 1]
+        if k == steps:
+            return k + 1
+        vx0[:, :] = vel[:, :2]
+        physics_step(pos, vel, z_sp, v_out, dt, pp)
+        for i in range(n):
+            a = math.sqrt((vel[i, 0] - vx0[i, 0]) ** 2 + (vel[i, 1] - vx0[i, 1]) ** 2) / dt
+            if a > max_acc[i]:
+                max_acc[i] = a
+        k += 1
+    return k

@@ -1,0 +1,187 @@
+"""The control step compiled (numba, cached on disk): the same laws as gcs.control.step's
+numpy expression (eq. 17-25, NOTES 7-10), in loops over vehicles, so one tick for a
+hundred vehicles costs microseconds instead of numpy's per-call overhead. tests check it
+against the numpy step on random states; gcs.control.step is the one to read.
+
+Every function takes plain arrays; `gp` holds the gains in the order of GAIN_FIELDS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
+               "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
+               "kp_traditional", "predict_s", "arrive_m", "response_s")
+(V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE) = range(len(GAIN_FIELDS))
+BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
+_EPS = 1e-9
+
+
+@njit(cache=True, inline="always")
+def _repulsion(dx, dy, r_min, r_max, b, c):
+    """eq. 21 force on a vehicle at offset (dx, dy) from a source (avoid.repulsion)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    if d >= r_max:
+        return 0.0, 0.0
+    th = math.tanh(max((d - r_min) / c, 1e-3))
+    mag = (b / c) * (1.0 - th * th) / (th * th) / max(d, _EPS)
+    return mag * dx, mag * dy
+
+
+@njit(cache=True, inline="always")
+def _cap(x, y, limit):
+    n = math.sqrt(x * x + y * y)
+    s = min(1.0, limit / max(n, _EPS))
+    return x * s, y * s
+
+
+@njit(cache=True)
+def formation_error(pos, leader, tx, ty, offsets, adjacency, out_zeta):
+    """zeta (n, 2) into out_zeta, in the SF frame of the leader's tangent (tx, ty) (eq. 15-16,
+    gcs.formation.formation_error)."""
+    n = pos.shape[0]
+    e = np.empty((n, 2))
+    for i in range(n):
+        dx, dy = pos[i, 0] - pos[leader, 0], pos[i, 1] - pos[leader, 1]
+        e[i, 0] = dx * tx + dy * ty - offsets[i, 0]
+        e[i, 1] = dx * -ty + dy * tx - offsets[i, 1]
+    for i in range(n):
+        deg, sx, sy = 0.0, 0.0, 0.0
+        for j in range(n):
+            deg += adjacency[i, j]
+            sx += adjacency[i, j] * e[j, 0]
+            sy += adjacency[i, j] * e[j, 1]
+        deg = max(deg, 1e-12)
+        out_zeta[i, 0], out_zeta[i, 1] = e[i, 0] - sx / deg, e[i, 1] - sy / deg
+
+
+@njit(cache=True)
+def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m, st_c, st_rmin, st_rmax,
+                   mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard, adjacency, offsets,
+                   leader, dt, out_v, out_idx, out_course, out_w, out_zeta, out_cross, out_ref):
+    """One control tick for n vehicles; writes V_out (n, 2) and the next state and
+    diagnostics into the out_ arrays (same meaning as control_step's)."""
+    n = pos.shape[0]
+    n_s = points.shape[1]
+    speed = np.empty(n)
+    vd = np.empty((n, 2))
+    vr = np.empty((n, 2))
+    # progress, cross-track, L1 reference and course (pathfollow.nearest, l1_reference, eq. 17-18)
+    for i in range(n):
+        best, bk = np.inf, 0
+        for j in range(-BACK, AHEAD):
+            k = min(max(idx0[i] + j, 0), n_s - 1)
+            dx, dy = points[i, k, 0] - pos[i, 0], points[i, k, 1] - pos[i, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best, bk = d2, k
+        out_idx[i] = bk
+        cross = math.sqrt(best)
+        out_cross[i] = cross
+        remaining = s_m[n_s - 1] - s_m[bk]
+        speed[i] = gp[V_DES] * min(max(remaining / gp[ARRIVE], 0.0), 1.0)
+        kref = min(bk + AHEAD - 1, n_s - 1)
+        for j in range(AHEAD):
+            k = min(bk + j, n_s - 1)
+            dx, dy = points[i, k, 0] - pos[i, 0], points[i, k, 1] - pos[i, 1]
+            if math.sqrt(dx * dx + dy * dy) >= gp[L1]:
+                kref = k
+                break
+        if cross >= gp[L1]:
+            kref = bk
+        rx, ry = points[i, kref, 0], points[i, kref, 1]
+        out_ref[i, 0], out_ref[i, 1] = rx, ry
+        lx, ly = rx - pos[i, 0], ry - pos[i, 1]
+        l1_len = max(math.sqrt(lx * lx + ly * ly), 1e-6)
+        x = math.atan2(ly, lx) - course0[i]
+        eta = math.atan2(math.sin(x), math.cos(x))
+        v = max(speed[i], 1e-3)
+        a = min(max(2.0 * v * v * math.sin(eta) / l1_len, -gp[A_MAX]), gp[A_MAX])     # eq. 17
+        if abs(eta) > math.pi / 2:                            # past 90 degrees: turn at the limit
+            a = gp[A_MAX] if eta > 0 else -gp[A_MAX]
+        c = course0[i] + a / v * dt
+        out_course[i] = c
+        vd[i, 0], vd[i, 1] = speed[i] * math.cos(c), speed[i] * math.sin(c)
+    formation_error(pos, leader, tangents[leader, out_idx[leader], 0], tangents[leader, out_idx[leader], 1],
+                    offsets, adjacency, out_zeta)
+    # V_r: the coordinator (eq. 19) or the traditional baseline (NOTES 10)
+    if not traditional:
+        for i in range(n):
+            sp = math.sqrt(vd[i, 0] ** 2 + vd[i, 1] ** 2)
+            f = 2.0 / (1.0 + math.exp(-gp[COORD_GAIN] * out_zeta[i, 0])) - 1.0
+            k = gp[DELTA_V] * f / max(sp, _EPS)
+            vr[i, 0], vr[i, 1] = vd[i, 0] - k * vd[i, 0], vd[i, 1] - k * vd[i, 1]
+    else:
+        vlx, vly = vel[leader, 0], vel[leader, 1]
+        nl = max(math.sqrt(vlx * vlx + vly * vly), 1e-6)
+        lx, ly = vlx / nl, vly / nl
+        for i in range(n):
+            sx = pos[leader, 0] + offsets[i, 0] * lx + offsets[i, 1] * -ly
+            sy = pos[leader, 1] + offsets[i, 0] * ly + offsets[i, 1] * lx
+            vr[i, 0] = vlx + gp[KP_TRAD] * (sx - pos[i, 0])
+            vr[i, 1] = vly + gp[KP_TRAD] * (sy - pos[i, 1])
+        vr[leader, 0], vr[leader, 1] = vd[leader, 0], vd[leader, 1]
+    cap = gp[A_MAX] * gp[MASS]
+    for i in range(n):
+        fx, fy = 0.0, 0.0
+        for j in range(n):                                   # eq. 22, each pair capped
+            if adjacency[i, j] != 0.0:
+                ux, uy = _repulsion(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], gp[REP_RMIN], gp[REP_RMAX],
+                                    gp[REP_B], gp[REP_C])
+                ux, uy = _cap(ux, uy, cap)
+                fx += adjacency[i, j] * ux
+                fy += adjacency[i, j] * uy
+        for k in range(st_c.shape[0]):                       # static obstacles, each capped
+            ux, uy = _repulsion(pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], st_rmin[k], st_rmax[k],
+                                gp[OBS_B], gp[OBS_C])
+            ux, uy = _cap(ux, uy, cap)
+            fx += ux
+            fy += uy
+        for k in range(mv_start.shape[0]):                  # moving obstacles: prediction and eq. 23-24
+            cx, cy = mv_start[k, 0] + t * mv_vel[k, 0], mv_start[k, 1] + t * mv_vel[k, 1]
+            bx, by = mv_vel[k, 0], mv_vel[k, 1]
+            dx, dy = pos[i, 0] - cx, pos[i, 1] - cy
+            if gp[PREDICT] > 0:
+                wx, wy = vr[i, 0] - bx, vr[i, 1] - by
+                tc = min(max(-(dx * wx + dy * wy) / max(wx * wx + wy * wy, 1e-9), 0.0), gp[PREDICT])
+                dx, dy = dx + tc * wx, dy + tc * wy
+            ux, uy = _repulsion(dx, dy, mv_rmin[k], mv_rmax[k], gp[MOV_B], gp[MOV_C])
+            c2 = ux * by - uy * bx
+            if printed_rule:
+                apply = (vr[i, 0] * uy - vr[i, 1] * ux) * c2 <= 0.0
+            else:
+                apply = ux * bx + uy * by > 0.0
+            if apply and math.sqrt(ux * ux + uy * uy) > 0.0:
+                r = math.radians(90.0 if c2 < 0.0 else -90.0)
+                cr, sr = math.cos(r), math.sin(r)
+                ux, uy = cr * ux - sr * uy, sr * ux + cr * uy
+            ux, uy = _cap(ux, uy, cap)
+            fx += ux
+            fy += uy
+        ax, ay = _cap(fx / gp[MASS], fy / gp[MASS], gp[A_MAX])
+        wx = w0[i, 0] + (ax - w0[i, 0] / gp[LEAK_TAU]) * dt    # eq. 25's integral, with a leak
+        wy = w0[i, 1] + (ay - w0[i, 1] / gp[LEAK_TAU]) * dt
+        out_w[i, 0], out_w[i, 1] = wx, wy
+        vx, vy = vr[i, 0] + wx, vr[i, 1] + wy                 # eq. 25, speed band
+        s = math.sqrt(vx * vx + vy * vy)
+        scale = gp[V_MAX] / max(s, _EPS) if s > gp[V_MAX] else 1.0
+        if s < gp[V_MIN] and s > _EPS:
+            scale = gp[V_MIN] / max(s, _EPS)
+        vx, vy = vx * scale, vy * scale
+        if guard:                                             # avoid.braking_guard
+            a_b = 0.5 * gp[A_MAX]
+            for k in range(st_c.shape[0]):
+                dx, dy = pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1]
+                d = max(math.sqrt(dx * dx + dy * dy), _EPS)
+                nx, ny = dx / d, dy / d
+                hx, hy = dx + gp[RESPONSE] * vel[i, 0], dy + gp[RESPONSE] * vel[i, 1]
+                allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - st_rmin[k] - 0.5, 0.0))
+                ex = max(-(vx * nx + vy * ny) - allowed, 0.0)
+                vx, vy = vx + ex * nx, vy + ex * ny
+        dvx, dvy = _cap(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
+        out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy
