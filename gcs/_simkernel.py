@@ -51,7 +51,7 @@ def physics_step(pos, vel, z_sp, vel_sp, dt, pp):
 
 @njit(cache=True)
 def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
-        s_m, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
+        s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
         adjacency, offsets, leader, pp, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
     last step, `steps`, only records), updating the state arrays in place. Returns the
@@ -70,8 +70,8 @@ def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, c
                 for c in range(2):
                     meas_p[i, c] = pos[i, c] + sig_p * noise[tick, 0, i, c]
                     meas_v[i, c] = vel[i, c] + sig_v * noise[tick, 1, i, c]
-            control_kernel(t, meas_p, meas_v, idx, course, w, v_out, points, tangents, s_m, st_c, st_rmin,
-                           st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
+            control_kernel(t, meas_p, meas_v, idx, course, w, v_out, points, tangents, s_m, rate, shared_rate, st_c,
+                           st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
                            adjacency, offsets, leader, every * dt, o_v, o_idx, o_course, o_w, o_zeta, o_cross, o_ref)
             idx[:] = o_idx
             course[:] = o_course

@@ -10,12 +10,14 @@ sample k of every table is the same path parameter (NOTES 5: one shared paramete
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from gcs.planning.hermite import HermitePath
 
 TABLE_STEP_M = 0.5            # leader arc length between table samples
+RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
 
 
@@ -49,6 +51,22 @@ class PathTables:
     @property
     def n_samples(self) -> int:
         return len(self.s_m)
+
+    @cached_property
+    def rate(self) -> np.ndarray:
+        """(n, N) ds_i / ds: each path's arc length per metre of the leader's, over a
+        RATE_SPAN_M window ahead (so the sampling does not read as speed changes); the
+        speed at which vehicle i keeps the shared parameter moving with the leader."""
+        k = max(1, int(round(RATE_SPAN_M / max(self.s_m[1] - self.s_m[0], 1e-9)))) if len(self.s_m) > 1 else 1
+        seg = np.linalg.norm(np.diff(self.points_m, axis=1), axis=2)               # (n, N-1)
+        arc = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
+        ahead = np.minimum(np.arange(len(self.s_m)) + k, len(self.s_m) - 1)
+        ds = self.s_m[ahead] - self.s_m
+        out = np.ones_like(arc)
+        ok = ds > 1e-9
+        out[:, ok] = (arc[:, ahead[ok]] - arc[:, ok]) / ds[ok]
+        out[:, ~ok] = out[:, np.flatnonzero(ok)[-1]][:, None] if ok.any() else 1.0
+        return out
 
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,

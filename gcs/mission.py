@@ -132,6 +132,7 @@ class ControlParams:
     traditional_kp: float
     obstacle_guard: bool               # braking guard on static obstacles (gcs.control.avoid.braking_guard)
     response_s: float                  # the vehicles' velocity response time, s (for the guard)
+    speed_rule: str = "shared_rate"    # |V_d|: v_des * ds_i/ds (shared_rate) or v_des (constant), gcs.control.step
 
 
 @dataclass(frozen=True)
@@ -401,7 +402,8 @@ def _control(o: Obj) -> ControlParams:
     c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, ob, oc,
                       o.pos("moving_obstacle_b", ob), o.pos("moving_obstacle_c_m", oc),
                       o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5),
-                      o.bool("obstacle_guard", True), o.pos("response_s", 0.8))
+                      o.bool("obstacle_guard", True), o.pos("response_s", 0.8),
+                      o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")))
     o.done()
     return c
 

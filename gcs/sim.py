@@ -180,7 +180,9 @@ def _loop_compiled(r: _Run) -> None:
             continue
         ob, tb = r.obs, r.tables
         k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, -r.alt, noise, sig_p, sig_v, idx, course, w,
-                           v_out, tb.points_m, tb.tangents, tb.s_m, ob.static_centre_m, ob.static_r_min_m,
+                           v_out, tb.points_m, tb.tangents, tb.s_m,
+                           tb.rate if r.g.speed_rule == "shared_rate" else np.ones((1, 1)),
+                           r.g.speed_rule == "shared_rate", ob.static_centre_m, ob.static_r_min_m,
                            ob.static_r_max_m, ob.moving_start_m, ob.moving_vel_m_s, ob.moving_r_min_m,
                            ob.moving_r_max_m, r.g.array, r.method == "traditional", r.g.moving_rule == "printed",
                            r.g.guard, m.adjacency, r.offsets, r.leader, pp, res.t_s, res.pos_m, res.vel_m_s,

@@ -244,8 +244,8 @@ def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
     leader_i = int(rng.integers(0, n))
     for method in ("improved", "traditional"):
         for rule in ("front", "printed"):
-            for guard in (True, False):
-                g = replace(_gains(), moving_rule=rule, guard=guard)
+            for guard, speed in ((True, "shared_rate"), (False, "shared_rate"), (True, "constant")):
+                g = replace(_gains(), moving_rule=rule, guard=guard, speed_rule=speed)
                 a = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "numpy")
                 b = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "compiled")
                 np.testing.assert_allclose(b[0], a[0], atol=1e-9, err_msg=f"{method} {rule} {guard}")
@@ -254,3 +254,16 @@ def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
                              (b[2].zeta_sf_m, a[2].zeta_sf_m), (b[2].cross_track_m, a[2].cross_track_m),
                              (b[2].ref_m, a[2].ref_m)):
                     np.testing.assert_allclose(x, y, atol=1e-9)
+
+
+def test_the_shared_rate_is_each_paths_arc_length_per_leader_metre():
+    """On a circle of radius 60 m turning right, an offset path 20 m to the right (inside)
+    runs at 40/60 of the leader's arc length per metre, one 20 m to the left at 80/60:
+    the speeds that keep the shared parameter together (speed_rule "shared_rate")."""
+    a = np.linspace(0.0, np.pi / 2, 40)
+    circle = np.column_stack([60.0 * np.sin(a), 60.0 * (1.0 - np.cos(a))])      # north, east: turning right
+    tables = follower_tables(HermitePath.through(circle), np.array([[0.0, 0.0], [0.0, 20.0], [0.0, -20.0]]))
+    mid = tables.rate[:, 20:-20]
+    np.testing.assert_allclose(mid[0], 1.0, atol=0.02)
+    np.testing.assert_allclose(mid[1], 40.0 / 60.0, atol=0.03)
+    np.testing.assert_allclose(mid[2], 80.0 / 60.0, atol=0.03)

@@ -54,8 +54,9 @@ def test_formation_error_converges_rises_at_the_obstacle_and_converges_again(pap
 
 
 def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission):
-    """Fig. 10: the followers' formation error RMS is lower with path following on every
-    seed; the leader's about the same. (The issue's bar is 30 % lower: see the closing note.)"""
+    """Fig. 10: each follower's formation error RMS is at least 30 % below the traditional
+    method's on every one of 20 noise seeds; the leader's within 30 % either way (eq. 15
+    makes the leader's error minus the mean of its followers', so it drops with theirs)."""
     ratios = []
     for seed in range(20):
         imp = metrics.method_metrics(simulate(paper_mission, "improved", seed=seed), paper_mission)
@@ -67,7 +68,7 @@ def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission
         if vid == leader:
             assert 0.7 < r.mean() < 1.4, (vid, r.mean())
         else:
-            assert (r < 1.0).all() and r.mean() < 0.9, (vid, r)
+            assert (r <= 0.7).all(), (vid, r)
 
 
 def test_deterministic_for_a_seed(paper_mission):

@@ -61,7 +61,8 @@ def formation_error(pos, leader, tx, ty, offsets, adjacency, out_zeta):
 
 
 @njit(cache=True)
-def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m, st_c, st_rmin, st_rmax,
+def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m, rate, shared_rate, st_c, st_rmin,
+                   st_rmax,
                    mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard, adjacency, offsets,
                    leader, dt, out_v, out_idx, out_course, out_w, out_zeta, out_cross, out_ref):
     """One control tick for n vehicles; writes V_out (n, 2) and the next state and
@@ -85,6 +86,9 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         out_cross[i] = cross
         remaining = s_m[n_s - 1] - s_m[bk]
         speed[i] = gp[V_DES] * min(max(remaining / gp[ARRIVE], 0.0), 1.0)
+        if shared_rate:                                       # the shared parameter's rate (step.py)
+            lo, hi = (gp[V_MIN] + gp[DELTA_V]) / gp[V_DES], (gp[V_MAX] - gp[DELTA_V]) / gp[V_DES]
+            speed[i] *= min(max(rate[i, bk], lo), hi)
         kref = min(bk + AHEAD - 1, n_s - 1)
         for j in range(AHEAD):
             k = min(bk + j, n_s - 1)

@@ -44,6 +44,7 @@ class Gains:
     arrive_m: float = 10.0         # speed tapers to zero over the last arrive_m of the path
     moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
     guard: bool = True             # braking guard on static obstacles (avoid.braking_guard)
+    speed_rule: str = "shared_rate"  # |V_d| before the coordinator: v_des * ds_i/ds ("shared_rate"), or v_des
     response_s: float = 0.8        # the vehicles' velocity response time, for the guard
 
     @cached_property
@@ -60,7 +61,7 @@ class Gains:
         return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
                    1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
                    c.moving_obstacle_c_m, c.leak_tau_s,
-                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s)
+                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule)
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,12 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     idx, cross_m = nearest(tables.points_m, pos, st.idx)
     remaining = tables.s_m[-1] - tables.s_m[idx]
     speed = g.v_des * np.clip(remaining / g.arrive_m, 0.0, 1.0)            # stop at the goal
+    if g.speed_rule == "shared_rate":
+        # the speed that moves the shared parameter with the leader's (NOTES 5, eq. 13): an
+        # outside follower runs faster through a turn, an inside one slower; eq. 18's band
+        band = np.clip(tables.rate[np.arange(len(pos)), idx], (g.v_min + g.delta_v) / g.v_des,
+                       (g.v_max - g.delta_v) / g.v_des)
+        speed = speed * band
     ref = l1_reference(tables.points_m, pos, idx, cross_m, g.l1_m)
     course = st.course_rad + l1_course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s   # eq. 17-18
     v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
@@ -175,9 +182,10 @@ def _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, l
     idx, course, cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
     if g.moving_rule not in ("front", "printed"):
         raise ValueError(f"unknown moving-obstacle rule {g.moving_rule!r} (front or printed)")
+    rate = tables.rate if g.speed_rule == "shared_rate" else np.ones((1, 1))
     control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float),
                    st.idx.astype(np.int64), st.course_rad, st.w_avoid_m_s, st.v_out_m_s, tables.points_m,
-                   tables.tangents, tables.s_m, obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
+                   tables.tangents, tables.s_m, rate, g.speed_rule == "shared_rate", obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
                    obs.moving_start_m, obs.moving_vel_m_s, obs.moving_r_min_m, obs.moving_r_max_m, g.array,
                    method == "traditional", g.moving_rule == "printed", g.guard, adjacency,
                    np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s),
