@@ -8,8 +8,11 @@ h_threat 1 - m_a.  cost (NOTES 3): octile, g_threat 1 - m_a.  gcs.planning.refer
 is the same search in plain Python, short enough to read against the paper.
 
 For speed the grid is padded with a ring of blocked cells (no bounds checks), each
-cell's blocked/closed flags share one byte, and a heap entry (f, h, node) is one row.
+cell's blocked/closed/seen flags share one byte (g is never filled: it is read only
+where seen), and a heap entry (f, h, node) is one row.
 """
+
+import threading
 
 import numpy as np
 from numba import njit
@@ -17,7 +20,7 @@ from numba import njit
 _SQRT2 = np.sqrt(2.0)
 MANHATTAN, OCTILE, CHEBYSHEV = 0, 1, 2   # heuristic kinds (Chebyshev: benchmarks against
                                          # grids whose diagonal step costs 1, like pyastar2d)
-_FREE, _BLOCKED, _CLOSED = 0, 1, 2
+_FREE, _BLOCKED, _CLOSED, _SEEN = 0, 1, 2, 4    # cell flags, one byte a cell (_SEEN: g is valid)
 _DI = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
 _DJ = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
 
@@ -39,30 +42,38 @@ def _less(fa, ha, fb, hb):
     return fa < fb or (fa == fb and ha < hb)
 
 
-@njit(cache=True, error_model="numpy")
+_work = threading.local()                       # per thread: the search's cell arrays, reused
+
+
 def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=_SQRT2):
     """A* on an (H, W) grid. Returns (parent, expanded count, found flag); pass parent to
-    trace() for the path. parent is indexed on the padded grid and valid only along
-    the searched tree.
+    trace() for the path. parent is indexed on the padded grid, valid only along the
+    searched tree, and only until the next search() in the same thread: the cell arrays
+    are kept from call to call (none needs clearing, so a search touches only the pages
+    of the cells it reaches).
 
     blocked: (H, W) bool; threat: (H, W) float64; start, goal: (i, j) cells; kind: the
     heuristic; diag_step: a diagonal step's length in cells.
     """
+    n = (blocked.shape[0] + 2) * (blocked.shape[1] + 2)
+    ws = getattr(_work, "arrays", None)
+    if ws is None or len(ws[0]) < n:
+        ws = _work.arrays = (np.empty(n, np.uint8), np.empty(n), np.empty(n, np.int32), np.empty(n))
+    return _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step,
+                   ws[0][:n], ws[1][:n], ws[2][:n], ws[3][:n])
+
+
+@njit(cache=True, error_model="numpy")
+def _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step, state, g, par,
+            tpad):
     h, w = blocked.shape
     pw = w + 2                                   # padded width
-    n = (h + 2) * pw
-    state = np.full(n, _BLOCKED, dtype=np.uint8)
+    state[:] = _BLOCKED
+    state.reshape(h + 2, pw)[1:h + 1, 1:w + 1] = blocked       # True -> _BLOCKED (1), False -> _FREE (0)
     use_threat = h_threat != 0.0 or g_threat != 0.0
-    tpad = np.zeros(n if use_threat else 1)
-    for i in range(h):
-        for j in range(w):
-            k = (i + 1) * pw + j + 1
-            if not blocked[i, j]:
-                state[k] = _FREE
-            if use_threat:
-                tpad[k] = threat[i, j]
-    g = np.full(n, np.inf)
-    par = np.empty(n, dtype=np.int32)            # read only along the tree, so never cleared
+    if use_threat:                               # padding cells are never read (blocked)
+        tpad.reshape(h + 2, pw)[1:h + 1, 1:w + 1] = threat
+    # g is read only where _SEEN is set and par only along the tree: neither is cleared
     offs = _DI * pw + _DJ
     steps = np.where((_DI != 0) & (_DJ != 0), diag_step, 1.0)
     cap = 4096
@@ -71,6 +82,7 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, k
     s = (start[0] + 1) * pw + start[1] + 1
     goal_node = gi * pw + gj
     g[s] = 0.0
+    state[s] |= _SEEN
     par[s] = -1
     h0 = h_weight * cell_m * _heur(start[0] + 1, start[1] + 1, gi, gj, kind)
     if use_threat:
@@ -96,9 +108,9 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, k
                 heap[k, 0], heap[k, 1], heap[k, 2] = heap[c, 0], heap[c, 1], heap[c, 2]
                 k = c
             heap[k, 0], heap[k, 1], heap[k, 2] = lf, lh, ln
-        if state[node] == _CLOSED:
+        if state[node] & _CLOSED:
             continue
-        state[node] = _CLOSED
+        state[node] |= _CLOSED
         expanded += 1
         if node == goal_node:
             found = True
@@ -107,14 +119,16 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, k
         gn = g[node]
         for d in range(8):
             m = node + offs[d]
-            if state[m] != _FREE:                # blocked, padding or closed
+            sm = state[m]
+            if sm & (_BLOCKED | _CLOSED):        # blocked, padding or closed
                 continue
             step = steps[d]
             ng = gn + step * cell_m
             if use_threat:
                 ng += g_threat * tpad[m] * step
-            if ng < g[m]:
+            if not (sm & _SEEN) or ng < g[m]:
                 g[m] = ng
+                state[m] = sm | _SEEN
                 par[m] = node
                 hv = h_weight * cell_m * _heur(i + _DI[d], j + _DJ[d], gi, gj, kind)
                 if use_threat:
