@@ -4,8 +4,6 @@ band, and which violations were already reported. gcs.safety does the checking."
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from gcs import safety
@@ -21,7 +19,9 @@ class SafetyWatch:
         self.m = mission
         self.limits = safety.Limits.of(mission)
         self.n = len(mission.vehicles)
-        self._hist: deque = deque(maxlen=HISTORY)
+        self._t = np.full((HISTORY, self.n), np.nan)          # ring buffers: sample times, velocities
+        self._v = np.zeros((HISTORY, self.n, 2))
+        self._k = 0
         self.at_altitude = np.zeros(self.n, bool)
         self._reported: dict[tuple, float] = {}
 
@@ -33,15 +33,18 @@ class SafetyWatch:
         """(n,) horizontal acceleration of each vehicle over the last ACCEL_WINDOW_S of its
         own sample times (the vehicle's clock, so a late or lost sample does not stretch or
         shrink the span); 0 until a vehicle has that much history."""
-        self._hist.append((np.asarray(sample_t_s, float).copy(), vel_ned_m_s[:, :2].copy()))
-        ts = np.array([h[0] for h in self._hist])                    # (H, n)
-        vs = np.array([h[1] for h in self._hist])                    # (H, n, 2)
-        span = ts[-1][None, :] - ts                                  # (H, n)
-        ok = span >= ACCEL_WINDOW_S
-        k = np.where(ok.any(axis=0), ok.shape[0] - 1 - np.argmax(ok[::-1], axis=0), -1)   # newest old-enough
-        cols = np.arange(ts.shape[1])
-        dv = np.linalg.norm(vs[-1] - vs[k, cols], axis=1)
-        return np.where(k >= 0, dv / np.where(k >= 0, span[k, cols], 1.0), 0.0)
+        now = self._k % HISTORY
+        self._t[now], self._v[now] = sample_t_s, vel_ned_m_s[:, :2]
+        self._k += 1
+        span = self._t[now][None, :] - self._t                       # (H, n); NaN where never written
+        with np.errstate(invalid="ignore"):
+            # the newest sample at least the window old: the smallest such span
+            span_ok = np.where(span >= ACCEL_WINDOW_S, span, np.inf)
+        k = np.argmin(span_ok, axis=0)
+        cols = np.arange(self.n)
+        best = span_ok[k, cols]
+        dv = np.linalg.norm(self._v[now] - self._v[k, cols], axis=1)
+        return np.where(np.isfinite(best), dv / np.where(np.isfinite(best), best, 1.0), 0.0)
 
     def step(self, t_s: float, t_obstacles_s: float | None, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
              cmd_ned_m_s: np.ndarray, active: np.ndarray, sample_t_s: np.ndarray | None = None) -> list[safety.Violation]:

@@ -18,7 +18,7 @@ from tests.conftest import PAPER  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 2.0                  # speed factor of the Ctrl-C test
-K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods (worst gap seen: 14 ms)
+K_FLOWN = 1.5            # the measured flight: 13.3 ms real-time control periods (worst gap seen: 24 ms real)
 pytestmark = pytest.mark.timeout(300)
 
 
