@@ -39,6 +39,13 @@ def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
     return _fly(path, out, *extra, k=k), out
 
 
+def _short(doc: dict) -> dict:
+    """The paper mission with 32 s of formation: enough for a drop-out at 30 s of the
+    stub's time (about 17 s into the formation) and a return at 36 s."""
+    doc["sim"]["duration_s"] = 32
+    return doc
+
+
 def _flown_ok(tmp_path, doc: dict, *extra):
     """_fly_doc that must exit 0; (run folder, events.log text)."""
     proc, out = _fly_doc(tmp_path, doc, *extra)
@@ -195,13 +202,10 @@ def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_
     assert "abort" in (out / "events.log").read_text()
 
 
-def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path):
+def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_doc):
     """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
     which fly on (policy continue), and the others land and disarm."""
-    out = tmp_path / "run"
-    proc = _fly(PAPER, out, *LOSE_UAV3)
-    assert proc.returncode == 0, proc.stderr
-    events = (out / "events.log").read_text()
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on" in events
     assert "finished: landed and disarmed (lost: UAV3)" in events
     assert json.loads((out / "summary.json").read_text())["lost"] == ["UAV3"]
@@ -236,7 +240,7 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
 
 def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, paper_doc):
     paper_doc["flight"]["vehicle_loss"] = "hold"
-    out, events = _flown_ok(tmp_path, paper_doc, *LOSE_UAV3)
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy hold: all hold" in events
     assert "finished: holding" in events
     msgs = _tlog(out / "flight.tlog")
@@ -249,7 +253,7 @@ BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes 
 
 
 def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_doc):
-    out, events = _flown_ok(tmp_path, paper_doc, *BLINK_UAV3)
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
     for step in ("UAV3 lost: nothing heard for 3 s", "UAV3 heard again: policy rejoin", "UAV3 back in the formation",
                  "finished: landed and disarmed\n"):
         assert step in events, (step, events)
@@ -263,6 +267,6 @@ def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_do
 
 def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, paper_doc):
     paper_doc["flight"]["vehicle_return"] = "land"
-    _, events = _flown_ok(tmp_path, paper_doc, *BLINK_UAV3)
+    _, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
     assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
     assert "finished: landed and disarmed" in events
