@@ -24,7 +24,8 @@ from gcs import mission as mission_mod  # noqa: E402
 PAPER = ROOT / "missions" / "paper.json"
 
 
-def fly(loss_pct: float, latency_ms: float, k: float) -> dict:
+def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float]) -> dict:
+    """One flight; safe: each obstacle's safe radius by id."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         args = [sys.executable, "-m", "gcs", "fly", str(PAPER), "--quiet", "--speed-factor", str(k), "--out", str(out),
@@ -36,8 +37,6 @@ def fly(loss_pct: float, latency_ms: float, k: float) -> dict:
         mpath, spath = out / "metrics.json", out / "summary.json"
         if mpath.exists():
             met = json.loads(mpath.read_text())["vehicles"]
-            m = mission_mod.load(PAPER)
-            safe = {o.id: o.safe_radius_m for o in m.obstacles_known_at(1e9) + m.moving_obstacles}
             row["min_sep_m"] = min(v["min_vehicle_distance_m"] for v in met.values())
             row["obstacle_margin_m"], row["obstacle"] = min((d - safe[o], o) for v in met.values()
                                                             for o, d in v["min_obstacle_distance_m"].items())
@@ -57,7 +56,8 @@ def main() -> None:
     lats = [float(x) for x in a.latency.split(",")]
     m = mission_mod.load(PAPER)
     followers = [v.id for i, v in enumerate(m.vehicles) if i != m.leader_index]
-    clean = fly(0.0, 0.0, a.speed_factor)
+    safe = {o.id: o.safe_radius_m for o in m.obstacles_known_at(1e9) + m.moving_obstacles}
+    clean = fly(0.0, 0.0, a.speed_factor, safe)
     print(f"paper mission, speed factor {a.speed_factor:g}; clean run: completed {clean['completed']}, follower RMS "
           + ", ".join(f"{f} {clean.get('rms_m', {}).get(f, float('nan')):.2f} m" for f in followers))
     head = f"{'loss %':>6} {'lat ms':>6}  {'done':>4} {'min sep m':>9} {'obst. margin m':>15} {'viol.':>5}  " + \
@@ -66,7 +66,7 @@ def main() -> None:
     print("-" * len(head))
     for loss in losses:
         for lat in lats:
-            row = clean if loss == 0 and lat == 0 else fly(loss, lat, a.speed_factor)
+            row = clean if loss == 0 and lat == 0 else fly(loss, lat, a.speed_factor, safe)
             if "rms_m" in row:
                 ratios = "  ".join(f"{row['rms_m'][f] / clean['rms_m'][f]:>14.2f}" if "rms_m" in clean else f"{'-':>14}"
                                    for f in followers)

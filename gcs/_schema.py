@@ -58,12 +58,14 @@ class Obj:
     def nonneg(self, key: str, default: Any = ...) -> float:
         return self.num(key, default, lo=0.0)
 
-    def int(self, key: str, default: Any = ..., *, lo: int = 1) -> int:
+    def int(self, key: str, default: Any = ..., *, lo: int = 1, hi: int | None = None) -> int:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise MissionError(f"{self.at(key)}: expected a whole number, got {_describe(v)}")
         if v < lo:
             raise MissionError(f"{self.at(key)}: must be at least {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise MissionError(f"{self.at(key)}: must be at most {hi}, got {v}")
         return v
 
     def str(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:

@@ -12,19 +12,10 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.control._kernel import control_kernel, formation_error
+from gcs.control._kernel import cap_xy, control_kernel, formation_error
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams)
 PHYS_FIELDS = ("a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s", "k_pos_1_s")
-
-
-@njit(cache=True, inline="always")
-def _limit_xy(x, y, limit):
-    n2 = x * x + y * y
-    if n2 > limit * limit:
-        s = limit / math.sqrt(n2)
-        return x * s, y * s
-    return x, y
 
 
 @njit(cache=True)
@@ -33,11 +24,11 @@ def physics_step(pos, vel, z_sp, vel_sp, dt, pp):
     altitude setpoint z_sp (n,) (NED down): eq. 1-2 under the first-order velocity loop."""
     a_max, v_max, tau, a_max_z, v_up, v_down, k_pos = pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6]
     for i in range(pos.shape[0]):
-        sx, sy = _limit_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
+        sx, sy = cap_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
         sz = min(max(k_pos * (z_sp[i] - pos[i, 2]), -v_up), v_down)
-        ax, ay = _limit_xy((sx - vel[i, 0]) * (1.0 / tau), (sy - vel[i, 1]) * (1.0 / tau), a_max)
+        ax, ay = cap_xy((sx - vel[i, 0]) * (1.0 / tau), (sy - vel[i, 1]) * (1.0 / tau), a_max)
         az = min(max((sz - vel[i, 2]) * (1.0 / tau), -a_max_z), a_max_z)
-        nx, ny = _limit_xy(vel[i, 0] + ax * dt, vel[i, 1] + ay * dt, v_max)
+        nx, ny = cap_xy(vel[i, 0] + ax * dt, vel[i, 1] + ay * dt, v_max)
         nz = vel[i, 2] + az * dt
         pos[i, 0] += (0.5 * dt) * (vel[i, 0] + nx)
         pos[i, 1] += (0.5 * dt) * (vel[i, 1] + ny)

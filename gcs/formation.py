@@ -57,16 +57,12 @@ class PathTables:
         """(n, N) ds_i / ds: each path's arc length per metre of the leader's, over a
         RATE_SPAN_M window ahead (so the sampling does not read as speed changes); the
         speed at which vehicle i keeps the shared parameter moving with the leader."""
-        k = max(1, int(round(RATE_SPAN_M / max(self.s_m[1] - self.s_m[0], 1e-9)))) if len(self.s_m) > 1 else 1
+        k = max(1, int(round(RATE_SPAN_M / max(self.s_m[1] - self.s_m[0], 1e-9))))
         seg = np.linalg.norm(np.diff(self.points_m, axis=1), axis=2)               # (n, N-1)
         arc = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
-        ahead = np.minimum(np.arange(len(self.s_m)) + k, len(self.s_m) - 1)
-        ds = self.s_m[ahead] - self.s_m
-        out = np.ones_like(arc)
-        ok = ds > 1e-9
-        out[:, ok] = (arc[:, ahead[ok]] - arc[:, ok]) / ds[ok]
-        out[:, ~ok] = out[:, np.flatnonzero(ok)[-1]][:, None] if ok.any() else 1.0
-        return out
+        i = np.arange(len(self.s_m))
+        start, ahead = np.minimum(i, len(i) - 2), np.minimum(i + k, len(i) - 1)    # the last sample: the last step
+        return (arc[:, ahead] - arc[:, start]) / (self.s_m[ahead] - self.s_m[start])
 
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,

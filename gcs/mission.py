@@ -302,11 +302,8 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
         role = o.str("role", "follower", choices=("leader", "follower"))
         v = Vehicle(o.str("id"), role, o.vec("position_m", 2), o.vec("velocity_m_s", 2, [0.0, 0.0]),
                     o.pos("altitude_m", 10.0), o.vec("offset_m", 3, [0.0, 0.0, 0.0]), o.str("connection", "stub"))
-        sysid = o.raw("sysid", None)
-        if sysid is not None:
-            v = replace(v, sysid=o.int("sysid", lo=1))
-            if v.sysid > 255:
-                raise MissionError(f"vehicles[{i}].sysid: must be at most 255, got {v.sysid}")
+        if o.raw("sysid", None) is not None:
+            v = replace(v, sysid=o.int("sysid", lo=1, hi=255))
         o.done()
         if not area.contains(v.position_m):
             raise MissionError(f"vehicles[{i}].position_m: {list(v.position_m)} is outside the area "
@@ -439,12 +436,10 @@ def _safety(o: Obj, control: ControlParams) -> Safety:
 def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
-                     o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5))
-    f = replace(f, offboard_loss=o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
-                vehicle_return=o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
-    key = o.raw("signing_key_file", None)
-    if key is not None:
-        f = replace(f, signing_key_file=o.str("signing_key_file"))
+                     o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5),
+                     o.str("signing_key_file") if o.raw("signing_key_file", None) is not None else None,
+                     o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
+                     o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
     o.done()
     return f
 

@@ -79,10 +79,11 @@ def predict(pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_s: np.ndar
     return pos_ned_m + cmd_ned_m_s * h_s + (vel_ned_m_s - cmd_ned_m_s) * lag
 
 
-def check(t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_s: np.ndarray,
+def check(t_s: float | None, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_s: np.ndarray,
           accel_m_s2: np.ndarray | None, lim: Limits, active: np.ndarray | None = None,
           at_altitude: np.ndarray | None = None) -> list[Violation]:
-    """Every violation now and a horizon ahead. pos, vel, cmd (n, 3) NED; accel_m_s2 (n,)
+    """Every violation now and a horizon ahead. t_s: the moving obstacles' clock (None:
+    they are not under way yet, and are not judged); pos, vel, cmd (n, 3) NED; accel_m_s2 (n,)
     horizontal acceleration measured over a short window (None: not checked); active (n,)
     bool: vehicles still flown (default all); at_altitude (n,) bool: vehicles past their
     climb, to which the altitude band's floor applies (default all)."""
@@ -92,7 +93,7 @@ def check(t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_
     out: list[Violation] = []
     for predicted, h in ((False, 0.0), (True, lim.horizon_s)):
         p = pos_ned_m if not predicted else predict(pos_ned_m, vel_ned_m_s, cmd_ned_m_s, h, lim.response_s)
-        out += _geometry(p, t_s + h, lim, active, at_altitude, predicted)
+        out += _geometry(p, None if t_s is None else t_s + h, lim, active, at_altitude, predicted)
     speed = np.linalg.norm(vel_ned_m_s[:, :2], axis=1)
     cmd_speed = np.linalg.norm(cmd_ned_m_s[:, :2], axis=1)
     v_lim = lim.v_max_m_s * (1.0 + lim.tolerance)
@@ -107,7 +108,7 @@ def check(t_s: float, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd_ned_m_
     return out
 
 
-def _geometry(p: np.ndarray, t_s: float, lim: Limits, active, at_altitude, predicted: bool) -> list[Violation]:
+def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude, predicted: bool) -> list[Violation]:
     out = []
     idx = np.flatnonzero(active)
     xy = p[:, :2]
@@ -119,8 +120,9 @@ def _geometry(p: np.ndarray, t_s: float, lim: Limits, active, at_altitude, predi
             out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d[a, b]), lim.min_separation_m,
                                  predicted))
     # static and moving obstacles: the safe radius
-    centres = [(lim.static_centre_m, lim.static_safe_m, lim.static_ids),
-               (lim.moving_start_m + t_s * lim.moving_vel_m_s, lim.moving_safe_m, lim.moving_ids)]
+    centres = [(lim.static_centre_m, lim.static_safe_m, lim.static_ids)]
+    if t_s is not None:
+        centres.append((lim.moving_start_m + t_s * lim.moving_vel_m_s, lim.moving_safe_m, lim.moving_ids))
     for c, r, ids in centres:
         if len(c) == 0:
             continue

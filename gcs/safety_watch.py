@@ -55,12 +55,7 @@ class SafetyWatch:
         # crosses it, or the extrapolation of a sample, does not read as falling below)
         self.at_altitude |= -pos_ned_m[:, 2] >= self.m.safety.altitude_band_m[0] + FLOOR_MARGIN_M
         accel = self.accel(np.full(self.n, t_s) if sample_t_s is None else sample_t_s, vel_ned_m_s)
-        lim = self.limits
-        if t_obstacles_s is None:                      # moving obstacles not yet under way
-            lim = safety.Limits(**{**lim.__dict__, "moving_start_m": np.zeros((0, 2)),
-                                   "moving_vel_m_s": np.zeros((0, 2)), "moving_safe_m": np.zeros(0),
-                                   "moving_ids": ()})
-        found = safety.check(t_obstacles_s or 0.0, pos_ned_m, vel_ned_m_s, cmd_ned_m_s, accel, lim, active,
+        found = safety.check(t_obstacles_s, pos_ned_m, vel_ned_m_s, cmd_ned_m_s, accel, self.limits, active,
                              self.at_altitude)
         out = []
         for v in found:

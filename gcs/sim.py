@@ -53,7 +53,8 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
                int(round(duration / dt)), SimResult(method, seed, rate, tables=[(0.0, tables)]),
                physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)])),
                initial_state(tables, pos0, vel0), vel0.copy(), tables,
-               Obstacles.of(mission.obstacles, mission.moving_obstacles))
+               Obstacles.of(mission.obstacles, mission.moving_obstacles),
+               sorted(mission.popup_obstacles, key=lambda o: o.known_at_s))
     if backend == "compiled":
         _loop_compiled(run)
     elif backend == "numpy":
@@ -82,6 +83,7 @@ class _Run:
     v_out: np.ndarray
     tables: PathTables
     obs: Obstacles
+    pending: list                          # pop-up obstacles not yet known, by known_at_s
 
     @property
     def vp(self) -> physics.VehicleParams:
@@ -94,18 +96,14 @@ class _Run:
 
     def events_until(self, t: float) -> None:
         """Pop-up obstacles known by t: re-plan and find everybody's progress again."""
-        pending = getattr(self, "_pending", None)
-        if pending is None:
-            pending = self._pending = sorted(self.mission.popup_obstacles, key=lambda o: o.known_at_s)
-        while pending and pending[0].known_at_s <= t:
-            pop = pending.pop(0)
+        while self.pending and self.pending[0].known_at_s <= t:
+            pop = self.pending.pop(0)
             self.tables, self.obs = _replan(self.mission, self.state, self.tables, self.obs, self.leader,
                                             self.offsets, t, pop, self.res)
             self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
 
     def next_event_s(self) -> float:
-        self.events_until(-np.inf)
-        return self._pending[0].known_at_s if self._pending else np.inf
+        return self.pending[0].known_at_s if self.pending else np.inf
 
 
 def _loop_numpy(r: _Run) -> None:

@@ -172,3 +172,26 @@ class Streamer:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def fuzzed_frames(rng, good: list[bytes], n: int = 1500) -> list[bytes]:
+    """n datagrams for fuzzing a parser: random bytes, and valid frames from `good`
+    truncated, with a bad checksum, with bytes changed, or repeated and glued to garbage."""
+    out = []
+    for _ in range(n):
+        kind = rng.randrange(5)
+        g = bytearray(rng.choice(good))
+        if kind == 0:
+            out.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
+        elif kind == 1:
+            out.append(bytes(g[: rng.randrange(1, len(g))]))                      # truncated
+        elif kind == 2:
+            g[-1] ^= 0xFF                                                         # bad checksum
+            out.append(bytes(g))
+        elif kind == 3:
+            for _ in range(rng.randrange(1, 4)):
+                g[rng.randrange(len(g))] = rng.randrange(256)                     # mutated
+            out.append(bytes(g))
+        else:
+            out.append(bytes(g) * rng.randrange(1, 4) + bytes(rng.randrange(256) for _ in range(5)))
+    return out

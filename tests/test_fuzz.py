@@ -16,6 +16,7 @@ from gcs.errors import MissionError
 from gcs.link.urls import Endpoint
 from gcs.link.vehicle import VehicleLink
 from tests.conftest import PAPER
+from tests.stubkit import fuzzed_frames
 
 DOC = json.loads(PAPER.read_text())
 ORIGIN = (47.397742, 8.545594, 488.0)
@@ -116,7 +117,7 @@ def test_not_a_mission_at_all(tmp_path, capsys, text):
 
 
 def _frames(rng: random.Random, n: int) -> list[bytes]:
-    """Random bytes, valid frames with bytes flipped, truncated, repeated and glued."""
+    """Fuzzed datagrams (tests.stubkit.fuzzed_frames) made from what a vehicle sends."""
     enc = mav.MAVLink(None, 1, 1)
     good = [m.pack(enc) for m in (
         mav.MAVLink_heartbeat_message(2, 12, 157, 393216, 4, 3),
@@ -124,21 +125,7 @@ def _frames(rng: random.Random, n: int) -> list[bytes]:
         mav.MAVLink_command_ack_message(400, 0),
         mav.MAVLink_statustext_message(6, b"x" * 50, 7, 0),
         mav.MAVLink_param_value_message(b"COM_OF_LOSS_T", 1.0, 9, 100, 3))]
-    out = []
-    for _ in range(n):
-        r = rng.random()
-        g = bytearray(rng.choice(good))
-        if r < 0.3:
-            out.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
-        elif r < 0.6:
-            for _ in range(rng.randrange(1, 4)):
-                g[rng.randrange(len(g))] = rng.randrange(256)
-            out.append(bytes(g))
-        elif r < 0.8:
-            out.append(bytes(g[:rng.randrange(1, len(g))]))
-        else:
-            out.append(bytes(g) * rng.randrange(1, 4) + bytes(rng.randrange(256) for _ in range(5)))
-    return out
+    return fuzzed_frames(rng, good, n)
 
 
 @pytest.mark.parametrize("stream", [False, True])

@@ -71,10 +71,13 @@ def test_tcp_link_hears_heartbeats_and_gets_acks():
     asyncio.run(go())
 
 
-def test_tcp_link_refused_is_a_clear_error():
+@pytest.mark.parametrize("name, url, message", [
+    ("TCP2", "tcp://127.0.0.1:9", "vehicle TCP2: cannot connect to tcp:127.0.0.1:9"),
+    ("SER2", "serial:///dev/does-not-exist:57600", "vehicle SER2: cannot open serial port /dev/does-not-exist")])
+def test_a_link_that_cannot_open_is_a_clear_error(name, url, message):
     async def go():
-        link = VehicleLink("TCP2", parse("tcp://127.0.0.1:9"), ORIGIN, None)
-        with pytest.raises(GcsError, match="vehicle TCP2: cannot connect to tcp:127.0.0.1:9"):
+        link = VehicleLink(name, parse(url), ORIGIN, None)
+        with pytest.raises(GcsError, match=message):
             await link.open()
     asyncio.run(go())
 
@@ -103,14 +106,6 @@ def test_serial_link_over_a_pseudo_terminal():
     finally:
         os.close(master)
         os.close(slave)
-
-
-def test_serial_port_that_does_not_exist_is_a_clear_error():
-    async def go():
-        link = VehicleLink("SER2", parse("serial:///dev/does-not-exist:57600"), ORIGIN, None)
-        with pytest.raises(GcsError, match="vehicle SER2: cannot open serial port /dev/does-not-exist"):
-            await link.open()
-    asyncio.run(go())
 
 
 def test_geodesy_puts_spawn_offsets_in_the_common_frame():

@@ -2,6 +2,7 @@
 in flight: a vehicle that flies away (stub fault) under each policy."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,8 +15,7 @@ pytestmark = pytest.mark.timeout(200)
 
 
 def _lim(paper_mission, **kw):
-    lim = safety.Limits.of(paper_mission)
-    return safety.Limits(**{**lim.__dict__, **kw})
+    return replace(safety.Limits.of(paper_mission), **kw)
 
 
 def _state(pos_ne, vel_ne=None, cmd_ne=None, alt=10.0):

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs import px4
 from sitl_stub.params import DEFAULTS
-from tests.stubkit import Client, Streamer, running_stub, wait_for
+from tests.stubkit import Client, Streamer, fuzzed_frames, running_stub, wait_for
 
 K = 5.0                     # speed factor: simulated seconds per real second
 pytestmark = pytest.mark.timeout(60)
@@ -247,27 +247,6 @@ def test_body_frame_velocity_setpoint():
             assert moved[1] > 0.1 and abs(moved[0]) < moved[1]
 
 
-def _frames(rng: random.Random, good: list[bytes]) -> list[bytes]:
-    out = []
-    for _ in range(1500):
-        kind = rng.randrange(5)
-        g = bytearray(rng.choice(good))
-        if kind == 0:
-            out.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
-        elif kind == 1:
-            out.append(bytes(g[: rng.randrange(1, len(g))]))                      # truncated
-        elif kind == 2:
-            g[-1] ^= 0xFF                                                         # bad checksum
-            out.append(bytes(g))
-        elif kind == 3:
-            for _ in range(rng.randrange(1, 4)):
-                g[rng.randrange(len(g))] = rng.randrange(256)                     # mutated
-            out.append(bytes(g))
-        else:
-            out.append(bytes(g) * rng.randrange(1, 4) + bytes(rng.randrange(256) for _ in range(5)))
-    return out
-
-
 def test_fuzzed_input_leaves_every_vehicle_answering():
     with running_stub(2, speed_factor=K) as srv:
         victim, other = Client(srv, 0), ready_client(srv, 1)
@@ -280,7 +259,7 @@ def test_fuzzed_input_leaves_every_vehicle_answering():
             mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))]
         sock = victim.conn.port
         addr = ("127.0.0.1", srv.ports[0]["offboard_listen"])
-        for frame in _frames(random.Random(1234), good):
+        for frame in fuzzed_frames(random.Random(1234), good):
             sock.sendto(frame, addr)
         time.sleep(0.3)
         assert srv.errors == []

@@ -34,7 +34,8 @@ def _repulsion(dx, dy, r_min, r_max, b, c):
 
 
 @njit(cache=True, inline="always")
-def _cap(x, y, limit):
+def cap_xy(x, y, limit):
+    """(x, y) scaled down to a norm of at most limit (avoid.cap_norm, physics._limit_xy)."""
     n = math.sqrt(x * x + y * y)
     s = min(1.0, limit / max(n, _EPS))
     return x * s, y * s
@@ -137,13 +138,13 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
             if adjacency[i, j] != 0.0:
                 ux, uy = _repulsion(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], gp[REP_RMIN], gp[REP_RMAX],
                                     gp[REP_B], gp[REP_C])
-                ux, uy = _cap(ux, uy, cap)
+                ux, uy = cap_xy(ux, uy, cap)
                 fx += adjacency[i, j] * ux
                 fy += adjacency[i, j] * uy
         for k in range(st_c.shape[0]):                       # static obstacles, each capped
             ux, uy = _repulsion(pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], st_rmin[k], st_rmax[k],
                                 gp[OBS_B], gp[OBS_C])
-            ux, uy = _cap(ux, uy, cap)
+            ux, uy = cap_xy(ux, uy, cap)
             fx += ux
             fy += uy
         for k in range(mv_start.shape[0]):                  # moving obstacles: prediction and eq. 23-24
@@ -164,10 +165,10 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
                 r = math.radians(90.0 if c2 < 0.0 else -90.0)
                 cr, sr = math.cos(r), math.sin(r)
                 ux, uy = cr * ux - sr * uy, sr * ux + cr * uy
-            ux, uy = _cap(ux, uy, cap)
+            ux, uy = cap_xy(ux, uy, cap)
             fx += ux
             fy += uy
-        ax, ay = _cap(fx / gp[MASS], fy / gp[MASS], gp[A_MAX])
+        ax, ay = cap_xy(fx / gp[MASS], fy / gp[MASS], gp[A_MAX])
         wx = w0[i, 0] + (ax - w0[i, 0] / gp[LEAK_TAU]) * dt    # eq. 25's integral, with a leak
         wy = w0[i, 1] + (ay - w0[i, 1] / gp[LEAK_TAU]) * dt
         out_w[i, 0], out_w[i, 1] = wx, wy
@@ -187,5 +188,5 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
                 allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - st_rmin[k] - 0.5, 0.0))
                 ex = max(-(vx * nx + vy * ny) - allowed, 0.0)
                 vx, vy = vx + ex * nx, vy + ex * ny
-        dvx, dvy = _cap(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
+        dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

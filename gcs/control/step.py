@@ -142,15 +142,13 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
     if method == "improved":
         v_r = coordinate(v_d, zeta[:, 0], g.delta_v, g.coord_gain_1_m)                     # eq. 19
-    elif method == "traditional":
+    else:                                      # traditional
         # NOTES 10: followers chase the leader's position plus the offset rotated by the
         # leader's heading (from its velocity); no shared path, no consensus
         lam = vel[leader] / max(np.linalg.norm(vel[leader]), 1e-6)
         slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
         v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
         v_r[leader] = v_d[leader]
-    else:
-        raise ValueError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
     # each source's force is capped at a_max before the sum (NOTES 8 caps the acceleration)
     cap = g.a_max * g.mass_factor
     force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
