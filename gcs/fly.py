@@ -310,8 +310,8 @@ class Flight:
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 5.0) for lk in live))
             self.event("finished: holding")
         else:
-            for lk in live:
-                await lk.command(mav.MAV_CMD_NAV_LAND)
+            # all at once, as in _abort: on a lossy link one vehicle's retries must not hold up the rest
+            await asyncio.gather(*(lk.command(mav.MAV_CMD_NAV_LAND) for lk in live))
             self.phase = "landing"
             down = live + [self.links[i] for i in self.grounded]
             await self._wait_for(lambda: all(not lk.state.armed for lk in down), 60.0,
