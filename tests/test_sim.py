@@ -26,6 +26,8 @@ def test_improved_keeps_the_safety_limits(paper_mission, improved):
     d_mov = np.linalg.norm(r.pos_m - r.moving_m[:, None, 0, :], axis=2)
     assert d_mov.min() > mov.safe_radius_m                                # never inside 25 m
     assert d_mov.min() < mov.influence_m                                  # but the avoidance was exercised
+    for o in m.obstacles_known_at(np.inf):                                # and every static one's safe radius
+        assert np.linalg.norm(r.pos_m - np.asarray(o.center_m), axis=2).min() > o.safe_radius_m, o.id
     n = len(m.vehicles)
     pair = min(np.linalg.norm(r.pos_m[:, i] - r.pos_m[:, j], axis=1).min() for i in range(n) for j in range(i + 1, n))
     assert pair > m.control.vehicle_repulsion.r_min_m
