@@ -1,6 +1,7 @@
 """Property tests on random maps: grid validity and optimality against an independent
 Dijkstra (scipy.sparse.csgraph), and the compiled core against the Python reference."""
 
+import contextlib
 import math
 
 import numpy as np
@@ -101,24 +102,65 @@ def test_plain_and_cost_are_optimal_for_their_cost(m, mode_and_g):
     assert _cells_cost(grid, r.cells, g_threat) == pytest.approx(dist, rel=1e-9, abs=1e-9)
 
 
-@settings(max_examples=30, deadline=None)
-@given(maps(), st.sampled_from(["plain", "paper", "cost"]))
-def test_compiled_core_matches_python_reference(m, mode):
+# The core's open list is exact whatever its bucket width, bucket count and first room
+# (gcs.planning._kernel): each setting must find what the reference finds.
+CORE_SETTINGS = [{}, {"MAX_BUCKETS": 1}, {"MAX_BUCKETS": 3}, {"BUCKETS_PER_CELL": 1}, {"BUCKETS_PER_CELL": 4096},
+                 {"MIN_ROWS": 1, "ROWS_PER_CELL": 0}]
+
+
+@contextlib.contextmanager
+def core_settings(**values):
+    saved = {k: getattr(_kernel, k) for k in values}
+    _kernel._work.arrays = None                 # the workspace is sized by these settings
+    try:
+        for k, v in values.items():
+            setattr(_kernel, k, v)
+        yield
+    finally:
+        for k, v in saved.items():
+            setattr(_kernel, k, v)
+        _kernel._work.arrays = None
+
+
+def _reference_cells(rparent, goal):
+    node, rcells = tuple(goal), [tuple(goal)]
+    while node in rparent:
+        node = rparent[node]
+        rcells.append(node)
+    return np.array(rcells[::-1])
+
+
+@settings(max_examples=60, deadline=None)
+@given(maps(), st.sampled_from(["plain", "paper", "cost"]), st.sampled_from(CORE_SETTINGS))
+def test_compiled_core_matches_python_reference(m, mode, setting):
     grid, a, b = m
     if a is None:
         return
     w = weights(mode, 0.5)
     args = (grid.blocked, grid.threat, np.asarray(a, np.int64), np.asarray(b, np.int64), grid.cell_m,
             w.h_weight, w.h_threat, w.g_threat, w.heuristic)
-    parent, expanded, found = _kernel.search(*args)
+    with core_settings(**setting):
+        tree, expanded, found = _kernel.search(*args)
+        cells = _kernel.trace(tree, np.asarray(b, np.int64), grid.shape[1]) if found else None
+        assert (_kernel._work.arrays["head"] == -1).all()      # every bucket left empty
     rparent, rexpanded, rfound = reference.search(*args)
     assert found == rfound
     if found:
-        cells = _kernel.trace(parent, np.asarray(b, np.int64), grid.shape[1])
-        node, rcells = tuple(b), [tuple(b)]
-        while node in rparent:
-            node = rparent[node]
-            rcells.append(node)
-        rcells = np.array(rcells[::-1])
         g_t = w.g_threat
-        assert _cells_cost(grid, cells, g_t) == pytest.approx(_cells_cost(grid, rcells, g_t), rel=1e-9, abs=1e-9)
+        assert cells[0].tolist() == list(a) and cells[-1].tolist() == list(b)
+        assert _cells_cost(grid, cells, g_t) == pytest.approx(_cells_cost(grid, _reference_cells(rparent, b), g_t),
+                                                              rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["plain", "paper", "cost"])
+def test_core_that_outgrows_its_room_searches_again_with_more(mode):
+    rng = np.random.default_rng(7)
+    obs = [Obstacle(f"O{k}", tuple(rng.uniform(20, 180, 2)), 8.0, 9.0, 40.0, 1.0) for k in range(6)]
+    grid = build_grid(Area((200.0, 200.0), (80, 80)), obs)
+    start, goal = grid.centres_m(np.array([[1, 1], [78, 78]]))
+    want = plan(grid, start, goal, mode, 0.5)
+    with core_settings(MIN_ROWS=1, ROWS_PER_CELL=0):
+        got = plan(grid, start, goal, mode, 0.5)
+        assert min(_kernel._work.arrays["rows"]) > 1           # both the heap and the lists grew
+    assert got.length_m == pytest.approx(want.length_m, rel=1e-12)
+    assert got.threat_cost == pytest.approx(want.threat_cost, rel=1e-12)

@@ -64,12 +64,12 @@ def plan(grid: Grid, start_m, goal_m, mode: str = "paper", m_a: float = 0.5) -> 
     for what, c, p in (("start", s, start_m), ("goal", g, goal_m)):
         if grid.blocked[c]:
             raise PlanningError(f"{what} ({p[0]:.1f}, {p[1]:.1f}) m is inside an obstacle's safe radius")
-    parent, expanded, found = _kernel.search(grid.blocked, grid.threat, np.array(s, np.int64), np.array(g, np.int64),
+    tree, expanded, found = _kernel.search(grid.blocked, grid.threat, np.array(s, np.int64), np.array(g, np.int64),
                                              grid.cell_m, w.h_weight, w.h_threat, w.g_threat, w.heuristic)
     if not found:
         raise PlanningError(f"goal ({goal_m[0]:.1f}, {goal_m[1]:.1f}) m is unreachable from "
                             f"({start_m[0]:.1f}, {start_m[1]:.1f}) m: obstacles wall it off")
-    cells = _kernel.trace(parent, np.array(g, np.int64), grid.shape[1])
+    cells = _kernel.trace(tree, np.array(g, np.int64), grid.shape[1])
     elapsed_ms = (time.perf_counter() - t0) * 1e3
     path = grid.centres_m(cells if len(cells) > 1 else np.repeat(cells, 2, axis=0))
     path[0], path[-1] = start_m, goal_m
@@ -104,6 +104,6 @@ def warm_up() -> None:
     """Load the compiled core (from numba's on-disk cache after the first run)."""
     _kernel.search(np.zeros((2, 2), bool), np.zeros((2, 2)), np.zeros(2, np.int64), np.ones(2, np.int64),
                    1.0, 1.0, 0.0, 0.0, _kernel.OCTILE)
-    _kernel.trace(np.full(9, -1, np.int32), np.zeros(2, np.int64), 1)
+    _kernel.trace(np.full(9, 64, np.uint8), np.zeros(2, np.int64), 1)
 
 

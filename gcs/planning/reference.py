@@ -8,7 +8,7 @@ import math
 
 
 def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=math.sqrt(2)):
-    """Same arguments and result as _kernel.search, but parent is a dict node -> node."""
+    """Same arguments and result as _kernel.search, but its tree is a dict node -> parent node."""
     h, w = blocked.shape
 
     def heur(i, j):                              # eq. 5 (Manhattan), octile or Chebyshev distance
