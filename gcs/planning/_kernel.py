@@ -59,7 +59,8 @@ _work = threading.local()                       # per thread: the search's array
 # order is exact, whatever the width. The width only sets the heap's size (eq. 6's f
 # values come in long runs of exact ties, which the heap orders by h).
 BUCKETS_PER_CELL = 128                          # bucket width: cell_m / 128
-MAX_BUCKETS = 1 << 22                           # f past the last bucket shares it (still exact)
+SPAN_CELLS = 4                                  # buckets for f up to 4 (H + W) cells' length ...
+MAX_BUCKETS = 1 << 22                           # ... or this many; past them the last one (still exact)
 MIN_ROWS = 1 << 12                              # first room of the heap and of the lists: at least
 ROWS_PER_CELL = 1 / 16                          # this many, or this many a cell of the grid
 _DONE, _HEAP_FULL, _LISTS_FULL = 0, 1, 2        # how _search ended
@@ -76,21 +77,20 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, k
     """
     h, w = blocked.shape
     n = (h + 2) * (w + 2)
-    width = cell_m / BUCKETS_PER_CELL
-    t_max = float(threat.max()) if (h_threat or g_threat) and threat.size else 0.0
-    # f stays below this on any path that crosses the grid about twice; past it the last
-    # bucket takes everything, and the search degrades to one heap, still exact
-    f_bound = (h + w) * (2.0 * diag_step * (cell_m + g_threat * t_max) + h_weight * cell_m) + h_threat * t_max
-    nb = int(min(MAX_BUCKETS, f_bound / width + 2))
+    # buckets for f up to SPAN_CELLS (H + W) cells' length, whatever the mode, so that the
+    # modes share them; past that the last bucket takes everything (one heap, still exact)
+    nb = min(MAX_BUCKETS, BUCKETS_PER_CELL * SPAN_CELLS * (h + w))
     ws = getattr(_work, "arrays", None)
-    if ws is None or len(ws["state"]) < n or len(ws["head"]) < nb:
+    if ws is None or len(ws["state"]) < n:
         ws = _work.arrays = {"state": np.empty(n, np.uint8), "g": np.empty(n), "threat": np.empty(n),
                              "head": np.full(nb, -1, np.int32), "rows": [max(MIN_ROWS, int(n * ROWS_PER_CELL))] * 2}
+    if len(ws["head"]) < nb:
+        ws["head"] = np.full(nb, -1, np.int32)
     rows = ws["rows"]                           # room of the heap and of the lists
     while True:
         expanded, found, status = _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind,
                                           diag_step, ws["state"][:n], ws["g"][:n], ws["threat"][:n],
-                                          ws["head"][:nb], width, rows[0], rows[1])
+                                          ws["head"][:nb], cell_m / BUCKETS_PER_CELL, rows[0], rows[1])
         if status == _DONE:
             return ws["state"][:n], expanded, found
         rows[status - 1] *= 2                   # rare; bounded, as a cell enters the lists at most 8 times
