@@ -116,6 +116,11 @@ def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarr
     runs = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
     for a, b in zip(runs[::2], runs[1::2]):
         a, b = max(0, a - margin), min(n - 1, b + margin)
+        # past a fold the offset path comes back behind where it folded: widen the bridge
+        # both ways until its chord runs within 60 degrees of both end tangents, so that
+        # it cannot loop or hook back
+        while (a > 0 or b < n - 1) and not _chord_fits(pts[b] - pts[a], tan[a], tan[b]):
+            a, b = max(0, a - 1), min(n - 1, b + 1)
         if b - a < 2:
             continue
         bridge = HermitePath.through(pts[[a, b]], tan[[a, b]])
@@ -123,6 +128,13 @@ def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarr
         pts[a:b + 1] = bridge.position(uu)
         tan[a:b + 1] = bridge.tangent(uu)
     return pts, tan
+
+
+def _chord_fits(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> bool:
+    """Whether a cubic Hermite bridge along chord (2,) with these unit end tangents bends
+    without a loop: the chord within 60 degrees of both tangents."""
+    limit = 0.5 * np.linalg.norm(chord)
+    return limit > 0 and chord @ tan_a > limit and chord @ tan_b > limit
 
 
 def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):

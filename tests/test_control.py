@@ -267,3 +267,24 @@ def test_the_shared_rate_is_each_paths_arc_length_per_leader_metre():
     np.testing.assert_allclose(mid[0], 1.0, atol=0.02)
     np.testing.assert_allclose(mid[1], 40.0 / 60.0, atol=0.03)
     np.testing.assert_allclose(mid[2], 80.0 / 60.0, atol=0.03)
+
+
+@pytest.mark.parametrize("tail_m", [3.0, 12.0, 40.0])
+def test_a_fold_near_the_end_is_bridged_forward_without_a_hook(tail_m):
+    # a 15 m radius right turn, then tail_m of straight to the goal: the +20 m (inside)
+    # offset folds, and past the fold comes back behind where it folded
+    a = np.linspace(0, np.pi / 2, 20)
+    arc = np.stack([50 + 15 * np.sin(a), 15 - 15 * np.cos(a)], axis=1)
+    pts = np.vstack([[[0.0, 0.0]], arc, [[65.0, 15.0 + tail_m]]])
+    tables = follower_tables(HermitePath.through(pts), np.array([[0.0, 0.0], [0.0, 20.0]]))
+    assert tables.folded[1].any()
+
+    def turning_deg(p):                          # total heading change along a polyline
+        d = np.diff(p, axis=0)
+        d = d[np.linalg.norm(d, axis=1) > 1e-9]
+        return np.degrees(np.abs(np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0])))).sum())
+
+    assert turning_deg(tables.points_m[0]) == pytest.approx(90, abs=5)
+    # a hook back adds about 180 degrees of turning, a loop 360; with the goal slot 3 m
+    # behind the approach line some extra turning is geometry's, not a hook
+    assert turning_deg(tables.points_m[1]) < (135 if tail_m < 10 else 110)
