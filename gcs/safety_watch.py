@@ -1,6 +1,7 @@
-"""The safety monitor's state in flight: the limits for the obstacles known now, a short
-velocity history for the acceleration, which vehicles have climbed into the altitude
-band, and which violations were already reported. gcs.safety does the checking."""
+"""The safety monitor's state in flight: the limits for the obstacles known now (pop-ups
+from their known_at_s on), a short velocity history for the acceleration, which vehicles
+have climbed into the altitude band, and which violations were already reported.
+gcs.safety does the checking."""
 
 from __future__ import annotations
 
@@ -23,11 +24,8 @@ class SafetyWatch:
         self._v = np.zeros((HISTORY, self.n, 2))
         self._k = 0
         self.at_altitude = np.zeros(self.n, bool)
+        self._known = mission.obstacles                       # the static obstacles self.limits holds
         self._reported: dict[tuple, float] = {}
-
-    def obstacles_now(self, static) -> None:
-        """The static obstacles known from now on (a pop-up one became known)."""
-        self.limits = safety.Limits.of(self.m, static)
 
     def accel(self, sample_t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> np.ndarray:
         """(n,) horizontal acceleration of each vehicle over the last ACCEL_WINDOW_S of its
@@ -51,6 +49,10 @@ class SafetyWatch:
         """The violations to act on this tick, each reported once per REPORT_EVERY_S.
         t_s: mission time; t_obstacles_s: the moving obstacles' clock (None before they move);
         sample_t_s (n,): each state's own timestamp (default t_s for all)."""
+        # pop-up obstacles join once known: the moving obstacles' clock is the re-plan's (formation time)
+        known = self.m.obstacles if t_obstacles_s is None else self.m.obstacles_known_at(t_obstacles_s)
+        if len(known) != len(self._known):
+            self._known, self.limits = known, safety.Limits.of(self.m, known)
         # the floor applies once a vehicle is clearly above it (a margin, so a climb that just
         # crosses it, or the extrapolation of a sample, does not read as falling below)
         self.at_altitude |= -pos_ned_m[:, 2] >= self.m.safety.altitude_band_m[0] + FLOOR_MARGIN_M

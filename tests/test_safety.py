@@ -167,3 +167,23 @@ def test_acceleration_is_measured_on_the_vehicles_own_sample_times(paper_mission
         got.append(w.accel(np.full(3, t_sample), vel))
     got = np.array(got[50:])
     assert np.allclose(got, 2.0, atol=0.05), (got.min(), got.max())
+
+
+def test_the_watch_judges_a_pop_up_obstacle_from_when_it_is_known(paper_mission):
+    """A vehicle parked inside P1's safe radius: no obstacle violation while P1 is unknown
+    (climb, then formation time before known_at_s), one naming P1 once it is known."""
+    from gcs.safety_watch import SafetyWatch
+
+    p1 = paper_mission.popup_obstacles[0]
+    w = SafetyWatch(paper_mission)
+    pos = np.array([[30.0, 30.0, -10.0], [60.0, 30.0, -10.0], [*p1.center_m, -10.0]])
+    zero = np.zeros((3, 3))
+
+    def p1_violations(t_s, t_obstacles_s):
+        return [v for v in w.step(t_s, t_obstacles_s, pos, zero, zero, np.ones(3, bool))
+                if v.kind == "obstacle" and v.what == p1.id]
+
+    assert p1_violations(1.0, None) == []
+    assert p1_violations(10.0, p1.known_at_s - 1.0) == []
+    hits = p1_violations(30.0, p1.known_at_s + 1.0)
+    assert hits and all(v.vehicles == (2,) for v in hits)
