@@ -277,9 +277,12 @@ class VehicleLink(asyncio.DatagramProtocol):
         if fut is not None and not fut.done():
             fut.set_result(None)
 
-    async def _reply(self, key, timeout_s: float) -> bool:
-        """Wait for the reply `key` (set by the reader); False at timeout."""
-        fut = self._waiters.setdefault(key, asyncio.get_running_loop().create_future())
+    async def _ask(self, msg, key, timeout_s: float) -> bool:
+        """Send msg and wait up to timeout_s (vehicle seconds) for its reply `key`, which the
+        reader wakes: ("ack", command) or ("param", name). False at timeout. The caller has
+        emptied the reply list, so only an answer to this try counts."""
+        fut = self._waiters[key] = asyncio.get_running_loop().create_future()   # a fresh one each try
+        self.send(msg)
         try:
             await asyncio.wait_for(asyncio.shield(fut), timeout_s / self.time_scale)
             return True
@@ -349,10 +352,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         retries = retries or self.retries
         for attempt in range(retries):
             self._acks[command] = []
-            self._waiters.pop(("ack", command), None)
-            reply = asyncio.ensure_future(self._reply(("ack", command), timeout_s))
-            self.send(mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command, attempt, *p))
-            if await reply:
+            msg = mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command, attempt, *p)
+            if await self._ask(msg, ("ack", command), timeout_s):
                 await asyncio.sleep(settle_s / self.time_scale)
                 return self._acks[command][-1]
         raise GcsError(f"vehicle {self.name}: no COMMAND_ACK for command {command} after {retries} tries")
@@ -373,10 +374,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         """A parameter's value (int32 ones reinterpreted bytewise), None if it never answers."""
         for _ in range(retries or self.retries):
             self._params[name] = []
-            self._waiters.pop(("param", name), None)
-            reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
-            self.send(mav.MAVLink_param_request_read_message(self.state.sysid or 1, 1, name.encode(), -1))
-            if await reply:
+            msg = mav.MAVLink_param_request_read_message(self.state.sysid or 1, 1, name.encode(), -1)
+            if await self._ask(msg, ("param", name), timeout_s):
                 m = self._params[name][-1]
                 if m.param_type == mav.MAV_PARAM_TYPE_INT32:
                     return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
@@ -394,10 +393,8 @@ class VehicleLink(asyncio.DatagramProtocol):
                    else float(value))
         for _ in range(retries or self.retries):
             self._params[name] = []
-            self._waiters.pop(("param", name), None)
-            reply = asyncio.ensure_future(self._reply(("param", name), timeout_s))
-            self.send(mav.MAVLink_param_set_message(self.state.sysid or 1, 1, name.encode(), carried, ptype))
-            if await reply:
+            msg = mav.MAVLink_param_set_message(self.state.sysid or 1, 1, name.encode(), carried, ptype)
+            if await self._ask(msg, ("param", name), timeout_s):
                 got = await self.param(name, timeout_s, retries)
                 if got is not None and abs(got - float(value)) < 1e-6 * max(1.0, abs(value)):
                     return got
