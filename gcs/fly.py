@@ -269,8 +269,8 @@ class Flight:
         except GcsError:
             low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
-        pos = self._positions()
-        self.cst = initial_state(self.tables, pos[:, :2], self._velocities()[:, :2])
+        pos, vel = self._state()
+        self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2])
         self.obs = Obstacles.of(m.obstacles, m.moving_obstacles)
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
@@ -357,19 +357,16 @@ class Flight:
             self.event(f"abort: {name} NOT confirmed {what}")
 
     # -------------------------------------------------------------- control
-    def _positions(self) -> np.ndarray:
-        """(n, 3) positions now: each vehicle's last fix moved on by its velocity over the
-        fix's age (time since arrival plus the link's latency), so a late or lost sample
-        does not read as the vehicle standing still. Sets self.ages_s (mission s)."""
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 3) positions and velocities now: each vehicle's last fix moved on by its
+        velocity over the fix's age (time since arrival plus the link's latency), so a late
+        or lost sample does not read as the vehicle standing still. Sets self.ages_s (mission s)."""
         to_ned(self.links)
         now = time.monotonic()
         self.ages_s = np.array([lk.state.age_s(now) for lk in self.links]) * self.k
         pos = np.array([lk.state.pos_ned_m for lk in self.links])
         vel = np.array([lk.state.vel_ned_m_s for lk in self.links])
-        return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None]
-
-    def _velocities(self) -> np.ndarray:
-        return np.array([lk.state.vel_ned_m_s for lk in self.links])
+        return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None], vel
 
     async def _control_loop(self) -> None:
         """Stream a setpoint to every vehicle every control period (never paused)."""
@@ -400,7 +397,7 @@ class Flight:
         for lk in self.links:
             while lk.notices:
                 self.event(lk.notices.pop(0))
-        pos, vel = self._positions(), self._velocities()
+        pos, vel = self._state()
         vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
         zeta = np.zeros((self.n, 2))
         if self.phase == "stream":
