@@ -459,9 +459,13 @@ class Flight:
     def _ground(self, i: int) -> None:
         """Land vehicle i and take it out of the formation (as a lost one)."""
         self.grounded.add(i)
+        self._drop_edges(i)
+        self._side_tasks.append(asyncio.ensure_future(self.links[i].command(mav.MAV_CMD_NAV_LAND)))
+
+    def _drop_edges(self, i: int) -> None:
+        """Vehicle i leaves the graph: nobody hears it or is repelled by its position."""
         self.adjacency[i, :] = 0.0
         self.adjacency[:, i] = 0.0
-        self._side_tasks.append(asyncio.ensure_future(self.links[i].command(mav.MAV_CMD_NAV_LAND)))
 
     def _fresh_adjacency(self) -> np.ndarray:
         """The graph for this tick: a follower whose state is older than flight.stale_state_s
@@ -497,8 +501,7 @@ class Flight:
             if silent_s < LOST_AFTER_S:
                 continue
             self.lost.add(i)
-            self.adjacency[i, :] = 0.0
-            self.adjacency[:, i] = 0.0
+            self._drop_edges(i)
             policy = self.m.flight.vehicle_loss
             if i == self.leader:
                 self.event(f"{lk.name} (the leader) lost: nothing heard for {LOST_AFTER_S:g} s; the formation ends")
