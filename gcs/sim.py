@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
+from gcs.control.step import Gains, Obstacles, control_step, initial_state, kernel_inputs, resync
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
 from sitl_stub import physics
@@ -176,15 +176,10 @@ def _loop_compiled(r: _Run) -> None:
             r.events_until(k * r.dt)
             idx = r.cst.idx.astype(np.int64)
             continue
-        ob, tb = r.obs, r.tables
         k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, -r.alt, noise, sig_p, sig_v, idx, course, w,
-                           v_out, tb.points_m, tb.tangents, tb.s_m,
-                           tb.rate if r.g.speed_rule == "shared_rate" else np.ones((1, 1)),
-                           r.g.speed_rule == "shared_rate", ob.static_centre_m, ob.static_r_min_m,
-                           ob.static_r_max_m, ob.moving_start_m, ob.moving_vel_m_s, ob.moving_r_min_m,
-                           ob.moving_r_max_m, r.g.array, r.method == "traditional", r.g.moving_rule == "printed",
-                           r.g.guard, m.adjacency, r.offsets, r.leader, pp, res.t_s, res.pos_m, res.vel_m_s,
-                           res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m, res.max_accel_m_s2)
+                           v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
+                           pp, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
+                           res.max_accel_m_s2)
     r.state = physics.State(pos, vel)
 
 

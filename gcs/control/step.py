@@ -172,20 +172,27 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
 
 
+def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains, method: str) -> tuple:
+    """The paths, obstacles, gains and switches as the compiled kernels take them, in the
+    order of gcs.control._kernel.control_kernel (points .. guard); gcs._simkernel.run too."""
+    if g.moving_rule not in ("front", "printed"):
+        raise ValueError(f"unknown moving-obstacle rule {g.moving_rule!r} (front or printed)")
+    shared = g.speed_rule == "shared_rate"
+    return (tables.points_m, tables.tangents, tables.s_m, tables.rate if shared else np.ones((1, 1)), shared,
+            obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m, obs.moving_start_m, obs.moving_vel_m_s,
+            obs.moving_r_min_m, obs.moving_r_max_m, g.array, method == "traditional", g.moving_rule == "printed",
+            g.guard)
+
+
 def _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
     from gcs.control._kernel import control_kernel
 
     n = len(pos)
     v_out, w, zeta, ref = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     idx, course, cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
-    if g.moving_rule not in ("front", "printed"):
-        raise ValueError(f"unknown moving-obstacle rule {g.moving_rule!r} (front or printed)")
-    rate = tables.rate if g.speed_rule == "shared_rate" else np.ones((1, 1))
     control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float),
-                   st.idx.astype(np.int64), st.course_rad, st.w_avoid_m_s, st.v_out_m_s, tables.points_m,
-                   tables.tangents, tables.s_m, rate, g.speed_rule == "shared_rate", obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
-                   obs.moving_start_m, obs.moving_vel_m_s, obs.moving_r_min_m, obs.moving_r_max_m, g.array,
-                   method == "traditional", g.moving_rule == "printed", g.guard, adjacency,
+                   st.idx.astype(np.int64), st.course_rad, st.w_avoid_m_s, st.v_out_m_s,
+                   *kernel_inputs(tables, obs, g, method), adjacency,
                    np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s),
                    v_out, idx, course, w, zeta, cross, ref)
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross, ref)
