@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -128,7 +128,7 @@ class StubServer:
             entry = {"sysid": v.sysid}
             faults = cfg.faults
             if cfg.dead_vehicles is not None and i not in cfg.dead_vehicles:
-                faults = Faults(faults.loss, faults.latency_s, faults.jitter_s, None, None)
+                faults = replace(faults, dead_at_s=None, back_at_s=None)
             for port, peer, name in links:
                 tr, ep = await loop.create_datagram_endpoint(
                     lambda v=v, peer=peer, f=faults: _Endpoint(self, v, peer, f, rng), local_addr=(cfg.bind, port))
