@@ -17,6 +17,8 @@ from pymavlink import mavutil  # noqa: E402
 from gcs.stubproc import free_udp_port  # noqa: E402,F401  (re-exported for the tests)
 from sitl_stub.server import StubConfig, StubServer  # noqa: E402
 
+ORIGIN = StubConfig.origin_lla                 # the stub's default geodetic origin (lat, lon, alt)
+
 
 @contextlib.contextmanager
 def running_stub(n: int = 1, out_ports: list[int] | None = None, **cfg):

@@ -16,10 +16,9 @@ from gcs.errors import MissionError
 from gcs.link.urls import Endpoint
 from gcs.link.vehicle import VehicleLink
 from tests.conftest import PAPER
-from tests.stubkit import fuzzed_frames
+from tests.stubkit import ORIGIN, fuzzed_frames
 
 DOC = json.loads(PAPER.read_text())
-ORIGIN = (47.397742, 8.545594, 488.0)
 
 
 def _paths(node, path=()):

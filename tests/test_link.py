@@ -12,9 +12,8 @@ from pymavlink.dialects.v20 import common as mav
 from gcs.errors import GcsError
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink
-from tests.stubkit import running_stub
+from tests.stubkit import ORIGIN, running_stub
 
-ORIGIN = (47.397742, 8.545594, 488.0)
 pytestmark = pytest.mark.timeout(60)
 
 

@@ -16,11 +16,10 @@ from gcs.errors import GcsError  # noqa: E402
 from gcs.link.urls import Endpoint  # noqa: E402
 from gcs.link.vehicle import VehicleLink  # noqa: E402
 from sitl_stub.link import Link  # noqa: E402
-from tests.stubkit import Client, running_stub, wait_for  # noqa: E402
+from tests.stubkit import ORIGIN, Client, running_stub, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(150)
 KEY = bytes(range(32))
-ORIGIN = (47.397742, 8.545594, 488.0)
 
 
 def _key_file(tmp_path, text: str, mode: int = 0o600):
