@@ -46,8 +46,9 @@ def _heur(i, j, gi, gj, kind):
 
 @njit(cache=True, inline="always")
 def _less(fa, ha, fb, hb):
-    # Order by f, ties broken towards the smaller heuristic (deeper nodes first).
-    return fa < fb or (fa == fb and ha < hb)
+    # Order by f, ties broken towards the smaller heuristic (deeper nodes first); without
+    # branches, so the heap's child choice compiles to a select
+    return (fa < fb) | ((fa == fb) & (ha < hb))
 
 
 _work = threading.local()                       # per thread: the search's arrays, reused
@@ -122,8 +123,7 @@ def _heap_pop(heap, size):
     while True:
         c = 2 * k + 1
         if c + 1 < size:
-            fa, ha, fb, hb = heap[c + 1, 0], heap[c + 1, 1], heap[c, 0], heap[c, 1]
-            c += (fa < fb) | ((fa == fb) & (ha < hb))
+            c += _less(heap[c + 1, 0], heap[c + 1, 1], heap[c, 0], heap[c, 1])
         elif c >= size:
             break
         heap[k, 0], heap[k, 1], heap[k, 2] = heap[c, 0], heap[c, 1], heap[c, 2]
