@@ -34,7 +34,7 @@ def step_time(m, n: int, repeat: int, backend: str) -> float:
     rng = np.random.default_rng(0)
     pos = tables.points_m[:, 100] + rng.normal(0, 1.0, (n, 2))
     vel = np.tile([3.5, 3.5], (n, 1))
-    obs = Obstacles.of(m.obstacles, m.moving_obstacles)
+    obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
     g = Gains.of(m)
     adj = np.ones((n, n)) - np.eye(n)
     st = initial_state(tables, pos, vel)

@@ -1,6 +1,6 @@
 """gcs.sim's inner loop compiled (numba, cached on disk): between two events (a pop-up
 obstacle becoming known) every physics step and control tick runs here, so the paper's
-1 ms step costs microseconds. The vehicle model is sitl_stub.physics.step for velocity
+1 ms step costs microseconds. The vehicle model is sitl_stub.physics.step (either model) for velocity
 commands with an altitude hold (no wind, always armed), the control tick is
 gcs.control._kernel.control_kernel; tests check both against their numpy originals.
 """
@@ -12,24 +12,59 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.control._kernel import cap_xy, control_kernel, formation_error
+from gcs.control._kernel import TRACK_KI, TRACK_KP, V_MAX, cap_xy, control_kernel, formation_error
 
-# physics parameters, in this order (sitl_stub.physics.VehicleParams)
-PHYS_FIELDS = ("a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s", "k_pos_1_s")
+# physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
+PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
+               "k_pos_1_s", "vel_p_acc_1_s", "vel_i_acc_1_s2", "vel_d_acc", "z_vel_p_acc_1_s", "z_vel_i_acc_1_s2",
+               "a_tilt_m_s2", "att_tau_s", "drag_1_s")
+
+
+def phys_params(vp) -> np.ndarray:
+    """VehicleParams as the kernel's pp array (PHYS_FIELDS order)."""
+    return np.array([float(vp.model == "px4") if f == "model" else float(getattr(vp, f)) for f in PHYS_FIELDS])
 
 
 @njit(cache=True)
-def physics_step(pos, vel, z_sp, vel_sp, dt, pp):
+def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
     """sitl_stub.physics.step in place for velocity setpoints vel_sp (n, 2) and an
-    altitude setpoint z_sp (n,) (NED down): eq. 1-2 under the first-order velocity loop."""
-    a_max, v_max, tau, a_max_z, v_up, v_down, k_pos = pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6]
+    altitude setpoint z_sp (n,) (NED down), no wind, always armed: PX4's velocity loop
+    (pp[0] = 1; thrust and vint are its state, (n, 3)) or eq. 1-2 under the first-order loop."""
+    a_max, v_max, tau, a_max_z, v_up, v_down, k_pos = pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7]
+    px4 = pp[0] > 0.5
+    kp, ki, kd, kpz, kiz, a_tilt, att_tau, drag = pp[8], pp[9], pp[10], pp[11], pp[12], pp[13], pp[14], pp[15]
+    lag = min(1.0, dt / att_tau)
     for i in range(pos.shape[0]):
         sx, sy = cap_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
         sz = min(max(k_pos * (z_sp[i] - pos[i, 2]), -v_up), v_down)
-        ax, ay = cap_xy((sx - vel[i, 0]) * (1.0 / tau), (sy - vel[i, 1]) * (1.0 / tau), a_max)
-        az = min(max((sz - vel[i, 2]) * (1.0 / tau), -a_max_z), a_max_z)
-        nx, ny = cap_xy(vel[i, 0] + ax * dt, vel[i, 1] + ay * dt, v_max)
-        nz = vel[i, 2] + az * dt
+        if px4:
+            dx, dy, dz = drag * vel[i, 0], drag * vel[i, 1], drag * vel[i, 2]
+            ex, ey, ez = sx - vel[i, 0], sy - vel[i, 1], sz - vel[i, 2]
+            vint[i, 2] = min(max(vint[i, 2], -9.80665), 9.80665)
+            spx = kp * ex + vint[i, 0] - kd * (thrust[i, 0] - dx)
+            spy = kp * ey + vint[i, 1] - kd * (thrust[i, 1] - dy)
+            spz = kpz * ez + vint[i, 2]
+            cx, cy = cap_xy(spx, spy, a_tilt)
+            cz = min(max(spz, -a_max_z), a_max_z)
+            if spx * spx + spy * spy > cx * cx + cy * cy:           # tracking anti-windup, gain 2 / P
+                ex -= (2.0 / kp) * (spx - cx)
+                ey -= (2.0 / kp) * (spy - cy)
+            if (spz <= -a_max_z and ez <= 0.0) or (spz >= a_max_z and ez >= 0.0):
+                ez = 0.0
+            vint[i, 0] += ki * ex * dt
+            vint[i, 1] += ki * ey * dt
+            vint[i, 2] += kiz * ez * dt
+            thrust[i, 0] += lag * (cx - thrust[i, 0])
+            thrust[i, 1] += lag * (cy - thrust[i, 1])
+            thrust[i, 2] += lag * (cz - thrust[i, 2])
+            nx = vel[i, 0] + (thrust[i, 0] - dx) * dt
+            ny = vel[i, 1] + (thrust[i, 1] - dy) * dt
+            nz = vel[i, 2] + (thrust[i, 2] - dz) * dt
+        else:
+            ax, ay = cap_xy((sx - vel[i, 0]) * (1.0 / tau), (sy - vel[i, 1]) * (1.0 / tau), a_max)
+            az = min(max((sz - vel[i, 2]) * (1.0 / tau), -a_max_z), a_max_z)
+            nx, ny = cap_xy(vel[i, 0] + ax * dt, vel[i, 1] + ay * dt, v_max)
+            nz = vel[i, 2] + az * dt
         pos[i, 0] += (0.5 * dt) * (vel[i, 0] + nx)
         pos[i, 1] += (0.5 * dt) * (vel[i, 1] + ny)
         pos[i, 2] += (0.5 * dt) * (vel[i, 2] + nz)
@@ -41,7 +76,23 @@ def physics_step(pos, vel, z_sp, vel_sp, dt, pp):
 
 
 @njit(cache=True)
-def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
+def track_kernel(v_out, vel, integ, gp, dt, sp):
+    """gcs.control.track.track in place: sp (n, 2) the setpoint, integ (n, 2) updated."""
+    kp, ki, v_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX]
+    for i in range(v_out.shape[0]):
+        ex, ey = v_out[i, 0] - vel[i, 0], v_out[i, 1] - vel[i, 1]
+        x, y = v_out[i, 0] + kp * ex + integ[i, 0], v_out[i, 1] + kp * ey + integ[i, 1]
+        s = math.sqrt(x * x + y * y)
+        if s > v_max:
+            sp[i, 0], sp[i, 1] = x * (v_max / s), y * (v_max / s)
+        else:
+            sp[i, 0], sp[i, 1] = x, y
+            integ[i, 0] += ki * ex * dt
+            integ[i, 1] += ki * ey * dt
+
+
+@njit(cache=True)
+def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
         s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
         adjacency, offsets, leader, pp, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
@@ -52,6 +103,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, c
     o_idx, o_course, o_cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
     o_w, o_zeta, o_ref, o_v = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     true_p, zeta, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    sp = v_out.copy()
     k = k0
     while k < k_end:
         t = k * dt
@@ -68,6 +120,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, c
             course[:] = o_course
             w[:, :] = o_w
             v_out[:, :] = o_v
+            track_kernel(v_out, meas_v, integ, gp, every * dt, sp)
             for i in range(n):
                 true_p[i, 0], true_p[i, 1] = pos[i, 0], pos[i, 1]
             formation_error(true_p, leader, tangents[leader, idx[leader], 0], tangents[leader, idx[leader], 1],
@@ -84,7 +137,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, z_sp, noise, sig_p, sig_v, idx, c
         if k == steps:
             return k + 1
         vx0[:, :] = vel[:, :2]
-        physics_step(pos, vel, z_sp, v_out, dt, pp)
+        physics_step(pos, vel, thrust, vint, z_sp, sp, dt, pp)
         for i in range(n):
             a = math.sqrt((vel[i, 0] - vx0[i, 0]) ** 2 + (vel[i, 1] - vx0[i, 1]) ** 2) / dt
             if a > max_acc[i]:

@@ -34,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--settle", type=float, default=10.0, metavar="S",
                      help="formation error statistics from this time on (default 10 s)")
     sim.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    sim.add_argument("--vehicle", choices=("px4", "paper"), default="px4",
+                     help="vehicle model: PX4's velocity control over SIH's quadrotor (default: what flight sees), "
+                          "or the paper's double integrator (eq. 1-2)")
     sim.add_argument("--backend", choices=("compiled", "numpy"), default="compiled",
                      help="compiled kernels (default) or the numpy reference (same result, ~100x slower)")
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
@@ -52,6 +55,19 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
                      "passphrase, mode 600); overrides the mission's flight.signing_key_file")
     fly.set_defaults(run=_fly)
+
+    sitl = sub.add_parser("sitl", help="start real PX4 SITL (SIH) for a mission's vehicles",
+                          description="Start one PX4 SIH instance per vehicle, each at its mission position, write "
+                                      "the mission with every connection filled in, and stop them all on Ctrl-C.")
+    sitl.add_argument("mission", help="mission JSON file")
+    sitl.add_argument("--px4", metavar="PATH", help="PX4 build folder (bin/px4 + etc/) or its bin/px4 "
+                                                    "(default: $PX4_SITL)")
+    sitl.add_argument("--out", metavar="MISSION_OUT", help="where to write the mission for these vehicles "
+                                                          "(default: MISSION_px4.json beside it)")
+    sitl.add_argument("--first-instance", type=int, default=0, metavar="N",
+                      help="PX4 instance of the first vehicle (default 0: ports 14540 + i)")
+    sitl.set_defaults(run=lambda a: __import__("gcs.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
+                                                                                  a.first_instance))
 
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
@@ -102,7 +118,8 @@ def _sim(args) -> int:
     if args.control_rate is not None and args.control_rate <= 0:
         raise GcsError(f"--control-rate: must be > 0, got {args.control_rate:g}")
     methods = ("improved", "traditional") if args.method == "both" else (args.method,)
-    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend) for k in methods}
+    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend,
+                            vehicle=args.vehicle) for k in methods}
     summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}
     if len(methods) == 2:
         summary["ratio_improved_to_traditional"] = metrics.ratios(summary["methods"]["improved"],

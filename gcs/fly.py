@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import metrics, px4, safety
+from gcs import metrics, px4, safety, safety_response
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
+from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import plan_tables, replan_tables
 from gcs.link.tlog import TlogWriter
@@ -97,6 +98,7 @@ class Flight:
         self.grounded: set[int] = set()        # landed by the safety policy land_offender
         self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
         self.violations: list[str] = []
+        self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
         self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
@@ -271,7 +273,8 @@ class Flight:
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         pos, vel = self._state()
         self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2])
-        self.obs = Obstacles.of(m.obstacles, m.moving_obstacles)
+        self.obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
+        self.track_i = np.zeros((self.n, 2))
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
         self.event("formation: flying")
@@ -411,7 +414,8 @@ class Flight:
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
                                                  self.gains, self._fresh_adjacency(), self.offsets, self.leader,
                                                  1.0 / self.rate)
-            self.v_cmd = np.column_stack([v_out, vz])
+            sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.gains, 1.0 / self.rate)
+            self.v_cmd = np.column_stack([sp, vz])
             zeta = diag.zeta_sf_m
             r = self.record
             r.t.append(tm)
@@ -434,15 +438,28 @@ class Flight:
                                                     (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
 
     def _monitor(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
-        """The safety monitor on this tick's state and commands; the mission's policy on a
-        violation: hold_all or land_all end the flight (raised, so every task stops and
-        _abort acts), land_offender lands the offender and the rest fly on."""
+        """The safety monitor on this tick's state and commands (gcs.safety_response): a
+        predicted violation the vehicle can still avoid is a warning and a correction of
+        this tick's setpoints; an actual one, or a predicted one inside the stopping
+        distance, triggers the mission's policy: hold_all or land_all end the flight
+        (raised, so every task stops and _abort acts), land_offender lands the offender
+        and the rest fly on."""
         active = np.array([i not in self.lost and i not in self.grounded for i in range(self.n)])
         tob = t - self.t_formation if self.phase != "climb" else None
         names = [lk.name for lk in self.links]
         stamps = np.array([lk.state.pos_time_s for lk in self.links])
-        for v in self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps):
+        reported = self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps)
+        lim, a_brake = self.watch.limits, self.m.limits.a_max_m_s2
+        avoidable = [v for v in self.watch.found if not safety_response.unavoidable(v, pos, vel, lim, tob, a_brake)]
+        if avoidable:
+            self.v_cmd = safety_response.correct(self.v_cmd, avoidable, pos, vel, lim, tob)
+        for v in reported:
             text = f"{v.text(names)} (t = {t:.2f} s)"
+            if v in avoidable:
+                self.warnings.append(text)
+                self.event(f"warning: {text}; corrected: {'braking' if v.kind != 'speed' else 'speed capped'}"
+                           f" ({', '.join(names[i] for i in v.vehicles)})")
+                continue
             self.violations.append(text)
             policy = self.m.safety.policy
             if policy == "land_offender" and self.leader not in v.vehicles:
@@ -554,7 +571,7 @@ class Flight:
         if job is None and self.pending and self.pending[0].known_at_s <= tm:
             pop = self.pending.pop(0)
             known = self.m.obstacles_known_at(tm)
-            self.obs = Obstacles.of(known, self.m.moving_obstacles)       # avoid it at once
+            self.obs = Obstacles.of(known, self.m.moving_obstacles, self.m.control.clearance_m)  # avoid it at once
             fut = asyncio.get_running_loop().run_in_executor(
                 None, replan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
             self._replan_job = (pop, fut)
@@ -577,7 +594,7 @@ class Flight:
         self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
                         "lost": [self.links[i].name for i in sorted(self.lost)],
                         "landed_by_safety": [self.links[i].name for i in sorted(self.grounded)],
-                        "safety_violations": self.violations}
+                        "safety_violations": self.violations, "safety_warnings": self.warnings}
         late = np.array(getattr(self, "lateness_s", []) or [0.0]) * 1e3
         self.summary["tick_lateness_ms"] = {"p50": round(float(np.percentile(late, 50)), 3),
                                             "p99": round(float(np.percentile(late, 99)), 3),

@@ -133,6 +133,9 @@ class ControlParams:
     obstacle_guard: bool               # braking guard on static obstacles (gcs.control.avoid.braking_guard)
     response_s: float                  # the vehicles' velocity response time, s (for the guard)
     speed_rule: str = "shared_rate"    # |V_d|: v_des * ds_i/ds (shared_rate) or v_des (constant), gcs.control.step
+    clearance_m: float = 2.0           # the controller aims this far outside every safe radius (gcs.control.step.Obstacles)
+    track_kp: float = 1.0              # velocity tracking PI around the vehicle's own loop (gcs.control.track)
+    track_ki_1_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -400,7 +403,8 @@ def _control(o: Obj) -> ControlParams:
                       o.pos("moving_obstacle_b", ob), o.pos("moving_obstacle_c_m", oc),
                       o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5),
                       o.bool("obstacle_guard", True), o.pos("response_s", 0.8),
-                      o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")))
+                      o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")),
+                      o.nonneg("clearance_m", 2.0), o.nonneg("track_kp", 1.0), o.nonneg("track_ki_1_s", 1.0))
     o.done()
     return c
 

@@ -26,6 +26,7 @@ class SafetyWatch:
         self.at_altitude = np.zeros(self.n, bool)
         self._known = mission.obstacles                       # the static obstacles self.limits holds
         self._reported: dict[tuple, float] = {}
+        self.found: list[safety.Violation] = []
 
     def accel(self, sample_t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> np.ndarray:
         """(n,) horizontal acceleration of each vehicle over the last ACCEL_WINDOW_S of its
@@ -59,6 +60,7 @@ class SafetyWatch:
         accel = self.accel(np.full(self.n, t_s) if sample_t_s is None else sample_t_s, vel_ned_m_s)
         found = safety.check(t_obstacles_s, pos_ned_m, vel_ned_m_s, cmd_ned_m_s, accel, self.limits, active,
                              self.at_altitude)
+        self.found = found                                    # all of this tick's, reported or not
         out = []
         for v in found:
             key = (v.kind, v.vehicles, v.what, v.predicted)

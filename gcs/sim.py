@@ -4,11 +4,12 @@ same control step as `gcs fly`. Deterministic for a seed."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from gcs.control.step import Gains, Obstacles, control_step, initial_state, kernel_inputs, resync
+from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
 from sitl_stub import physics
@@ -33,11 +34,16 @@ class SimResult:
 
 
 def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
-             dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled") -> SimResult:
+             dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
+             vehicle: str = "px4") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
     mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
     "compiled" runs the loop in gcs._simkernel; "numpy" steps sitl_stub.physics.step and
-    control_step from Python (the reference: the same draws, the same result)."""
+    control_step from Python (the reference: the same draws, the same result). vehicle
+    "px4" (default) flies sitl_stub.physics' PX4-like model, so that sim predicts flight;
+    "paper" the paper's double integrator (eq. 1-2) under the mission's a_max and v_max."""
+    if vehicle not in ("px4", "paper"):
+        raise ValueError(f"unknown vehicle model {vehicle!r} (px4 or paper)")
     seed = mission.noise.seed if seed is None else seed
     rate = control_rate_hz or mission.control.rate_hz
     dt = dt_s or mission.sim.dt_s
@@ -49,12 +55,18 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
     tables = plan_tables(mission, offsets)
     pos0 = np.array([v.position_m for v in mission.vehicles])
     vel0 = np.array([v.velocity_m_s for v in mission.vehicles])
-    run = _Run(mission, method, Gains.of(mission), np.random.default_rng(seed), offsets, alt, leader, dt, every,
+    g = Gains.of(mission)
+    clearance = mission.control.clearance_m
+    if vehicle == "paper":        # the paper's vehicle and laws as printed: it flies V_out (eq. 1-2), so
+        g = replace(g, track_kp=0.0, track_ki_1_s=0.0)     # no tracking stage, and R_min is the safe radius
+        clearance = 0.0
+    run = _Run(mission, method, g, np.random.default_rng(seed), offsets, alt, leader, dt, every,
                int(round(duration / dt)), SimResult(method, seed, rate, tables=[(0.0, tables)]),
                physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)])),
                initial_state(tables, pos0, vel0), vel0.copy(), tables,
-               Obstacles.of(mission.obstacles, mission.moving_obstacles),
-               sorted(mission.popup_obstacles, key=lambda o: o.known_at_s))
+               Obstacles.of(mission.obstacles, mission.moving_obstacles, clearance),
+               sorted(mission.popup_obstacles, key=lambda o: o.known_at_s), vehicle, clearance)
+    run.state = physics.cruising(run.state, run.vp)
     if backend == "compiled":
         _loop_compiled(run)
     elif backend == "numpy":
@@ -84,11 +96,15 @@ class _Run:
     tables: PathTables
     obs: Obstacles
     pending: list                          # pop-up obstacles not yet known, by known_at_s
+    vehicle: str = "px4"                   # sitl_stub.physics model
+    clearance_m: float = 0.0               # the controller's margin outside safe radii
 
     @property
     def vp(self) -> physics.VehicleParams:
+        if self.vehicle == "px4":
+            return physics.VehicleParams()
         lim = self.mission.limits
-        return physics.VehicleParams(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s)
+        return physics.VehicleParams.paper(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s)
 
     @property
     def sigmas(self) -> tuple[float, float]:
@@ -99,7 +115,7 @@ class _Run:
         while self.pending and self.pending[0].known_at_s <= t:
             pop = self.pending.pop(0)
             self.tables, self.obs = _replan(self.mission, self.state, self.tables, self.obs, self.leader,
-                                            self.offsets, t, pop, self.res)
+                                            self.offsets, t, pop, self.res, self.clearance_m)
             self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
 
     def next_event_s(self) -> float:
@@ -113,6 +129,7 @@ def _loop_numpy(r: _Run) -> None:
     pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
     sig_p, sig_v = r.sigmas
     vp = r.vp
+    sp, integ = r.v_out.copy(), np.zeros((n, 2))
     for k in range(r.steps + 1):
         t = k * r.dt
         if k % r.every == 0:
@@ -130,9 +147,10 @@ def _loop_numpy(r: _Run) -> None:
                                                r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
             rec["moving"].append(r.obs.moving_at(t))
+            sp, integ = track(r.v_out, meas_v, integ, r.g, r.every * r.dt)          # the setpoint sent
         if k == r.steps:
             break
-        vel_sp = np.column_stack([r.v_out, np.zeros(n)])
+        vel_sp = np.column_stack([sp, np.zeros(n)])
         new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp)
         max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - r.state.vel_ned_m_s[:, :2], axis=1)
                              / r.dt)
@@ -161,7 +179,10 @@ def _loop_compiled(r: _Run) -> None:
     pos, vel = r.state.pos_ned_m.copy(), r.state.vel_ned_m_s.copy()
     idx, course = r.cst.idx.astype(np.int64), r.cst.course_rad.astype(float)
     w, v_out = r.cst.w_avoid_m_s.astype(float), r.v_out.astype(float)
-    pp = np.array([float(getattr(r.vp, f)) for f in _simkernel.PHYS_FIELDS])
+    pp = _simkernel.phys_params(r.vp)
+    thrust = np.zeros((n, 3)) if r.state.acc_ned_m_s2 is None else r.state.acc_ned_m_s2.copy()
+    vint = np.zeros((n, 3)) if r.state.vel_int_m_s2 is None else r.state.vel_int_m_s2.copy()
+    integ = np.zeros((n, 2))
     sig_p, sig_v = r.sigmas
     k = 0
     while k <= r.steps:
@@ -171,22 +192,23 @@ def _loop_compiled(r: _Run) -> None:
             tick = int(np.ceil(t_event / (r.every * r.dt) - 1e-9))
             k_end = min(k_end, max(tick * r.every, k))
         if k_end == k:                                    # at the event's tick: re-plan, then go on
-            r.state = physics.State(pos.copy(), vel.copy())
+            r.state = physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy())
             r.cst = type(r.cst)(idx, course, w, v_out)
             r.events_until(k * r.dt)
             idx = r.cst.idx.astype(np.int64)
             continue
-        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, -r.alt, noise, sig_p, sig_v, idx, course, w,
+        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, -r.alt, noise, sig_p, sig_v, idx, course, w,
                            v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
                            pp, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
                            res.max_accel_m_s2)
-    r.state = physics.State(pos, vel)
+    r.state = physics.State(pos, vel, thrust, vint)
 
 
-def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult):
+def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult,
+            clearance_m: float):
     """The pop-up obstacle is known: the leader plans again from where it is (NOTES 4)."""
     known = mission.obstacles_known_at(t)
-    obs = Obstacles.of(known, mission.moving_obstacles)
+    obs = Obstacles.of(known, mission.moving_obstacles, clearance_m)
     try:
         new = replan_tables(mission, tables.leader, state.pos_ned_m[leader, :2], known, offsets)
     except GcsError as e:

@@ -62,7 +62,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", action="store_true", help="the paper's sensor noise (0.2 m, 0.1 m/s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--wind", help="constant wind n,e,d in m/s")
-    p.add_argument("--tau", type=float, default=physics.VehicleParams.tau_s, help="velocity response time constant, s")
+    p.add_argument("--vehicle", choices=("px4", "paper"), default="px4",
+                   help="vehicle model: PX4's velocity control over SIH's quadrotor (default), or the paper's "
+                        "double integrator (eq. 1-2)")
+    p.add_argument("--tau", type=float, default=physics.VehicleParams.tau_s,
+                   help="--vehicle paper: velocity response time constant, s")
     p.add_argument("--loss", type=float, default=0.0, help="fault: datagram loss probability, each direction")
     p.add_argument("--latency-ms", type=float, default=0.0, help="fault: one-way latency")
     p.add_argument("--jitter-ms", type=float, default=0.0, help="fault: extra uniform latency")
@@ -133,7 +137,8 @@ def config_from_args(a) -> StubConfig:
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
         out_ports=_ports(a.out_ports, n, "--out-ports") or [a.base_out_port + i for i in range(n)],
         gcs_link=a.gcs_link, gcs_in_base=a.gcs_in_base, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
-        vehicle=physics.VehicleParams(tau_s=a.tau, wind_drag_1_s=0.3 if a.wind else 0.0),
+        vehicle=(physics.VehicleParams() if a.vehicle == "px4" else
+                 physics.VehicleParams.paper(tau_s=a.tau, v_max_m_s=10.0, wind_drag_1_s=0.3 if a.wind else 0.0)),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
         faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at, a.back_at), muted=muted, deny_arm=deny,

@@ -48,11 +48,15 @@ class StubConfig:
 
 
 class _Endpoint(asyncio.DatagramProtocol):
-    """One UDP socket of one link. Replies go to the configured peer until a datagram
-    arrives, then to its sender (as PX4 does)."""
+    """One UDP socket of one link. Replies go to the configured peer until the first
+    datagram arrives, then to that datagram's sender for good: PX4 1.16 latches its UDP
+    partner once (mavlink_receiver: client source initialised) and never moves it, so a
+    later sender, even of garbage, cannot take the telemetry away. Messages from any
+    sender are still handled, as PX4 handles them."""
 
     def __init__(self, server: "StubServer", vehicle: Px4Vehicle, peer: tuple[str, int], faults: Faults, rng):
         self.server, self.vehicle, self.peer = server, vehicle, peer
+        self.partner_latched = False
         self.transport: asyncio.DatagramTransport | None = None
         k = server.cfg.speed_factor
         self.send_pipe = FaultyPipe(self._sendto, faults, server.now, k, rng) if faults.active else self._sendto
@@ -68,7 +72,8 @@ class _Endpoint(asyncio.DatagramProtocol):
             self.transport.sendto(data, self.peer)
 
     def datagram_received(self, data: bytes, addr) -> None:
-        self.peer = addr
+        if not self.partner_latched:
+            self.peer, self.partner_latched = addr, True
         self.recv_pipe(data)
 
     def _deliver(self, data: bytes) -> None:

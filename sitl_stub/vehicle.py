@@ -14,15 +14,13 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs import px4
 from sitl_stub.link import Link
-from sitl_stub.params import ParamTable
+from sitl_stub.params import MODEL_FIELDS, ParamTable, model_values
 from sitl_stub.world import TelemetryFrame, World
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_TEMPORARILY_REJECTED,
                                                          mav.MAV_RESULT_DENIED, mav.MAV_RESULT_UNSUPPORTED,
                                                          mav.MAV_RESULT_FAILED)
 FORCE_MAGIC = 21196
-_SETPOINT_GAP_S = 0.5              # a stream at more than 2 Hz has no gap longer than this
-_SETPOINT_WARMUP_S = 1.0           # PX4 wants setpoints for about a second before OFFBOARD
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
             | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS)
 _CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -36,6 +34,8 @@ class Px4Vehicle:
         self.i, self.sysid, self.world = index, sysid, world
         self.params = params or ParamTable({"MAV_SYS_ID": sysid})
         self.ekf_ready_s = ekf_ready_s
+        if world.params.model == "px4":
+            world.set_vehicle_params(index, model_values(self.params))
         self.links: list[Link] = []
         self.mode = px4.HOLD_MODE                  # PX4 multicopter boots in AUTO.LOITER
         self.failsafe = False
@@ -44,7 +44,6 @@ class Px4Vehicle:
         self.touchdown_time: float | None = None
         self.took_off = False
         self.last_sp_time = -math.inf
-        self.stream_start = math.inf
         self.takeoff_alt_m = 0.0
         self.muted = False                         # fault: a vehicle that never answers
         self.deny_arm = False                      # fault: a preflight check that fails
@@ -70,8 +69,9 @@ class Px4Vehicle:
         return now >= self.ekf_ready_s
 
     def stream_ok(self, now: float) -> bool:
-        """Setpoints flowing at > 2 Hz for about a second (PX4's condition for OFFBOARD)."""
-        return now - self.last_sp_time <= _SETPOINT_GAP_S and now - self.stream_start >= _SETPOINT_WARMUP_S
+        """PX4 1.16's condition for OFFBOARD (commander's offboard check): the latest setpoint
+        is younger than COM_OF_LOSS_T. One setpoint is enough; there is no warm-up."""
+        return now - self.last_sp_time <= self.params["COM_OF_LOSS_T"]
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT on every link that has heard a GCS; texts over 50 bytes go in chunks
@@ -235,8 +235,6 @@ class Px4Vehicle:
             pos[2] = self.pos[2] + pos[2]
         if not (use_pos.any() or use_vel.any()):
             return
-        if now - self.last_sp_time > _SETPOINT_GAP_S:
-            self.stream_start = now
         self.last_sp_time = now
         self._sp = (np.where(use_pos, pos, np.nan), np.where(use_vel, vel, 0.0))
         if self.mode == px4.OFFBOARD_MODE and not self.failsafe:
@@ -275,6 +273,8 @@ class Px4Vehicle:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         name = name.rstrip("\x00")
         if self.params.set(name, msg.param_value, msg.param_type):
+            if self.world.params.model == "px4" and (name in MODEL_FIELDS or name.startswith("SIH_")):
+                self.world.set_vehicle_params(self.i, model_values(self.params))
             msg_out = self.params.message(name)
             for lk in self.links:                   # PX4 broadcasts the new value
                 lk.send(msg_out)

@@ -3,6 +3,7 @@ asks for, and each one's geodetic home. Stepped once per physics tick for all.""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import cached_property
 
 import numpy as np
@@ -31,6 +32,18 @@ class World:
         self.rng = np.random.default_rng(seed)
         self.pos_sigma_m, self.vel_sigma_m_s = pos_sigma_m, vel_sigma_m_s
         self._lla_cache: tuple[float, np.ndarray] | None = None
+
+    def set_vehicle_params(self, i: int, values: dict[str, float]) -> None:
+        """Vehicle i's model parameters (VehicleParams fields) from its PX4 parameters: a
+        field that differs between vehicles becomes an (n,) array."""
+        changes = {}
+        for name, value in values.items():
+            cur = np.broadcast_to(np.asarray(getattr(self.params, name), float), (self.n,)).copy()
+            if cur[i] != value:
+                cur[i] = value
+                changes[name] = float(cur[0]) if np.all(cur == cur[0]) else cur
+        if changes:
+            self.params = replace(self.params, **changes)
 
     def step(self, dt_s: float) -> None:
         before = self.state.vel_ned_m_s

@@ -198,7 +198,7 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
     from sitl_stub import physics
 
     centre, r_safe = np.array([[50.0, 0.0]]), np.array([7.0])
-    vp = physics.VehicleParams(a_max_m_s2=5.0, v_max_m_s=10.0)
+    vp = physics.VehicleParams.paper(a_max_m_s2=5.0, v_max_m_s=10.0)
     st = physics.State(np.array([[0.0, 0.0, -10.0]]), np.array([[10.0, 0.0, 0.0]]))
     cmd_prev = np.array([[10.0, 0.0]])
     closest = np.inf

@@ -1,5 +1,6 @@
 """The paper's simulation (section 4) on missions/paper.json: safety, Fig. 9's shape, and
-Fig. 10's comparison against the traditional baseline over 20 noise seeds."""
+Fig. 10's comparison against the traditional baseline over 20 noise seeds, on the paper's
+vehicle (eq. 1-2); safety on the PX4-like vehicle that flight sees."""
 
 import json
 import subprocess
@@ -17,11 +18,26 @@ pytestmark = pytest.mark.timeout(600)
 
 @pytest.fixture(scope="module")
 def improved(paper_mission):
+    return simulate(paper_mission, "improved", vehicle="paper")
+
+
+@pytest.fixture(scope="module")
+def improved_px4(paper_mission):
     return simulate(paper_mission, "improved")
 
 
 def test_improved_keeps_the_safety_limits(paper_mission, improved):
-    r, m = improved, paper_mission
+    _safe(improved, paper_mission)
+    assert improved.max_accel_m_s2.max() <= paper_mission.limits.a_max_m_s2 * 1.01
+
+
+def test_improved_keeps_the_safety_limits_on_the_px4_vehicle(paper_mission, improved_px4):
+    """The PX4-like vehicle lags and undershoots (sitl_stub.physics): the controller's
+    clearance and velocity tracking keep every safe radius and the separation anyway."""
+    _safe(improved_px4, paper_mission)
+
+
+def _safe(r, m):
     mov = m.moving_obstacles[0]
     d_mov = np.linalg.norm(r.pos_m - r.moving_m[:, None, 0, :], axis=2)
     assert d_mov.min() > mov.safe_radius_m                                # never inside 25 m
@@ -32,7 +48,6 @@ def test_improved_keeps_the_safety_limits(paper_mission, improved):
     pair = min(np.linalg.norm(r.pos_m[:, i] - r.pos_m[:, j], axis=1).min() for i in range(n) for j in range(i + 1, n))
     assert pair > m.control.vehicle_repulsion.r_min_m
     assert np.linalg.norm(r.vel_m_s, axis=2).max() <= m.limits.v_max_m_s * 1.01
-    assert r.max_accel_m_s2.max() <= m.limits.a_max_m_s2 * 1.01
     assert any("re-planned" in e for _, e in r.events)                    # the pop-up obstacle was planned round
 
 
@@ -61,8 +76,8 @@ def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission
     makes the leader's error minus the mean of its followers', so it drops with theirs)."""
     ratios = []
     for seed in range(20):
-        imp = metrics.method_metrics(simulate(paper_mission, "improved", seed=seed), paper_mission)
-        trad = metrics.method_metrics(simulate(paper_mission, "traditional", seed=seed), paper_mission)
+        imp = metrics.method_metrics(simulate(paper_mission, "improved", seed=seed, vehicle="paper"), paper_mission)
+        trad = metrics.method_metrics(simulate(paper_mission, "traditional", seed=seed, vehicle="paper"), paper_mission)
         ratios.append(metrics.ratios(imp, trad))
     leader = paper_mission.vehicles[paper_mission.leader_index].id
     for vid in ratios[0]:
@@ -98,35 +113,41 @@ def test_cli_sim_json_and_plots(tmp_path):
         assert (tmp_path / name).stat().st_size > 20_000
 
 
-@pytest.mark.parametrize("method, rate", [("improved", None), ("traditional", None), ("improved", 1000.0)])
-def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate):
+@pytest.mark.parametrize("method, rate, vehicle", [("improved", None, "px4"), ("traditional", None, "px4"),
+                                                   ("improved", 1000.0, "px4"), ("improved", None, "paper")])
+def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, vehicle):
     """gcs._simkernel against the Python loop over sitl_stub.physics.step and the numpy
     control step: the same noise draws, the re-plan at 20 s, every recorded series."""
     dur = 22.0 if rate is None else 1.0
-    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, backend="numpy")
-    b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur)
+    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, backend="numpy", vehicle=vehicle)
+    b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, vehicle=vehicle)
     assert a.events == b.events and len(a.tables) == len(b.tables)
     for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "max_accel_m_s2"):
         np.testing.assert_allclose(getattr(b, key), getattr(a, key), atol=1e-9, err_msg=key)
 
 
-def test_the_compiled_vehicle_model_is_the_stubs(paper_mission):
+@pytest.mark.parametrize("model", ["px4", "paper"])
+def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
     """gcs._simkernel.physics_step against sitl_stub.physics.step on random states: climbs,
-    descents, ground contact, speed and acceleration limits."""
+    descents, ground contact, speed, tilt and acceleration limits, the PX4 loop's state."""
     from gcs import _simkernel
     from sitl_stub import physics
 
     rng = np.random.default_rng(1)
-    vp = physics.VehicleParams(a_max_m_s2=5.0, v_max_m_s=10.0)
-    pp = np.array([float(getattr(vp, f)) for f in _simkernel.PHYS_FIELDS])
+    vp = physics.VehicleParams() if model == "px4" else physics.VehicleParams.paper(a_max_m_s2=5.0, v_max_m_s=10.0)
+    pp = _simkernel.phys_params(vp)
     for _ in range(50):
         n = 6
         pos = np.column_stack([rng.normal(0, 50, (n, 2)), -np.abs(rng.normal(0, 5, n)) * (rng.random(n) < 0.8)])
         vel = rng.normal(0, 6, (n, 3))
+        thrust, vint = rng.normal(0, 4, (n, 3)), rng.normal(0, 2, (n, 3))
         z_sp, v_sp = -np.abs(rng.normal(8, 5, n)), rng.normal(0, 8, (n, 2))
-        want = physics.step(physics.State(pos.copy(), vel.copy()),
+        want = physics.step(physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy()),
                             physics.Command(np.column_stack([np.full((n, 2), np.nan), z_sp]),
                                             np.column_stack([v_sp, np.zeros(n)])), 0.01, vp)
-        _simkernel.physics_step(pos, vel, z_sp, v_sp, 0.01, pp)
+        _simkernel.physics_step(pos, vel, thrust, vint, z_sp, v_sp, 0.01, pp)
         np.testing.assert_allclose(pos, want.pos_ned_m, atol=1e-12)
         np.testing.assert_allclose(vel, want.vel_ned_m_s, atol=1e-12)
+        if model == "px4":
+            np.testing.assert_allclose(thrust, want.acc_ned_m_s2, atol=1e-12)
+            np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)

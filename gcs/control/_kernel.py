@@ -15,9 +15,9 @@ from numba import njit
 
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
-               "kp_traditional", "predict_s", "arrive_m", "response_s")
+               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE) = range(len(GAIN_FIELDS))
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI) = range(len(GAIN_FIELDS))
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
 
@@ -187,6 +187,15 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
                 hx, hy = dx + gp[RESPONSE] * vel[i, 0], dy + gp[RESPONSE] * vel[i, 1]
                 allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - st_rmin[k] - 0.5, 0.0))
                 ex = max(-(vx * nx + vy * ny) - allowed, 0.0)
+                vx, vy = vx + ex * nx, vy + ex * ny
+            for k in range(mv_start.shape[0]):                # and on moving ones, relative to their velocity
+                bx, by = mv_vel[k, 0], mv_vel[k, 1]
+                dx, dy = pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by)
+                d = max(math.sqrt(dx * dx + dy * dy), _EPS)
+                nx, ny = dx / d, dy / d
+                hx, hy = dx + gp[RESPONSE] * (vel[i, 0] - bx), dy + gp[RESPONSE] * (vel[i, 1] - by)
+                allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - mv_rmin[k] - 0.5, 0.0))
+                ex = max(-((vx - bx) * nx + (vy - by) * ny) - allowed, 0.0)
                 vx, vy = vx + ex * nx, vy + ex * ny
         dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

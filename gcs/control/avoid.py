@@ -109,7 +109,8 @@ def moving_obstacle_rule(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_tar
 
 
 def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.ndarray, r_safe: np.ndarray,
-                  a_brake: float, response_s: float, margin_m: float = 0.5) -> np.ndarray:
+                  a_brake: float, response_s: float, margin_m: float = 0.5,
+                  obs_vel: np.ndarray | None = None) -> np.ndarray:
     """Commands v (n, 2) with each static obstacle's approach speed limited so the vehicle
     can still stop before its safe radius: from where it will be once the command takes
     hold (pos + vel * response_s, the velocity loop's lag), braking at a_brake, the
@@ -119,15 +120,18 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     c = 10), so a vehicle at v_max overshoots into the obstacle before it bites (UAV1 cut
     O1 to 3.7 m from its centre on missions/paper.json). Only the component towards the
     obstacle is removed, so the vehicle slides round it. pos, vel (n, 2); obstacles (k, 2),
-    r_safe (k,); zero obstacles leave v unchanged."""
+    r_safe (k,); zero obstacles leave v unchanged. obs_vel (k, 2): moving obstacles'
+    velocities; the guard then acts on the velocity relative to each (also not in the
+    paper: eq. 21's field alone let a vehicle close on M1 at 9 m/s from 43 m on PX4)."""
     if len(centres) == 0:
         return v
+    ov = np.zeros_like(centres) if obs_vel is None else obs_vel
     delta = pos[:, None, :] - centres[None]                          # (n, k, 2): obstacle to vehicle
     n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), _EPS)[..., None]
-    ahead = np.linalg.norm(delta + response_s * vel[:, None, :], axis=-1)
+    ahead = np.linalg.norm(delta + response_s * (vel[:, None, :] - ov[None]), axis=-1)
     allowed = np.sqrt(2.0 * a_brake * np.maximum(ahead - r_safe[None] - margin_m, 0.0))
     for k in range(len(centres)):                    # in turn: each fix sees the previous ones
-        approach = -np.sum(v * n_hat[:, k], axis=1)
+        approach = -np.sum((v - ov[k]) * n_hat[:, k], axis=1)
         v = v + np.maximum(approach - allowed[:, k], 0.0)[:, None] * n_hat[:, k]
     return v
 

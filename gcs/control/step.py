@@ -46,6 +46,8 @@ class Gains:
     guard: bool = True             # braking guard on static obstacles (avoid.braking_guard)
     speed_rule: str = "shared_rate"  # |V_d| before the coordinator: v_des * ds_i/ds ("shared_rate"), or v_des
     response_s: float = 0.8        # the vehicles' velocity response time, for the guard
+    track_kp: float = 0.0          # velocity tracking around the vehicle's loop (gcs.control.track)
+    track_ki_1_s: float = 0.0
 
     @cached_property
     def array(self) -> np.ndarray:
@@ -61,7 +63,8 @@ class Gains:
         return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
                    1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
                    c.moving_obstacle_c_m, c.leak_tau_s,
-                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule)
+                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule,
+                   track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s)
 
 
 @dataclass(frozen=True)
@@ -76,13 +79,17 @@ class Obstacles:
     moving_r_max_m: np.ndarray     # (m,)
 
     @classmethod
-    def of(cls, static, moving) -> "Obstacles":
+    def of(cls, static, moving, clearance_m: float = 0.0) -> "Obstacles":
+        """clearance_m: how far outside every safe radius the controller aims (its R_min is
+        the safe radius plus this), so that a lagging vehicle's overshoot stays outside."""
         st, mv = list(static), list(moving)
         return cls(np.array([o.center_m for o in st], float).reshape(-1, 2),
-                   np.array([o.safe_radius_m for o in st], float), np.array([o.influence_m for o in st], float),
+                   np.array([o.safe_radius_m for o in st], float) + clearance_m,
+                   np.array([o.influence_m for o in st], float),
                    np.array([o.start_m for o in mv], float).reshape(-1, 2),
                    np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
-                   np.array([o.safe_radius_m for o in mv], float), np.array([o.influence_m for o in mv], float))
+                   np.array([o.safe_radius_m for o in mv], float) + clearance_m,
+                   np.array([o.influence_m for o in mv], float))
 
     def moving_at(self, t_s: float) -> np.ndarray:
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
@@ -168,6 +175,8 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     if g.guard:
         v_out = avoid.braking_guard(v_out, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max,
                                     g.response_s)
+        v_out = avoid.braking_guard(v_out, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
+                                    obs_vel=obs.moving_vel_m_s)
     v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
 
