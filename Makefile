@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/stub.py
 	$(BIN)/python benchmarks/sim.py
 	$(BIN)/python benchmarks/faults.py
+	$(BIN)/python benchmarks/fly.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

@@ -5,7 +5,7 @@ obstacle (less that obstacle's safe radius) and each follower's formation error 
 against the clean run (loss 0, latency 0) of the same command. Prints a table; asserts
 nothing.
 
-    .venv/bin/python benchmarks/faults.py [--loss 0,5,20,40] [--latency 0,50,100,250] [--speed-factor 4]
+    .venv/bin/python benchmarks/faults.py [--loss 0,5,20,40] [--latency 0,50,100,250] [--speed-factor 4] [--duration S]
 """
 
 from __future__ import annotations
@@ -24,11 +24,18 @@ from gcs import mission as mission_mod  # noqa: E402
 PAPER = ROOT / "missions" / "paper.json"
 
 
-def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float]) -> dict:
-    """One flight; safe: each obstacle's safe radius by id."""
+def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float], duration_s: float | None = None) -> dict:
+    """One flight; safe: each obstacle's safe radius by id; duration_s: formation time
+    (default the mission's)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        args = [sys.executable, "-m", "gcs", "fly", str(PAPER), "--quiet", "--speed-factor", str(k), "--out", str(out),
+        path = PAPER
+        if duration_s is not None:
+            doc = json.loads(PAPER.read_text())
+            doc["sim"]["duration_s"] = duration_s
+            path = Path(tmp) / "mission.json"
+            path.write_text(json.dumps(doc))
+        args = [sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--speed-factor", str(k), "--out", str(out),
                 f"--stub-arg=--loss={loss_pct / 100}", f"--stub-arg=--latency-ms={latency_ms}"]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
         row = {"loss_pct": loss_pct, "latency_ms": latency_ms, "completed": proc.returncode == 0}
@@ -51,13 +58,14 @@ def main() -> None:
     ap.add_argument("--loss", default="0,5,20,40", help="loss percentages")
     ap.add_argument("--latency", default="0,50,100,250", help="one-way latencies, ms")
     ap.add_argument("--speed-factor", type=float, default=4.0)
+    ap.add_argument("--duration", type=float, help="formation seconds (default the mission's; short for a smoke run)")
     a = ap.parse_args()
     losses = [float(x) for x in a.loss.split(",")]
     lats = [float(x) for x in a.latency.split(",")]
     m = mission_mod.load(PAPER)
     followers = [v.id for i, v in enumerate(m.vehicles) if i != m.leader_index]
     safe = {o.id: o.safe_radius_m for o in m.obstacles_known_at(1e9) + m.moving_obstacles}
-    clean = fly(0.0, 0.0, a.speed_factor, safe)
+    clean = fly(0.0, 0.0, a.speed_factor, safe, a.duration)
     print(f"paper mission, speed factor {a.speed_factor:g}; clean run: completed {clean['completed']}, follower RMS "
           + ", ".join(f"{f} {clean.get('rms_m', {}).get(f, float('nan')):.2f} m" for f in followers))
     head = f"{'loss %':>6} {'lat ms':>6}  {'done':>4} {'min sep m':>9} {'obst. margin m':>15} {'viol.':>5}  " + \
@@ -66,7 +74,7 @@ def main() -> None:
     print("-" * len(head))
     for loss in losses:
         for lat in lats:
-            row = clean if loss == 0 and lat == 0 else fly(loss, lat, a.speed_factor, safe)
+            row = clean if loss == 0 and lat == 0 else fly(loss, lat, a.speed_factor, safe, a.duration)
             if "rms_m" in row:
                 ratios = "  ".join(f"{row['rms_m'][f] / clean['rms_m'][f]:>14.2f}" if "rms_m" in clean else f"{'-':>14}"
                                    for f in followers)

@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -22,26 +23,29 @@ import numpy as np
 
 os.environ.setdefault("MAVLINK20", "1")
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 from pymavlink import mavutil  # noqa: E402
 
 
 def mission(n: int, seconds: float) -> dict:
+    """The leader at the route's start and its followers on a grid behind it, 20 m apart
+    (slots never on the leader's, spawned in their slots), the whole formation inside an
+    open 600 m area along a diagonal route."""
+    from gcs.formation import from_sf
+
     base = json.loads((ROOT / "missions" / "paper.json").read_text())
-    side = int(np.ceil(np.sqrt(n)))
+    start, goal = np.array([220.0, 220.0]), np.array([480.0, 480.0])
+    tangent = (goal - start) / np.linalg.norm(goal - start)
+    side = int(np.ceil(np.sqrt(max(n - 1, 1))))
     vehicles = []
     for k in range(n):
-        row, col = divmod(k, side)
-        off = [-20.0 * row, 20.0 * (col - side // 2) if k else 0.0, 0.0]
-        if k == 0:
-            off = [0.0, 0.0, 0.0]
-        pos = [250.0 + off[0] * 0.7071 - off[1] * 0.7071, 250.0 + off[0] * 0.7071 + off[1] * 0.7071]
-        vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos,
-                         "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": off, "connection": "stub"})
-    # followers never on the leader's slot: shift the grid row of the leader by half a spacing
-    for v in vehicles[1:]:
-        if v["offset_m"][:2] == [0.0, 0.0]:
-            v["offset_m"][1] = 10.0
-    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": [250, 250], "goal_m": [560, 560]},
+        row, col = divmod(k - 1, side)
+        off = np.zeros(2) if k == 0 else np.array([-20.0 * (row + 1), 20.0 * (col - (side - 1) / 2)])
+        pos = start + from_sf(off[None], tangent[None])[0]
+        vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos.round(3).tolist(),
+                         "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": [*off.tolist(), 0.0],
+                         "connection": "stub"})
+    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": start.tolist(), "goal_m": goal.tolist()},
                 obstacles=[], popup_obstacles=[], moving_obstacles=[], vehicles=vehicles)
     base["sim"]["duration_s"] = seconds
     base["flight"]["connect_timeout_s"] = 30
@@ -53,7 +57,7 @@ def run(n: int, seconds: float) -> dict:
         path = Path(tmp) / "m.json"
         path.write_text(json.dumps(mission(n, seconds)))
         out = Path(tmp) / "run"
-        proc = subprocess.run([str(ROOT / ".venv" / "bin" / "gcs"), "fly", str(path), "--quiet", "--out", str(out)],
+        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--out", str(out)],
                               capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:
             return {"n": n, "error": (proc.stderr.strip().splitlines() or ["?"])[-1]}

@@ -3,11 +3,12 @@ both at the paper's 1 ms step, against real time; and one control step's time ag
 the number of vehicles; each for the compiled kernels and, as the baseline in the same
 run, the numpy reference. Prints a table; asserts nothing.
 
-    .venv/bin/python benchmarks/sim.py
+    .venv/bin/python benchmarks/sim.py [--quick]
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -47,23 +48,27 @@ def step_time(m, n: int, repeat: int, backend: str) -> float:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="2 s of flight and small swarms (a smoke run)")
+    a = ap.parse_args()
     m = mission.load(ROOT / "missions" / "paper.json")
     simulate(m, duration_s=1.0)                     # warm caches (and the compiled kernels' disk cache)
-    print("## The paper mission: 50 s of flight, three vehicles")
+    dur = 2.0 if a.quick else m.sim.duration_s
+    print(f"## The paper mission: {dur:g} s of flight, three vehicles")
     print(f"{'':<32} {'compiled':>20} {'numpy (baseline)':>24} {'ratio':>7}")
     for label, rate in (("control at the mission's rate", None), ("control and physics at 1 ms", 1000.0)):
         el = {}
         for backend in ("compiled", "numpy"):
             t0 = time.perf_counter()
-            simulate(m, "improved", control_rate_hz=rate, backend=backend)
+            simulate(m, "improved", control_rate_hz=rate, backend=backend, duration_s=dur)
             el[backend] = time.perf_counter() - t0
-        print(f"{label:<32} {el['compiled']:6.2f} s {m.sim.duration_s / el['compiled']:6.0f}x real"
-              f"   {el['numpy']:6.2f} s {m.sim.duration_s / el['numpy']:6.1f}x real {el['numpy'] / el['compiled']:6.0f}x")
+        print(f"{label:<32} {el['compiled']:6.2f} s {dur / el['compiled']:6.0f}x real"
+              f"   {el['numpy']:6.2f} s {dur / el['numpy']:6.1f}x real {el['numpy'] / el['compiled']:6.0f}x")
     print("(target for 1 ms, compiled: >= 20x real time, < 2.5 s)")
     print("\n## One control step (L1, coordination, avoidance, V_out) against vehicle count")
     print(f"{'n':>6} {'compiled ms':>12} {'numpy ms':>10} {'ratio':>7}   (target: under 1 ms at n = 100)")
-    for n in (3, 10, 100, 1000):
-        rep = 200 if n <= 100 else 20
+    for n in (3, 10) if a.quick else (3, 10, 100, 1000):
+        rep = 5 if a.quick else 200 if n <= 100 else 20
         c, p = step_time(m, n, rep, "compiled"), step_time(m, n, rep, "numpy")
         print(f"{n:>6} {c:>12.3f} {p:>10.3f} {p / c:>7.0f}x")
 

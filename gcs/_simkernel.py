@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.control._kernel import TRACK_KI, TRACK_KP, V_MAX, cap_xy, control_kernel, formation_error
+from gcs.control._kernel import A_MAX, TRACK_KI, TRACK_KP, V_MAX, cap_xy, control_kernel, formation_error
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
@@ -77,22 +77,25 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
 
 @njit(cache=True)
 def track_kernel(v_out, vel, integ, gp, dt, sp):
-    """gcs.control.track.track in place: sp (n, 2) the setpoint, integ (n, 2) updated."""
-    kp, ki, v_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX]
+    """gcs.control.track.track in place: sp (n, 2) the last setpoint, then the new one;
+    integ (n, 2) updated."""
+    kp, ki, v_max, a_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX], gp[A_MAX]
     for i in range(v_out.shape[0]):
         ex, ey = v_out[i, 0] - vel[i, 0], v_out[i, 1] - vel[i, 1]
         x, y = v_out[i, 0] + kp * ex + integ[i, 0], v_out[i, 1] + kp * ey + integ[i, 1]
         s = math.sqrt(x * x + y * y)
         if s > v_max:
-            sp[i, 0], sp[i, 1] = x * (v_max / s), y * (v_max / s)
+            x, y = x * (v_max / s), y * (v_max / s)
         else:
-            sp[i, 0], sp[i, 1] = x, y
             integ[i, 0] += ki * ex * dt
             integ[i, 1] += ki * ey * dt
+        dx, dy = cap_xy(x - sp[i, 0], y - sp[i, 1], a_max * dt)
+        sp[i, 0] += dx
+        sp[i, 1] += dy
 
 
 @njit(cache=True)
-def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
+def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
         s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
         adjacency, offsets, leader, pp, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
@@ -103,7 +106,6 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, z_sp, noise,
     o_idx, o_course, o_cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
     o_w, o_zeta, o_ref, o_v = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     true_p, zeta, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    sp = v_out.copy()
     k = k0
     while k < k_end:
         t = k * dt

@@ -99,6 +99,8 @@ class Flight:
         self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
+        self.sp: np.ndarray | None = None      # the last horizontal setpoint sent in formation (n, 2)
+        self.track_i = np.zeros((self.n, 2))   # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
         self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
@@ -274,7 +276,7 @@ class Flight:
         pos, vel = self._state()
         self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2])
         self.obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
-        self.track_i = np.zeros((self.n, 2))
+        self.track_i, self.sp = np.zeros((self.n, 2)), vel[:, :2].copy()
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
         self.event("formation: flying")
@@ -414,8 +416,8 @@ class Flight:
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
                                                  self.gains, self._fresh_adjacency(), self.offsets, self.leader,
                                                  1.0 / self.rate)
-            sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.gains, 1.0 / self.rate)
-            self.v_cmd = np.column_stack([sp, vz])
+            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, self.gains, 1.0 / self.rate)
+            self.v_cmd = np.column_stack([self.sp, vz])
             zeta = diag.zeta_sf_m
             r = self.record
             r.t.append(tm)
@@ -430,8 +432,13 @@ class Flight:
             if done or tm > self.m.sim.duration_s:
                 self.phase = "arrived"
                 self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over")
-        elif self.phase == "arrived":
-            self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
+        elif self.phase == "arrived":             # stop, at most a_max (gcs.control.track's slew)
+            if self.sp is not None:
+                self.sp, self.track_i = track(np.zeros((self.n, 2)), vel[:, :2], self.track_i, self.sp, self.gains,
+                                              1.0 / self.rate)
+                self.v_cmd = np.column_stack([self.sp, vz])
+            else:
+                self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         if self.phase in ("climb", "formation", "arrived"):
             self._monitor(t, pos, vel)
         writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in

@@ -147,7 +147,7 @@ def _loop_numpy(r: _Run) -> None:
                                                r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
             rec["moving"].append(r.obs.moving_at(t))
-            sp, integ = track(r.v_out, meas_v, integ, r.g, r.every * r.dt)          # the setpoint sent
+            sp, integ = track(r.v_out, meas_v, integ, sp, r.g, r.every * r.dt)      # the setpoint sent
         if k == r.steps:
             break
         vel_sp = np.column_stack([sp, np.zeros(n)])
@@ -182,7 +182,7 @@ def _loop_compiled(r: _Run) -> None:
     pp = _simkernel.phys_params(r.vp)
     thrust = np.zeros((n, 3)) if r.state.acc_ned_m_s2 is None else r.state.acc_ned_m_s2.copy()
     vint = np.zeros((n, 3)) if r.state.vel_int_m_s2 is None else r.state.vel_int_m_s2.copy()
-    integ = np.zeros((n, 2))
+    integ, sp = np.zeros((n, 2)), r.v_out.astype(float).copy()
     sig_p, sig_v = r.sigmas
     k = 0
     while k <= r.steps:
@@ -197,7 +197,7 @@ def _loop_compiled(r: _Run) -> None:
             r.events_until(k * r.dt)
             idx = r.cst.idx.astype(np.int64)
             continue
-        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, -r.alt, noise, sig_p, sig_v, idx, course, w,
+        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise, sig_p, sig_v, idx, course, w,
                            v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
                            pp, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
                            res.max_accel_m_s2)

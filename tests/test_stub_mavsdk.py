@@ -57,8 +57,7 @@ async def fly_one(port: int, north_m_s: float, east_m_s: float) -> dict:
         await asyncio.sleep(1.0 / K + 0.5)
         p0 = await tel.position()
         await off.set_velocity_ned(VelocityNedYaw(north_m_s, east_m_s, 0.0, 0.0))
-        await asyncio.sleep(1.5)              # PX4 wants about a second of setpoints before OFFBOARD
-        await off.start()
+        await off.start()                     # one setpoint is enough, as on PX4 1.16 (no warm-up)
         out["offboard_active"] = await off.is_active()
         await asyncio.sleep(3.0)
         p1 = await tel.position()
