@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from gcs.control._kernel import A_MAX, TRACK_KI, TRACK_KP, V_MAX, cap_xy, control_kernel, formation_error
+from gcs.control._kernel import TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
@@ -79,17 +79,22 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
 def track_kernel(v_out, vel, integ, gp, dt, sp):
     """gcs.control.track.track in place: sp (n, 2) the last setpoint, then the new one;
     integ (n, 2) updated."""
-    kp, ki, v_max, a_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX], gp[A_MAX]
+    kp, ki, v_max, slew, c_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX], gp[TRACK_SLEW], gp[TRACK_MAX]
     for i in range(v_out.shape[0]):
         ex, ey = v_out[i, 0] - vel[i, 0], v_out[i, 1] - vel[i, 1]
-        x, y = v_out[i, 0] + kp * ex + integ[i, 0], v_out[i, 1] + kp * ey + integ[i, 1]
+        cx, cy = kp * ex + integ[i, 0], kp * ey + integ[i, 1]
+        held = cx * cx + cy * cy > c_max * c_max
+        cx, cy = cap_xy(cx, cy, c_max)
+        x, y = v_out[i, 0] + cx, v_out[i, 1] + cy
         s = math.sqrt(x * x + y * y)
+        over = held or s > v_max
         if s > v_max:
             x, y = x * (v_max / s), y * (v_max / s)
-        else:
+        sx, sy = x - sp[i, 0], y - sp[i, 1]
+        dx, dy = cap_xy(sx, sy, slew * dt)
+        if not over and sx * sx + sy * sy <= (slew * dt) ** 2:     # held while either limit binds
             integ[i, 0] += ki * ex * dt
             integ[i, 1] += ki * ey * dt
-        dx, dy = cap_xy(x - sp[i, 0], y - sp[i, 1], a_max * dt)
         sp[i, 0] += dx
         sp[i, 1] += dy
 

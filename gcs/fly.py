@@ -32,6 +32,7 @@ from gcs.safety_watch import SafetyWatch
 from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
+TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tracking correction
 LOST_AFTER_S = 3.0        # mission seconds without a frame (HEARTBEAT, position, ...) before a vehicle is lost
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
@@ -100,6 +101,7 @@ class Flight:
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
         self.sp: np.ndarray | None = None      # the last horizontal setpoint sent in formation (n, 2)
+        self.v_ref = np.zeros((self.n, 2))     # the last V_out (n, 2), ramped to zero on arrival
         self.track_i = np.zeros((self.n, 2))   # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
@@ -416,7 +418,9 @@ class Flight:
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
                                                  self.gains, self._fresh_adjacency(), self.offsets, self.leader,
                                                  1.0 / self.rate)
-            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, self.gains, 1.0 / self.rate)
+            self.v_ref = v_out
+            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, self.gains, 1.0 / self.rate,
+                                          self._fresh_velocity())
             self.v_cmd = np.column_stack([self.sp, vz])
             zeta = diag.zeta_sf_m
             r = self.record
@@ -432,10 +436,14 @@ class Flight:
             if done or tm > self.m.sim.duration_s:
                 self.phase = "arrived"
                 self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over")
-        elif self.phase == "arrived":             # stop, at most a_max (gcs.control.track's slew)
-            if self.sp is not None:
-                self.sp, self.track_i = track(np.zeros((self.n, 2)), vel[:, :2], self.track_i, self.sp, self.gains,
-                                              1.0 / self.rate)
+        elif self.phase == "arrived":
+            if self.sp is not None:          # stop: the reference ramps to zero at the setpoint's slew rate, so
+                # the tracking stage sees no step (a 5 m/s one would add its full authority to SIH's drag)
+                dv = self.gains.track_slew_m_s2 / self.rate
+                speed = np.linalg.norm(self.v_ref, axis=1, keepdims=True)
+                self.v_ref = self.v_ref * np.maximum(0.0, speed - dv) / np.maximum(speed, 1e-9)
+                self.sp, self.track_i = track(self.v_ref, vel[:, :2], self.track_i, self.sp, self.gains,
+                                              1.0 / self.rate, self._fresh_velocity())
                 self.v_cmd = np.column_stack([self.sp, vz])
             else:
                 self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
@@ -490,6 +498,11 @@ class Flight:
         """Vehicle i leaves the graph: nobody hears it or is repelled by its position."""
         self.adjacency[i, :] = 0.0
         self.adjacency[:, i] = 0.0
+
+    def _fresh_velocity(self) -> np.ndarray:
+        """(n,) bool: whose velocity sample is young enough for the tracking stage to act
+        on (three control periods, at least TRACK_FRESH_S)."""
+        return self.ages_s <= max(TRACK_FRESH_S, 3.0 / self.rate)
 
     def _fresh_adjacency(self) -> np.ndarray:
         """The graph for this tick: a follower whose state is older than flight.stale_state_s

@@ -136,6 +136,7 @@ class ControlParams:
     clearance_m: float = 2.0           # the controller aims this far outside every safe radius (gcs.control.step.Obstacles)
     track_kp: float = 1.0              # velocity tracking PI around the vehicle's own loop (gcs.control.track)
     track_ki_1_s: float = 1.0
+    track_max_m_s: float = 3.0         # the tracking correction's authority, m/s
 
 
 @dataclass(frozen=True)
@@ -404,7 +405,8 @@ def _control(o: Obj) -> ControlParams:
                       o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5),
                       o.bool("obstacle_guard", True), o.pos("response_s", 0.8),
                       o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")),
-                      o.nonneg("clearance_m", 2.0), o.nonneg("track_kp", 1.0), o.nonneg("track_ki_1_s", 1.0))
+                      o.nonneg("clearance_m", 2.0), o.nonneg("track_kp", 1.0), o.nonneg("track_ki_1_s", 1.0),
+                      o.nonneg("track_max_m_s", 3.0))
     o.done()
     return c
 

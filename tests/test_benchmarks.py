@@ -14,7 +14,7 @@ SMOKE = {
     "plan.py": ["--quick"],
     "stub.py": ["--seconds", "1", "--counts", "1,3"],
     "sim.py": ["--quick"],
-    "faults.py": ["--loss", "0,20", "--latency", "0", "--speed-factor", "4", "--duration", "6"],
+    "faults.py": ["--loss", "0,20", "--latency", "0,100", "--speed-factor", "4", "--duration", "20"],
     "fly.py": ["--counts", "3,5", "--seconds", "4"],
 }
 

@@ -288,3 +288,46 @@ def test_a_fold_near_the_end_is_bridged_forward_without_a_hook(tail_m):
     # a hook back adds about 180 degrees of turning, a loop 360; with the goal slot 3 m
     # behind the approach line some extra turning is geometry's, not a hook
     assert turning_deg(tables.points_m[1]) < (135 if tail_m < 10 else 110)
+
+
+def test_velocity_tracking_gets_the_px4_vehicle_to_v_out_and_slews_at_a_max(paper_mission):
+    """gcs.control.track around the PX4-like vehicle: 4 s after V_out steps to 5 m/s the
+    vehicle flies within 0.25 m/s of it (PX4's own loop alone: about 4.1 m/s), and the
+    setpoint never changes faster than its slew limit, under a_max."""
+    from dataclasses import replace
+
+    from gcs.control.track import track
+    from sitl_stub import physics
+
+    g = Gains.of(paper_mission)
+    speeds = {}
+    for name, gains in (("tracked", g), ("plain", replace(g, track_kp=0.0, track_ki_1_s=0.0))):
+        st = physics.cruising(physics.State(np.array([[0.0, 0.0, -10.0]]), np.zeros((1, 3))), physics.VehicleParams())
+        sp, integ, steps = np.zeros((1, 2)), np.zeros((1, 2)), []
+        for _ in range(200):                                    # 4 s at 50 Hz
+            new_sp, integ = track(np.array([[5.0, 0.0]]), st.vel_ned_m_s[:, :2], integ, sp, gains, 0.02)
+            steps.append(np.linalg.norm(new_sp - sp) / 0.02)
+            sp = new_sp
+            for _ in range(5):
+                st = physics.step(st, physics.Command.velocity(np.column_stack([sp, [0.0]])), 0.004)
+        speeds[name] = st.vel_ned_m_s[0, 0]
+        assert max(steps) <= g.track_slew_m_s2 * (1 + 1e-9) and g.track_slew_m_s2 < g.a_max
+        assert np.linalg.norm(sp) <= g.v_max + 1e-9
+    assert abs(speeds["tracked"] - 5.0) < 0.25, speeds
+    assert speeds["plain"] < 4.6, speeds
+
+
+def test_velocity_tracking_does_not_act_on_a_stale_velocity(paper_mission):
+    """A stale sample (a vehicle that seems stuck at 5.7 m/s while V_out is 0) gets no
+    correction: the setpoint slews to V_out and the integral stays; a fresh one is capped
+    at track_max_m_s, never the reversal that a wound-up loop would command."""
+    from gcs.control.track import track
+
+    g = Gains.of(paper_mission)
+    v_out, vel, sp = np.zeros((2, 2)), np.array([[5.7, 3.0], [5.7, 3.0]]), np.array([[5.7, 3.0], [5.7, 3.0]])
+    integ = np.zeros((2, 2))
+    for _ in range(100):                                        # 2 s of the same sample
+        sp, integ = track(v_out, vel, integ, sp, g, 0.02, fresh=np.array([False, True]))
+    np.testing.assert_allclose(sp[0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(integ[0], 0.0)
+    assert np.linalg.norm(sp[1]) <= g.track_max_m_s + 1e-9

@@ -78,6 +78,8 @@ def _mutations():
         ("obstacles not a list", setp(["obstacles"], {"id": "x"}), "obstacles: expected a list"),
         ("vehicle not an object", setp(["vehicles", 0], 7), "vehicles[0]: expected an object"),
         ("non-finite", setp(["limits", "v_max_m_s"], float("inf")), "limits.v_max_m_s: expected a finite number"),
+        ("negative clearance", setp(["control", "clearance_m"], -1), "control.clearance_m"),
+        ("tracking gain a string", setp(["control", "track_kp"], "high"), "control.track_kp"),
     ]
 
 

@@ -15,9 +15,9 @@ from numba import njit
 
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
-               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s")
+               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI) = range(len(GAIN_FIELDS))
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX) = range(len(GAIN_FIELDS))
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
 

@@ -18,6 +18,9 @@ from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.formation import PathTables, formation_error, from_sf
 
 METHODS = ("improved", "traditional")
+# the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
+# (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
+TRACK_SLEW_FRACTION = 0.8
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,8 @@ class Gains:
     response_s: float = 0.8        # the vehicles' velocity response time, for the guard
     track_kp: float = 0.0          # velocity tracking around the vehicle's loop (gcs.control.track)
     track_ki_1_s: float = 0.0
+    track_slew_m_s2: float = 4.0   # the setpoint's slew limit: a margin under a_max, which the monitor checks
+    track_max_m_s: float = 3.0     # the tracking correction's authority
 
     @cached_property
     def array(self) -> np.ndarray:
@@ -64,7 +69,8 @@ class Gains:
                    1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
                    c.moving_obstacle_c_m, c.leak_tau_s,
                    c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule,
-                   track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s)
+                   track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s, track_max_m_s=c.track_max_m_s,
+                   track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2)
 
 
 @dataclass(frozen=True)
