@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]'
+	# compile the numba kernels once now (cached on disk): compiling holds the GIL for
+	# seconds, which a first sped-up flight would feel as a stalled link
+	$(BIN)/gcs sim missions/paper.json --method improved --json --control-rate 50 > /dev/null
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from gcs.control.track import _MIN_SPEED_M_S as MIN_TRACK_SPEED
 from gcs.control._kernel import TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
@@ -78,23 +79,27 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
 @njit(cache=True)
 def track_kernel(v_out, vel, integ, gp, dt, sp):
     """gcs.control.track.track in place: sp (n, 2) the last setpoint, then the new one;
-    integ (n, 2) updated."""
+    integ (n,) updated."""
     kp, ki, v_max, slew, c_max = gp[TRACK_KP], gp[TRACK_KI], gp[V_MAX], gp[TRACK_SLEW], gp[TRACK_MAX]
     for i in range(v_out.shape[0]):
-        ex, ey = v_out[i, 0] - vel[i, 0], v_out[i, 1] - vel[i, 1]
-        cx, cy = kp * ex + integ[i, 0], kp * ey + integ[i, 1]
-        held = cx * cx + cy * cy > c_max * c_max
-        cx, cy = cap_xy(cx, cy, c_max)
-        x, y = v_out[i, 0] + cx, v_out[i, 1] + cy
+        speed = math.sqrt(v_out[i, 0] ** 2 + v_out[i, 1] ** 2)
+        moving = speed > MIN_TRACK_SPEED
+        ux, uy = (v_out[i, 0] / speed, v_out[i, 1] / speed) if moving else (0.0, 0.0)
+        err = speed - (vel[i, 0] * ux + vel[i, 1] * uy) if moving else 0.0
+        raw = kp * err + integ[i]
+        corr = min(max(raw, -c_max), c_max)
+        held = raw != corr or not moving
+        x, y = v_out[i, 0] + corr * ux, v_out[i, 1] + corr * uy
         s = math.sqrt(x * x + y * y)
-        over = held or s > v_max
-        if s > v_max:
+        over = s > v_max
+        if over:
             x, y = x * (v_max / s), y * (v_max / s)
         sx, sy = x - sp[i, 0], y - sp[i, 1]
-        dx, dy = cap_xy(sx, sy, slew * dt)
-        if not over and sx * sx + sy * sy <= (slew * dt) ** 2:     # held while either limit binds
-            integ[i, 0] += ki * ex * dt
-            integ[i, 1] += ki * ey * dt
+        step = math.sqrt(sx * sx + sy * sy)
+        f = min(1.0, slew * dt / max(step, 1e-12))                   # as track's: the same test, the same scale
+        dx, dy = sx * f, sy * f
+        if not (held or over or step > slew * dt):                    # held while any limit binds
+            integ[i] += ki * err * dt
         sp[i, 0] += dx
         sp[i, 1] += dy
 

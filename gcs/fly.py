@@ -102,7 +102,7 @@ class Flight:
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
         self.sp: np.ndarray | None = None      # the last horizontal setpoint sent in formation (n, 2)
         self.v_ref = np.zeros((self.n, 2))     # the last V_out (n, 2), ramped to zero on arrival
-        self.track_i = np.zeros((self.n, 2))   # gcs.control.track's integral
+        self.track_i = np.zeros(self.n)        # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
         self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
@@ -278,7 +278,7 @@ class Flight:
         pos, vel = self._state()
         self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2])
         self.obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
-        self.track_i, self.sp = np.zeros((self.n, 2)), vel[:, :2].copy()
+        self.track_i, self.sp = np.zeros(self.n), vel[:, :2].copy()
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
         self.event("formation: flying")

@@ -129,7 +129,7 @@ def _loop_numpy(r: _Run) -> None:
     pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
     sig_p, sig_v = r.sigmas
     vp = r.vp
-    sp, integ = r.v_out.copy(), np.zeros((n, 2))
+    sp, integ = r.v_out.copy(), np.zeros(n)
     for k in range(r.steps + 1):
         t = k * r.dt
         if k % r.every == 0:
@@ -182,7 +182,7 @@ def _loop_compiled(r: _Run) -> None:
     pp = _simkernel.phys_params(r.vp)
     thrust = np.zeros((n, 3)) if r.state.acc_ned_m_s2 is None else r.state.acc_ned_m_s2.copy()
     vint = np.zeros((n, 3)) if r.state.vel_int_m_s2 is None else r.state.vel_int_m_s2.copy()
-    integ, sp = np.zeros((n, 2)), r.v_out.astype(float).copy()
+    integ, sp = np.zeros(n), r.v_out.astype(float).copy()
     sig_p, sig_v = r.sigmas
     k = 0
     while k <= r.steps:

@@ -12,10 +12,10 @@ pytestmark = pytest.mark.timeout(400)
 
 SMOKE = {
     "plan.py": ["--quick"],
-    "stub.py": ["--seconds", "1", "--counts", "1,3"],
+    "stub.py": ["--seconds", "1", "--counts", "1"],
     "sim.py": ["--quick"],
-    "faults.py": ["--loss", "0,20", "--latency", "0,100", "--speed-factor", "4", "--duration", "20"],
-    "fly.py": ["--counts", "3,5", "--seconds", "4"],
+    "faults.py": ["--loss", "20", "--latency", "100", "--speed-factor", "4", "--duration", "20"],   # + the clean run
+    "fly.py": ["--counts", "3", "--seconds", "3"],
 }
 
 

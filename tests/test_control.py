@@ -303,7 +303,7 @@ def test_velocity_tracking_gets_the_px4_vehicle_to_v_out_and_slews_at_a_max(pape
     speeds = {}
     for name, gains in (("tracked", g), ("plain", replace(g, track_kp=0.0, track_ki_1_s=0.0))):
         st = physics.cruising(physics.State(np.array([[0.0, 0.0, -10.0]]), np.zeros((1, 3))), physics.VehicleParams())
-        sp, integ, steps = np.zeros((1, 2)), np.zeros((1, 2)), []
+        sp, integ, steps = np.zeros((1, 2)), np.zeros(1), []
         for _ in range(200):                                    # 4 s at 50 Hz
             new_sp, integ = track(np.array([[5.0, 0.0]]), st.vel_ned_m_s[:, :2], integ, sp, gains, 0.02)
             steps.append(np.linalg.norm(new_sp - sp) / 0.02)
@@ -325,7 +325,7 @@ def test_velocity_tracking_does_not_act_on_a_stale_velocity(paper_mission):
 
     g = Gains.of(paper_mission)
     v_out, vel, sp = np.zeros((2, 2)), np.array([[5.7, 3.0], [5.7, 3.0]]), np.array([[5.7, 3.0], [5.7, 3.0]])
-    integ = np.zeros((2, 2))
+    integ = np.zeros(2)
     for _ in range(100):                                        # 2 s of the same sample
         sp, integ = track(v_out, vel, integ, sp, g, 0.02, fresh=np.array([False, True]))
     np.testing.assert_allclose(sp[0], 0.0, atol=1e-12)

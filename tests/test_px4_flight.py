@@ -102,6 +102,8 @@ def test_sigkill_mid_formation_on_px4_every_vehicle_leaves_offboard_and_lands(tm
                 if msg is None:
                     continue
                 s, now = msg.get_srcSystem(), time.monotonic() - t_kill
+                if s not in (1, 2, 3):                        # another PX4 instance on the shared GCS port
+                    continue
                 kind = msg.get_type()
                 if kind == "HEARTBEAT" and msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
                     if msg.custom_mode != px4.OFFBOARD_MODE:
@@ -118,6 +120,7 @@ def test_sigkill_mid_formation_on_px4_every_vehicle_leaves_offboard_and_lands(tm
                 proc.kill()
             watch.close()
     ids = [k + 1 for k in swarm.instances]
+    assert ids == [1, 2, 3]
     for s in ids:
         assert s in left, f"sysid {s} still in OFFBOARD after the kill"
         assert left[s] <= 1.5, (s, left[s])
