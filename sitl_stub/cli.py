@@ -57,7 +57,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-in-base", type=int, default=18570, help="with --gcs-link: vehicle i's GCS link listens on "
                    "this + i (0: ephemeral ports)")
     p.add_argument("--speed-factor", type=float, default=1.0, help="simulated seconds per real second")
-    p.add_argument("--physics-hz", type=float, default=250.0)
+    p.add_argument("--physics-hz", type=float, default=100.0)
     p.add_argument("--duration", type=float, help="exit after this many simulated seconds")
     p.add_argument("--noise", action="store_true", help="the paper's sensor noise (0.2 m, 0.1 m/s)")
     p.add_argument("--seed", type=int, default=0)

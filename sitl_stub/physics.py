@@ -148,38 +148,51 @@ def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehiclePara
     return replace(state, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=thrust, vel_int_m_s2=vint)
 
 
+_GAINS: dict[tuple[int, int], tuple] = {}       # (id(params), n) -> (params, arrays): built once, not per step
+
+
+def _gains(p: VehicleParams, n: int) -> tuple:
+    """p's px4-model gains as arrays for n vehicles: kp, ki (n, 3), kd (n, 1), tilt
+    acceleration (n,), vertical limit (n,), drag (n, 1), 2 / P (n, 1), attitude tau (n, 1)."""
+    hit = _GAINS.get((id(p), n))
+    if hit is not None and hit[0] is p:
+        return hit[1]
+    kp = np.column_stack([_vec(p.vel_p_acc_1_s, n), _vec(p.vel_p_acc_1_s, n), _vec(p.z_vel_p_acc_1_s, n)])
+    ki = np.column_stack([_vec(p.vel_i_acc_1_s2, n), _vec(p.vel_i_acc_1_s2, n), _vec(p.z_vel_i_acc_1_s2, n)])
+    arrays = (kp, ki, _vec(p.vel_d_acc, n)[:, None], _vec(p.a_tilt_m_s2, n).copy(), _vec(p.a_max_z_m_s2, n).copy(),
+              _vec(p.drag_1_s, n)[:, None], (2.0 / kp[:, 0])[:, None], _vec(p.att_tau_s, n)[:, None])
+    if len(_GAINS) > 64:
+        _GAINS.clear()
+    _GAINS[(id(p), n)] = (p, arrays)
+    return arrays
+
+
 def _px4_acceleration(state: State, cmd: Command, dt_s: float, p: VehicleParams, wind):
     """(acceleration, thrust acceleration, integral), each (n, 3): PX4's PID velocity loop
     (PositionControl::_velocityControl), its tilt limit and anti-windup, then the attitude
     lag and SIH's linear drag (docs/px4-behaviour.md, "Velocity response")."""
     vel = state.vel_ned_m_s
     n = len(vel)
+    kp, ki, kd, a_tilt, az_max, drag_k, arw_k, tau = _gains(p, n)
     thrust = np.zeros((n, 3)) if state.acc_ned_m_s2 is None else state.acc_ned_m_s2
     vint = np.zeros((n, 3)) if state.vel_int_m_s2 is None else state.vel_int_m_s2.copy()
-    air = vel if wind is None else vel - np.asarray(wind, float)
-    drag = _col(p.drag_1_s) * air
-    vel_dot = thrust - drag                                               # the measured acceleration
+    drag = drag_k * (vel if wind is None else vel - np.asarray(wind, float))
     err = velocity_setpoint(state, cmd, p) - vel
-    kp = np.column_stack([_vec(p.vel_p_acc_1_s, n), _vec(p.vel_p_acc_1_s, n), _vec(p.z_vel_p_acc_1_s, n)])
-    ki = np.column_stack([_vec(p.vel_i_acc_1_s2, n), _vec(p.vel_i_acc_1_s2, n), _vec(p.z_vel_i_acc_1_s2, n)])
-    kd = _vec(p.vel_d_acc, n)
-    vint[:, 2] = np.clip(vint[:, 2], -G_M_S2, G_M_S2)
+    np.clip(vint[:, 2], -G_M_S2, G_M_S2, out=vint[:, 2])
     acc_sp = err * kp + vint
-    acc_sp[:, :2] -= vel_dot[:, :2] * kd[:, None]
+    acc_sp[:, :2] -= (thrust[:, :2] - drag[:, :2]) * kd                 # D on the measured acceleration
     acc_cmd = acc_sp.copy()
-    _limit_xy(acc_cmd, _vec(p.a_tilt_m_s2, n))                            # tilt limit
-    az_max = _vec(p.a_max_z_m_s2, n)
-    acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -az_max, az_max)
-    # tracking anti-windup (PositionControl: arw_gain = 2 / P) horizontally, a frozen
-    # integral vertically when saturated
-    sat = np.sum(acc_sp[:, :2] ** 2, axis=1) > np.sum(acc_cmd[:, :2] ** 2, axis=1)
-    arw = (2.0 / kp[:, 0])[:, None] * (acc_sp[:, :2] - acc_cmd[:, :2])
-    err[:, :2] -= np.where(sat[:, None], arw, 0.0)
+    _limit_xy(acc_cmd, a_tilt)                                            # tilt limit
+    np.clip(acc_cmd[:, 2], -az_max, az_max, out=acc_cmd[:, 2])
+    # tracking anti-windup (PositionControl: gain 2 / P) horizontally, a frozen integral
+    # vertically when saturated
+    sat = (acc_sp[:, 0] ** 2 + acc_sp[:, 1] ** 2) > (acc_cmd[:, 0] ** 2 + acc_cmd[:, 1] ** 2)
+    if sat.any():
+        err[sat, :2] -= arw_k[sat] * (acc_sp[sat, :2] - acc_cmd[sat, :2])
     zsat = ((acc_sp[:, 2] <= -az_max) & (err[:, 2] <= 0)) | ((acc_sp[:, 2] >= az_max) & (err[:, 2] >= 0))
     err[zsat, 2] = 0.0
     vint += err * ki * dt_s
-    lag = _col(np.minimum(1.0, dt_s / np.asarray(p.att_tau_s, float)))
-    thrust = thrust + lag * (acc_cmd - thrust)                            # attitude / thrust lag
+    thrust = thrust + np.minimum(1.0, dt_s / tau) * (acc_cmd - thrust)   # attitude / thrust lag
     return thrust - drag, thrust, vint
 
 

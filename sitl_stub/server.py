@@ -29,7 +29,7 @@ class StubConfig:
     gcs_in_base: int = 18570                        # 0: ephemeral listen ports for every GCS link
     gcs_out_port: int = 14550
     speed_factor: float = 1.0
-    physics_hz: float = 250.0                       # simulated time
+    physics_hz: float = 100.0                       # simulated time (the PX4 model: 10 ms is ample for its 0.25 s lag)
     logic_hz: float = 50.0                          # simulated time
     io_hz: float = 100.0                            # real time: wake-ups that run the due ticks and send
     vehicle: physics.VehicleParams = field(default_factory=physics.VehicleParams)

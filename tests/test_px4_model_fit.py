@@ -8,7 +8,7 @@ import numpy as np
 from sitl_stub.physics import Command, State, VehicleParams, step
 
 TRACE = Path(__file__).parent / "data" / "px4_velocity_steps.csv"
-DT_S = 0.004                                   # the stub's physics step (250 Hz, as SIH)
+DT_S = 0.01                                    # the stub's physics step (sitl_stub.server.StubConfig.physics_hz)
 
 
 def _trace():
