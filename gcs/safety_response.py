@@ -36,27 +36,28 @@ def _obstacle(lim: Limits, what: str, t_s: float | None):
 
 def _closing(v: Violation, pos: np.ndarray, vel: np.ndarray, lim: Limits, t_s: float | None):
     """(gap now to the limit in m, closing speed m/s, unit normal away from the limit (2,)
-    for the first vehicle, for the pair's second vehicle or None); None when not geometric."""
+    for the first vehicle, for the pair's second vehicle or None, the velocity the closing
+    is measured against (2,): the obstacle's, or zero); None when not geometric."""
     i = v.vehicles[0]
     if v.kind == "obstacle":
         c, vo, r = _obstacle(lim, v.what, t_s)
         d = pos[i, :2] - c
         dist = float(np.linalg.norm(d))
         n = d / max(dist, 1e-9)
-        return dist - r, float(-(vel[i, :2] - vo) @ n), n, None
+        return dist - r, float(-(vel[i, :2] - vo) @ n), n, None, vo
     if v.kind == "separation":
         j = v.vehicles[1]
         d = pos[i, :2] - pos[j, :2]
         dist = float(np.linalg.norm(d))
         n = d / max(dist, 1e-9)
-        return dist - lim.min_separation_m, float(-(vel[i, :2] - vel[j, :2]) @ n), n, -n
+        return dist - lim.min_separation_m, float(-(vel[i, :2] - vel[j, :2]) @ n), n, -n, np.zeros(2)
     if v.kind == "geofence":
         n = {"north": (-1.0, 0.0), "south": (1.0, 0.0), "east": (0.0, -1.0), "west": (0.0, 1.0)}[v.what]
         n = np.array(n)
         m = lim.geofence_margin_m
         gap = {"north": lim.area_m[0] + m - pos[i, 0], "south": pos[i, 0] + m,
                "east": lim.area_m[1] + m - pos[i, 1], "west": pos[i, 1] + m}[v.what]
-        return float(gap), float(-vel[i, :2] @ n), n, None
+        return float(gap), float(-vel[i, :2] @ n), n, None, np.zeros(2)
     return None
 
 
@@ -70,7 +71,7 @@ def unavoidable(v: Violation, pos: np.ndarray, vel: np.ndarray, lim: Limits, t_s
     c = _closing(v, pos, vel, lim, t_s)
     if c is None:
         return False
-    gap, closing, _, _ = c
+    gap, closing = c[0], c[1]
     return gap <= stop_distance_m(closing, a_brake_m_s2, lim.response_s)
 
 
@@ -98,12 +99,11 @@ def correct(cmd: np.ndarray, found: list[Violation], pos: np.ndarray, vel: np.nd
         c = _closing(v, pos, vel, lim, t_s)
         if c is None:
             continue
-        _, _, n, n2 = c
-        ref = _obstacle(lim, v.what, t_s)[1] if v.kind == "obstacle" else np.zeros(2)
+        _, _, n, n2, ref = c
         for k, normal in ((i, n), (v.vehicles[-1], n2)):
             if normal is None:
                 continue
-            rel = out[k, :2] - (ref if v.kind == "obstacle" else 0.0)
+            rel = out[k, :2] - ref
             toward = float(rel @ normal)
             if toward < 0.0:
                 out[k, :2] -= toward * normal
