@@ -90,6 +90,11 @@ def track_kernel(v_out, vel, integ, gp, dt, sp):
         corr = min(max(raw, -c_max), c_max)
         held = raw != corr or not moving
         x, y = v_out[i, 0] + corr * ux, v_out[i, 1] + corr * uy
+        if not moving:                                                 # a stop: the whole vector, P only
+            ex, ey = kp * (v_out[i, 0] - vel[i, 0]), kp * (v_out[i, 1] - vel[i, 1])
+            en = math.sqrt(ex * ex + ey * ey)
+            fe = min(1.0, c_max / max(en, 1e-12))
+            x, y = v_out[i, 0] + ex * fe, v_out[i, 1] + ey * fe
         s = math.sqrt(x * x + y * y)
         over = s > v_max
         if over:

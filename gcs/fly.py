@@ -14,7 +14,7 @@ import csv
 import gc
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ from gcs.stubproc import StubProcess
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
 TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tracking correction
+STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as stopped before it is told to land or hold
 LOST_AFTER_S = 3.0        # mission seconds without a frame (HEARTBEAT, position, ...) before a vehicle is lost
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
@@ -101,7 +102,7 @@ class Flight:
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
         self.sp: np.ndarray | None = None      # the last horizontal setpoint sent in formation (n, 2)
-        self.v_ref = np.zeros((self.n, 2))     # the last V_out (n, 2), ramped to zero on arrival
+        self.speed_scale = 1.0                 # the formation's speed, ramped to zero once it has arrived
         self.track_i = np.zeros(self.n)        # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
@@ -284,7 +285,21 @@ class Flight:
         self.event("formation: flying")
         self.phase = "formation"
         await self._wait_for(lambda: self.phase == "arrived", m.sim.duration_s + 5.0, "formation: did not finish")
+        await self._stop()
         await self._finish()
+
+    async def _stop(self) -> None:
+        """Let the arrival ramp bring every live vehicle to a stop before it is told to land
+        or hold: handed over at speed (the mission time ran out with a follower at 8 m/s),
+        PX4's LAND or HOLD brakes at its tilt limit, past a_max."""
+        def moving() -> list[str]:
+            return [lk.name for i, lk in enumerate(self.links) if i not in self.lost and i not in self.grounded
+                    and lk.state.vel_ned_m_s is not None and np.hypot(*lk.state.vel_ned_m_s[:2]) >= STOPPED_M_S]
+        within_s = self.m.limits.v_max_m_s / self.gains.track_slew_m_s2 + 5.0
+        try:
+            await self._wait_for(lambda: not moving(), within_s, "")
+        except GcsError:
+            self.event(f"warning: {', '.join(moving())} still moving {within_s:.0f} s after the formation ended")
 
     async def _try_land(self, lk: VehicleLink) -> None:
         try:
@@ -411,42 +426,39 @@ class Flight:
             self.v_cmd = np.zeros((self.n, 3))
         elif self.phase == "climb":
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
-        elif self.phase == "formation":
+        elif self.phase in ("formation", "arrived"):
             tm = t - self.t_formation
-            self._watch_links()
-            self._replan_step(pos, tm)
+            gains = self.gains
+            if self.phase == "formation":
+                self._watch_links()
+                self._replan_step(pos, tm)
+            else:
+                # stop on the paths with avoidance still on: the formation's speed ramps to
+                # zero at the setpoint's slew rate (a straight-line stop from a turn near an
+                # obstacle ran UAV1 inside O2's safe radius)
+                self.speed_scale = max(0.0, self.speed_scale - gains.track_slew_m_s2 / gains.v_des / self.rate)
+                gains = replace(gains, speed_scale=self.speed_scale)
             v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
-                                                 self.gains, self._fresh_adjacency(), self.offsets, self.leader,
+                                                 gains, self._fresh_adjacency(), self.offsets, self.leader,
                                                  1.0 / self.rate)
-            self.v_ref = v_out
-            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, self.gains, 1.0 / self.rate,
+            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, gains, 1.0 / self.rate,
                                           self._fresh_velocity())
             self.v_cmd = np.column_stack([self.sp, vz])
             zeta = diag.zeta_sf_m
-            r = self.record
-            r.t.append(tm)
-            r.pos.append(pos[:, :2].copy())
-            r.vel.append(vel[:, :2].copy())
-            r.cmd.append(v_out.copy())
-            r.zeta.append(zeta)
-            r.cross.append(diag.cross_track_m.copy())
-            r.moving.append(self.obs.moving_at(tm))
-            li = self.cst.idx[self.leader]
-            done = self.tables.s_m[-1] - self.tables.s_m[li] < 1.0 and np.linalg.norm(vel[self.leader, :2]) < 0.5
-            if done or tm > self.m.sim.duration_s:
-                self.phase = "arrived"
-                self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over")
-        elif self.phase == "arrived":
-            if self.sp is not None:          # stop: the reference ramps to zero at the setpoint's slew rate, so
-                # the tracking stage sees no step (a 5 m/s one would add its full authority to SIH's drag)
-                dv = self.gains.track_slew_m_s2 / self.rate
-                speed = np.linalg.norm(self.v_ref, axis=1, keepdims=True)
-                self.v_ref = self.v_ref * np.maximum(0.0, speed - dv) / np.maximum(speed, 1e-9)
-                self.sp, self.track_i = track(self.v_ref, vel[:, :2], self.track_i, self.sp, self.gains,
-                                              1.0 / self.rate, self._fresh_velocity())
-                self.v_cmd = np.column_stack([self.sp, vz])
-            else:
-                self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
+            if self.phase == "formation":
+                r = self.record
+                r.t.append(tm)
+                r.pos.append(pos[:, :2].copy())
+                r.vel.append(vel[:, :2].copy())
+                r.cmd.append(v_out.copy())
+                r.zeta.append(zeta)
+                r.cross.append(diag.cross_track_m.copy())
+                r.moving.append(self.obs.moving_at(tm))
+                li = self.cst.idx[self.leader]
+                done = self.tables.s_m[-1] - self.tables.s_m[li] < 1.0 and np.linalg.norm(vel[self.leader, :2]) < 0.5
+                if done or tm > self.m.sim.duration_s:
+                    self.phase = "arrived"
+                    self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
         if self.phase in ("climb", "formation", "arrived"):
             self._monitor(t, pos, vel)
         writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in

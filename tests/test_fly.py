@@ -221,6 +221,15 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_d
     t_lost_cmds = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3]
     t_last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3)
     assert max(m._timestamp for m in t_lost_cmds) < t_last_hb + 1.5       # no longer commanded once lost
+    # the mission time ran out mid-route: the two fly on to a stop on their paths first, and
+    # are told to land only once slow (handed over at speed, PX4's LAND brakes past a_max)
+    assert "mission time 32 s over: stopping" in events
+    for sysid in (1, 2):
+        land = min(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid
+                   and m.command == mavutil.mavlink.MAV_CMD_NAV_LAND)
+        last = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == sysid
+                and m._timestamp < land][-1]
+        assert np.hypot(last.vx, last.vy) / 100.0 < 1.0, (sysid, last)
 
 
 def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):

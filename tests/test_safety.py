@@ -121,6 +121,10 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
     crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
     paper_doc["sim"]["duration_s"] = 20
     paper_doc["safety"]["policy"] = policy
+    # the PX4-like vehicle turns round at its tilt limit (8.6 m/s2): the acceleration check
+    # may catch it first, which is right but not what this test is about; that one is
+    # allowed 2 a_max here so that the geofence prediction is what stops the flight
+    paper_doc["safety"]["tolerance"] = 1.0
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@16:0,-8")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]

@@ -15,9 +15,10 @@ from numba import njit
 
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
-               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s")
+               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s",
+               "speed_scale")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX) = range(len(GAIN_FIELDS))
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE) = range(len(GAIN_FIELDS))
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
 
@@ -86,7 +87,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         cross = math.sqrt(best)
         out_cross[i] = cross
         remaining = s_m[n_s - 1] - s_m[bk]
-        speed[i] = gp[V_DES] * min(max(remaining / gp[ARRIVE], 0.0), 1.0)
+        speed[i] = gp[V_DES] * gp[SPEED_SCALE] * min(max(remaining / gp[ARRIVE], 0.0), 1.0)
         if shared_rate:                                       # the shared parameter's rate (step.py)
             lo, hi = (gp[V_MIN] + gp[DELTA_V]) / gp[V_DES], (gp[V_MAX] - gp[DELTA_V]) / gp[V_DES]
             speed[i] *= min(max(rate[i, bk], lo), hi)
@@ -119,7 +120,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         for i in range(n):
             sp = math.sqrt(vd[i, 0] ** 2 + vd[i, 1] ** 2)
             f = 2.0 / (1.0 + math.exp(-gp[COORD_GAIN] * out_zeta[i, 0])) - 1.0
-            k = gp[DELTA_V] * f / max(sp, _EPS)
+            k = gp[DELTA_V] * gp[SPEED_SCALE] * f / max(sp, _EPS)
             vr[i, 0], vr[i, 1] = vd[i, 0] - k * vd[i, 0], vd[i, 1] - k * vd[i, 1]
     else:
         vlx, vly = vel[leader, 0], vel[leader, 1]

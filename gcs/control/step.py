@@ -53,6 +53,8 @@ class Gains:
     track_ki_1_s: float = 0.0
     track_slew_m_s2: float = 4.0   # the setpoint's slew limit: a margin under a_max, which the monitor checks
     track_max_m_s: float = 3.0     # the tracking correction's authority
+    speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
+                                   # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
 
     @cached_property
     def array(self) -> np.ndarray:
@@ -141,7 +143,7 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
         return _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method)
     idx, cross_m = nearest(tables.points_m, pos, st.idx)
     remaining = tables.s_m[-1] - tables.s_m[idx]
-    speed = g.v_des * np.clip(remaining / g.arrive_m, 0.0, 1.0)            # stop at the goal
+    speed = g.v_des * g.speed_scale * np.clip(remaining / g.arrive_m, 0.0, 1.0)   # stop at the goal
     if g.speed_rule == "shared_rate":
         # the speed that moves the shared parameter with the leader's (NOTES 5, eq. 13): an
         # outside follower runs faster through a turn, an inside one slower; eq. 18's band
@@ -154,7 +156,7 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     t_lead = tables.tangents[leader, idx[leader]]
     zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
     if method == "improved":
-        v_r = coordinate(v_d, zeta[:, 0], g.delta_v, g.coord_gain_1_m)                     # eq. 19
+        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale, g.coord_gain_1_m)     # eq. 19
     else:                                      # traditional
         # NOTES 10: followers chase the leader's position plus the offset rotated by the
         # leader's heading (from its velocity); no shared path, no consensus

@@ -11,7 +11,8 @@ ground station closes a PI loop on the measured speed along V_out around PX4's:
 Only the speed is tracked: the direction is closed by L1 on the measured positions, and a
 correction across V_out in a turn would add its authority to the turn's own lateral
 acceleration. The correction is capped at track_max_m_s (the undershoot it makes up is
-about a third of the speed), and none is applied for a vehicle whose velocity sample is
+about a third of the speed); when V_out is too small to have a direction (a stop) the
+whole velocity vector is tracked, proportional only; none is applied for a vehicle whose velocity sample is
 stale (acting on an old velocity winds the loop up and commands a reversal); then
 |V_sp| <= v_max, slewed at most track_slew_m_s2 (0.8 a_max) per second; the integral is
 held (conditional anti-windup) while any limit binds. Arrays (n, 2) NED m/s; I (n,).
@@ -20,6 +21,8 @@ held (conditional anti-windup) while any limit binds. Arrays (n, 2) NED m/s; I (
 from __future__ import annotations
 
 import numpy as np
+
+from gcs.control.avoid import cap_norm
 
 _MIN_SPEED_M_S = 0.1          # below this V_out has no direction to track along
 
@@ -41,6 +44,11 @@ def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.nda
         stale = ~np.asarray(fresh, bool)
         corr, held = np.where(stale, 0.0, corr), held | stale
     sp = v_out + corr[:, None] * u
+    # V_out too small to give a direction (a stop): the whole velocity is tracked, P only;
+    # else PX4's integrator, wound up against drag, creeps the vehicle on for seconds
+    still = ~moving if fresh is None else ~moving & ~stale
+    stop = cap_norm(g.track_kp * (v_out - vel), g.track_max_m_s)
+    sp = np.where(still[:, None], v_out + stop, sp)
     s = np.linalg.norm(sp, axis=1)
     over = s > g.v_max
     sp = np.where(over[:, None], sp * (g.v_max / np.maximum(s, 1e-9))[:, None], sp)
@@ -50,3 +58,4 @@ def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.nda
     sp = sp_prev + step * np.minimum(1.0, g.track_slew_m_s2 * dt_s / np.maximum(n, 1e-12))[:, None]
     integ = np.where(held | over | slewed, integ, integ + g.track_ki_1_s * err * dt_s)
     return sp, integ
+
