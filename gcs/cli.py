@@ -42,6 +42,25 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
     sim.set_defaults(run=_sim)
 
+    sweep = sub.add_parser("sweep", help="simulate missions x seeds x methods in parallel; CSV, table, picture",
+                           description="Simulate every mission (files, or every *.json in a folder) for each seed "
+                                       "and method in parallel processes; write one CSV row per run, a summary "
+                                       "table and a picture.")
+    sweep.add_argument("missions", nargs="+", help="mission files or folders (e.g. missions/scenarios)")
+    sweep.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds 0 .. N-1 (default 3)")
+    sweep.add_argument("--method", choices=("improved", "traditional", "both"), default="improved")
+    sweep.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
+                       help="override a mission field for every run, e.g. --set control.l1_m=20 (repeatable)")
+    sweep.add_argument("--vehicle", choices=("px4", "paper"), default="px4", help="vehicle model (default px4)")
+    sweep.add_argument("--workers", type=int, default=2, metavar="N", help="processes (default 2)")
+    sweep.add_argument("--settle", type=float, default=10.0, metavar="S",
+                       help="the 'settled' formation error from this time on (default 10 s)")
+    sweep.add_argument("--duration", type=float, metavar="S", help="cut every run to S seconds (default the mission's)")
+    sweep.add_argument("--out", metavar="DIR", default="sweep", help="where runs.csv, summary.json and "
+                                                                    "sweep.png go (default ./sweep)")
+    sweep.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
+    sweep.set_defaults(run=_sweep)
+
     fly = sub.add_parser("fly", help="fly the formation over MAVLink (the bundled stub or real PX4 vehicles)",
                          description="Connect, arm, take off, fly the formation in OFFBOARD, land; writes a run folder.")
     fly.add_argument("mission", help="mission JSON file")
@@ -140,6 +159,46 @@ def _sim(args) -> int:
         for p in pictures:
             console.print(f"plot: {p}")
     return 0
+
+
+def _sweep(args) -> int:
+    from pathlib import Path
+
+    from gcs import report, sweep
+
+    if args.seeds < 1 or args.workers < 1:
+        raise GcsError("--seeds and --workers: must be at least 1")
+    methods = ("improved", "traditional") if args.method == "both" else (args.method,)
+    specs = sweep.grid(args.missions, args.seeds, methods, [sweep.parse_set(s) for s in args.overrides],
+                       args.vehicle, args.settle, args.duration)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    done = []
+
+    def progress(row):
+        done.append(row)
+        if not args.json:
+            print(f"[{len(done)}/{len(specs)}] {row['mission']} {row['method']} seed {row['seed']}: "
+                  + (f"error: {row['error']}" if row["error"] else f"{row['violations']} violations"),
+                  file=sys.stderr, flush=True)
+
+    rows = sweep.run(specs, args.workers, progress)
+    sweep.write_csv(rows, out / "runs.csv")
+    summary = sweep.summarise(rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    from gcs import plot
+
+    picture = plot.sweep_figure(summary, out / "sweep.png")
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        from rich.console import Console
+
+        console = Console()
+        report.sweep_table(summary, console)
+        console.print(f"runs: {out / 'runs.csv'}  summary: {out / 'summary.json'}  plot: {picture}")
+    return 0 if all(not r["error"] for r in rows) else 2
 
 
 def _fly(args) -> int:

@@ -19,6 +19,48 @@ def convergence_time(t_s: np.ndarray, err_m: np.ndarray) -> float | None:
     return None
 
 
+def convergence_after(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = CONVERGED_M) -> float | None:
+    """The time after which err stays below threshold_m to the end (NOTES-free: #12's
+    honest reading of convergence); None if it is above it at the end."""
+    above = np.flatnonzero(err_m >= threshold_m)
+    if len(above) == 0:
+        return float(t_s[0])
+    return None if above[-1] == len(t_s) - 1 else float(t_s[above[-1] + 1])
+
+
+def clearances(res, mission) -> dict[str, np.ndarray]:
+    """{obstacle id: (n,) smallest distance of each vehicle to that obstacle's safe radius
+    over the whole run} (m; negative = inside it). Static and pop-up obstacles are judged
+    over the whole run (they are there before they are known), moving ones along their track."""
+    out = {}
+    for o in mission.obstacles_known_at(np.inf):
+        d = np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2).min(axis=0)
+        out[o.id] = d - o.safe_radius_m
+    for j, o in enumerate(mission.moving_obstacles):
+        d = np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2).min(axis=0)
+        out[o.id] = d - o.safe_radius_m
+    return out
+
+
+def separations(res) -> np.ndarray:
+    """(n, n) smallest distance between every pair of vehicles over the run (m; inf on the diagonal)."""
+    d = np.linalg.norm(res.pos_m[:, :, None, :] - res.pos_m[:, None, :, :], axis=3).min(axis=0)
+    np.fill_diagonal(d, np.inf)
+    return d
+
+
+def violations(res, mission) -> list[str]:
+    """Every safe radius entered and every pair closer than safety.min_separation_m, named."""
+    ids = [v.id for v in mission.vehicles]
+    out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in clearances(res, mission).items()
+           for i in np.flatnonzero(c < 0)]
+    sep = separations(res)
+    lim = mission.safety.min_separation_m
+    out += [f"{ids[i]} and {ids[j]} {sep[i, j]:.2f} m apart (< {lim:g} m)"
+            for i in range(len(ids)) for j in range(i + 1, len(ids)) if sep[i, j] < lim]
+    return out
+
+
 def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
     """Per-vehicle figures for one SimResult (see README for each key)."""
     ids = [v.id for v in mission.vehicles]
@@ -26,6 +68,12 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
     sel = res.t_s >= settle_s
     speed = np.linalg.norm(res.vel_m_s, axis=2)
     static = mission.obstacles_known_at(np.inf)
+    clear = clearances(res, mission)
+    dt = np.diff(res.t_s)
+    # before any cap: the command's own rate of change, and the achieved acceleration at the record rate
+    cmd_acc = np.linalg.norm(np.diff(res.cmd_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
+    ach_acc = np.linalg.norm(np.diff(res.vel_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
+    cmd_speed = np.linalg.norm(res.cmd_m_s, axis=2)
     out = {}
     for i, vid in enumerate(ids):
         others = [np.linalg.norm(res.pos_m[:, i] - res.pos_m[:, j], axis=1).min() for j in range(len(ids)) if j != i]
@@ -36,6 +84,13 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
         conv = convergence_time(res.t_s, err[:, i])
         out[vid] = {
             "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4),
+            "formation_error_rms_whole_m": round(float(np.sqrt(np.mean(err[:, i] ** 2))), 4),
+            "final_error_m": round(float(err[-1, i]), 4),
+            "converged_after_s": _round(convergence_after(res.t_s, err[:, i])),
+            "clearance_m": {oid: round(float(c[i]), 3) for oid, c in clear.items()},
+            "max_cmd_speed_m_s": round(float(cmd_speed[:, i].max()), 4),
+            "max_cmd_accel_m_s2": round(float(cmd_acc[:, i].max()), 4),
+            "max_achieved_accel_m_s2": round(float(ach_acc[:, i].max()), 4),
             "formation_error_max_m": round(float(err[sel, i].max()), 4),
             "convergence_time_s": None if conv is None else round(conv, 3),
             "min_vehicle_distance_m": round(float(min(others)), 3) if others else None,
@@ -44,8 +99,13 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
             "max_accel_m_s2": round(float(res.max_accel_m_s2[i]), 4),
             "cross_track_rms_m": round(float(np.sqrt(np.mean(res.cross_m[sel, i] ** 2))), 4),
         }
+    found = violations(res, mission)
     return {"vehicles": out, "leader": ids[mission.leader_index], "control_rate_hz": res.control_rate_hz,
-            "seed": res.seed, "settle_s": settle_s, "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
+            "seed": res.seed, "settle_s": settle_s, "violations": len(found), "violation_list": found, "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
+
+
+def _round(x: float | None, nd: int = 3) -> float | None:
+    return None if x is None else round(x, nd)
 
 
 def ratios(improved: dict, traditional: dict) -> dict:

@@ -137,6 +137,10 @@ class ControlParams:
     track_kp: float = 1.0              # velocity tracking PI around the vehicle's own loop (gcs.control.track)
     track_ki_1_s: float = 1.0
     track_max_m_s: float = 3.0         # the tracking correction's authority, m/s
+    moving_rule: str = "front"         # when eq. 23's 90-degree rule acts: "front" or "printed" (avoid.moving_obstacle_rule)
+    moving_turn: str = "behind"        # which way it turns: "behind" or "printed" (eq. 24)
+    moving_evasion: bool = True        # predicted conflicts with moving obstacles evaded early (avoid.evade_moving)
+    separation_guard: bool = True      # braking guard between every pair of vehicles, not only neighbours
 
 
 @dataclass(frozen=True)
@@ -406,7 +410,10 @@ def _control(o: Obj) -> ControlParams:
                       o.bool("obstacle_guard", True), o.pos("response_s", 0.8),
                       o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")),
                       o.nonneg("clearance_m", 2.0), o.nonneg("track_kp", 1.0), o.nonneg("track_ki_1_s", 1.0),
-                      o.nonneg("track_max_m_s", 3.0))
+                      o.nonneg("track_max_m_s", 3.0),
+                      o.str("moving_rule", "front", choices=("front", "printed")),
+                      o.str("moving_turn", "behind", choices=("behind", "printed")),
+                      o.bool("moving_evasion", True), o.bool("separation_guard", True))
     o.done()
     return c
 

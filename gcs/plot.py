@@ -123,3 +123,25 @@ def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def sweep_figure(summary: list[dict], out: str | Path) -> Path:
+    """`gcs sweep`: worst clearance to any safe radius and median follower error per mission."""
+    plt = _plt()
+    names = [f"{r['mission']}\n{r['method']}" if len({x['method'] for x in summary}) > 1 else r["mission"]
+             for r in summary]
+    clear = [min([c for c in (r["min_clearance_static_m"], r["min_clearance_moving_m"]) if c is not None],
+                 default=float("nan")) for r in summary]
+    err = [r["err_rms_whole_median_m"] if r["err_rms_whole_median_m"] is not None else float("nan") for r in summary]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(max(6.0, 0.7 * len(names)), 6.5), sharex=True)
+    a1.bar(names, clear, color=["tab:red" if c < 0 else "tab:green" for c in clear])
+    a1.axhline(0.0, color="k", lw=0.8)
+    a1.set_ylabel("worst clearance to a\nsafe radius (m)")
+    a2.bar(names, err, color="tab:blue")
+    a2.set_ylabel("followers' formation error\nRMS, whole flight (m)")
+    a2.tick_params(axis="x", rotation=60, labelsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -104,3 +104,20 @@ def flight_status(flight) -> Table:
                   "-" if zeta is None else f"{(zeta[i][0] ** 2 + zeta[i][1] ** 2) ** 0.5:.1f}",
                   f"{(now - s.pos_rx_s) * flight.k:.2f}" if s.pos_rx_s > 0 else "-")
     return t
+
+
+def sweep_table(summary: list[dict], console: Console) -> None:
+    """`gcs sweep`'s table: one row per mission and method (gcs.sweep.summarise)."""
+    t = Table(title="sweep (clearance to the safe radius: negative = inside it)", title_justify="left")
+    cols = [("mission", "mission", "{}"), ("method", "method", "{}"), ("runs", "runs", "{}"),
+            ("with violation", "runs_with_violation", "{}"), ("static clear. (m)", "min_clearance_static_m", "{:.1f}"),
+            ("moving clear. (m)", "min_clearance_moving_m", "{:.1f}"), ("min sep. (m)", "min_separation_m", "{:.1f}"),
+            ("err RMS whole (m)", "err_rms_whole_median_m", "{:.2f}"),
+            ("err RMS settled (m)", "err_rms_settled_median_m", "{:.2f}"), ("err at end max (m)", "err_final_max_m", "{:.2f}"),
+            ("errors", "errors", "{}")]
+    for label, _, _ in cols:
+        t.add_column(label, justify="left" if label in ("mission", "method") else "right")
+    for r in summary:
+        t.add_row(*("-" if r[k] is None else f.format(r[k]) for _, k, f in cols),
+                  style="red" if r["runs_with_violation"] or r["errors"] else None)
+    console.print(t)

@@ -222,7 +222,8 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
 def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
     """gcs.control._kernel against the numpy expression: random swarms near static and
     moving obstacles and each other, both methods, both 90-degree-rule readings, guard on
-    and off; V_out, progress, course, the avoidance integral and every diagnostic."""
+    and off, both eq. 24 turns, evasion and the separation guard on and off; V_out,
+    progress, course, the avoidance integral and every diagnostic."""
     from dataclasses import replace
 
     rng = np.random.default_rng(seed)
@@ -244,8 +245,12 @@ def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
     leader_i = int(rng.integers(0, n))
     for method in ("improved", "traditional"):
         for rule in ("front", "printed"):
-            for guard, speed in ((True, "shared_rate"), (False, "shared_rate"), (True, "constant")):
-                g = replace(_gains(), moving_rule=rule, guard=guard, speed_rule=speed)
+            for guard, speed, turn, evade, sep in ((True, "shared_rate", "behind", True, 6.0),
+                                                   (False, "shared_rate", "printed", False, 0.0),
+                                                   (True, "constant", "printed", True, 0.0),
+                                                   (True, "shared_rate", "behind", False, 9.0)):
+                g = replace(_gains(), moving_rule=rule, guard=guard, speed_rule=speed, moving_turn=turn, evade=evade,
+                            separation_m=sep)
                 a = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "numpy")
                 b = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "compiled")
                 np.testing.assert_allclose(b[0], a[0], atol=1e-9, err_msg=f"{method} {rule} {guard}")

@@ -16,9 +16,10 @@ from numba import njit
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
                "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s",
-               "speed_scale")
+               "speed_scale", "evade", "turn_printed", "separation_m")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE) = range(len(GAIN_FIELDS))
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION) = range(len(GAIN_FIELDS))
+EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
 
@@ -40,6 +41,62 @@ def cap_xy(x, y, limit):
     n = math.sqrt(x * x + y * y)
     s = min(1.0, limit / max(n, _EPS))
     return x * s, y * s
+
+
+@njit(cache=True, inline="always")
+def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response):
+    """avoid.braking_guard for one vehicle commanding (vx, vy), flying (vlx, vly), at
+    offset (dx, dy) from a source moving at (ox, oy) with safe radius r."""
+    d = max(math.sqrt(dx * dx + dy * dy), _EPS)
+    nx, ny = dx / d, dy / d
+    hx, hy = dx + response * (vlx - ox), dy + response * (vly - oy)
+    allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - r - 0.5, 0.0))
+    ex = max(-((vx - ox) * nx + (vy - oy) * ny) - allowed, 0.0)
+    return vx + ex * nx, vy + ex * ny
+
+
+@njit(cache=True, inline="always")
+def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
+    """avoid.evade_moving for one vehicle commanding (vx, vy) at offset (dx, dy) from a
+    moving obstacle with velocity (bx, by) and safe radius r_m."""
+    wx, wy = vx - bx, vy - by
+    ww = wx * wx + wy * wy
+    if ww <= 1e-6:
+        return vx, vy
+    wn = math.sqrt(ww)
+    r = r_m + EVADE_LAG * response * wn
+    t = max(-(dx * wx + dy * wy) / max(ww, 1e-9), 0.0)
+    mx, my = dx + t * wx, dy + t * wy
+    wc = max(wn, 1.0)
+    if math.sqrt(mx * mx + my * my) >= r or t > response + 2.0 * wc / a_max + r / wc:
+        return vx, vy
+    dist = max(math.sqrt(dx * dx + dy * dy), _EPS)
+    if dist <= r:                                             # inside: the approach taken out
+        ox, oy = dx / dist, dy / dist
+        a = min(wx * ox + wy * oy, 0.0)
+        return wx - a * ox + bx, wy - a * oy + by
+    ax, ay = -dx / dist, -dy / dist
+    half = math.asin(min(r / dist, 1.0))
+    bn = max(math.sqrt(bx * bx + by * by), _EPS)
+    ex0, ey0, px0, sc0, rt0 = 0.0, 0.0, 0.0, 0.0, False
+    ex1, ey1, px1, sc1, rt1 = 0.0, 0.0, 0.0, 0.0, False
+    for e in range(2):                                        # the two edges of the cone
+        sign = 1.0 if e == 0 else -1.0
+        c, s = math.cos(sign * half), math.sin(sign * half)
+        ex, ey = c * ax - s * ay, s * ax + c * ay
+        de = dx * ex + dy * ey
+        ox, oy = dx - de * ex, dy - de * ey                   # where the edge passes the centre
+        sc = (ox * bx + oy * by) / bn / max(math.sqrt(ox * ox + oy * oy), _EPS)
+        rt = wx * ey - wy * ex > 0.0
+        p = max(wx * ex + wy * ey, 0.0)
+        if e == 0:
+            ex0, ey0, px0, sc0, rt0 = ex, ey, p, sc, rt
+        else:
+            ex1, ey1, px1, sc1, rt1 = ex, ey, p, sc, rt
+    first = rt0 if abs(sc0 - sc1) < EVADE_TIE else sc0 <= sc1
+    if first:
+        return px0 * ex0 + bx, px0 * ey0 + by
+    return px1 * ex1 + bx, px1 * ey1 + by
 
 
 @njit(cache=True)
@@ -164,6 +221,9 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
                 apply = ux * bx + uy * by > 0.0
             if apply and math.sqrt(ux * ux + uy * uy) > 0.0:
                 r = math.radians(90.0 if c2 < 0.0 else -90.0)
+                if gp[TURN_PRINTED] > 0.5:                    # eq. 24 as printed (avoid.moving_obstacle_rule)
+                    tx, ty = out_ref[i, 0] - cx, out_ref[i, 1] - cy
+                    r = math.radians(-90.0 if tx * by - ty * bx > 0.0 else 90.0)
                 cr, sr = math.cos(r), math.sin(r)
                 ux, uy = cr * ux - sr * uy, sr * ux + cr * uy
             ux, uy = cap_xy(ux, uy, cap)
@@ -173,8 +233,13 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         wx = w0[i, 0] + (ax - w0[i, 0] / gp[LEAK_TAU]) * dt    # eq. 25's integral, with a leak
         wy = w0[i, 1] + (ay - w0[i, 1] / gp[LEAK_TAU]) * dt
         out_w[i, 0], out_w[i, 1] = wx, wy
-        vx, vy = vr[i, 0] + wx, vr[i, 1] + wy                 # eq. 25, speed band
-        s = math.sqrt(vx * vx + vy * vy)
+        vx, vy = vr[i, 0] + wx, vr[i, 1] + wy                 # eq. 25
+        if gp[EVADE] > 0.5:                                   # avoid.evade_moving, obstacle by obstacle
+            for k in range(mv_start.shape[0]):
+                bx, by = mv_vel[k, 0], mv_vel[k, 1]
+                vx, vy = _evade(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
+                                bx, by, mv_rmin[k], gp[A_MAX], gp[RESPONSE])
+        s = math.sqrt(vx * vx + vy * vy)                      # eq. 25's speed band
         scale = gp[V_MAX] / max(s, _EPS) if s > gp[V_MAX] else 1.0
         if s < gp[V_MIN] and s > _EPS:
             scale = gp[V_MIN] / max(s, _EPS)
@@ -182,21 +247,16 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         if guard:                                             # avoid.braking_guard
             a_b = 0.5 * gp[A_MAX]
             for k in range(st_c.shape[0]):
-                dx, dy = pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1]
-                d = max(math.sqrt(dx * dx + dy * dy), _EPS)
-                nx, ny = dx / d, dy / d
-                hx, hy = dx + gp[RESPONSE] * vel[i, 0], dy + gp[RESPONSE] * vel[i, 1]
-                allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - st_rmin[k] - 0.5, 0.0))
-                ex = max(-(vx * nx + vy * ny) - allowed, 0.0)
-                vx, vy = vx + ex * nx, vy + ex * ny
+                vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
+                                st_rmin[k], a_b, gp[RESPONSE])
             for k in range(mv_start.shape[0]):                # and on moving ones, relative to their velocity
                 bx, by = mv_vel[k, 0], mv_vel[k, 1]
-                dx, dy = pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by)
-                d = max(math.sqrt(dx * dx + dy * dy), _EPS)
-                nx, ny = dx / d, dy / d
-                hx, hy = dx + gp[RESPONSE] * (vel[i, 0] - bx), dy + gp[RESPONSE] * (vel[i, 1] - by)
-                allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - mv_rmin[k] - 0.5, 0.0))
-                ex = max(-((vx - bx) * nx + (vy - by) * ny) - allowed, 0.0)
-                vx, vy = vx + ex * nx, vy + ex * ny
+                vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
+                                bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE])
+            if gp[SEPARATION] > 0.0:                          # every other vehicle, neighbour or not
+                for j in range(n):
+                    if j != i:
+                        vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                        vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE])
         dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

@@ -136,6 +136,66 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     return v
 
 
+def evasion_horizon_s(closing_m_s: np.ndarray, r_m: np.ndarray, a_max: float, response_s: float) -> np.ndarray:
+    """How far ahead a conflict must be seen to be cleared (s): the velocity loop's lag,
+    the time to turn the relative velocity round at half a_max (2 |w| / a_max), and the
+    time the relative track spends inside the safe circle (r / |w|). Not in the paper."""
+    w = np.maximum(closing_m_s, 1.0)
+    return response_s + 2.0 * w / a_max + r_m / w
+
+
+EVADE_LAG = 0.5      # the cone's radius grows by this x response_s x |w|: a lagging vehicle cuts inside its edge
+
+
+def evade_moving(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.ndarray, r_m: float,
+                 a_max: float, response_s: float) -> np.ndarray:
+    """Commands v (n, 2) turned out of one moving obstacle's collision cone when a
+    conflict is predicted (not in the paper; docs/avoidance.md).
+
+    The obstacle's track is known (constant velocity v_b (2,), centre (2,) now): with the
+    relative velocity w = v - v_b, the closest approach of the relative track comes at
+    t_cpa = -d.w / |w|^2 (d = pos - centre). If it passes inside the radius r = r_m +
+    EVADE_LAG response_s |w| within evasion_horizon_s, w is replaced by its projection on
+    an edge of the cone of relative velocities that hit that circle (apex the vehicle,
+    axis -d, half-angle asin(r / |d|)): the edge that passes behind the obstacle (its
+    miss offset against v_b: the 90-degree rule's intent, so the vehicle is never chased
+    along the obstacle's track), or, when neither is behind (head-on), the one to the
+    right (the rules of the air). The paper's APF and 90-degree rule stay as the
+    near-field law. Already inside r: the approach is removed."""
+    d = pos - centre[None]
+    w = v - v_b[None]
+    dist = np.linalg.norm(d, axis=1)
+    ww = np.sum(w * w, axis=1)
+    r = r_m + EVADE_LAG * response_s * np.sqrt(ww)
+    t_cpa = np.maximum(-np.sum(d * w, axis=1) / np.maximum(ww, 1e-9), 0.0)
+    miss = np.linalg.norm(d + t_cpa[:, None] * w, axis=1)
+    horizon = evasion_horizon_s(np.sqrt(ww), r, a_max, response_s)
+    conflict = (miss < r) & (t_cpa <= horizon) & (ww > 1e-6)
+    if not conflict.any():
+        return v
+    axis = -d / np.maximum(dist, _EPS)[:, None]                      # towards the obstacle
+    half = np.arcsin(np.clip(r / np.maximum(dist, _EPS), 0.0, 1.0))
+    b_hat = v_b / max(float(np.linalg.norm(v_b)), _EPS)
+    edges, scores, right = [], [], []
+    for sign in (1.0, -1.0):                                         # the two edges of the cone
+        e = rotate(axis, np.degrees(sign * half))
+        off = d - np.sum(d * e, axis=1)[:, None] * e                 # where the edge passes the centre
+        scores.append(off @ b_hat / np.maximum(np.linalg.norm(off, axis=1), _EPS))
+        right.append(cross(w, e) > 0.0)
+        edges.append(np.maximum(np.sum(w * e, axis=1), 0.0)[:, None] * e)
+    tie = np.abs(scores[0] - scores[1]) < EVADE_TIE
+    first = np.where(tie, right[0], scores[0] <= scores[1])
+    best = np.where(first[:, None], edges[0], edges[1])
+    inside = dist <= r                                               # no cone: take the approach out
+    out_n = -axis
+    w_in = w - np.minimum(np.sum(w * out_n, axis=1), 0.0)[:, None] * out_n
+    best = np.where(inside[:, None], w_in, best)
+    return np.where(conflict[:, None], best + v_b[None], v)
+
+
+EVADE_TIE = 0.2      # edges whose behind-scores differ by less than this are a head-on: turn right
+
+
 def cap_norm(v: np.ndarray, limit: float) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v * np.minimum(1.0, limit / np.maximum(n, _EPS))

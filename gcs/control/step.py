@@ -21,6 +21,7 @@ METHODS = ("improved", "traditional")
 # the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
 # (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
 TRACK_SLEW_FRACTION = 0.8
+SEPARATION_MARGIN_M = 1.0      # the separation guard stops this far outside safety.min_separation_m
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,9 @@ class Gains:
     track_ki_1_s: float = 0.0
     track_slew_m_s2: float = 4.0   # the setpoint's slew limit: a margin under a_max, which the monitor checks
     track_max_m_s: float = 3.0     # the tracking correction's authority
+    evade: bool = True             # predicted conflicts with moving obstacles evaded (avoid.evade_moving)
+    moving_turn: str = "behind"    # eq. 24 reading, see avoid.moving_obstacle_rule
+    separation_m: float = 6.0      # the braking guard between every pair of vehicles (0: off)
     speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
                                    # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
 
@@ -63,6 +67,10 @@ class Gains:
 
         return np.array([float(getattr(self, f)) for f in GAIN_FIELDS])
 
+    @property
+    def turn_printed(self) -> bool:
+        return self.moving_turn == "printed"
+
     @classmethod
     def of(cls, mission) -> "Gains":
         lim, c = mission.limits, mission.control
@@ -72,7 +80,9 @@ class Gains:
                    c.moving_obstacle_c_m, c.leak_tau_s,
                    c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule,
                    track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s, track_max_m_s=c.track_max_m_s,
-                   track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2)
+                   track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2, moving_rule=c.moving_rule,
+                   moving_turn=c.moving_turn, evade=c.moving_evasion,
+                   separation_m=mission.safety.min_separation_m + SEPARATION_MARGIN_M if c.separation_guard else 0.0)
 
 
 @dataclass(frozen=True)
@@ -176,15 +186,23 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
         to_target = ref - centres[j]
         to_target /= np.maximum(np.linalg.norm(to_target, axis=1, keepdims=True), 1e-9)
         force += avoid.cap_norm(avoid.moving_obstacle_rule(u, v_r, obs.moving_vel_m_s[j], to_target,
-                                                           g.moving_rule), cap)                # eq. 23-24
+                                                           g.moving_rule, g.moving_turn), cap)  # eq. 23-24
     acc = avoid.cap_norm(force / g.mass_factor, g.a_max)
     w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
-    v_out = _speed_band(v_r + w, g.v_min, g.v_max)                          # eq. 25: |V_out| in (v_min, v_max)
+    v_out = v_r + w                                                         # eq. 25
+    if g.evade:                 # predicted conflicts with moving obstacles, each in turn (not in the paper)
+        for j in range(len(centres)):
+            v_out = avoid.evade_moving(v_out, pos, centres[j], obs.moving_vel_m_s[j], obs.moving_r_min_m[j],
+                                       g.a_max, g.response_s)
+    v_out = _speed_band(v_out, g.v_min, g.v_max)                            # eq. 25: |V_out| in (v_min, v_max)
     if g.guard:
         v_out = avoid.braking_guard(v_out, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max,
                                     g.response_s)
         v_out = avoid.braking_guard(v_out, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
                                     obs_vel=obs.moving_vel_m_s)
+        if g.separation_m > 0:  # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
+            v_out = avoid.braking_guard(v_out, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
+                                        g.response_s, obs_vel=vel)
     v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
 

@@ -1,0 +1,191 @@
+"""`gcs sweep`: missions x seeds x methods (x --set overrides) simulated in parallel
+processes, one CSV row per run, a summary per mission and method, and a picture.
+
+One run is one pure call, run_one(RunSpec) -> dict (a flat row), so that any executor
+(here a local process pool; a distributed one later) can map it over the grid.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gcs.errors import GcsError
+
+ROW_FIELDS = ("mission", "method", "seed", "overrides", "error", "violations", "min_clearance_static_m",
+              "min_clearance_moving_m", "min_separation_m", "follower_err_rms_whole_m", "follower_err_rms_settled_m",
+              "follower_err_final_max_m", "converged_after_s", "max_speed_m_s", "max_cmd_accel_m_s2", "violation_list")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    mission_path: str
+    seed: int
+    method: str
+    overrides: tuple[tuple[str, object], ...] = ()
+    vehicle: str = "px4"
+    settle_s: float = 10.0
+    duration_s: float | None = None
+
+
+def parse_set(text: str) -> tuple[str, object]:
+    """"control.l1_m=20" -> ("control.l1_m", 20); the value is JSON where it parses, else a string."""
+    path, sep, value = text.partition("=")
+    if not sep or not path.strip():
+        raise GcsError(f"--set {text!r}: expected PATH=VALUE, e.g. control.l1_m=20")
+    try:
+        return path.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return path.strip(), value
+
+
+def apply_overrides(doc: dict, overrides) -> dict:
+    """The mission document with each dotted path set (lists indexed by number)."""
+    for path, value in overrides:
+        node, keys = doc, path.split(".")
+        for k in keys[:-1]:
+            node = node[int(k)] if isinstance(node, list) else node.setdefault(k, {})
+        last = keys[-1]
+        if isinstance(node, list):
+            node[int(last)] = value
+        else:
+            node[last] = value
+    return doc
+
+
+def load(spec: RunSpec):
+    """The mission of one run, overrides applied and validated."""
+    from gcs import mission
+
+    path = Path(spec.mission_path)
+    m = mission.load(path)                        # the file's own errors, named
+    if not spec.overrides:
+        return m
+    try:
+        return mission.parse(apply_overrides(json.loads(path.read_text()), spec.overrides))
+    except (KeyError, IndexError, ValueError, TypeError) as e:
+        raise GcsError(f"{path}: --set: no such path ({e})") from None
+    except GcsError as e:
+        raise GcsError(f"{path} with --set: {e}") from None
+
+
+def run_one(spec: RunSpec) -> dict:
+    """Simulate one (mission, seed, method); the row of ROW_FIELDS. Errors are rows too."""
+    from gcs import metrics
+    from gcs.sim import simulate
+
+    row = {"mission": Path(spec.mission_path).stem, "method": spec.method, "seed": spec.seed,
+           "overrides": " ".join(f"{p}={json.dumps(v)}" for p, v in spec.overrides), "error": ""}
+    try:
+        m = load(spec)
+        res = simulate(m, spec.method, seed=spec.seed, vehicle=spec.vehicle, duration_s=spec.duration_s)
+    except GcsError as e:
+        return {**row, "error": str(e)}
+    met = metrics.method_metrics(res, m, spec.settle_s)
+    vs = met["vehicles"]
+    followers = [v.id for i, v in enumerate(m.vehicles) if i != m.leader_index]
+    static = {o.id for o in m.obstacles_known_at(np.inf)}
+
+    def worst(ids) -> float | None:
+        c = [c for v in vs.values() for oid, c in v["clearance_m"].items() if oid in ids]
+        return round(min(c), 3) if c else None
+
+    conv = [vs[f]["converged_after_s"] for f in followers]
+    return {**row, "violations": met["violations"], "min_clearance_static_m": worst(static),
+            "min_clearance_moving_m": worst({o.id for o in m.moving_obstacles}),
+            "min_separation_m": min((v["min_vehicle_distance_m"] for v in vs.values()
+                                     if v["min_vehicle_distance_m"] is not None), default=None),
+            "follower_err_rms_whole_m": _rms([vs[f]["formation_error_rms_whole_m"] for f in followers]),
+            "follower_err_rms_settled_m": _rms([vs[f]["formation_error_rms_m"] for f in followers]),
+            "follower_err_final_max_m": max((vs[f]["final_error_m"] for f in followers), default=None),
+            "converged_after_s": None if (not conv or None in conv) else max(conv),
+            "max_speed_m_s": max(v["max_speed_m_s"] for v in vs.values()),
+            "max_cmd_accel_m_s2": max(v["max_cmd_accel_m_s2"] for v in vs.values()),
+            "violation_list": "; ".join(met["violation_list"])}
+
+
+def _rms(values: list[float]) -> float | None:
+    return round(float(np.sqrt(np.mean(np.square(values)))), 4) if values else None
+
+
+def missions_in(paths: list[str]) -> list[Path]:
+    """Mission files named, or every *.json in a folder named, sorted."""
+    out = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(p.glob("*.json"))
+            if not found:
+                raise GcsError(f"{p}: no mission files (*.json) in this folder")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise GcsError(f"{p}: no such mission file or folder")
+    return out
+
+
+def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides=(), vehicle: str = "px4",
+         settle_s: float = 10.0, duration_s: float | None = None) -> list[RunSpec]:
+    """Every run of the sweep; seeds 0 .. seeds - 1 for every mission file and method.
+    Every mission is loaded once first, so a bad file or --set fails before anything runs."""
+    files = missions_in(paths)
+    specs = [RunSpec(str(f), s, meth, tuple(overrides), vehicle, settle_s, duration_s)
+             for f in files for meth in methods for s in range(seeds)]
+    for f in files:
+        load(RunSpec(str(f), 0, methods[0], tuple(overrides)))
+    return specs
+
+
+def run(specs: list[RunSpec], workers: int = 2, on_row=None) -> list[dict]:
+    """run_one over specs in `workers` processes (1: in this one), rows in spec order."""
+    if workers <= 1:
+        rows = []
+        for s in specs:
+            rows.append(run_one(s))
+            if on_row:
+                on_row(rows[-1])
+        return rows
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = []
+        for r in pool.map(run_one, specs):
+            rows.append(r)
+            if on_row:
+                on_row(r)
+        return rows
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=ROW_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k, "")) for k in ROW_FIELDS})
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """One line per (mission, method): runs, runs with a violation, the worst clearances and
+    separation, the median follower errors, errors."""
+    out = []
+    keys = sorted({(r["mission"], r["method"]) for r in rows})
+    for mission, method in keys:
+        rs = [r for r in rows if r["mission"] == mission and r["method"] == method]
+        ok = [r for r in rs if not r["error"]]
+
+        def pick(key, f):
+            vals = [r[key] for r in ok if r.get(key) is not None]
+            return round(float(f(vals)), 3) if vals else None
+
+        out.append({"mission": mission, "method": method, "runs": len(rs), "errors": len(rs) - len(ok),
+                    "runs_with_violation": sum(1 for r in ok if r["violations"]),
+                    "min_clearance_static_m": pick("min_clearance_static_m", min),
+                    "min_clearance_moving_m": pick("min_clearance_moving_m", min),
+                    "min_separation_m": pick("min_separation_m", min),
+                    "err_rms_whole_median_m": pick("follower_err_rms_whole_m", np.median),
+                    "err_rms_settled_median_m": pick("follower_err_rms_settled_m", np.median),
+                    "err_final_max_m": pick("follower_err_final_max_m", max)})
+    return out
