@@ -52,12 +52,14 @@ def mission(n: int, seconds: float) -> dict:
     return base
 
 
-def run(n: int, seconds: float) -> dict:
+def run(n: int, seconds: float, speed_factor: float = 1.0) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "m.json"
         path.write_text(json.dumps(mission(n, seconds)))
         out = Path(tmp) / "run"
-        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--out", str(out)],
+        # --hold: the landing is not what is measured, and from 10-18 m it costs 15 s a run
+        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--hold", "--out", str(out),
+                               "--speed-factor", str(speed_factor)],
                               capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:
             return {"n": n, "error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
@@ -74,7 +76,9 @@ def run(n: int, seconds: float) -> dict:
             ts = np.array(ts)
             rates.append((len(ts) - 1) / (ts[-1] - ts[0]))
             gaps.append(np.diff(ts).max())
-        return {"n": n, "rate_min": min(rates), "rate_mean": float(np.mean(rates)), "max_gap_ms": 1e3 * max(gaps),
+        # tlog stamps are wall time: per simulated second at a speed factor K
+        return {"n": n, "rate_min": min(rates) / speed_factor, "rate_mean": float(np.mean(rates)) / speed_factor,
+                "max_gap_ms": 1e3 * max(gaps) * speed_factor,
                 **summary["tick_lateness_ms"], "cpu": summary["gcs_cpu_s"] / summary["wall_s"]}
 
 
@@ -82,12 +86,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--counts", default="3,10,50,100")
     ap.add_argument("--seconds", type=float, default=20.0, help="formation flight time per run")
+    ap.add_argument("--speed-factor", type=float, default=1.0,
+                    help="simulated seconds per real second (for smoke runs; the figures are for real time at 1)")
     a = ap.parse_args()
-    print("## gcs fly on the bundled stub, 50 Hz control, real time")
+    print(f"## gcs fly on the bundled stub, 50 Hz control, speed factor {a.speed_factor:g}")
     print(f"{'N':>4} {'setpoint Hz (min/mean)':>24} {'max gap ms':>11} {'late p50 ms':>12} {'p99 ms':>8} {'max ms':>8}"
           f" {'gcs CPU':>8}")
     for n in (int(x) for x in a.counts.split(",")):
-        r = run(n, a.seconds)
+        r = run(n, a.seconds, a.speed_factor)
         if "error" in r:
             print(f"{n:>4}  failed: {r['error']}")
             continue

@@ -57,19 +57,25 @@ def _ratio(v: float, base: float) -> str:
 def sim_table(summary: dict, console: Console, mission) -> None:
     """One table per method and vehicle, then the improved/traditional ratio."""
     for method, m in summary["methods"].items():
-        t = Table(title=f"{method} (seed {m['seed']}, control {m['control_rate_hz']:g} Hz, "
-                        f"errors after {m['settle_s']:g} s)", title_justify="left")
-        for col in ("vehicle", "form. err RMS (m)", "max (m)", "converged (s)", "min to vehicle (m)",
-                    "min to obstacle (m)", "max speed (m/s)", "max accel (m/s2)", "cross-track RMS (m)"):
+        t = Table(title=f"{method} (seed {m['seed']}, control {m['control_rate_hz']:g} Hz; error RMS after "
+                        f"{m['settle_s']:g} s and over the whole flight; clearance to the nearest safe radius, "
+                        f"negative inside)", title_justify="left")
+        for col in ("vehicle", "err RMS settled (m)", "whole (m)", "max (m)", "at end (m)", "converged for good (s)",
+                    "min to vehicle (m)", "min clearance (m)", "max speed (m/s)", "max accel (m/s2)",
+                    "cross-track RMS (m)"):
             t.add_column(col, justify="right" if col != "vehicle" else "left")
         for vid, v in m["vehicles"].items():
-            closest = min(v["min_obstacle_distance_m"].items(), key=lambda kv: kv[1]) if v["min_obstacle_distance_m"] else None
+            closest = min(v["clearance_m"].items(), key=lambda kv: kv[1]) if v.get("clearance_m") else None
+            conv = v.get("converged_after_s")
             t.add_row(vid + (" (leader)" if vid == m["leader"] else ""), f"{v['formation_error_rms_m']:.2f}",
-                      f"{v['formation_error_max_m']:.2f}",
-                      "-" if v["convergence_time_s"] is None else f"{v['convergence_time_s']:.1f}",
+                      f"{v['formation_error_rms_whole_m']:.2f}", f"{v['formation_error_max_m']:.2f}",
+                      f"{v['final_error_m']:.2f}", "-" if conv is None else f"{conv:.1f}",
                       f"{v['min_vehicle_distance_m']:.1f}", f"{closest[1]:.1f} ({closest[0]})" if closest else "-",
                       f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}", f"{v['cross_track_rms_m']:.2f}")
         console.print(t)
+        if "violations" in m:
+            console.print(f"  safety: {m['violations']} violation(s)" + "".join(f"\n    {v}" for v in m["violation_list"]),
+                          style="red" if m["violations"] else "green")
         for e in m["events"]:
             console.print(f"  {e}", style="dim")
     if "ratio_improved_to_traditional" in summary:

@@ -336,3 +336,122 @@ def test_velocity_tracking_does_not_act_on_a_stale_velocity(paper_mission):
     np.testing.assert_allclose(sp[0], 0.0, atol=1e-12)
     np.testing.assert_allclose(integ[0], 0.0)
     assert np.linalg.norm(sp[1]) <= g.track_max_m_s + 1e-9
+
+
+def _fly_px4(command, pos0, vel0, seconds: float, obstacle=None):
+    """PX4-like vehicles (sitl_stub.physics) under the tracking stage at 50 Hz, commanded
+    command(t, pos (n, 2), vel (n, 2)) -> V_out (n, 2), which is rate-limited at a_max as
+    control_step does; (T, n, 2) positions and the (T, 2) obstacle track (obstacle =
+    (start, velocity) or None)."""
+    from gcs.control.track import track
+    from sitl_stub import physics
+
+    g = _gains(track_kp=1.0, track_ki_1_s=1.0, track_slew_m_s2=4.0, track_max_m_s=3.0)
+    vp = physics.VehicleParams()
+    n = len(pos0)
+    st = physics.cruising(physics.State(np.column_stack([pos0, np.full(n, -10.0)]),
+                                        np.column_stack([vel0, np.zeros(n)])), vp)
+    v_out, integ = np.array(vel0, float), np.zeros(n)
+    sp = v_out.copy()
+    dt, every = 0.01, 2                         # the stub's 100 Hz physics, 50 Hz control
+    track_p, track_o = [], []
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        if k % every == 0:
+            p, v = st.pos_ned_m[:, :2], st.vel_ned_m_s[:, :2]
+            v_out = v_out + avoid.cap_norm(command(t, p, v) - v_out, 5.0 * dt * every)
+            sp, integ = track(v_out, v, integ, sp, g, dt * every)
+            track_p.append(p.copy())
+            track_o.append(np.zeros(2) if obstacle is None else obstacle[0] + t * obstacle[1])
+        st = physics.step(st, physics.Command(np.column_stack([np.full((n, 2), np.nan), np.full(n, -10.0)]),
+                                              np.column_stack([sp, np.zeros(n)])), dt, vp)
+    return np.array(track_p), np.array(track_o)
+
+
+ENCOUNTERS = {                   # obstacle (start, velocity) against a vehicle flying north at 5 m/s from 0
+    "head_on": (np.array([200.0, 0.5]), np.array([-4.0, 0.0])),
+    "cross_90": (np.array([100.0, -80.0]), np.array([0.0, 4.0])),
+    "cross_135": (np.array([156.6, -56.6]), np.array([-2.83, 2.83])),
+    "cross_45": (np.array([40.0, -60.0]), np.array([2.83, 2.83])),
+}
+
+
+@pytest.mark.parametrize("name", sorted(ENCOUNTERS))
+def test_evasion_keeps_a_lagging_px4_vehicle_outside_the_safe_radius(name):
+    """avoid.evade_moving on the PX4-like vehicle: the conflict is seen early enough for
+    a_max to clear R_min (25 m + the 2 m clearance); without it the vehicle flies through."""
+    start, v_b = ENCOUNTERS[name]
+    r_safe = 25.0
+
+    def path(t, p, v):                         # fly north, back onto the line east = 0
+        return np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]])
+
+    def evading(t, p, v):
+        return avoid.evade_moving(path(t, p, v), p, start + t * v_b, v_b, r_safe + 2.0, 5.0, 0.8)
+
+    for cmd, inside in ((path, True), (evading, False)):
+        pos, obs = _fly_px4(cmd, np.zeros((1, 2)), np.array([[5.0, 0.0]]), 40.0, (start, v_b))
+        closest = np.linalg.norm(pos[:, 0] - obs, axis=1).min()
+        assert (closest < r_safe) == inside, (name, cmd.__name__, closest)
+
+
+def test_evasion_passes_behind_a_crossing_obstacle_and_right_of_a_head_on_one():
+    """The cone edge taken is the one behind the obstacle (the 90-degree rule's intent): in
+    the 90-degree crossing the vehicle crosses the obstacle's track after it has gone by;
+    head-on, where neither edge is behind, it turns right (east, flying north)."""
+    def run(name):
+        start, v_b = ENCOUNTERS[name]
+        return _fly_px4(lambda t, p, v: avoid.evade_moving(np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]]),
+                                                           p, start + t * v_b, v_b, 27.0, 5.0, 0.8),
+                        np.zeros((1, 2)), np.array([[5.0, 0.0]]), 40.0, (start, v_b))
+
+    pos, obs = run("cross_90")
+    k = np.flatnonzero(pos[:, 0, 0] >= ENCOUNTERS["cross_90"][0][0])[0]    # the vehicle reaches the track
+    assert obs[k, 1] > pos[k, 0, 1] + 25.0                                 # the obstacle is past, to the east
+    pos, obs = run("head_on")
+    k = np.argmin(np.linalg.norm(pos[:, 0] - obs, axis=1))
+    assert pos[k, 0, 1] - obs[k, 1] > 10.0                                 # passed it on the east side
+
+
+def test_the_separation_guard_stops_two_vehicles_that_are_not_neighbours():
+    """Eq. 22 repels graph neighbours only: two vehicles flying at each other with no edge
+    between them close to 1 m without the guard, and stop outside the separation with it."""
+    def command(guard):
+        def c(t, p, v):
+            want = np.array([[5.0, 0.0], [-5.0, 0.0]])
+            if not guard:
+                return want
+            return avoid.braking_guard(want, p, v, p, np.full(2, 6.0), 0.25 * 5.0, 0.8, obs_vel=v)
+        return c
+
+    for guard in (False, True):
+        pos, _ = _fly_px4(command(guard), np.array([[0.0, 0.0], [80.0, 0.5]]), np.array([[5.0, 0.0], [-5.0, 0.0]]),
+                          20.0)
+        closest = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=1).min()
+        assert (closest > 5.0) == guard, (guard, closest)
+
+
+@pytest.mark.parametrize("scenario, field, value, gain, expect", [
+    ("v_of_5", "moving_rule", "printed", "moving_rule", "printed"),
+    ("line_of_7", "moving_turn", "printed", "moving_turn", "printed"),
+    ("v_of_5", "moving_evasion", False, "evade", False),
+    ("v_of_5", "separation_guard", False, "separation_m", 0.0),
+])
+def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenario, field, value, gain, expect):
+    """The paper's printed readings (NOTES 8) and the layers added to it are chosen in the
+    mission's control section; each reaches Gains, and with it the compiled simulation
+    (test_the_compiled_step_equals_the_numpy_step_on_random_states covers the numpy twin)."""
+    import json
+    from pathlib import Path
+
+    from gcs import mission
+    from gcs.sim import simulate
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / f"missions/scenarios/{scenario}.json").read_text())
+    base = mission.parse(doc)
+    doc["control"][field] = value
+    m = mission.parse(doc)
+    assert getattr(Gains.of(m), gain) == expect
+    a = simulate(base, "improved", duration_s=35.0)
+    b = simulate(m, "improved", duration_s=35.0)
+    assert np.abs(a.pos_m - b.pos_m).max() > 0.1, field

@@ -20,6 +20,7 @@ GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gai
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
  LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION) = range(len(GAIN_FIELDS))
 EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
+TURN_FLOOR = 1.0                  # gcs.control.pathfollow.TURN_SPEED_FLOOR_M_S
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
 
@@ -163,7 +164,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         l1_len = max(math.sqrt(lx * lx + ly * ly), 1e-6)
         x = math.atan2(ly, lx) - course0[i]
         eta = math.atan2(math.sin(x), math.cos(x))
-        v = max(speed[i], 1e-3)
+        v = max(speed[i], TURN_FLOOR)
         a = min(max(2.0 * v * v * math.sin(eta) / l1_len, -gp[A_MAX]), gp[A_MAX])     # eq. 17
         if abs(eta) > math.pi / 2:                            # past 90 degrees: turn at the limit
             a = gp[A_MAX] if eta > 0 else -gp[A_MAX]

@@ -11,6 +11,7 @@ import numpy as np
 
 _BACK_SAMPLES = 20            # how far behind its last place a vehicle may be found (samples)
 _AHEAD_SAMPLES = 240          # and how far ahead
+TURN_SPEED_FLOOR_M_S = 1.0    # the course turns at most a_max / this (rad/s): no spin at low speed
 
 
 def _window(idx: np.ndarray, n_samples: int) -> np.ndarray:
@@ -50,11 +51,12 @@ def l1_course_rate(course_rad: np.ndarray, speed_m_s: np.ndarray, pos: np.ndarra
                    a_max: float) -> np.ndarray:
     """d(course)/dt from the L1 law (eq. 17): a_cmd = 2 V^2 sin(eta) / L1, eta the angle
     from the desired velocity (along `course_rad`) to the L1 vector; course rate = a / V
-    (eq. 2), with |a| <= a_max."""
+    (eq. 2), with |a| <= a_max; below TURN_SPEED_FLOOR_M_S the rate is that speed's (as
+    V -> 0, a / V grew without bound and the course spun near the goal)."""
     l1 = ref - pos
     l1_len = np.maximum(np.linalg.norm(l1, axis=1), 1e-6)
     eta = np.angle(np.exp(1j * (np.arctan2(l1[:, 1], l1[:, 0]) - course_rad)))
-    v = np.maximum(speed_m_s, 1e-3)
+    v = np.maximum(speed_m_s, TURN_SPEED_FLOOR_M_S)
     a_cmd = np.clip(2.0 * v * v * np.sin(eta) / l1_len, -a_max, a_max)      # eq. 17
     # past 90 degrees sin(eta) shrinks again: turn at the limit towards the reference
     a_cmd = np.where(np.abs(eta) > np.pi / 2, np.sign(eta) * a_max, a_cmd)

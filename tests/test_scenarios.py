@@ -1,0 +1,104 @@
+"""The scenario suite (missions/scenarios) swept as `gcs sweep` does: every mission, 10
+seeds, the improved method on the PX4-like vehicle, against issue #12's bars; and the
+sweep's own plumbing (CSV, summary, picture, --set, bad input)."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs import mission, sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "missions" / "scenarios"
+SEEDS = 10
+# not met yet (closing note of #12): the ring's inner followers chase an error that travels
+# round the graph, and on the paper mission the inside follower's path ends 23 m early
+END_ERROR_OPEN = {"ring_5", "paper"}
+
+pytestmark = pytest.mark.timeout(600)
+
+
+@pytest.fixture(scope="module")
+def rows():
+    specs = sweep.grid([str(SCENARIOS), str(ROOT / "missions" / "paper.json")], SEEDS, ("improved",))
+    return sweep.run(specs, workers=2)
+
+
+def test_the_suite_has_its_scenarios_each_with_a_purpose():
+    files = sorted(SCENARIOS.glob("*.json"))
+    assert len(files) >= 12
+    for f in files:
+        m = mission.load(f)
+        assert len(json.loads(f.read_text())["description"]) > 40, f.name
+        assert m.moving_obstacles or m.obstacles or m.popup_obstacles, f.name
+
+
+def test_no_run_of_the_suite_enters_a_safe_radius_or_breaks_the_separation(rows):
+    """Static, pop-up and moving obstacles; every pair of vehicles, neighbours or not."""
+    assert len(rows) == SEEDS * (len(list(SCENARIOS.glob("*.json"))) + 1)
+    bad = [f"{r['mission']} seed {r['seed']}: {r['error'] or r['violation_list']}" for r in rows
+           if r["error"] or r["violations"]]
+    assert bad == []
+    for r in rows:
+        m = mission.load(SCENARIOS / f"{r['mission']}.json" if r["mission"] != "paper" else ROOT / "missions/paper.json")
+        assert r["min_separation_m"] >= m.safety.min_separation_m, r
+        for key in ("min_clearance_static_m", "min_clearance_moving_m"):
+            assert r[key] is None or r[key] >= 0.0, r
+
+
+def test_every_vehicle_ends_within_a_metre_of_its_slot(rows):
+    late = sorted({r["mission"] for r in rows if r["follower_err_final_max_m"] > 1.0})
+    assert [m for m in late if m not in END_ERROR_OPEN] == []
+
+
+@pytest.mark.xfail(strict=True, reason="#12 item 4 not done: ring_5 ends 3.9 m and paper 10 m from the slot")
+def test_the_open_end_errors_are_still_open(rows):
+    late = {r["mission"] for r in rows if r["follower_err_final_max_m"] > 1.0}
+    assert not (late & END_ERROR_OPEN)
+
+
+def test_on_the_paper_mission_the_improved_followers_beat_the_baseline_over_the_whole_flight():
+    specs = [sweep.RunSpec(str(ROOT / "missions" / "paper.json"), s, meth) for s in range(4)
+             for meth in ("improved", "traditional")]
+    got = sweep.run(specs, workers=2)
+    imp = np.median([r["follower_err_rms_whole_m"] for r in got if r["method"] == "improved"])
+    trad = np.median([r["follower_err_rms_whole_m"] for r in got if r["method"] == "traditional"])
+    assert imp < trad, (imp, trad)
+
+
+def test_gcs_sweep_writes_rows_summary_and_picture_and_applies_set(tmp_path):
+    out = tmp_path / "sw"
+    proc = subprocess.run([sys.executable, "-m", "gcs", "sweep", str(SCENARIOS / "head_on.json"), "--seeds", "2",
+                           "--method", "both", "--set", "control.l1_m=20", "--out", str(out), "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert [(s["mission"], s["method"], s["runs"]) for s in summary] == [("head_on", "improved", 2),
+                                                                        ("head_on", "traditional", 2)]
+    with open(out / "runs.csv") as f:
+        got = list(csv.DictReader(f))
+    assert len(got) == 4 and {r["overrides"] for r in got} == {"control.l1_m=20"}
+    assert {r["seed"] for r in got} == {"0", "1"}
+    assert (out / "sweep.png").stat().st_size > 1000 and json.loads((out / "summary.json").read_text()) == summary
+    # the override reached the run: another L1 distance, another flight
+    base = sweep.run_one(sweep.RunSpec(str(SCENARIOS / "head_on.json"), 0, "improved"))
+    assert float(got[0]["follower_err_rms_whole_m"]) != base["follower_err_rms_whole_m"]
+
+
+@pytest.mark.parametrize("args, says", [
+    (["missing_folder"], "missing_folder: no such mission file or folder"),
+    ([str(SCENARIOS / "head_on.json"), "--set", "control.l1_m"], "expected PATH=VALUE"),
+    ([str(SCENARIOS / "head_on.json"), "--set", "control.l1_m=-3"], "control.l1_m"),
+    ([str(SCENARIOS / "head_on.json"), "--seeds", "0"], "--seeds and --workers: must be at least 1"),
+])
+def test_gcs_sweep_bad_input_is_one_line(tmp_path, args, says):
+    proc = subprocess.run([sys.executable, "-m", "gcs", "sweep", *args, "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert line.startswith("gcs: error:") and says in line, line
