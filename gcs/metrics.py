@@ -28,6 +28,34 @@ def convergence_after(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = C
     return None if above[-1] == len(t_s) - 1 else float(t_s[above[-1] + 1])
 
 
+STEADY_AFTER_S = 10.0         # a straight, obstacle-free leg counts as steady this long after it began
+STRAIGHT_RATE_RAD_S = 0.02    # the leader's course changes slower than this on a straight leg
+
+
+def steady(res, mission) -> np.ndarray:
+    """(T,) bool: the samples of a steady straight leg, where #12 asks for under 1 m of
+    formation error: the leader under way (over 1 m/s) on a straight course (its course
+    rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S), every vehicle outside every
+    obstacle's influence radius, and all of that for the last STEADY_AFTER_S."""
+    t = res.t_s
+    if len(t) < 3:
+        return np.zeros(len(t), bool)
+    lead = res.vel_m_s[:, mission.leader_index]
+    course = np.unwrap(np.arctan2(lead[:, 1], lead[:, 0]))
+    dt = float(np.median(np.diff(t)))
+    k = max(1, int(round(1.0 / dt)))
+    rate = np.abs(course[k:] - course[:-k]) / (k * dt)
+    rate = np.concatenate([np.full(k, np.inf), rate])
+    ok = (np.linalg.norm(lead, axis=1) > 1.0) & (rate < STRAIGHT_RATE_RAD_S)
+    for o in mission.obstacles_known_at(np.inf):
+        ok &= (np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2) > o.influence_m).all(axis=1)
+    for j, o in enumerate(mission.moving_obstacles):
+        ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > o.influence_m).all(axis=1)
+    # held for STEADY_AFTER_S: the time since the last sample that was not ok
+    last_bad = np.maximum.accumulate(np.where(ok, -np.inf, t))
+    return ok & (t - last_bad >= STEADY_AFTER_S)
+
+
 def clearances(res, mission) -> dict[str, np.ndarray]:
     """{obstacle id: (n,) smallest distance of each vehicle to that obstacle's safe radius
     over the whole run} (m; negative = inside it). Static and pop-up obstacles are judged
@@ -74,6 +102,7 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
     cmd_acc = np.linalg.norm(np.diff(res.cmd_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
     ach_acc = np.linalg.norm(np.diff(res.vel_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
     cmd_speed = np.linalg.norm(res.cmd_m_s, axis=2)
+    quiet = steady(res, mission)
     out = {}
     for i, vid in enumerate(ids):
         others = [np.linalg.norm(res.pos_m[:, i] - res.pos_m[:, j], axis=1).min() for j in range(len(ids)) if j != i]
@@ -86,6 +115,7 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
             "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4),
             "formation_error_rms_whole_m": round(float(np.sqrt(np.mean(err[:, i] ** 2))), 4),
             "final_error_m": round(float(err[-1, i]), 4),
+            "steady_error_max_m": round(float(err[quiet, i].max()), 4) if quiet.any() else None,
             "converged_after_s": _round(convergence_after(res.t_s, err[:, i])),
             "clearance_m": {oid: round(float(c[i]), 3) for oid, c in clear.items()},
             "max_cmd_speed_m_s": round(float(cmd_speed[:, i].max()), 4),

@@ -19,7 +19,7 @@ from gcs.errors import GcsError
 
 ROW_FIELDS = ("mission", "method", "seed", "overrides", "error", "violations", "min_clearance_static_m",
               "min_clearance_moving_m", "min_separation_m", "follower_err_rms_whole_m", "follower_err_rms_settled_m",
-              "follower_err_final_max_m", "converged_after_s", "max_speed_m_s", "max_cmd_accel_m_s2", "violation_list")
+              "follower_err_final_max_m", "follower_err_steady_max_m", "converged_after_s", "max_speed_m_s", "max_cmd_accel_m_s2", "violation_list")
 
 
 @dataclass(frozen=True)
@@ -103,6 +103,8 @@ def run_one(spec: RunSpec) -> dict:
             "follower_err_rms_whole_m": _rms([vs[f]["formation_error_rms_whole_m"] for f in followers]),
             "follower_err_rms_settled_m": _rms([vs[f]["formation_error_rms_m"] for f in followers]),
             "follower_err_final_max_m": max((vs[f]["final_error_m"] for f in followers), default=None),
+            "follower_err_steady_max_m": max((vs[f]["steady_error_max_m"] for f in followers
+                                              if vs[f]["steady_error_max_m"] is not None), default=None),
             "converged_after_s": None if (not conv or None in conv) else max(conv),
             "max_speed_m_s": max(v["max_speed_m_s"] for v in vs.values()),
             "max_cmd_accel_m_s2": max(v["max_cmd_accel_m_s2"] for v in vs.values()),
@@ -187,5 +189,6 @@ def summarise(rows: list[dict]) -> list[dict]:
                     "min_separation_m": pick("min_separation_m", min),
                     "err_rms_whole_median_m": pick("follower_err_rms_whole_m", np.median),
                     "err_rms_settled_median_m": pick("follower_err_rms_settled_m", np.median),
-                    "err_final_max_m": pick("follower_err_final_max_m", max)})
+                    "err_final_max_m": pick("follower_err_final_max_m", max),
+                    "err_steady_max_m": pick("follower_err_steady_max_m", max)})
     return out

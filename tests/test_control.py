@@ -218,7 +218,7 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
     assert np.linalg.norm(graze) > 5.0 and graze[0, 1] < 0.0     # slides round, not stopped
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(8))
 def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
     """gcs.control._kernel against the numpy expression: random swarms near static and
     moving obstacles and each other, both methods, both 90-degree-rule readings, guard on
@@ -232,7 +232,9 @@ def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
     offsets = np.column_stack([rng.uniform(-30, 0, n), rng.uniform(-30, 30, n)])
     offsets[0] = 0.0
     tables = follower_tables(leader, offsets)
-    pos = tables.points_m[:, int(rng.integers(0, 200))] + rng.normal(0, 6, (n, 2))
+    N = tables.points_m.shape[1]
+    at = int(rng.integers(0, 200)) if seed < 6 else N - 4           # seeds 6, 7: arriving at the paths' ends
+    pos = tables.points_m[:, at] + rng.normal(0, 6 if seed < 6 else 2, (n, 2))
     vel = rng.normal(0, 3, (n, 2))
     centre = pos.mean(axis=0)
     obs = Obstacles(centre + rng.normal(0, 15, (3, 2)), rng.uniform(3, 8, 3), rng.uniform(20, 40, 3),
@@ -240,7 +242,8 @@ def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
                     np.array([25.0, 10.0]), np.array([40.0, 30.0]))
     adj = (rng.random((n, n)) < 0.7).astype(float)
     np.fill_diagonal(adj, 0.0)
-    st = CtrlState(rng.integers(0, 150, n), rng.uniform(-np.pi, np.pi, n), rng.normal(0, 1, (n, 2)),
+    st = CtrlState(rng.integers(0, 150, n) if seed < 6 else np.full(n, N - 8), rng.uniform(-np.pi, np.pi, n),
+                   rng.normal(0, 1, (n, 2)),
                    rng.normal(0, 4, (n, 2)))
     leader_i = int(rng.integers(0, n))
     for method in ("improved", "traditional"):

@@ -129,7 +129,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
     diagnostics into the out_ arrays (same meaning as control_step's)."""
     n = pos.shape[0]
     n_s = points.shape[1]
-    speed = np.empty(n)
+    speed, taper = np.empty(n), np.empty(n)
     vd = np.empty((n, 2))
     vr = np.empty((n, 2))
     # progress, cross-track, L1 reference and course (pathfollow.nearest, l1_reference, eq. 17-18)
@@ -171,6 +171,13 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         c = course0[i] + a / v * dt
         out_course[i] = c
         vd[i, 0], vd[i, 1] = speed[i] * math.cos(c), speed[i] * math.sin(c)
+        taper[i] = 1.0
+        if remaining < gp[ARRIVE]:                             # arrival (step.py): straight at the end
+            ex, ey = points[i, n_s - 1, 0] - pos[i, 0], points[i, n_s - 1, 1] - pos[i, 1]
+            de = math.sqrt(ex * ex + ey * ey)
+            taper[i] = min(max(de / gp[ARRIVE], 0.0), 1.0)
+            k = gp[V_DES] * gp[SPEED_SCALE] * taper[i] / max(de, 1e-9)
+            vd[i, 0], vd[i, 1] = k * ex, k * ey
     formation_error(pos, leader, tangents[leader, out_idx[leader], 0], tangents[leader, out_idx[leader], 1],
                     offsets, adjacency, out_zeta)
     # V_r: the coordinator (eq. 19) or the traditional baseline (NOTES 10)
@@ -178,7 +185,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         for i in range(n):
             sp = math.sqrt(vd[i, 0] ** 2 + vd[i, 1] ** 2)
             f = 2.0 / (1.0 + math.exp(-gp[COORD_GAIN] * out_zeta[i, 0])) - 1.0
-            k = gp[DELTA_V] * gp[SPEED_SCALE] * f / max(sp, _EPS)
+            k = gp[DELTA_V] * gp[SPEED_SCALE] * taper[i] * f / max(sp, _EPS)
             vr[i, 0], vr[i, 1] = vd[i, 0] - k * vd[i, 0], vd[i, 1] - k * vd[i, 1]
     else:
         vlx, vly = vel[leader, 0], vel[leader, 1]

@@ -163,10 +163,20 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     ref = l1_reference(tables.points_m, pos, idx, cross_m, g.l1_m)
     course = st.course_rad + l1_course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s   # eq. 17-18
     v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
+    # arrival (not in the paper): within arrive_m of its path's end each vehicle flies
+    # straight at the end point, speed in proportion to the distance, so an overshoot
+    # (PX4's lag stopped the leader 9 m past the goal) is flown back; the coordinator
+    # fades with it, since every path's end is that vehicle's slot at the goal
+    to_end = tables.points_m[:, -1] - pos
+    d_end = np.linalg.norm(to_end, axis=1)
+    arriving = remaining < g.arrive_m
+    taper = np.where(arriving, np.clip(d_end / g.arrive_m, 0.0, 1.0), 1.0)
+    home = (g.v_des * g.speed_scale * taper / np.maximum(d_end, 1e-9))[:, None] * to_end
+    v_d = np.where(arriving[:, None], home, v_d)
     t_lead = tables.tangents[leader, idx[leader]]
     zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
     if method == "improved":
-        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale, g.coord_gain_1_m)     # eq. 19
+        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m)   # eq. 19
     else:                                      # traditional
         # NOTES 10: followers chase the leader's position plus the offset rotated by the
         # leader's heading (from its velocity); no shared path, no consensus

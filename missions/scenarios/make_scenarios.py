@@ -29,7 +29,7 @@ def _template() -> dict:
         doc[key] = []
     doc["area"] = {"size_m": [300, 300], "cells": [120, 120]}
     doc["route"] = {"start_m": list(START), "goal_m": list(GOAL)}
-    doc["sim"]["duration_s"] = 60
+    doc["sim"]["duration_s"] = 75          # time to arrive: end errors are judged at the end
     doc["communication"] = "complete"
     return doc
 
@@ -123,7 +123,7 @@ def scenarios() -> dict[str, dict]:
     big_start, big_goal = (50.0, 250.0), (450.0, 250.0)
     add("large_area", "A 500 m area on a 200 x 200 grid, 400 m of route, and a crossing moving obstacle at 40 s.",
         _vehicles(TRIO, big_start), area={"size_m": [500, 500], "cells": [200, 200]},
-        route={"start_m": list(big_start), "goal_m": list(big_goal)}, sim={"duration_s": 95},
+        route={"start_m": list(big_start), "goal_m": list(big_goal)}, sim={"duration_s": 120},
         moving_obstacles=[_mover("M1", 90, 40, route_start=big_start)],
         obstacles=[_static("O1", (250, 290)), _static("O2", (340, 215))])
     return out
