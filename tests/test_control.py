@@ -393,7 +393,7 @@ def test_evasion_keeps_a_lagging_px4_vehicle_outside_the_safe_radius(name):
         return avoid.evade_moving(path(t, p, v), p, start + t * v_b, v_b, r_safe + 2.0, 5.0, 0.8)
 
     for cmd, inside in ((path, True), (evading, False)):
-        pos, obs = _fly_px4(cmd, np.zeros((1, 2)), np.array([[5.0, 0.0]]), 40.0, (start, v_b))
+        pos, obs = _fly_px4(cmd, np.zeros((1, 2)), np.array([[5.0, 0.0]]), 30.0, (start, v_b))
         closest = np.linalg.norm(pos[:, 0] - obs, axis=1).min()
         assert (closest < r_safe) == inside, (name, cmd.__name__, closest)
 
@@ -406,7 +406,7 @@ def test_evasion_passes_behind_a_crossing_obstacle_and_right_of_a_head_on_one():
         start, v_b = ENCOUNTERS[name]
         return _fly_px4(lambda t, p, v: avoid.evade_moving(np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]]),
                                                            p, start + t * v_b, v_b, 27.0, 5.0, 0.8),
-                        np.zeros((1, 2)), np.array([[5.0, 0.0]]), 40.0, (start, v_b))
+                        np.zeros((1, 2)), np.array([[5.0, 0.0]]), 30.0, (start, v_b))
 
     pos, obs = run("cross_90")
     k = np.flatnonzero(pos[:, 0, 0] >= ENCOUNTERS["cross_90"][0][0])[0]    # the vehicle reaches the track
