@@ -27,7 +27,7 @@ def phys_params(vp) -> np.ndarray:
 
 
 @njit(cache=True)
-def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
+def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp, wind):
     """sitl_stub.physics.step in place for velocity setpoints vel_sp (n, 2) and an
     altitude setpoint z_sp (n,) (NED down), no wind, always armed: PX4's velocity loop
     (pp[0] = 1; thrust and vint are its state, (n, 3)) or eq. 1-2 under the first-order loop."""
@@ -39,7 +39,7 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp):
         sx, sy = cap_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
         sz = min(max(k_pos * (z_sp[i] - pos[i, 2]), -v_up), v_down)
         if px4:
-            dx, dy, dz = drag * vel[i, 0], drag * vel[i, 1], drag * vel[i, 2]
+            dx, dy, dz = drag * (vel[i, 0] - wind[0]), drag * (vel[i, 1] - wind[1]), drag * vel[i, 2]   # SIH: air-relative
             ex, ey, ez = sx - vel[i, 0], sy - vel[i, 1], sz - vel[i, 2]
             vint[i, 2] = min(max(vint[i, 2], -9.80665), 9.80665)
             spx = kp * ex + vint[i, 0] - kd * (thrust[i, 0] - dx)
@@ -112,7 +112,7 @@ def track_kernel(v_out, vel, integ, gp, dt, sp):
 @njit(cache=True)
 def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
         s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
-        adjacency, offsets, leader, pp, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
+        adjacency, offsets, leader, pp, wind, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
     last step, `steps`, only records), updating the state arrays in place. Returns the
     next step. noise (ticks, 2, n, 2): standard normal draws for position and velocity."""
@@ -154,7 +154,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
         if k == steps:
             return k + 1
         vx0[:, :] = vel[:, :2]
-        physics_step(pos, vel, thrust, vint, z_sp, sp, dt, pp)
+        physics_step(pos, vel, thrust, vint, z_sp, sp, dt, pp, wind)
         for i in range(n):
             a = math.sqrt((vel[i, 0] - vx0[i, 0]) ** 2 + (vel[i, 1] - vx0[i, 1]) ** 2) / dt
             if a > max_acc[i]:

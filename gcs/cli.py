@@ -95,6 +95,17 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _emit(summary, as_json: bool, table) -> None:
+    """One JSON object on stdout, or table(console) for people."""
+    if as_json:
+        json.dump(summary, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return
+    from rich.console import Console
+
+    table(Console())
+
+
 def _check(args) -> int:
     from gcs import mission
 
@@ -116,16 +127,12 @@ def _plan(args) -> int:
         from gcs import plot
 
         plot.plan_figure(m, plans, args.plot)
-    if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        from rich.console import Console
-
-        console = Console()
+    def table(console):
         report.plan_table(summary, console)
         if args.plot:
             console.print(f"plot: {args.plot}")
+
+    _emit(summary, args.json, table)
     return 0
 
 
@@ -148,16 +155,12 @@ def _sim(args) -> int:
         from gcs import plot
 
         pictures = plot.sim_figures(m, results, args.plot)
-    if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        from rich.console import Console
-
-        console = Console()
+    def table(console):
         report.sim_table(summary, console, m)
         for p in pictures:
             console.print(f"plot: {p}")
+
+    _emit(summary, args.json, table)
     return 0
 
 
@@ -189,15 +192,11 @@ def _sweep(args) -> int:
     from gcs import plot
 
     picture = plot.sweep_figure(summary, out / "sweep.png")
-    if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        from rich.console import Console
-
-        console = Console()
+    def table(console):
         report.sweep_table(summary, console)
         console.print(f"runs: {out / 'runs.csv'}  summary: {out / 'summary.json'}  plot: {picture}")
+
+    _emit(summary, args.json, table)
     return 0 if all(not r["error"] for r in rows) else 2
 
 

@@ -194,6 +194,8 @@ class Flight:
             await link.open()
         if stub_idx:
             extra = self.stub_args + (["--signing-key", str(key_file)] if key is not None else [])
+            if any(m.sim.wind_m_s) and not any(a.startswith("--wind") for a in self.stub_args):
+                extra += [f"--wind={m.sim.wind_m_s[0]:g},{m.sim.wind_m_s[1]:g},0"]     # the mission's weather
             self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, extra,
                                     out_ports=[self.links[i].local_port for i in stub_idx])
             await self.stub.start()

@@ -154,6 +154,7 @@ class Noise:
 class SimParams:
     dt_s: float
     duration_s: float
+    wind_m_s: tuple[float, float] = (0.0, 0.0)   # steady wind [north, east]: gcs sim's vehicles and the bundled stub's
 
 
 @dataclass(frozen=True)
@@ -425,7 +426,7 @@ def _noise(o: Obj) -> Noise:
 
 
 def _sim(o: Obj, control: ControlParams) -> SimParams:
-    s = SimParams(o.pos("dt_s", 0.001), o.pos("duration_s", 50.0))
+    s = SimParams(o.pos("dt_s", 0.001), o.pos("duration_s", 50.0), o.vec("wind_m_s", 2, [0.0, 0.0]))
     o.done()
     if s.dt_s > 1.0 / control.rate_hz:
         raise MissionError(f"sim.dt_s: the physics step {s.dt_s:g} s must not exceed the control period "

@@ -107,6 +107,11 @@ class _Run:
         return physics.VehicleParams.paper(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s)
 
     @property
+    def wind(self) -> np.ndarray:
+        """(3,) NED steady wind (sim.wind_m_s): the PX4-like vehicle's drag acts on the air-relative velocity."""
+        return np.array([*self.mission.sim.wind_m_s, 0.0])
+
+    @property
     def sigmas(self) -> tuple[float, float]:
         return self.mission.noise.position_sigma_m, self.mission.noise.velocity_sigma_m_s
 
@@ -151,7 +156,7 @@ def _loop_numpy(r: _Run) -> None:
         if k == r.steps:
             break
         vel_sp = np.column_stack([sp, np.zeros(n)])
-        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp)
+        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp, wind_ned_m_s=r.wind)
         max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - r.state.vel_ned_m_s[:, :2], axis=1)
                              / r.dt)
         r.state = new
@@ -199,7 +204,7 @@ def _loop_compiled(r: _Run) -> None:
             continue
         k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise, sig_p, sig_v, idx, course, w,
                            v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
-                           pp, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
+                           pp, r.wind, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
                            res.max_accel_m_s2)
     r.state = physics.State(pos, vel, thrust, vint)
 

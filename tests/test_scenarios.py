@@ -116,3 +116,12 @@ def test_gcs_sweep_bad_input_is_one_line(tmp_path, args, says):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith("gcs: error:") and says in line, line
+
+
+def test_the_missions_wind_blows_on_the_simulated_vehicles():
+    """sim.wind_m_s: SIH's drag on the air-relative velocity, in both backends' physics
+    (tests/test_sim.py checks them equal); the crosswind scenario flies differently in it."""
+    windy = sweep.run_one(sweep.RunSpec(str(SCENARIOS / "wind.json"), 0, "improved"))
+    calm = sweep.run_one(sweep.RunSpec(str(SCENARIOS / "wind.json"), 0, "improved", (("sim.wind_m_s", [0, 0]),)))
+    assert windy["violations"] == 0 and calm["violations"] == 0
+    assert windy["follower_err_rms_whole_m"] != calm["follower_err_rms_whole_m"]

@@ -129,7 +129,8 @@ def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, v
 @pytest.mark.parametrize("model", ["px4", "paper"])
 def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
     """gcs._simkernel.physics_step against sitl_stub.physics.step on random states: climbs,
-    descents, ground contact, speed, tilt and acceleration limits, the PX4 loop's state."""
+    descents, ground contact, speed, tilt and acceleration limits, the PX4 loop's state,
+    a steady wind (SIH's drag on the air-relative velocity)."""
     from gcs import _simkernel
     from sitl_stub import physics
 
@@ -142,10 +143,11 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
         vel = rng.normal(0, 6, (n, 3))
         thrust, vint = rng.normal(0, 4, (n, 3)), rng.normal(0, 2, (n, 3))
         z_sp, v_sp = -np.abs(rng.normal(8, 5, n)), rng.normal(0, 8, (n, 2))
+        wind = np.array([*rng.normal(0, 4, 2), 0.0])
         want = physics.step(physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy()),
                             physics.Command(np.column_stack([np.full((n, 2), np.nan), z_sp]),
-                                            np.column_stack([v_sp, np.zeros(n)])), 0.01, vp)
-        _simkernel.physics_step(pos, vel, thrust, vint, z_sp, v_sp, 0.01, pp)
+                                            np.column_stack([v_sp, np.zeros(n)])), 0.01, vp, wind_ned_m_s=wind)
+        _simkernel.physics_step(pos, vel, thrust, vint, z_sp, v_sp, 0.01, pp, wind)
         np.testing.assert_allclose(pos, want.pos_ned_m, atol=1e-12)
         np.testing.assert_allclose(vel, want.vel_ned_m_s, atol=1e-12)
         if model == "px4":

@@ -120,6 +120,9 @@ def scenarios() -> dict[str, dict]:
     add("narrow_gap", "Two static obstacles 60 m apart across the route: the 40 m formation must fly the 44 m "
         "gap between their safe radii.", _vehicles(TRIO),
         obstacles=[_static("O1", (150, 120)), _static("O2", (150, 180))])
+    add("wind", "A steady 6 m/s wind from the west across the route (the PX4-like vehicle's drag acts on the "
+        "air-relative velocity; gcs fly hands it to the stub) and a 90-degree crossing downwind of it.",
+        _vehicles(TRIO), sim={"wind_m_s": [0.0, 6.0]}, moving_obstacles=[_mover("M1", 90, 24)])
     big_start, big_goal = (50.0, 250.0), (450.0, 250.0)
     add("large_area", "A 500 m area on a 200 x 200 grid, 400 m of route, and a crossing moving obstacle at 40 s.",
         _vehicles(TRIO, big_start), area={"size_m": [500, 500], "cells": [200, 200]},
