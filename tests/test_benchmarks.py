@@ -14,7 +14,7 @@ SMOKE = {
     "plan.py": ["--quick"],
     "stub.py": ["--seconds", "1", "--counts", "1"],
     "sim.py": ["--quick"],
-    "faults.py": ["--loss", "20", "--latency", "100", "--speed-factor", "4", "--duration", "10"],   # + the clean run
+    "faults.py": ["--loss", "20", "--latency", "100", "--speed-factor", "4", "--duration", "5"],   # + the clean run
     "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],
 }
 

@@ -18,7 +18,7 @@ from tests.conftest import PAPER  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 2.0                  # speed factor of the Ctrl-C test
-K_FLOWN = 1.5            # the measured flight: 13.3 ms real-time control periods
+K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods
 pytestmark = pytest.mark.timeout(300)
 
 
@@ -118,7 +118,8 @@ def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, 
     """20 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
     completes, inside every safety limit, with formation error RMS within 2x the clean run's."""
     out = tmp_path / "lossy"
-    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=K_FLOWN, timeout=280)
+    # at 3x (the faults benchmark flies these faults at 4x): the control periods are not measured here
+    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=3.0, timeout=280)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     clean = _safe_and_rms(flown[1], paper_mission)
     lossy = _safe_and_rms(out, paper_mission)
