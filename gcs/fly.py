@@ -279,7 +279,7 @@ class Flight:
             low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         pos, vel = self._state()
-        self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2])
+        self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2], self.gains.l1_m)
         self.obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
         self.track_i, self.sp = np.zeros(self.n), vel[:, :2].copy()
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)

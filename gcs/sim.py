@@ -63,7 +63,7 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
     run = _Run(mission, method, g, np.random.default_rng(seed), offsets, alt, leader, dt, every,
                int(round(duration / dt)), SimResult(method, seed, rate, tables=[(0.0, tables)]),
                physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)])),
-               initial_state(tables, pos0, vel0), vel0.copy(), tables,
+               initial_state(tables, pos0, vel0, mission.control.l1_m), vel0.copy(), tables,
                Obstacles.of(mission.obstacles, mission.moving_obstacles, clearance),
                sorted(mission.popup_obstacles, key=lambda o: o.known_at_s), vehicle, clearance)
     run.state = physics.cruising(run.state, run.vp)

@@ -458,3 +458,17 @@ def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenari
     a = simulate(base, "improved", duration_s=35.0)
     b = simulate(m, "improved", duration_s=35.0)
     assert np.abs(a.pos_m - b.pos_m).max() > 0.1, field
+
+
+def test_a_hovering_vehicle_starts_towards_its_path_not_along_its_velocity_noise():
+    """At the formation's start a vehicle in a hover has a velocity of noise (on PX4 one
+    pointed UAV1 west, off the fence it started on): V_d starts towards the L1 reference;
+    a vehicle already under way keeps its own course."""
+    leader = HermitePath.through(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 50.0]]))
+    tables = follower_tables(leader, np.array([[0.0, 0.0], [0.0, 20.0]]))
+    pos = np.array([[-5.0, 0.0], [-5.0, 20.0]])
+    hover = np.array([[-0.05, -0.05], [0.0, -0.08]])                  # drifting south-west, west
+    st = initial_state(tables, pos, hover)
+    np.testing.assert_allclose(np.cos(st.course_rad), 1.0, atol=0.01)   # north, along the paths
+    st = initial_state(tables, pos, np.array([[0.0, 3.0], [3.0, 3.0]]))
+    np.testing.assert_allclose(st.course_rad, [np.pi / 2, np.pi / 4])

@@ -129,10 +129,20 @@ class Diag:
     ref_m: np.ndarray              # (n, 2) L1 reference points
 
 
-def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray) -> CtrlState:
-    """Progress found over the whole table; V_d starts along each vehicle's velocity."""
+MOVING_START_M_S = 1.0         # slower than this at the start, V_d starts towards the L1 reference
+
+
+def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray, l1_m: float = 15.0) -> CtrlState:
+    """Progress found over the whole table; V_d starts along each vehicle's velocity, or,
+    for a vehicle hovering (under MOVING_START_M_S), towards its L1 reference: a hover's
+    velocity is noise, and on real PX4 one pointed UAV1 at the west fence it started on."""
     d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
-    return CtrlState(np.argmin(d2, axis=1), np.arctan2(vel[:, 1], vel[:, 0]), np.zeros_like(pos), vel.copy())
+    idx = np.argmin(d2, axis=1)
+    cross = np.sqrt(d2[np.arange(len(pos)), idx])
+    to_ref = l1_reference(tables.points_m, pos, idx, cross, l1_m) - pos
+    moving = np.linalg.norm(vel, axis=1) > MOVING_START_M_S
+    course = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(to_ref[:, 1], to_ref[:, 0]))
+    return CtrlState(idx, course, np.zeros_like(pos), vel.copy())
 
 
 def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
