@@ -24,7 +24,7 @@ from tests.px4kit import require_px4
 
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(600)]
 # closest approach to every safe radius: outside it. (It was 1.97 m before the moving-obstacle
-# evasion of #12; evading M1 pushes UAV1 towards O1: 0.57 m in one CI run, 1.5 m against 2.05 m
+# evasion of #12; evading M1 pushes UAV1 towards O1: 0.57 m in two PX4 runs, 1.5 m against 2.05 m
 # in sim from hover. The controller aims 2 m outside; closing note of #12.)
 CLEARANCE_M = 0.0
 
