@@ -44,6 +44,8 @@ def steady(res, mission) -> np.ndarray:
     course = np.unwrap(np.arctan2(lead[:, 1], lead[:, 0]))
     dt = float(np.median(np.diff(t)))
     k = max(1, int(round(1.0 / dt)))
+    if len(t) <= k:                                   # shorter than the smoothing window: nothing steady
+        return np.zeros(len(t), bool)
     rate = np.abs(course[k:] - course[:-k]) / (k * dt)
     rate = np.concatenate([np.full(k, np.inf), rate])
     ok = (np.linalg.norm(lead, axis=1) > 1.0) & (rate < STRAIGHT_RATE_RAD_S)

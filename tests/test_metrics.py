@@ -45,3 +45,16 @@ def test_clearance_is_to_the_safe_radius_and_a_violation_is_named():
     assert summary["vehicles"]["UAV1"]["clearance_m"]["O1"] == -1.5
     # the jump into O1 and out again is an acceleration nobody capped, and it shows
     assert summary["vehicles"]["UAV1"]["max_achieved_accel_m_s2"] > 100.0
+
+
+def test_a_flight_shorter_than_a_second_has_no_steady_leg_and_no_error():
+    """An abort 0.9 s into the formation (a fault test's flight) still gets its metrics."""
+    from gcs import mission
+
+    m = mission.load(PAPER)
+    n = len(m.vehicles)
+    pos = np.tile(np.array([[[10.0, 190.0]]]), (46, n, 1)) + np.arange(n)[None, :, None] * np.array([0.0, -30.0])
+    res = _run(m, pos)
+    res.t_s = np.arange(46) * 0.02
+    assert not metrics.steady(res, m).any()
+    assert metrics.method_metrics(res, m, settle_s=0.0)["vehicles"]["UAV1"]["steady_error_max_m"] is None

@@ -117,15 +117,17 @@ def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
 
 @pytest.mark.parametrize("policy, doing", [("hold_all", "holding"), ("land_all", "landing")])
 def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_path, paper_doc, policy, doing):
-    """UAV1 flies west at 8 m/s from 16 s whatever it is sent: the monitor predicts it
+    """UAV1 flies west at 8 m/s from 22 s whatever it is sent: the monitor predicts it
     crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
-    paper_doc["sim"]["duration_s"] = 20
+    paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = policy
     # the PX4-like vehicle turns round at its tilt limit (8.6 m/s2): the acceleration check
     # may catch it first, which is right but not what this test is about; that one is
     # allowed 2 a_max here so that the geofence prediction is what stops the flight
     paper_doc["safety"]["tolerance"] = 1.0
-    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@16:0,-8")
+    # the stub's clock starts before the ground station has planned and climbed (14-17 s on a
+    # loaded machine): the fault starts at 22 s, well into the formation
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@22:0,-8")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert "safety: predicted geofence violation: UAV1" in line and f"policy {policy}: all {doing}" in line
@@ -140,9 +142,9 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
-    paper_doc["sim"]["duration_s"] = 26
+    paper_doc["sim"]["duration_s"] = 32
     paper_doc["safety"]["policy"] = "land_offender"
-    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@15:0,10")
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@22:0,10")   # well into the formation
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
     assert "predicted geofence violation: UAV3" in events and "UAV3 landing, the rest fly on" in events
