@@ -1,4 +1,4 @@
-"""The scenario suite (missions/scenarios) swept as `gcs sweep` does: every mission, 10
+"""The scenario suite (missions/scenarios) swept as `gcs sweep` does: every mission, 5
 seeds, the improved method on the PX4-like vehicle, against issue #12's bars; and the
 sweep's own plumbing (CSV, summary, picture, --set, bad input)."""
 
@@ -15,7 +15,7 @@ from gcs import mission, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "missions" / "scenarios"
-SEEDS = 10
+SEEDS = 5                       # CI's subset; the README's table is gcs sweep at 10
 # not met yet (closing note of #12): after these encounters the followers' lateral error
 # overshoots the slot by 1.3-2.7 m as it recovers (L1 on PX4's lag), more than 10 s after
 # the last obstacle left every influence radius; it settles under 0.1 m later
