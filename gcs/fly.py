@@ -295,13 +295,17 @@ class Flight:
         or hold: handed over at speed (the mission time ran out with a follower at 8 m/s),
         PX4's LAND or HOLD brakes at its tilt limit, past a_max."""
         def moving() -> list[str]:
-            return [lk.name for i, lk in enumerate(self.links) if i not in self.lost and i not in self.grounded
+            return [lk.name for i, lk in enumerate(self.links) if self._live(i)
                     and lk.state.vel_ned_m_s is not None and np.hypot(*lk.state.vel_ned_m_s[:2]) >= STOPPED_M_S]
         within_s = self.m.limits.v_max_m_s / self.gains.track_slew_m_s2 + 5.0
         try:
             await self._wait_for(lambda: not moving(), within_s, "")
         except GcsError:
             self.event(f"warning: {', '.join(moving())} still moving {within_s:.0f} s after the formation ended")
+
+    def _live(self, i: int) -> bool:
+        """Vehicle i is still flown by us: neither lost nor grounded by the safety policy."""
+        return i not in self.lost and i not in self.grounded
 
     async def _try_land(self, lk: VehicleLink) -> None:
         try:
@@ -327,7 +331,7 @@ class Flight:
             self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
 
     async def _finish(self) -> None:
-        live = [lk for i, lk in enumerate(self.links) if i not in self.lost and i not in self.grounded]
+        live = [lk for i, lk in enumerate(self.links) if self._live(i)]
         if self.lost:                              # if one can still hear us, it lands; else its own failsafe
             await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(self.lost)))
         if self.on_finish == "hold":
@@ -473,7 +477,7 @@ class Flight:
         distance, triggers the mission's policy: hold_all or land_all end the flight
         (raised, so every task stops and _abort acts), land_offender lands the offender
         and the rest fly on."""
-        active = np.array([i not in self.lost and i not in self.grounded for i in range(self.n)])
+        active = np.array([self._live(i) for i in range(self.n)])
         tob = t - self.t_formation if self.phase != "climb" else None
         names = [lk.name for lk in self.links]
         stamps = np.array([lk.state.pos_time_s for lk in self.links])

@@ -79,10 +79,11 @@ def separations(res) -> np.ndarray:
     return d
 
 
-def violations(res, mission) -> list[str]:
-    """Every safe radius entered and every pair closer than safety.min_separation_m, named."""
+def violations(res, mission, clear: dict[str, np.ndarray] | None = None) -> list[str]:
+    """Every safe radius entered and every pair closer than safety.min_separation_m, named;
+    clear: clearances(res, mission) if already computed."""
     ids = [v.id for v in mission.vehicles]
-    out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in clearances(res, mission).items()
+    out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in (clearances(res, mission) if clear is None else clear).items()
            for i in np.flatnonzero(c < 0)]
     sep = separations(res)
     lim = mission.safety.min_separation_m
@@ -131,7 +132,7 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
             "max_accel_m_s2": round(float(res.max_accel_m_s2[i]), 4),
             "cross_track_rms_m": round(float(np.sqrt(np.mean(res.cross_m[sel, i] ** 2))), 4),
         }
-    found = violations(res, mission)
+    found = violations(res, mission, clear)
     return {"vehicles": out, "leader": ids[mission.leader_index], "control_rate_hz": res.control_rate_hz,
             "seed": res.seed, "settle_s": settle_s, "violations": len(found), "violation_list": found, "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
 

@@ -133,7 +133,7 @@ def _loop_numpy(r: _Run) -> None:
     max_acc = np.zeros(n)
     pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
     sig_p, sig_v = r.sigmas
-    vp = r.vp
+    vp, wind = r.vp, r.wind
     sp, integ = r.v_out.copy(), np.zeros(n)
     for k in range(r.steps + 1):
         t = k * r.dt
@@ -156,7 +156,7 @@ def _loop_numpy(r: _Run) -> None:
         if k == r.steps:
             break
         vel_sp = np.column_stack([sp, np.zeros(n)])
-        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp, wind_ned_m_s=r.wind)
+        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp, wind_ned_m_s=wind)
         max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - r.state.vel_ned_m_s[:, :2], axis=1)
                              / r.dt)
         r.state = new

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -145,16 +146,9 @@ def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides=(), v
 
 def run(specs: list[RunSpec], workers: int = 2, on_row=None) -> list[dict]:
     """run_one over specs in `workers` processes (1: in this one), rows in spec order."""
-    if workers <= 1:
+    with ProcessPoolExecutor(max_workers=workers) if workers > 1 else nullcontext() as pool:
         rows = []
-        for s in specs:
-            rows.append(run_one(s))
-            if on_row:
-                on_row(rows[-1])
-        return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = []
-        for r in pool.map(run_one, specs):
+        for r in (pool.map if pool is not None else map)(run_one, specs):
             rows.append(r)
             if on_row:
                 on_row(r)
