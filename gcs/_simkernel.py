@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from gcs.control.track import _MIN_SPEED_M_S as MIN_TRACK_SPEED
-from gcs.control._kernel import TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error
+from gcs.control._kernel import TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error, guard_kernel
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
@@ -138,6 +138,8 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
             w[:, :] = o_w
             v_out[:, :] = o_v
             track_kernel(v_out, meas_v, integ, gp, every * dt, sp)
+            if guard:                                     # the guards again, on the setpoint (step.guard)
+                guard_kernel(t, meas_p, meas_v, sp, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
             for i in range(n):
                 true_p[i, 0], true_p[i, 1] = pos[i, 0], pos[i, 1]
             formation_error(true_p, leader, tangents[leader, idx[leader], 0], tangents[leader, idx[leader], 1],

@@ -21,7 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from gcs import metrics, px4, safety, safety_response
-from gcs.control.step import Gains, Obstacles, control_step, initial_state, resync
+from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import plan_tables, replan_tables
@@ -449,6 +449,7 @@ class Flight:
                                                  1.0 / self.rate)
             self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, gains, 1.0 / self.rate,
                                           self._fresh_velocity())
+            self.sp = guard(tm, self.sp, pos[:, :2], vel[:, :2], self.obs, gains)   # again, after tracking
             self.v_cmd = np.column_stack([self.sp, vz])
             zeta = diag.zeta_sf_m
             if self.phase == "formation":

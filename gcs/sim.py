@@ -8,7 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from gcs.control.step import Gains, Obstacles, control_step, initial_state, kernel_inputs, resync
+from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, kernel_inputs, resync
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
@@ -152,7 +152,8 @@ def _loop_numpy(r: _Run) -> None:
                                                r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
             rec["moving"].append(r.obs.moving_at(t))
-            sp, integ = track(r.v_out, meas_v, integ, sp, r.g, r.every * r.dt)      # the setpoint sent
+            sp, integ = track(r.v_out, meas_v, integ, sp, r.g, r.every * r.dt)      # the setpoint sent,
+            sp = guard(t, sp, meas_p, meas_v, r.obs, r.g, backend="numpy")          # guarded again
         if k == r.steps:
             break
         vel_sp = np.column_stack([sp, np.zeros(n)])

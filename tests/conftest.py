@@ -19,3 +19,12 @@ def paper_mission():
     from gcs import mission
 
     return mission.load(PAPER)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (--dist loadgroup): every real-PX4 test in one group, so two never
+    run at once (they share PX4 instance numbers and UDP 14550); every other test with its
+    module, so a module-scoped fixture (a whole flight) runs once."""
+    for item in items:
+        group = "px4" if item.get_closest_marker("px4") else item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))

@@ -298,6 +298,54 @@ def test_a_fold_near_the_end_is_bridged_forward_without_a_hook(tail_m):
     assert turning_deg(tables.points_m[1]) < (135 if tail_m < 10 else 110)
 
 
+def test_the_guard_on_the_setpoint_takes_out_the_approach_the_tracking_stage_adds(paper_mission):
+    """A vehicle sliding past an obstacle, slower than V_out: the tracking stage's speed
+    correction along V_out scales V_out's (guarded) approach up with it; the guard on
+    the setpoint (gcs.control.step.guard, compiled and numpy alike) takes it back to what
+    the braking distance allows, and leaves the part along the obstacle's edge."""
+    from dataclasses import replace
+
+    from gcs.control.step import guard
+    from gcs.control.track import track
+
+    g = replace(Gains.of(paper_mission), separation_m=0.0)
+    obs = Obstacles(np.array([[0.0, 11.0]]), np.array([9.0]), np.array([30.0]), np.zeros((0, 2)), np.zeros((0, 2)),
+                    np.zeros(0), np.zeros(0))
+    pos, vel = np.array([[0.0, 0.0]]), np.array([[3.0, 0.5]])        # the obstacle's centre is east, 11 m
+    v_out = guard(0.0, np.array([[6.0, 3.0]]), pos, vel, obs, g, backend="numpy")
+    allowed = v_out[0, 1]                                           # the approach the guard allows here
+    assert 0.0 < allowed < 3.0
+    sp, integ = v_out.copy(), np.zeros(1)
+    for _ in range(25):                                             # 0.5 s of a vehicle that lags
+        sp, integ = track(v_out, vel, integ, sp, g, 0.02)
+    assert sp[0, 1] > allowed + 0.3                                  # tracking adds approach
+    for backend in ("numpy", "compiled"):
+        out = guard(0.0, sp, pos, vel, obs, g, backend=backend)
+        assert out[0, 1] <= allowed + 1e-9 and out[0, 0] == pytest.approx(sp[0, 0]), backend
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_compiled_guard_equals_the_numpy_guard(seed):
+    """gcs.control.step.guard, compiled against numpy: random swarms among static and
+    moving obstacles, separation on and off, guard off a no-op."""
+    from dataclasses import replace
+
+    from gcs.control.step import guard
+
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(2, 9))
+    pos, vel, v = rng.normal(0, 15, (n, 2)), rng.normal(0, 4, (n, 2)), rng.normal(0, 6, (n, 2))
+    obs = Obstacles(rng.normal(0, 20, (3, 2)), rng.uniform(3, 8, 3), rng.uniform(20, 40, 3), rng.normal(0, 30, (2, 2)),
+                    rng.normal(0, 3, (2, 2)), np.array([25.0, 10.0]), np.array([40.0, 30.0]))
+    for sep, on in ((6.0, True), (0.0, True), (6.0, False)):
+        g = replace(_gains(), separation_m=sep, guard=on)
+        a = guard(3.0, v, pos, vel, obs, g, backend="numpy")
+        b = guard(3.0, v, pos, vel, obs, g, backend="compiled")
+        np.testing.assert_allclose(b, a, atol=1e-9)
+        assert on or np.array_equal(a, v)
+    assert not np.allclose(guard(3.0, v, pos, vel, obs, replace(_gains(), separation_m=6.0)), v)   # it acts
+
+
 def test_velocity_tracking_gets_the_px4_vehicle_to_v_out_and_slews_at_a_max(paper_mission):
     """gcs.control.track around the PX4-like vehicle: 4 s after V_out steps to 5 m/s the
     vehicle flies within 0.25 m/s of it (PX4's own loop alone: about 4.1 m/s), and the

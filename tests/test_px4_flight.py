@@ -23,10 +23,10 @@ from gcs.sitl import Px4Swarm
 from tests.px4kit import require_px4
 
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(600)]
-# closest approach to every safe radius: outside it. (It was 1.97 m before the moving-obstacle
-# evasion of #12; evading M1 pushes UAV1 towards O1: 0.57 m in two PX4 runs, 1.5 m against 2.05 m
-# in sim from hover. The controller aims 2 m outside; closing note of #12.)
-CLEARANCE_M = 0.0
+# closest approach to every safe radius: at least this far outside it (#11's bar). Evading
+# M1 had pushed UAV1 to 0.57 m of O1's on PX4, through the tracking stage's speed correction;
+# with the guards on the setpoint after it (gcs.control.step.guard) 1.8 m (O2), sim 2.0 m.
+CLEARANCE_M = 1.0
 
 
 def _fly(mission, out, timeout_s: float = 300):

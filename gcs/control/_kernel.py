@@ -20,6 +20,7 @@ GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gai
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
  LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION) = range(len(GAIN_FIELDS))
 EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
+GUARD_PASSES = 3                  # gcs.control.step's
 TURN_FLOOR = 1.0                  # gcs.control.pathfollow.TURN_SPEED_FLOOR_M_S
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
@@ -54,6 +55,36 @@ def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response):
     allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - r - 0.5, 0.0))
     ex = max(-((vx - ox) * nx + (vy - oy) * ny) - allowed, 0.0)
     return vx + ex * nx, vy + ex * ny
+
+
+@njit(cache=True, inline="always")
+def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp):
+    """gcs.control.step.guard for vehicle i commanding (vx, vy): every static obstacle,
+    every moving one relative to its velocity, every other vehicle (separation_m > 0)."""
+    a_b = 0.5 * gp[A_MAX]
+    for k in range(st_c.shape[0]):
+        vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
+                        st_rmin[k], a_b, gp[RESPONSE])
+    for k in range(mv_start.shape[0]):
+        bx, by = mv_vel[k, 0], mv_vel[k, 1]
+        vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
+                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE])
+    if gp[SEPARATION] > 0.0:
+        for j in range(pos.shape[0]):
+            if j != i:
+                vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE])
+    return vx, vy
+
+
+@njit(cache=True)
+def guard_kernel(t, pos, vel, v, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp):
+    """gcs.control.step.guard on v (n, 2) in place (the caller checks the guard switch)."""
+    for i in range(v.shape[0]):
+        vx, vy = v[i, 0], v[i, 1]
+        for _ in range(GUARD_PASSES):
+            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
+        v[i, 0], v[i, 1] = vx, vy
 
 
 @njit(cache=True, inline="always")
@@ -252,19 +283,8 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
         if s < gp[V_MIN] and s > _EPS:
             scale = gp[V_MIN] / max(s, _EPS)
         vx, vy = vx * scale, vy * scale
-        if guard:                                             # avoid.braking_guard
-            a_b = 0.5 * gp[A_MAX]
-            for k in range(st_c.shape[0]):
-                vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
-                                st_rmin[k], a_b, gp[RESPONSE])
-            for k in range(mv_start.shape[0]):                # and on moving ones, relative to their velocity
-                bx, by = mv_vel[k, 0], mv_vel[k, 1]
-                vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
-                                bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE])
-            if gp[SEPARATION] > 0.0:                          # every other vehicle, neighbour or not
-                for j in range(n):
-                    if j != i:
-                        vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                        vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE])
+        if guard:
+            for _ in range(GUARD_PASSES):
+                vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
         dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

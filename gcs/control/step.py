@@ -21,6 +21,9 @@ METHODS = ("improved", "traditional")
 # the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
 # (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
 TRACK_SLEW_FRACTION = 0.8
+# each guard is a half-plane on the velocity; one pass in turn lets a later one undo an
+# earlier (M1's pushed UAV1 back towards O1): cyclic projection onto all of them
+GUARD_PASSES = 3
 SEPARATION_MARGIN_M = 1.0      # the separation guard stops this far outside safety.min_separation_m
 
 
@@ -215,16 +218,39 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
             v_out = avoid.evade_moving(v_out, pos, centres[j], obs.moving_vel_m_s[j], obs.moving_r_min_m[j],
                                        g.a_max, g.response_s)
     v_out = _speed_band(v_out, g.v_min, g.v_max)                            # eq. 25: |V_out| in (v_min, v_max)
-    if g.guard:
-        v_out = avoid.braking_guard(v_out, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max,
-                                    g.response_s)
-        v_out = avoid.braking_guard(v_out, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
-                                    obs_vel=obs.moving_vel_m_s)
-        if g.separation_m > 0:  # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
-            v_out = avoid.braking_guard(v_out, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                        g.response_s, obs_vel=vel)
+    v_out = guard(t_s, v_out, pos, vel, obs, g, backend="numpy")
     v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
     return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+
+
+def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Gains,
+          backend: str = "compiled") -> np.ndarray:
+    """The braking guards (avoid.braking_guard, docs/avoidance.md; not in the paper) on
+    velocities v (n, 2) of vehicles at pos, flying vel (n, 2): every static obstacle, every
+    moving one (relative to its velocity) and, when g.separation_m > 0, every other vehicle.
+    No-op when g.guard is off. control_step applies it to V_out; gcs fly and gcs sim apply
+    it again to the setpoint after the tracking stage (gcs.control.track), whose speed
+    correction along V_out scales V_out's approach component with it (UAV1 came to 1.4 m
+    of O1's safe radius in sim, 0.6 m on PX4, against the 2.5 m the guard aims at)."""
+    if not g.guard:
+        return v
+    if backend == "compiled":
+        from gcs.control._kernel import guard_kernel
+
+        out = np.array(v, float, order="C")
+        guard_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), out,
+                     obs.static_centre_m, obs.static_r_min_m, obs.moving_start_m, obs.moving_vel_m_s,
+                     obs.moving_r_min_m, g.array)
+        return out
+    centres = obs.moving_at(t_s)
+    for _ in range(GUARD_PASSES):
+        v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s)
+        v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
+                                obs_vel=obs.moving_vel_m_s)
+        if g.separation_m > 0:  # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
+            v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
+                                    g.response_s, obs_vel=vel)
+    return v
 
 
 def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains, method: str) -> tuple:
