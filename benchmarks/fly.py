@@ -58,7 +58,7 @@ def run(n: int, seconds: float, speed_factor: float = 1.0) -> dict:
         path.write_text(json.dumps(mission(n, seconds)))
         out = Path(tmp) / "run"
         # --hold: the landing is not what is measured, and from 10-18 m it costs 15 s a run
-        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--hold", "--out", str(out),
+        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--no-plots", "--hold", "--out", str(out),
                                "--speed-factor", str(speed_factor)],
                               capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:

@@ -69,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     fly.add_argument("--out", metavar="DIR", help="run folder (default runs/<timestamp>/)")
     fly.add_argument("--hold", action="store_true", help="hold at the end instead of landing")
     fly.add_argument("--quiet", action="store_true", help="no live view, only the result")
+    fly.add_argument("--no-plots", dest="plots", action="store_false",
+                     help="write no figures into the run folder (the data, metrics and logs are written)")
     fly.add_argument("--stub-arg", action="append", default=[], metavar="ARG",
                      help="pass ARG to the bundled sitl-stub (fault injection, e.g. --stub-arg=--deny-arm=1)")
     fly.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
@@ -220,7 +222,7 @@ def _fly(args) -> int:
         raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
-                    log=lambda s: print(s, flush=True), stub_args=args.stub_arg)
+                    log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots)
 
     async def go():
         task = asyncio.current_task()

@@ -75,8 +75,9 @@ class FlightRecord:
 
 class Flight:
     def __init__(self, mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
-                 quiet: bool = False, log=print, stub_args: list[str] | None = None):
+                 quiet: bool = False, log=print, stub_args: list[str] | None = None, plots: bool = True):
         self.m, self.out, self.k = mission, out_dir, speed_factor
+        self.plots = plots                     # the run folder's figures (about 3 s of CPU at the end)
         self.on_finish = on_finish or mission.flight.on_finish
         self.quiet, self.log = quiet, log
         self.n = len(mission.vehicles)
@@ -651,7 +652,8 @@ class Flight:
             try:
                 from gcs import plot
 
-                plot.sim_figures(self.m, {"flight": r}, self.out)
+                if self.plots:
+                    plot.sim_figures(self.m, {"flight": r}, self.out)
             except Exception as e:                  # a picture never costs the flight's data
                 self.summary["plot_error"] = str(e)
 

@@ -18,6 +18,7 @@ from gcs.planning.hermite import HermitePath
 
 TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
+_END_BLEND = 8                # samples over which obstacle smoothing fades out at a path's ends
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
 
 
@@ -158,7 +159,12 @@ def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
         near = np.zeros(len(pts), bool)
         for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
             near |= np.linalg.norm(pts - c, axis=1) < r + 6.0
-        pts[near] = smooth[near]
+        # the path's two ends stay where they are (the end is the vehicle's slot at the goal:
+        # an edge-padded average pulled UAV1's 2 m back from it, 14 m from P1), blended in
+        # over the last _END_BLEND samples
+        k_end = np.minimum(np.arange(len(pts)), np.arange(len(pts))[::-1])
+        blend = np.clip(k_end / _END_BLEND, 0.0, 1.0)[:, None]
+        pts[near] += (blend * (smooth - pts))[near]
     d = np.gradient(pts, axis=0)
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     tan = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), tan)

@@ -7,6 +7,7 @@ import numpy as np
 
 CONVERGED_M = 2.0             # |zeta| below this, and staying below for HOLD_S, counts as converged
 HOLD_S = 2.0
+FINAL_WINDOW_S = 1.0          # final_error_m: the median over the last this long
 
 
 def convergence_time(t_s: np.ndarray, err_m: np.ndarray) -> float | None:
@@ -106,6 +107,9 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
     ach_acc = np.linalg.norm(np.diff(res.vel_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
     cmd_speed = np.linalg.norm(res.cmd_m_s, axis=2)
     quiet = steady(res, mission)
+    # the final error: the median over the last FINAL_WINDOW_S, since one noisy progress sample
+    # at the path's end turns the leader's frame (1 m at a 20 m offset for 3 degrees)
+    last = res.t_s >= res.t_s[-1] - FINAL_WINDOW_S
     out = {}
     for i, vid in enumerate(ids):
         others = [np.linalg.norm(res.pos_m[:, i] - res.pos_m[:, j], axis=1).min() for j in range(len(ids)) if j != i]
@@ -117,7 +121,7 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
         out[vid] = {
             "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4),
             "formation_error_rms_whole_m": round(float(np.sqrt(np.mean(err[:, i] ** 2))), 4),
-            "final_error_m": round(float(err[-1, i]), 4),
+            "final_error_m": round(float(np.median(err[last, i])), 4),
             "steady_error_max_m": round(float(err[quiet, i].max()), 4) if quiet.any() else None,
             "converged_after_s": _round(convergence_after(res.t_s, err[:, i])),
             "clearance_m": {oid: round(float(c[i]), 3) for oid, c in clear.items()},

@@ -22,9 +22,10 @@ def paper_mission():
 
 
 def pytest_collection_modifyitems(config, items):
-    """Under pytest-xdist (--dist loadgroup): every real-PX4 test in one group, so two never
-    run at once (they share PX4 instance numbers and UDP 14550); every other test with its
-    module, so a module-scoped fixture (a whole flight) runs once."""
+    """Under pytest-xdist (`make test` runs -n 2 --dist loadgroup): the real-PX4 tests in one
+    group, everything else in another. PX4 flies in real time on about a core, so its
+    flights run beside the rest, which keeps one worker: two sped-up stub flights at once
+    want more than the two cores CI has, and a starved control loop is not a test of the
+    controller. One group per module would also run module-scoped flights once."""
     for item in items:
-        group = "px4" if item.get_closest_marker("px4") else item.module.__name__
-        item.add_marker(pytest.mark.xdist_group(group))
+        item.add_marker(pytest.mark.xdist_group("px4" if item.get_closest_marker("px4") else "main"))

@@ -25,10 +25,11 @@ pytestmark = pytest.mark.timeout(300)
 LOSE_UAV3 = ("--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 30 s
 
 
-def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200):
-    """Run `gcs fly --quiet` to completion; the CompletedProcess."""
+def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200, plots: bool = False):
+    """Run `gcs fly --quiet` to completion (figures only when asked: 3 s each); the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
-                           "--out", str(out), *extra], capture_output=True, text=True, timeout=timeout)
+                           "--out", str(out), *extra, *([] if plots else ["--no-plots"])], capture_output=True,
+                          text=True, timeout=timeout)
 
 
 def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
@@ -66,7 +67,7 @@ def _tlog(path):
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
-    proc = _fly(PAPER, out, k=K_FLOWN, timeout=280)
+    proc = _fly(PAPER, out, k=K_FLOWN, timeout=280, plots=True)
     return proc, out
 
 
@@ -172,7 +173,7 @@ def test_a_vehicle_that_never_answers_is_named_and_nothing_is_armed(tmp_path, pa
 
 def test_ctrl_c_mid_flight_leaves_vehicles_holding(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet",
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet", "--no-plots",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 120
@@ -236,7 +237,7 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_d
 def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
     """gcs fly killed with SIGKILL: the sitl-stub it started stops by itself."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet", "--no-plots",
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         end = time.monotonic() + 60

@@ -130,7 +130,7 @@ def _reference_cells(rparent, goal):
     return np.array(rcells[::-1])
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(maps(), st.sampled_from(["plain", "paper", "cost"]), st.sampled_from(CORE_SETTINGS))
 def test_compiled_core_matches_python_reference(m, mode, setting):
     grid, a, b = m

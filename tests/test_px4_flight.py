@@ -30,7 +30,7 @@ CLEARANCE_M = 1.0
 
 
 def _fly(mission, out, timeout_s: float = 300):
-    return subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(mission), "--quiet", "--out", str(out)],
+    return subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(mission), "--quiet", "--no-plots", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), timeout_s
 
 

@@ -118,9 +118,11 @@ def test_cli_sim_json_and_plots(tmp_path):
 def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, vehicle):
     """gcs._simkernel against the Python loop over sitl_stub.physics.step and the numpy
     control step: the same noise draws, the re-plan at 20 s, every recorded series."""
-    dur = 22.0 if rate is None else 1.0
-    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, backend="numpy", vehicle=vehicle)
-    b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, duration_s=dur, vehicle=vehicle)
+    # 22 s (past the re-plan) on a 4 ms physics step, or 1 s at a 1 kHz control rate on the paper's 1 ms
+    dur, dt = (22.0, 0.004) if rate is None else (1.0, None)
+    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur, backend="numpy",
+                 vehicle=vehicle)
+    b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur, vehicle=vehicle)
     assert a.events == b.events and len(a.tables) == len(b.tables)
     for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "max_accel_m_s2"):
         np.testing.assert_allclose(getattr(b, key), getattr(a, key), atol=1e-9, err_msg=key)

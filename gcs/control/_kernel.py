@@ -20,7 +20,6 @@ GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gai
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
  LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION) = range(len(GAIN_FIELDS))
 EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
-GUARD_PASSES = 3                  # gcs.control.step's
 TURN_FLOOR = 1.0                  # gcs.control.pathfollow.TURN_SPEED_FLOOR_M_S
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
@@ -81,10 +80,7 @@ def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp
 def guard_kernel(t, pos, vel, v, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp):
     """gcs.control.step.guard on v (n, 2) in place (the caller checks the guard switch)."""
     for i in range(v.shape[0]):
-        vx, vy = v[i, 0], v[i, 1]
-        for _ in range(GUARD_PASSES):
-            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
-        v[i, 0], v[i, 1] = vx, vy
+        v[i, 0], v[i, 1] = _guards(i, v[i, 0], v[i, 1], t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
 
 
 @njit(cache=True, inline="always")
@@ -242,8 +238,8 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
             ux, uy = _repulsion(pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], st_rmin[k], st_rmax[k],
                                 gp[OBS_B], gp[OBS_C])
             ux, uy = cap_xy(ux, uy, cap)
-            fx += ux
-            fy += uy
+            fx += taper[i] * ux                               # faded on arrival, as the numpy step's
+            fy += taper[i] * uy
         for k in range(mv_start.shape[0]):                  # moving obstacles: prediction and eq. 23-24
             cx, cy = mv_start[k, 0] + t * mv_vel[k, 0], mv_start[k, 1] + t * mv_vel[k, 1]
             bx, by = mv_vel[k, 0], mv_vel[k, 1]
@@ -284,7 +280,6 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
             scale = gp[V_MIN] / max(s, _EPS)
         vx, vy = vx * scale, vy * scale
         if guard:
-            for _ in range(GUARD_PASSES):
-                vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
+            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
         dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

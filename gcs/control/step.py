@@ -21,9 +21,6 @@ METHODS = ("improved", "traditional")
 # the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
 # (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
 TRACK_SLEW_FRACTION = 0.8
-# each guard is a half-plane on the velocity; one pass in turn lets a later one undo an
-# earlier (M1's pushed UAV1 back towards O1): cyclic projection onto all of them
-GUARD_PASSES = 3
 SEPARATION_MARGIN_M = 1.0      # the separation guard stops this far outside safety.min_separation_m
 
 
@@ -200,8 +197,11 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     # each source's force is capped at a_max before the sum (NOTES 8 caps the acceleration)
     cap = g.a_max * g.mass_factor
     force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
-    force += avoid.obstacle_repulsion(pos, obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m,
-                                      g.obs_b, g.obs_c_m, cap)
+    # a static obstacle's field fades with the arrival taper (not in the paper): a slot at the
+    # goal inside P1's influence circle held UAV1 1.2 m off it, the field against the arrival
+    # pull; the planned slot is outside every safe radius (pre-arm check) and the guard stays
+    force += taper[:, None] * avoid.obstacle_repulsion(pos, obs.static_centre_m, obs.static_r_min_m,
+                                                       obs.static_r_max_m, g.obs_b, g.obs_c_m, cap)
     centres = obs.moving_at(t_s)
     for j in range(len(centres)):                 # a loop over moving obstacles, not vehicles
         rel = avoid.predicted_offset(pos - centres[j], v_r - obs.moving_vel_m_s[j], g.predict_s)
@@ -243,13 +243,12 @@ def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obst
                      obs.moving_r_min_m, g.array)
         return out
     centres = obs.moving_at(t_s)
-    for _ in range(GUARD_PASSES):
-        v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s)
-        v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
-                                obs_vel=obs.moving_vel_m_s)
-        if g.separation_m > 0:  # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
-            v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                    g.response_s, obs_vel=vel)
+    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s)
+    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
+                            obs_vel=obs.moving_vel_m_s)
+    if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
+        v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
+                                g.response_s, obs_vel=vel)
     return v
 
 
