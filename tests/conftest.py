@@ -21,11 +21,20 @@ def paper_mission():
     return mission.load(PAPER)
 
 
+# computation in this process (or a short `gcs plan`/`gcs sim`): no stub flight in them
+COMPUTE_MODULES = {"test_cli", "test_control", "test_fuzz", "test_hermite", "test_metrics", "test_mission",
+                   "test_planner", "test_planner_properties", "test_px4_model_fit", "test_scenarios", "test_sim",
+                   "test_stub_physics"}
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under pytest-xdist (`make test` runs -n 2 --dist loadgroup): the real-PX4 tests in one
-    group, everything else in another. PX4 flies in real time on about a core, so its
-    flights run beside the rest, which keeps one worker: two sped-up stub flights at once
-    want more than the two cores CI has, and a starved control loop is not a test of the
-    controller. One group per module would also run module-scoped flights once."""
+    """Two groups for pytest-xdist (`make test` runs -n 2 --dist loadgroup): the real-PX4
+    tests with the computation-only modules, and every test that flies the stub. Two
+    sped-up stub flights at once want more than the two cores CI has (a starved control
+    loop is not a test of the controller); PX4 flies in real time on about a core and held
+    its bars beside everything else. A module's tests stay together, so a module-scoped
+    flight runs once."""
     for item in items:
-        item.add_marker(pytest.mark.xdist_group("px4" if item.get_closest_marker("px4") else "main"))
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        px4_or_compute = item.get_closest_marker("px4") is not None or module in COMPUTE_MODULES
+        item.add_marker(pytest.mark.xdist_group("px4+compute" if px4_or_compute else "stub flights"))
