@@ -20,6 +20,7 @@ from pymavlink import mavutil
 from gcs import metrics, px4
 from gcs.sim import simulate
 from gcs.sitl import Px4Swarm
+from tests.conftest import ROOT
 from tests.px4kit import require_px4
 
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(600)]
@@ -34,12 +35,13 @@ def _fly(mission, out, timeout_s: float = 300):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), timeout_s
 
 
-def test_the_paper_mission_completes_on_three_px4_instances(tmp_path, paper_doc, paper_mission):
-    build = require_px4()
-    m = paper_mission
-    with Px4Swarm(m, build, first_instance=0) as swarm:
-        path = tmp_path / "paper_px4.json"
-        path.write_text(json.dumps(swarm.mission_json(paper_doc)))
+def _fly_on_px4_with_margins(tmp_path, doc: dict, m) -> dict:
+    """Fly mission m (its document doc) on one PX4 instance per vehicle: it completes,
+    lands and disarms all, with no safety violation, every vehicle CLEARANCE_M outside
+    every safe radius and the minimum separation apart; the metrics' vehicles."""
+    with Px4Swarm(m, require_px4(), first_instance=0) as swarm:
+        path = tmp_path / "mission_px4.json"
+        path.write_text(json.dumps(swarm.mission_json(doc)))
         out = tmp_path / "run"
         proc, timeout_s = _fly(path, out)
         stdout, stderr = proc.communicate(timeout=timeout_s)
@@ -54,11 +56,28 @@ def test_the_paper_mission_completes_on_three_px4_instances(tmp_path, paper_doc,
         assert v["min_vehicle_distance_m"] >= m.safety.min_separation_m, (vid, v["min_vehicle_distance_m"])
         for oid, d in v["min_obstacle_distance_m"].items():
             assert d - safe[oid] >= CLEARANCE_M, (vid, oid, d, safe[oid])
+    return met
+
+
+def test_the_paper_mission_completes_on_three_px4_instances(tmp_path, paper_doc, paper_mission):
+    m = paper_mission
+    met = _fly_on_px4_with_margins(tmp_path, paper_doc, m)
     ref = metrics.method_metrics(simulate(m, "improved"), m)["vehicles"]       # the PX4-like model
     for i, v in enumerate(m.vehicles):
         if i != m.leader_index:
             fly_rms, sim_rms = met[v.id]["formation_error_rms_m"], ref[v.id]["formation_error_rms_m"]
             assert sim_rms / 1.3 <= fly_rms <= sim_rms * 1.3, (v.id, fly_rms, sim_rms)
+
+
+def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(tmp_path):
+    """The hardest encounter of the scenario suite, flown on PX4 rather than the model: a
+    moving obstacle down the route at the leader, closing at 9 m/s (gcs sweep's bars, on
+    the real autopilot)."""
+    from gcs import mission
+
+    path = ROOT / "missions" / "scenarios" / "head_on.json"
+    met = _fly_on_px4_with_margins(tmp_path, json.loads(path.read_text()), mission.load(path))
+    assert set(met) == {"UAV1", "UAV2", "UAV3"}
 
 
 def test_sigkill_mid_formation_on_px4_every_vehicle_leaves_offboard_and_lands(tmp_path, paper_doc, paper_mission):
