@@ -1,5 +1,6 @@
 import copy
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -33,8 +34,28 @@ def pytest_collection_modifyitems(config, items):
     sped-up stub flights at once want more than the two cores CI has (a starved control
     loop is not a test of the controller); PX4 flies in real time on about a core and held
     its bars beside everything else. A module's tests stay together, so a module-scoped
-    flight runs once."""
+    flight runs once. The PX4 tests come first in their group: the computation after them
+    runs at a lower CPU priority (_yield_the_cpu_to_flights)."""
+    items.sort(key=lambda item: item.get_closest_marker("px4") is None)      # stable: PX4 first
     for item in items:
-        module = item.module.__name__.rsplit(".", 1)[-1]
-        px4_or_compute = item.get_closest_marker("px4") is not None or module in COMPUTE_MODULES
-        item.add_marker(pytest.mark.xdist_group("px4+compute" if px4_or_compute else "stub flights"))
+        item.add_marker(pytest.mark.xdist_group("px4+compute" if _px4_or_compute(item) else "stub flights"))
+
+
+def _px4_or_compute(item) -> bool:
+    return item.get_closest_marker("px4") is not None or item.module.__name__.rsplit(".", 1)[-1] in COMPUTE_MODULES
+
+
+_NICE = 10
+
+
+@pytest.fixture(autouse=True)
+def _yield_the_cpu_to_flights(request):
+    """Under xdist, a computation-only test runs at nice 10 (its subprocesses too): beside a
+    sped-up stub flight on the other worker it would otherwise take a whole core, and the
+    flight's 10-20 ms control loop stalled for 200 ms (a fly-away crossed the fence before
+    its prediction). A process can raise its niceness but not lower it back, so this
+    worker's PX4 tests run before it (collection order above)."""
+    if "PYTEST_XDIST_WORKER" in os.environ and request.node.get_closest_marker("px4") is None \
+            and _px4_or_compute(request.node) and os.nice(0) < _NICE:
+        os.nice(_NICE - os.nice(0))
+    yield
