@@ -32,11 +32,8 @@ def pytest_collection_modifyitems(config, items):
     """Two groups for pytest-xdist (`make test` runs -n 2 --dist loadgroup): the real-PX4
     tests with the computation-only modules, and every test that flies the stub. Two
     sped-up stub flights at once want more than the two cores CI has (a starved control
-    loop is not a test of the controller); PX4 flies in real time on about a core and held
-    its bars beside everything else. A module's tests stay together, so a module-scoped
-    flight runs once. The PX4 tests come first in their group: the computation after them
-    runs at a lower CPU priority (_yield_the_cpu_to_flights)."""
-    items.sort(key=lambda item: item.get_closest_marker("px4") is None)      # stable: PX4 first
+    loop is not a test of the controller). A module's tests stay together, so a
+    module-scoped flight runs once."""
     for item in items:
         item.add_marker(pytest.mark.xdist_group("px4+compute" if _px4_or_compute(item) else "stub flights"))
 
@@ -49,13 +46,13 @@ _NICE = 10
 
 
 @pytest.fixture(autouse=True)
-def _yield_the_cpu_to_flights(request):
-    """Under xdist, a computation-only test runs at nice 10 (its subprocesses too): beside a
-    sped-up stub flight on the other worker it would otherwise take a whole core, and the
-    flight's 10-20 ms control loop stalled for 200 ms (a fly-away crossed the fence before
-    its prediction). A process can raise its niceness but not lower it back, so this
-    worker's PX4 tests run before it (collection order above)."""
-    if "PYTEST_XDIST_WORKER" in os.environ and request.node.get_closest_marker("px4") is None \
-            and _px4_or_compute(request.node) and os.nice(0) < _NICE:
+def _yield_the_cpu_to_stub_flights(request):
+    """Under xdist the PX4-and-computation worker runs at nice 10 (PX4 and every subprocess
+    too), so a sped-up stub flight on the other worker gets the CPU it needs: a stub flight
+    at 4x takes 1.1 cores, a PX4 flight about one, a computation test one, and a starved
+    10-20 ms control loop stalled for 200 ms (a fly-away crossed the fence before its
+    prediction; UAV1 predicted inside O1). PX4 flies in real time and holds its bars on
+    what is left; it did so beside everything else at nice 0."""
+    if "PYTEST_XDIST_WORKER" in os.environ and _px4_or_compute(request.node) and os.nice(0) < _NICE:
         os.nice(_NICE - os.nice(0))
     yield
