@@ -23,7 +23,7 @@ run: $(STAMP)
 	$(BIN)/gcs fly missions/paper.json
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=15
+	$(BIN)/python -m pytest -q --durations=15
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plan.py
