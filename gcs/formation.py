@@ -142,6 +142,11 @@ def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
     """Push samples inside (safe radius + margin) radially out to it, then smooth the
     dents so the path stays flyable; tangents follow the new polyline."""
     pts = pts.copy()
+    # the path's two ends stay where they are (the end is the vehicle's slot at the goal: an
+    # edge-padded average pulled UAV1's 2 m back from it, 14 m from P1): the smoothing is
+    # blended in over the last _END_BLEND samples at each end
+    k_end = np.minimum(np.arange(len(pts)), np.arange(len(pts))[::-1])
+    blend = np.clip(k_end / _END_BLEND, 0.0, 1.0)[:, None]
     for _ in range(3):                            # pushing out of one circle may enter another
         moved = False
         for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
@@ -159,11 +164,6 @@ def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
         near = np.zeros(len(pts), bool)
         for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
             near |= np.linalg.norm(pts - c, axis=1) < r + 6.0
-        # the path's two ends stay where they are (the end is the vehicle's slot at the goal:
-        # an edge-padded average pulled UAV1's 2 m back from it, 14 m from P1), blended in
-        # over the last _END_BLEND samples
-        k_end = np.minimum(np.arange(len(pts)), np.arange(len(pts))[::-1])
-        blend = np.clip(k_end / _END_BLEND, 0.0, 1.0)[:, None]
         pts[near] += (blend * (smooth - pts))[near]
     d = np.gradient(pts, axis=0)
     norm = np.linalg.norm(d, axis=1, keepdims=True)
