@@ -328,7 +328,9 @@ class Px4Vehicle:
         if armed and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             if self.took_off and self.touchdown_time is not None and now - self.touchdown_time >= self.params["COM_DISARM_LAND"]:
                 self._disarm("Disarmed by landing")
-            elif not self.took_off and now - self.arm_time >= self.params["COM_DISARM_PRFLT"] > 0:
+            # commander's handleAutoDisarm: the hysteresis is COM_SPOOLUP_TIME + COM_DISARM_PRFLT
+            elif (not self.took_off and self.params["COM_DISARM_PRFLT"] > 0
+                  and now - self.arm_time >= self.params["COM_SPOOLUP_TIME"] + self.params["COM_DISARM_PRFLT"]):
                 self._disarm("Disarmed by auto preflight disarming")
         if not self.armed and self.took_off and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             self.took_off = False

@@ -68,7 +68,8 @@ def _set_param(c: Client, name: str, value: float, int32: bool = False) -> None:
 def test_arming_rules_and_auto_disarm(client):
     """Disarmed, the switch to OFFBOARD is accepted with no setpoint, but arming in OFFBOARD
     is then refused until setpoints flow; armed in hold on the ground, the vehicle
-    disarms itself after COM_DISARM_PRFLT."""
+    disarms itself COM_SPOOLUP_TIME + COM_DISARM_PRFLT after arming (commander's
+    handleAutoDisarm), timed on the vehicle's clock to within a heartbeat."""
     c = client
     assert c.wait(lambda s: not s.armed, 10)
     time.sleep(1.5)                                  # no setpoint younger than COM_OF_LOSS_T
@@ -80,11 +81,15 @@ def test_arming_rules_and_auto_disarm(client):
     assert c.wait(lambda s: s.mode == px4.HOLD_MODE, 2)
     _set_param(c, "COM_DISARM_PRFLT", 4.0)
     try:
+        t0 = time.monotonic()
         _ready_to_arm(c)
-        t_arm = time.monotonic()
         assert c.wait(lambda s: s.armed, 2)
-        assert c.wait(lambda s: not s.armed, 10), f"{c.t.kind}: still armed on the ground"
-        assert 3.0 <= time.monotonic() - t_arm <= 7.0
+        assert c.wait(lambda s: not s.armed, 12), f"{c.t.kind}: still armed on the ground"
+        armed = lambda hb: bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)  # noqa: E731
+        seen_armed, t_arm_s = c.vehicle_s_at(t0, armed)
+        held_s = c.vehicle_s_at(seen_armed, lambda hb: not armed(hb))[1] - t_arm_s
+        # expected 1 + 4 = 5 s; each end is seen at a 1 Hz heartbeat
+        assert 4.0 <= held_s <= 6.2, f"{c.t.kind}: disarmed {held_s:.2f} s after arming on its clock"
     finally:
         _set_param(c, "COM_DISARM_PRFLT", 10.0)
 

@@ -205,12 +205,13 @@ def test_takeoff_hold_land_and_auto_disarm():
 
 
 def test_preflight_auto_disarm():
-    with running_stub(1, speed_factor=K, params={"COM_DISARM_PRFLT": 3.0}) as srv:
+    """PX4's commander counts COM_SPOOLUP_TIME + COM_DISARM_PRFLT from arming."""
+    with running_stub(1, speed_factor=K, params={"COM_DISARM_PRFLT": 3.0, "COM_SPOOLUP_TIME": 1.5}) as srv:
         c = ready_client(srv)
         k = c.mark()
         assert results(c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == [0]
-        msg = c.recv("STATUSTEXT", 5, cond=lambda m: "auto preflight disarming" in m.text, since=k)
-        assert msg is not None and 2.9 <= srv.now() - srv.vehicles[0].arm_time <= 3.5
+        msg = c.recv("STATUSTEXT", 8, cond=lambda m: "auto preflight disarming" in m.text, since=k)
+        assert msg is not None and 4.4 <= srv.now() - srv.vehicles[0].arm_time <= 5.0
         assert not srv.world.armed[0]
 
 
