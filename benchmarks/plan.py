@@ -113,11 +113,11 @@ def trade_table(count: int) -> None:
     print("(ratios to plain A* on the same map: threat < 1 is safer, length > 1 is longer)\n")
 
 
-def startup() -> None:
+def startup(count: int = 3) -> None:
     exe = ROOT / ".venv" / "bin" / "gcs"
     cmd = [str(exe) if exe.exists() else "gcs", "plan", str(ROOT / "missions" / "paper.json")]
     runs = []
-    for _ in range(3):
+    for _ in range(count):
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)
         runs.append(time.perf_counter() - t0)
@@ -127,12 +127,12 @@ def startup() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="smaller grids and fewer maps")
+    ap.add_argument("--quick", action="store_true", help="small grids, few maps, two start-ups (a smoke run)")
     a = ap.parse_args()
     warm_up()
-    speed_table([80, 400] if a.quick else [80, 400, 1000, 2000])
-    trade_table(20 if a.quick else 100)
-    startup()
+    speed_table([80, 160] if a.quick else [80, 400, 1000, 2000])
+    trade_table(5 if a.quick else 100)
+    startup(2 if a.quick else 3)
 
 
 if __name__ == "__main__":

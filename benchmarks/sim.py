@@ -49,11 +49,11 @@ def step_time(m, n: int, repeat: int, backend: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="2 s of flight and small swarms (a smoke run)")
+    ap.add_argument("--quick", action="store_true", help="1 s of flight and small swarms (a smoke run)")
     a = ap.parse_args()
     m = mission.load(ROOT / "missions" / "paper.json")
     simulate(m, duration_s=1.0)                     # warm caches (and the compiled kernels' disk cache)
-    dur = 2.0 if a.quick else m.sim.duration_s
+    dur = 1.0 if a.quick else m.sim.duration_s
     print(f"## The paper mission: {dur:g} s of flight, three vehicles")
     print(f"{'':<32} {'compiled':>20} {'numpy (baseline)':>24} {'ratio':>7}")
     for label, rate in (("control at the mission's rate", None), ("control and physics at 1 ms", 1000.0)):

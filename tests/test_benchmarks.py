@@ -14,7 +14,8 @@ SMOKE = {
     "plan.py": ["--quick"],
     "stub.py": ["--seconds", "1", "--counts", "1"],
     "sim.py": ["--quick"],
-    "faults.py": ["--loss", "20", "--latency", "100", "--speed-factor", "4", "--duration", "5"],   # + the clean run
+    # the clean run only: test_fly flies the whole mission through 20 % loss and 100 ms
+    "faults.py": ["--loss", "0", "--latency", "0", "--speed-factor", "4", "--duration", "3"],
     "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],
 }
 

@@ -125,6 +125,10 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
     # may catch it first, which is right but not what this test is about; that one is
     # allowed 2 a_max here so that the geofence prediction is what stops the flight
     paper_doc["safety"]["tolerance"] = 1.0
+    # flying west it may also head for M1 (where depends on when the formation began in the
+    # stub's time): a predicted M1 violation stopped the flight first once, also right, also
+    # not this test's subject
+    paper_doc["moving_obstacles"] = []
     # the stub's clock starts before the ground station has planned and climbed (14-17 s on a
     # loaded machine): the fault starts at 22 s, well into the formation
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=0@22:0,-8")

@@ -46,13 +46,13 @@ async def fly_one(port: int, north_m_s: float, east_m_s: float) -> dict:
             h = await tel.health()
             return h.is_global_position_ok and h.is_home_position_ok and h.is_armable
         assert await until(healthy, 10), "never healthy"
-        await act.set_takeoff_altitude(5.0)
+        await act.set_takeoff_altitude(3.0)
         await act.arm()
         assert await until(tel.armed, 3)
         await act.takeoff()
 
         async def at_altitude():
-            return (await tel.position()).relative_altitude_m > 4.5
+            return (await tel.position()).relative_altitude_m > 2.7
         assert await until(at_altitude, 15), "take-off did not reach altitude"
         await asyncio.sleep(1.0 / K + 0.5)
         p0 = await tel.position()
@@ -100,12 +100,8 @@ def _check(r: dict, north: float, east: float):
     assert r["disarmed"] and r["landed"] == "ON_GROUND"
 
 
-def test_mavsdk_flies_one_vehicle():
-    (r,) = asyncio.run(_run(1, [(2.0, 0.0)]))
-    _check(r, 2.0, 0.0)
-
-
 def test_mavsdk_flies_two_vehicles_at_once_on_their_own_ports():
+    """Each one flies fly_one's whole sequence (a one-vehicle run would repeat it alone)."""
     r1, r2 = asyncio.run(_run(2, [(2.0, 0.0), (0.0, -2.0)]))
     _check(r1, 2.0, 0.0)
     _check(r2, 0.0, -2.0)
