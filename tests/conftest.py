@@ -14,6 +14,15 @@ def paper_doc() -> dict:
     return copy.deepcopy(json.loads(PAPER.read_text()))
 
 
+def low(doc: dict, base_m: float = 4.0) -> dict:
+    """doc with its vehicles at 4, 5, 6 ... m instead of the paper's 10, 12, 14: the same
+    formation, faults and policies, with about 11 s less landing (0.7 m/s) and 3 s less
+    climb in vehicle time. For the fault flights, none of which is about altitude."""
+    for i, v in enumerate(doc["vehicles"]):
+        v["altitude_m"] = base_m + i
+    return doc
+
+
 @pytest.fixture(scope="session")
 def paper_mission():
     from gcs import mission

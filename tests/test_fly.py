@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from gcs import px4  # noqa: E402
-from tests.conftest import PAPER  # noqa: E402
+from tests.conftest import PAPER, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 2.0                  # speed factor of the Ctrl-C test
@@ -41,10 +41,10 @@ def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
 
 
 def _short(doc: dict) -> dict:
-    """The paper mission with 32 s of formation: enough for a drop-out at 30 s of the
-    stub's time (about 17 s into the formation) and a return at 36 s."""
+    """The paper mission, low, with 32 s of formation: enough for a drop-out at 30 s of the
+    stub's time (about 19 s into the formation) and a return at 36 s."""
     doc["sim"]["duration_s"] = 32
-    return doc
+    return low(doc)
 
 
 def _flown_ok(tmp_path, doc: dict, *extra):

@@ -16,12 +16,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from gcs import px4  # noqa: E402
+from tests.conftest import low  # noqa: E402
 from tests.stubkit import free_udp_port, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.timeout(120)
 
 
 def test_sigkill_mid_flight_every_vehicle_leaves_offboard_and_lands_apart(tmp_path, paper_doc):
+    low(paper_doc)
     n = len(paper_doc["vehicles"])
     ports = [free_udp_port() for _ in range(n)]
     watch_port = free_udp_port()

@@ -2,6 +2,7 @@
 in flight: a vehicle that flies away (stub fault) under each policy."""
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 
 from gcs import mission, safety
 from gcs.formation import plan_tables
+from tests.conftest import low
 from tests.test_fly import _fly_doc as _fly, _tlog
 
 pytestmark = pytest.mark.timeout(200)
@@ -119,7 +121,7 @@ def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
 def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_path, paper_doc, policy, doing):
     """UAV1 flies west at 8 m/s from 22 s whatever it is sent: the monitor predicts it
     crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
-    paper_doc["sim"]["duration_s"] = 26
+    low(paper_doc)["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = policy
     # the PX4-like vehicle turns round at its tilt limit (8.6 m/s2): the acceleration check
     # may catch it first, which is right but not what this test is about; that one is
@@ -146,12 +148,14 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
-    paper_doc["sim"]["duration_s"] = 32
+    low(paper_doc)["sim"]["duration_s"] = 32
     paper_doc["safety"]["policy"] = "land_offender"
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@22:0,10")   # well into the formation
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
-    assert "predicted geofence violation: UAV3" in events and "UAV3 landing, the rest fly on" in events
+    # flying east at 10 m/s it is predicted to cross the fence or, depending on where it was
+    # when the fault began (the stub's clock against the formation's), O5's safe radius first
+    assert re.search(r"safety: predicted (geofence|obstacle) violation: UAV3 .*UAV3 landing, the rest fly on", events)
     assert "finished: landed and disarmed" in events
     summary = json.loads((out / "summary.json").read_text())
     assert summary["landed_by_safety"] == ["UAV3"]

@@ -199,7 +199,9 @@ def test_a_signed_flight_end_to_end(tmp_path, paper_doc):
     from tests.test_fly import _fly_doc
 
     _key_file(tmp_path, "formation passphrase")
-    doc = dict(paper_doc, sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"], signing_key_file="key"))
+    from tests.conftest import low
+
+    doc = dict(low(paper_doc), sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"], signing_key_file="key"))
     proc, out = _fly_doc(tmp_path, doc)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
