@@ -18,7 +18,7 @@ from gcs import px4
 from tests.px4kit import Client, start_px4, start_stub
 
 M = mavutil.mavlink
-PX4_INSTANCE = 5                     # ports 14545 / 14585: clear of the flight tests' 0..2
+PX4_INSTANCE = 9                     # ports 14549 / 14589: clear of the flight tests' 0..8
 pytestmark = pytest.mark.timeout(240)
 
 
