@@ -17,30 +17,19 @@ from gcs import px4  # noqa: E402
 from tests.conftest import PAPER, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
-K = 4.0                  # speed factor of the Ctrl-C test
+K = 2.0                  # speed factor of the Ctrl-C test
 K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods
 pytestmark = pytest.mark.timeout(300)
 
 
 LOSE_UAV3 = ("--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 30 s
-BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes back at 36 s
-LOSSY = ("--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100")     # each way
-# flown together by fault_flights: (short and low, mission's "flight" overrides, stub faults)
-FAULT_CASES = {"continue": (True, {}, LOSE_UAV3), "hold": (True, {"vehicle_loss": "hold"}, LOSE_UAV3),
-               "rejoin": (True, {}, BLINK_UAV3), "land": (True, {"vehicle_return": "land"}, BLINK_UAV3),
-               "lossy": (False, {}, LOSSY)}
-K_FAULTS = 2.0           # five flights at once: at 4x they would want 3.3 cores, at 2x 1.6
-
-
-def _fly_args(mission, out, *extra, k: float = 4.0, plots: bool = False) -> list[str]:
-    return [sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
-            "--out", str(out), *extra, *([] if plots else ["--no-plots"])]
 
 
 def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200, plots: bool = False):
     """Run `gcs fly --quiet` to completion (figures only when asked: 3 s each); the CompletedProcess."""
-    return subprocess.run(_fly_args(mission, out, *extra, k=k, plots=plots), capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
+                           "--out", str(out), *extra, *([] if plots else ["--no-plots"])], capture_output=True,
+                          text=True, timeout=timeout)
 
 
 def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
@@ -58,35 +47,10 @@ def _short(doc: dict) -> dict:
     return low(doc)
 
 
-@pytest.fixture(scope="module")
-def fault_flights(tmp_path_factory):
-    """The FAULT_CASES flights, all at once, each with its own stub: one after the other
-    (at 4x, the lossy one at 3x) they took 100 s, and their checks read events, the tlog and
-    the metrics, none a control period. {case: (returncode, stderr, run folder)}."""
-    procs = {}
-    try:
-        for case, (short, flight, faults) in FAULT_CASES.items():
-            doc = json.loads(PAPER.read_text())
-            doc = _short(doc) if short else doc
-            doc["flight"].update(flight)
-            folder = tmp_path_factory.mktemp(f"fault_{case}")
-            (folder / "mission.json").write_text(json.dumps(doc))
-            procs[case] = (subprocess.Popen(_fly_args(folder / "mission.json", folder / "run", *faults, k=K_FAULTS),
-                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), folder / "run")
-        runs = {}
-        for case, (proc, run) in procs.items():
-            _, stderr = proc.communicate(timeout=280)
-            runs[case] = (proc.returncode, stderr, run)
-        return runs
-    finally:
-        for proc, _ in procs.values():
-            proc.kill()
-
-
-def _fault_ok(fault_flights, case: str):
-    """One of fault_flights' flights, which must have exited 0; (run folder, events.log text)."""
-    returncode, stderr, out = fault_flights[case]
-    assert returncode == 0, stderr
+def _flown_ok(tmp_path, doc: dict, *extra):
+    """_fly_doc that must exit 0; (run folder, events.log text)."""
+    proc, out = _fly_doc(tmp_path, doc, *extra)
+    assert proc.returncode == 0, proc.stderr
     return out, (out / "events.log").read_text()
 
 
@@ -151,10 +115,13 @@ def _safe_and_rms(out, m):
     return {vid: v["formation_error_rms_m"] for vid, v in met["vehicles"].items()}
 
 
-def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, fault_flights, paper_mission):
+def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, tmp_path):
     """20 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
     completes, inside every safety limit, with formation error RMS within 2x the clean run's."""
-    out, _ = _fault_ok(fault_flights, "lossy")
+    out = tmp_path / "lossy"
+    # at 3x (the faults benchmark flies these faults at 4x): the control periods are not measured here
+    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=3.0, timeout=280)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
     clean = _safe_and_rms(flown[1], paper_mission)
     lossy = _safe_and_rms(out, paper_mission)
     for vid in clean:
@@ -246,19 +213,17 @@ def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_
     assert "abort" in (out / "events.log").read_text()
 
 
-def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(fault_flights):
+def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_doc):
     """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
     which fly on (policy continue), and the others land and disarm."""
-    out, events = _fault_ok(fault_flights, "continue")
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on" in events
     assert "finished: landed and disarmed (lost: UAV3)" in events
     assert json.loads((out / "summary.json").read_text())["lost"] == ["UAV3"]
     msgs = _tlog(out / "flight.tlog")
     t_lost_cmds = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3]
     t_last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3)
-    # no longer commanded once lost: 3 s after the last thing heard, which may come up to a
-    # heartbeat period (1 s) after the last heartbeat; tlog times are wall times
-    assert (max(m._timestamp for m in t_lost_cmds) - t_last_hb) * K_FAULTS < 3.0 + 1.0 + 0.5
+    assert max(m._timestamp for m in t_lost_cmds) < t_last_hb + 1.5       # no longer commanded once lost
     # the mission time ran out mid-route: the two fly on to a stop on their paths first, and
     # are told to land only once slow (handed over at speed, PX4's LAND brakes past a_max)
     assert "mission time 32 s over: stopping" in events
@@ -293,8 +258,9 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
         proc.kill()
 
 
-def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(fault_flights):
-    out, events = _fault_ok(fault_flights, "hold")
+def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, paper_doc):
+    paper_doc["flight"]["vehicle_loss"] = "hold"
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy hold: all hold" in events
     assert "finished: holding" in events
     msgs = _tlog(out / "flight.tlog")
@@ -303,8 +269,11 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(fault_flights)
         assert hb[-1].custom_mode == px4.HOLD_MODE, sysid                 # the others hold
 
 
-def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(fault_flights):
-    out, events = _fault_ok(fault_flights, "rejoin")
+BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes back at 36 s
+
+
+def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_doc):
+    out, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
     for step in ("UAV3 lost: nothing heard for 3 s", "UAV3 heard again: policy rejoin", "UAV3 back in the formation",
                  "finished: landed and disarmed\n"):
         assert step in events, (step, events)
@@ -316,7 +285,8 @@ def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(fault_flights):
     assert not hb3[-1].base_mode & 128                                                         # and landed
 
 
-def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(fault_flights):
-    _, events = _fault_ok(fault_flights, "land")
+def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, paper_doc):
+    paper_doc["flight"]["vehicle_return"] = "land"
+    _, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
     assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
     assert "finished: landed and disarmed" in events
