@@ -17,12 +17,13 @@ from gcs import px4  # noqa: E402
 from tests.conftest import PAPER, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
-K = 2.0                  # speed factor of the Ctrl-C test
-K_FLOWN = 2.0            # the measured flight: 10 ms real-time control periods
+K = 4.0                  # speed factor of the Ctrl-C test
+K_FLOWN = 3.0            # the measured flight: 6.7 ms real-time control periods (alone, its ticks
+                         # were at most 16 ms late at 2x in a CI-like run: 2.4 periods at 3x)
 pytestmark = pytest.mark.timeout(300)
 
 
-LOSE_UAV3 = ("--stub-arg=--dead-at=30", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 30 s
+LOSE_UAV3 = ("--stub-arg=--dead-at=25", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 25 s
 
 
 def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200, plots: bool = False):
@@ -41,9 +42,10 @@ def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
 
 
 def _short(doc: dict) -> dict:
-    """The paper mission, low, with 32 s of formation: enough for a drop-out at 30 s of the
-    stub's time (about 19 s into the formation) and a return at 36 s."""
-    doc["sim"]["duration_s"] = 32
+    """The paper mission, low, with 26 s of formation: enough for a drop-out at 25 s of the
+    stub's time (11-14 s into the formation, which begins 10.5-13.5 s into the stub's time),
+    its loss 3 s later and a return at 31 s."""
+    doc["sim"]["duration_s"] = 26
     return low(doc)
 
 
@@ -119,8 +121,8 @@ def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, 
     """20 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
     completes, inside every safety limit, with formation error RMS within 2x the clean run's."""
     out = tmp_path / "lossy"
-    # at 3x (the faults benchmark flies these faults at 4x): the control periods are not measured here
-    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=3.0, timeout=280)
+    # at 4x, as the faults benchmark flies them: the control periods are not measured here
+    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=4.0, timeout=280)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     clean = _safe_and_rms(flown[1], paper_mission)
     lossy = _safe_and_rms(out, paper_mission)
@@ -214,7 +216,7 @@ def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_
 
 
 def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_doc):
-    """UAV3's link dies 30 s into the stub's time: it is declared lost, the log says so and
+    """UAV3's link dies 25 s into the stub's time: it is declared lost, the log says so and
     which fly on (policy continue), and the others land and disarm."""
     out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
     assert "UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on" in events
@@ -226,7 +228,7 @@ def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_d
     assert max(m._timestamp for m in t_lost_cmds) < t_last_hb + 1.5       # no longer commanded once lost
     # the mission time ran out mid-route: the two fly on to a stop on their paths first, and
     # are told to land only once slow (handed over at speed, PX4's LAND brakes past a_max)
-    assert "mission time 32 s over: stopping" in events
+    assert "mission time 26 s over: stopping" in events
     for sysid in (1, 2):
         land = min(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid
                    and m.command == mavutil.mavlink.MAV_CMD_NAV_LAND)
@@ -269,7 +271,7 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
         assert hb[-1].custom_mode == px4.HOLD_MODE, sysid                 # the others hold
 
 
-BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=36",)           # ... and comes back at 36 s
+BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=31",)           # ... and comes back at 31 s
 
 
 def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_doc):

@@ -148,7 +148,7 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
-    low(paper_doc)["sim"]["duration_s"] = 32
+    low(paper_doc)["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = "land_offender"
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@22:0,10")   # well into the formation
     assert proc.returncode == 0, proc.stderr + proc.stdout
