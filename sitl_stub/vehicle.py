@@ -108,6 +108,7 @@ class Px4Vehicle:
         self.arm_time = now
         self.took_off = False
         self._hold_here()
+        self.statustext(mav.MAV_SEVERITY_INFO, "Armed by external command")     # commander's arm()
 
     def _disarm(self, reason: str | None = None) -> None:
         self.world.armed[self.i] = False
@@ -197,7 +198,7 @@ class Px4Vehicle:
         if self.in_air and not force:
             self.statustext(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
             return self._ack(link, cmd, DENIED)
-        self._disarm()
+        self._disarm("Disarmed by external command")
         self._ack(link, cmd, ACCEPTED)
 
     def _cmd_set_mode(self, p: tuple, link: Link, now: float) -> None:

@@ -142,14 +142,14 @@ class Client:
         with self.lock:
             return self.last.get(type_)
 
-    def vehicle_s_at(self, t0: float, pred) -> tuple[float, float] | None:
-        """(receive time, the vehicle's own clock in s) at the first HEARTBEAT received after
-        t0 that satisfies pred; the clock is the time_boot_ms of the message before it, so
-        immune to this reader's lag and to a vehicle clock slower than the wall under load."""
+    def vehicle_s_at(self, t0: float, pred, kind: str = "HEARTBEAT") -> tuple[float, float] | None:
+        """(receive time, the vehicle's own clock in s) at the first message of this kind
+        received after t0 that satisfies pred; the clock is the time_boot_ms of the message
+        before it, so immune to this reader's lag."""
         boot_ms = None
         with self.lock:
             for t, m in self.log:
-                if m.get_type() == "HEARTBEAT":
+                if m.get_type() == kind:
                     if t >= t0 and pred(m) and boot_ms is not None:
                         return t, boot_ms / 1e3
                 elif hasattr(m, "time_boot_ms"):

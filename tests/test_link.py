@@ -145,3 +145,16 @@ def test_timesync_measures_the_links_latency_and_commands_survive_loss():
         link.close()
     with running_stub(1, speed_factor=2.0, faults=Faults(loss=0.2, latency_s=0.1)) as srv:
         asyncio.run(go(srv))
+
+
+def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():
+    """PX4 says "Armed by external command" (info) on every arm: a later refusal must be
+    explained by the newest warning or worse, and by nothing when there is none."""
+    link = VehicleLink("UAV1", Endpoint("udpin", "127.0.0.1", 0), ORIGIN, None, expect_sysid=1)
+    assert link.last_text() is None
+    link.state.texts.append((1.0, mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"))
+    link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
+    assert link.last_text() == "Switching to Offboard is currently not available"
+    link.state.texts.clear()
+    link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
+    assert link.last_text() is None

@@ -69,7 +69,9 @@ def test_arming_rules_and_auto_disarm(client):
     """Disarmed, the switch to OFFBOARD is accepted with no setpoint, but arming in OFFBOARD
     is then refused until setpoints flow; armed in hold on the ground, the vehicle
     disarms itself COM_SPOOLUP_TIME + COM_DISARM_PRFLT after arming (commander's
-    handleAutoDisarm), timed on the vehicle's clock to within a heartbeat."""
+    handleAutoDisarm), timed on the vehicle's clock between its "Armed by" and "Disarmed by"
+    texts; later only where PX4's disarm() said "Disarming denied: not landed" meanwhile
+    (its land detector not yet sure: the hysteresis holds and it disarms when it is)."""
     c = client
     assert c.wait(lambda s: not s.armed, 10)
     time.sleep(1.5)                                  # no setpoint younger than COM_OF_LOSS_T
@@ -85,11 +87,14 @@ def test_arming_rules_and_auto_disarm(client):
         _ready_to_arm(c)
         assert c.wait(lambda s: s.armed, 2)
         assert c.wait(lambda s: not s.armed, 12), f"{c.t.kind}: still armed on the ground"
-        armed = lambda hb: bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)  # noqa: E731
-        seen_armed, t_arm_s = c.vehicle_s_at(t0, armed)
-        held_s = c.vehicle_s_at(seen_armed, lambda hb: not armed(hb))[1] - t_arm_s
-        # expected 1 + 4 = 5 s; each end is seen at a 1 Hz heartbeat
-        assert 4.0 <= held_s <= 6.2, f"{c.t.kind}: disarmed {held_s:.2f} s after arming on its clock"
+        time.sleep(0.3)                              # the text may trail the heartbeat
+        text = lambda start: lambda m: m.text.startswith(start)  # noqa: E731
+        armed = c.vehicle_s_at(t0, text("Armed by"), "STATUSTEXT")
+        disarmed = c.vehicle_s_at(t0, text("Disarmed by auto preflight disarming"), "STATUSTEXT")
+        assert armed and disarmed, f"{c.t.kind}: no arming or disarming text"
+        held_s = disarmed[1] - armed[1]
+        denied = c.vehicle_s_at(armed[0], text("Disarming denied"), "STATUSTEXT")
+        assert 4.8 <= held_s and (held_s <= 5.4 or denied), f"{c.t.kind}: disarmed {held_s:.2f} s after arming"
     finally:
         _set_param(c, "COM_DISARM_PRFLT", 10.0)
 

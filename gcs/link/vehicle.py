@@ -407,4 +407,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1, settle_s=0.0)
 
     def last_text(self) -> str | None:
-        return self.state.texts[-1][2] if self.state.texts else None
+        """The newest warning or worse from the vehicle (why a command failed): PX4 also sends
+        info texts such as "Armed by external command", which explain nothing."""
+        bad = [text for _, severity, text in self.state.texts if severity <= mav.MAV_SEVERITY_WARNING]
+        return bad[-1] if bad else None
