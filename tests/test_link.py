@@ -150,11 +150,13 @@ def test_timesync_measures_the_links_latency_and_commands_survive_loss():
 def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():
     """PX4 says "Armed by external command" (info) on every arm: a later refusal must be
     explained by the newest warning or worse, and by nothing when there is none."""
-    link = VehicleLink("UAV1", Endpoint("udpin", "127.0.0.1", 0), ORIGIN, None, expect_sysid=1)
-    assert link.last_text() is None
-    link.state.texts.append((1.0, mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"))
-    link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
-    assert link.last_text() == "Switching to Offboard is currently not available"
-    link.state.texts.clear()
-    link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
-    assert link.last_text() is None
+    async def go():                                  # a link belongs to an event loop
+        link = VehicleLink("UAV1", Endpoint("udpin", "127.0.0.1", 0), ORIGIN, None, expect_sysid=1)
+        assert link.last_text() is None
+        link.state.texts.append((1.0, mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available"))
+        link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
+        assert link.last_text() == "Switching to Offboard is currently not available"
+        link.state.texts.clear()
+        link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
+        assert link.last_text() is None
+    asyncio.run(go())
