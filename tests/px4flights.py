@@ -38,7 +38,7 @@ def fly_all(tmp_path_factory, build) -> dict:
     obstacle down the route at the leader, closing at 9 m/s) and the paper mission with its
     ground station SIGKILLed mid-formation (6-8). PX4 runs in real time only: one after the
     other they took 105, 105 and 51 s; together nine instances and three ground stations
-    use about 1.4 of two cores. {name: result}; every process is gone when it returns."""
+    used about 1.15 of two cores (ticks p99 about 4 ms). {name: result}; every process is gone when it returns."""
     paper_doc = json.loads(PAPER.read_text())
     paper_mission = mission.load(PAPER)
     docs = {"paper": paper_doc, "head_on": json.loads(HEAD_ON.read_text())}

@@ -142,7 +142,7 @@ class Client:
         with self.lock:
             return self.last.get(type_)
 
-    def vehicle_s_at(self, t0: float, pred, kind: str = "HEARTBEAT") -> tuple[float, float] | None:
+    def vehicle_s_at(self, t0: float, pred, kind: str) -> tuple[float, float] | None:
         """(receive time, the vehicle's own clock in s) at the first message of this kind
         received after t0 that satisfies pred; the clock is the time_boot_ms of the message
         before it, so immune to this reader's lag."""

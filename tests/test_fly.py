@@ -144,9 +144,9 @@ def test_tlog_setpoint_stream_offboard_and_landed_disarmed(flown, paper_mission)
                        and m.target_system == sysid])
         window = sp[(sp >= t_off - 1.0) & (sp <= t_land)]
         gaps_vehicle_s = np.diff(window) * K_FLOWN
-        # steady at the control rate; scheduler stalls on a loaded machine stretch a few gaps
-        # (1 % just over two periods with a second test worker beside this 10 ms real-time
-        # loop), but never towards PX4's 2 Hz floor (500 ms) or its offboard loss (~1 s)
+        # steady at the control rate; scheduler stalls stretch a few gaps (1 % just over two
+        # periods once, with a second test worker beside a 10 ms real-time loop at 2x), but
+        # never towards PX4's 2 Hz floor (500 ms) or its offboard loss (~1 s)
         assert len(window) > 100, sysid
         assert np.median(gaps_vehicle_s) == pytest.approx(period, rel=0.1), (sysid, np.median(gaps_vehicle_s))
         assert np.quantile(gaps_vehicle_s, 0.99) <= 3 * period, (sysid, np.quantile(gaps_vehicle_s, 0.99))

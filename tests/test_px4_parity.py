@@ -93,7 +93,7 @@ def test_arming_rules_and_auto_disarm(client):
         disarmed = c.vehicle_s_at(t0, text("Disarmed by auto preflight disarming"), "STATUSTEXT")
         assert armed and disarmed, f"{c.t.kind}: no arming or disarming text"
         held_s = disarmed[1] - armed[1]
-        denied = c.vehicle_s_at(armed[0], text("Disarming denied"), "STATUSTEXT")
+        denied = any(m.text.startswith("Disarming denied") for m in c.since(armed[0], "STATUSTEXT"))
         assert 4.8 <= held_s and (held_s <= 5.4 or denied), f"{c.t.kind}: disarmed {held_s:.2f} s after arming"
     finally:
         _set_param(c, "COM_DISARM_PRFLT", 10.0)

@@ -121,7 +121,8 @@ def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
 def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_path, paper_doc, policy, doing):
     """UAV1 flies west at 8 m/s from 22 s whatever it is sent: the monitor predicts it
     crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
-    low(paper_doc)["sim"]["duration_s"] = 26
+    low(paper_doc)
+    paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = policy
     # the PX4-like vehicle turns round at its tilt limit (8.6 m/s2): the acceleration check
     # may catch it first, which is right but not what this test is about; that one is
@@ -148,7 +149,8 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):
-    low(paper_doc)["sim"]["duration_s"] = 26
+    low(paper_doc)
+    paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = "land_offender"
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@22:0,10")   # well into the formation
     assert proc.returncode == 0, proc.stderr + proc.stdout
