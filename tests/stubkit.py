@@ -160,8 +160,12 @@ class Streamer:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            # read the clock before sending: read after, the stub's thread may have ticked
+            # in between (at 5x a GIL hand-over is several ticks) and the setpoint would look
+            # younger than it is: an offboard loss measured 0.95 s after a 1 s timeout
+            t_sim_s = self.client.server.now()
             self.send()
-            self.last_sent_sim_s = self.client.server.now()
+            self.last_sent_sim_s = t_sim_s
             self._stop.wait(1.0 / self.hz)
 
     def __enter__(self):
