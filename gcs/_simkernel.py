@@ -163,3 +163,28 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
                 max_acc[i] = a
         k += 1
     return k
+
+
+def _drop_stale_cache() -> None:
+    """Empty this module's numba cache when gcs.control._kernel or gcs.control.track
+    changed. numba checks only the file a cached function is defined in, and run inlines
+    their functions and constants: after an edit to the guard there, gcs sim ran the old
+    guard from the cache. A stamp of both files is kept beside the cache."""
+    from pathlib import Path
+    import hashlib
+
+    from gcs.control import _kernel, track
+
+    stamp = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (_kernel, track))).hexdigest()
+    try:
+        mark = Path(run._cache._cache_path) / "_simkernel.deps"
+        if mark.exists() and mark.read_text() == stamp:
+            return
+        for f in (physics_step, track_kernel, run):
+            f._cache.flush()
+        mark.write_text(stamp)
+    except (AttributeError, OSError):     # another numba's internals, or a read-only cache: left as it is
+        pass
+
+
+_drop_stale_cache()

@@ -141,6 +141,7 @@ class ControlParams:
     moving_turn: str = "behind"        # which way it turns: "behind" or "printed" (eq. 24)
     moving_evasion: bool = True        # predicted conflicts with moving obstacles evaded early (avoid.evade_moving)
     separation_guard: bool = True      # braking guard between every pair of vehicles, not only neighbours
+    guard_recover_1_s: float = 2.0     # outward command per m inside the guard's gap, 1/s (gcs.control.avoid.braking_guard)
 
 
 @dataclass(frozen=True)
@@ -414,7 +415,8 @@ def _control(o: Obj) -> ControlParams:
                       o.nonneg("track_max_m_s", 3.0),
                       o.str("moving_rule", "front", choices=("front", "printed")),
                       o.str("moving_turn", "behind", choices=("behind", "printed")),
-                      o.bool("moving_evasion", True), o.bool("separation_guard", True))
+                      o.bool("moving_evasion", True), o.bool("separation_guard", True),
+                      o.nonneg("guard_recover_1_s", 2.0))
     o.done()
     return c
 

@@ -324,6 +324,26 @@ def test_the_guard_on_the_setpoint_takes_out_the_approach_the_tracking_stage_add
         assert out[0, 1] <= allowed + 1e-9 and out[0, 0] == pytest.approx(sp[0, 0]), backend
 
 
+def test_inside_its_gap_the_guard_commands_the_way_out():
+    """Inside the guard's gap (safe radius + 0.5 m) the approach allowed is negative: the
+    command gets an outward part of guard_recover_1_s per metre inside, at most
+    RECOVER_MAX_M_S; the gap counts from the nearer of where the vehicle is and where it
+    will be (a vehicle held on the edge while it slides along it is not let off because
+    its tangent leaves the circle); outside the gap nothing changes."""
+    centre, r = np.array([[0.0, 0.0]]), np.array([9.0])
+    along = np.array([[0.0, 4.0]])                                 # square to the radius
+    pos = np.array([[-9.0, 0.0]])                                  # 9 m south: 0.5 m inside the gap
+    for k in (0.0, 2.0):
+        out = avoid.braking_guard(along, pos, np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=k)
+        assert out[0] == pytest.approx([-0.5 * k, 4.0])             # outward is -north here
+    deep = avoid.braking_guard(along, np.array([[-4.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    assert deep[0] == pytest.approx([-avoid.RECOVER_MAX_M_S, 4.0])
+    sliding = avoid.braking_guard(along, pos, np.array([[0.0, 6.0]]), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    assert sliding[0] == pytest.approx([-1.0, 4.0])                 # its tangent point is 10.2 m out: the edge counts
+    clear = avoid.braking_guard(along, np.array([[-12.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    assert clear[0] == pytest.approx(along[0])
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_the_compiled_guard_equals_the_numpy_guard(seed):
     """gcs.control.step.guard, compiled against numpy: random swarms among static and
@@ -337,8 +357,8 @@ def test_the_compiled_guard_equals_the_numpy_guard(seed):
     pos, vel, v = rng.normal(0, 15, (n, 2)), rng.normal(0, 4, (n, 2)), rng.normal(0, 6, (n, 2))
     obs = Obstacles(rng.normal(0, 20, (3, 2)), rng.uniform(3, 8, 3), rng.uniform(20, 40, 3), rng.normal(0, 30, (2, 2)),
                     rng.normal(0, 3, (2, 2)), np.array([25.0, 10.0]), np.array([40.0, 30.0]))
-    for sep, on in ((6.0, True), (0.0, True), (6.0, False)):
-        g = replace(_gains(), separation_m=sep, guard=on)
+    for sep, on, recover in ((6.0, True, 2.0), (0.0, True, 0.0), (6.0, False, 2.0), (6.0, True, 50.0)):
+        g = replace(_gains(), separation_m=sep, guard=on, guard_recover_1_s=recover)
         a = guard(3.0, v, pos, vel, obs, g, backend="numpy")
         b = guard(3.0, v, pos, vel, obs, g, backend="compiled")
         np.testing.assert_allclose(b, a, atol=1e-9)

@@ -20,7 +20,8 @@ from tests.px4kit import require_px4
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(600)]
 # closest approach to every safe radius: at least this far outside it (#11's bar). Evading
 # M1 had pushed UAV1 to 0.57 m of O1's on PX4, through the tracking stage's speed correction;
-# with the guards on the setpoint after it (gcs.control.step.guard) 1.8 m (O2), sim 2.0 m.
+# with the guards on the setpoint after it (gcs.control.step.guard) 1.8 m (O2), sim 2.0 m;
+# 0.71 m (O1) once on CI, until the guard commanded the way out of its gap: 2.17 m in 12.
 CLEARANCE_M = 1.0
 
 

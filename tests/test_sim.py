@@ -72,8 +72,10 @@ def test_formation_error_converges_rises_at_the_obstacle_and_converges_again(pap
 
 def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission):
     """Fig. 10: each follower's formation error RMS is at least 30 % below the traditional
-    method's on every one of 20 noise seeds; the leader's within 30 % either way (eq. 15
-    makes the leader's error minus the mean of its followers', so it drops with theirs)."""
+    method's on every one of 20 noise seeds; the leader's not over 40 % above it (eq. 15
+    makes the leader's error minus the mean of its followers', so it drops with theirs:
+    below the traditional's is no fault, 0.70 of it on average since the guard commands the
+    way out of its gap, which raised the traditional leader's error 4 %)."""
     ratios = []
     for seed in range(20):
         imp = metrics.method_metrics(simulate(paper_mission, "improved", seed=seed, vehicle="paper"), paper_mission)
@@ -83,7 +85,7 @@ def test_path_following_beats_the_traditional_method_over_20_seeds(paper_mission
     for vid in ratios[0]:
         r = np.array([x[vid] for x in ratios])
         if vid == leader:
-            assert 0.7 < r.mean() < 1.4, (vid, r.mean())
+            assert r.mean() < 1.4, (vid, r.mean())
         else:
             assert (r <= 0.7).all(), (vid, r)
 
@@ -155,3 +157,22 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
         if model == "px4":
             np.testing.assert_allclose(thrust, want.acc_ned_m_s2, atol=1e-12)
             np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)
+
+
+def test_an_edit_to_the_control_kernels_empties_the_sim_kernels_cache(monkeypatch):
+    """numba's disk cache checks only a function's own file, and gcs._simkernel.run inlines
+    gcs.control._kernel (a guard edit there once left gcs sim on the old guard): the
+    module keeps a stamp of those files and empties its own cache when it differs."""
+    from pathlib import Path
+
+    from gcs import _simkernel
+
+    flushed = []
+    monkeypatch.setattr(type(_simkernel.run._cache), "flush", lambda self: flushed.append(self))
+    mark = Path(_simkernel.run._cache._cache_path) / "_simkernel.deps"
+    _simkernel._drop_stale_cache()                       # stamp up to date (written at import)
+    assert flushed == [] and mark.exists()
+    stamp = mark.read_text()
+    mark.write_text("an older gcs.control._kernel")
+    _simkernel._drop_stale_cache()
+    assert len(flushed) == 3 and mark.read_text() == stamp

@@ -16,10 +16,12 @@ from numba import njit
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
                "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s",
-               "speed_scale", "evade", "turn_printed", "separation_m")
+               "speed_scale", "evade", "turn_printed", "separation_m", "guard_recover_1_s")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION) = range(len(GAIN_FIELDS))
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION,
+ RECOVER) = range(len(GAIN_FIELDS))
 EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
+RECOVER_MAX = 2.0                 # avoid.RECOVER_MAX_M_S
 TURN_FLOOR = 1.0                  # gcs.control.pathfollow.TURN_SPEED_FLOOR_M_S
 BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
 _EPS = 1e-9
@@ -45,13 +47,14 @@ def cap_xy(x, y, limit):
 
 
 @njit(cache=True, inline="always")
-def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response):
+def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
     """avoid.braking_guard for one vehicle commanding (vx, vy), flying (vlx, vly), at
     offset (dx, dy) from a source moving at (ox, oy) with safe radius r."""
     d = max(math.sqrt(dx * dx + dy * dy), _EPS)
     nx, ny = dx / d, dy / d
     hx, hy = dx + response * (vlx - ox), dy + response * (vly - oy)
-    allowed = math.sqrt(2.0 * a_b * max(math.sqrt(hx * hx + hy * hy) - r - 0.5, 0.0))
+    gap = min(math.sqrt(hx * hx + hy * hy), d) - r - 0.5
+    allowed = math.sqrt(2.0 * a_b * gap) if gap > 0.0 else max(recover * gap, -RECOVER_MAX)
     ex = max(-((vx - ox) * nx + (vy - oy) * ny) - allowed, 0.0)
     return vx + ex * nx, vy + ex * ny
 
@@ -63,16 +66,17 @@ def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp
     a_b = 0.5 * gp[A_MAX]
     for k in range(st_c.shape[0]):
         vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
-                        st_rmin[k], a_b, gp[RESPONSE])
+                        st_rmin[k], a_b, gp[RESPONSE], gp[RECOVER])
     for k in range(mv_start.shape[0]):
         bx, by = mv_vel[k, 0], mv_vel[k, 1]
         vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
-                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE])
+                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE], gp[RECOVER])
     if gp[SEPARATION] > 0.0:
         for j in range(pos.shape[0]):
             if j != i:
                 vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE])
+                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE],
+                                gp[RECOVER])
     return vx, vy
 
 

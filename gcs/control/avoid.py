@@ -108,9 +108,12 @@ def moving_obstacle_rule(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_tar
     return np.where(apply[:, None], rotate(u, deg), u)
 
 
+RECOVER_MAX_M_S = 2.0   # the recovery's outward speed at most (braking_guard)
+
+
 def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.ndarray, r_safe: np.ndarray,
                   a_brake: float, response_s: float, margin_m: float = 0.5,
-                  obs_vel: np.ndarray | None = None) -> np.ndarray:
+                  obs_vel: np.ndarray | None = None, recover_1_s: float = 0.0) -> np.ndarray:
     """Commands v (n, 2) with each static obstacle's approach speed limited so the vehicle
     can still stop before its safe radius: from where it will be once the command takes
     hold (pos + vel * response_s, the velocity loop's lag), braking at a_brake, the
@@ -129,7 +132,9 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     delta = pos[:, None, :] - centres[None]                          # (n, k, 2): obstacle to vehicle
     n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), _EPS)[..., None]
     ahead = np.linalg.norm(delta + response_s * (vel[:, None, :] - ov[None]), axis=-1)
-    allowed = np.sqrt(2.0 * a_brake * np.maximum(ahead - r_safe[None] - margin_m, 0.0))
+    gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe[None] - margin_m
+    allowed = np.where(gap > 0.0, np.sqrt(2.0 * a_brake * np.maximum(gap, 0.0)),
+                       np.maximum(recover_1_s * gap, -RECOVER_MAX_M_S))
     for k in range(len(centres)):                    # in turn: each fix sees the previous ones
         approach = -np.sum((v - ov[k]) * n_hat[:, k], axis=1)
         v = v + np.maximum(approach - allowed[:, k], 0.0)[:, None] * n_hat[:, k]

@@ -57,6 +57,7 @@ class Gains:
     evade: bool = True             # predicted conflicts with moving obstacles evaded (avoid.evade_moving)
     moving_turn: str = "behind"    # eq. 24 reading, see avoid.moving_obstacle_rule
     separation_m: float = 6.0      # the braking guard between every pair of vehicles (0: off)
+    guard_recover_1_s: float = 2.0  # the guard's outward command per m inside its gap (avoid.braking_guard)
     speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
                                    # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
 
@@ -82,7 +83,8 @@ class Gains:
                    track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s, track_max_m_s=c.track_max_m_s,
                    track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2, moving_rule=c.moving_rule,
                    moving_turn=c.moving_turn, evade=c.moving_evasion,
-                   separation_m=mission.safety.min_separation_m + SEPARATION_MARGIN_M if c.separation_guard else 0.0)
+                   separation_m=mission.safety.min_separation_m + SEPARATION_MARGIN_M if c.separation_guard else 0.0,
+                   guard_recover_1_s=c.guard_recover_1_s)
 
 
 @dataclass(frozen=True)
@@ -243,12 +245,14 @@ def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obst
                      obs.moving_r_min_m, g.array)
         return out
     centres = obs.moving_at(t_s)
-    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s)
+    k = g.guard_recover_1_s
+    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s,
+                            recover_1_s=k)
     v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
-                            obs_vel=obs.moving_vel_m_s)
+                            obs_vel=obs.moving_vel_m_s, recover_1_s=k)
     if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
         v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                g.response_s, obs_vel=vel)
+                                g.response_s, obs_vel=vel, recover_1_s=k)
     return v
 
 
