@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from gcs.control.track import _MIN_SPEED_M_S as MIN_TRACK_SPEED
-from gcs.control._kernel import TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error, guard_kernel
+from gcs.control._kernel import RESPONSE, TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error, guard_kernel
 
 # physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
@@ -121,6 +121,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
     o_idx, o_course, o_cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
     o_w, o_zeta, o_ref, o_v = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     true_p, zeta, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    response = np.full(n, gp[RESPONSE])          # every simulated vehicle is the model's (gcs.control.response)
     k = k0
     while k < k_end:
         t = k * dt
@@ -139,7 +140,7 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
             v_out[:, :] = o_v
             track_kernel(v_out, meas_v, integ, gp, every * dt, sp)
             if guard:                                     # the guards again, on the setpoint (step.guard)
-                guard_kernel(t, meas_p, meas_v, sp, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
+                guard_kernel(t, meas_p, meas_v, sp, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, response)
             for i in range(n):
                 true_p[i, 0], true_p[i, 1] = pos[i, 0], pos[i, 1]
             formation_error(true_p, leader, tangents[leader, idx[leader], 0], tangents[leader, idx[leader], 1],

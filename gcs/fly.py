@@ -21,6 +21,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from gcs import metrics, px4, safety, safety_response
+from gcs.control.response import GuardResponse
 from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
 from gcs.errors import GcsError
@@ -98,6 +99,7 @@ class Flight:
         self.adjacency = mission.adjacency.copy()
         self.gains = Gains.of(mission)
         self.watch = SafetyWatch(mission)
+        self.response = GuardResponse([v.id for v in mission.vehicles], self.gains.response_s, self.rate)
         self.grounded: set[int] = set()        # landed by the safety policy land_offender
         self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
         self.violations: list[str] = []
@@ -450,7 +452,10 @@ class Flight:
                                                  1.0 / self.rate)
             self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, gains, 1.0 / self.rate,
                                           self._fresh_velocity())
-            self.sp = guard(tm, self.sp, pos[:, :2], vel[:, :2], self.obs, gains)   # again, after tracking
+            # again, after tracking; a vehicle fitted slower than the model is braked earlier
+            self.sp = guard(tm, self.sp, pos[:, :2], vel[:, :2], self.obs, gains, response_s=self.response.response_s)
+            for note in self.response.step(self.sp, vel[:, :2], 1.0 / self.rate, self._fresh_velocity()):
+                self.event(note)
             self.v_cmd = np.column_stack([self.sp, vz])
             zeta = diag.zeta_sf_m
             if self.phase == "formation":
@@ -641,6 +646,7 @@ class Flight:
                                             "max": round(float(late.max()), 3), "ticks": int(len(late))}
         self.summary["gcs_cpu_s"] = round(time.process_time() - self._cpu0, 3)   # this process only
         self.summary["wall_s"] = round(time.monotonic() - self._wall0, 3)
+        self.summary["velocity_response_s"] = self.response.summary()
         (self.out / "summary.json").write_text(json.dumps(self.summary, indent=2))
         if len(r.t) >= 2:
             r.arrays()
@@ -659,14 +665,17 @@ class Flight:
 
 
 def _plan_and_warm(mission, offsets: np.ndarray, gains: Gains):
-    """The plan, and one control step on it, so the compiled kernel is loaded (or built,
-    the first time on a machine) here, in the worker thread, not in the first formation tick."""
+    """The plan, and one control step and guard on it, so the compiled kernels are loaded
+    (or built, the first time on a machine) here, in the worker thread, not in the first
+    formation tick (a guard built there stalled the setpoints past COM_OF_LOSS_T)."""
     tables = plan_tables(mission, offsets)
     n = len(offsets)
     pos = tables.points_m[:, 0]
     st = initial_state(tables, pos, np.zeros((n, 2)))
-    control_step(0.0, pos, np.zeros((n, 2)), st, tables, Obstacles.of(mission.obstacles, mission.moving_obstacles),
-                 gains, mission.adjacency, offsets, mission.leader_index, 1.0 / mission.control.rate_hz)
+    obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
+    v, _, _ = control_step(0.0, pos, np.zeros((n, 2)), st, tables, obs, gains, mission.adjacency, offsets,
+                           mission.leader_index, 1.0 / mission.control.rate_hz)
+    guard(0.0, v, pos, np.zeros((n, 2)), obs, gains, response_s=np.full(n, gains.response_s))
     return tables
 
 

@@ -364,6 +364,13 @@ def test_the_compiled_guard_equals_the_numpy_guard(seed):
         np.testing.assert_allclose(b, a, atol=1e-9)
         assert on or np.array_equal(a, v)
     assert not np.allclose(guard(3.0, v, pos, vel, obs, replace(_gains(), separation_m=6.0)), v)   # it acts
+    resp = rng.uniform(0.5, 2.5, n)                       # one response time per vehicle (gcs.control.response)
+    a = guard(3.0, v, pos, vel, obs, _gains(), backend="numpy", response_s=resp)
+    np.testing.assert_allclose(guard(3.0, v, pos, vel, obs, _gains(), backend="compiled", response_s=resp), a,
+                               atol=1e-9)
+    for i in range(n):                                    # each vehicle's row is the guard at its own time
+        one = guard(3.0, v, pos, vel, obs, replace(_gains(), response_s=float(resp[i])), backend="numpy")
+        np.testing.assert_allclose(a[i], one[i], atol=1e-9)
 
 
 def test_velocity_tracking_gets_the_px4_vehicle_to_v_out_and_slews_at_a_max(paper_mission):

@@ -292,3 +292,20 @@ def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, pa
     _, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
     assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
     assert "finished: landed and disarmed" in events
+
+
+def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, paper_doc, paper_mission):
+    """Every vehicle's velocity loop at about a fifth of PX4's MPC_XY_VEL_P_ACC (0.4, not
+    1.8): gcs fly fits each one's response (gcs.control.response, 2.8 s) and its guards
+    count longer; the flight completes with every vehicle 1 m outside every safe radius
+    (2.5 m measured), where with the nominal response_s UAV1 entered O1's safe radius and
+    the monitor aborted (the fit comes 6 s into the formation, UAV1 meets O1 at 12 s)."""
+    out, events = _flown_ok(tmp_path, _short(paper_doc), "--stub-arg=--param=MPC_XY_VEL_P_ACC=0.4")
+    for v in paper_mission.vehicles:
+        assert f"{v.id}: velocity response fitted at 2." in events, events
+    fitted = json.loads((out / "summary.json").read_text())["velocity_response_s"]
+    assert all(f["fitted_s"] > 2.0 and f["guard_s"] > 0.9 for f in fitted.values()), fitted
+    safe = {o.id: o.safe_radius_m for o in paper_mission.obstacles_known_at(np.inf) + paper_mission.moving_obstacles}
+    for vid, v in json.loads((out / "metrics.json").read_text())["vehicles"].items():
+        for oid, d in v["min_obstacle_distance_m"].items():
+            assert d - safe[oid] >= 1.0, (vid, oid, d)

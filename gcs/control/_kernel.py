@@ -60,31 +60,33 @@ def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
 
 
 @njit(cache=True, inline="always")
-def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp):
-    """gcs.control.step.guard for vehicle i commanding (vx, vy): every static obstacle,
-    every moving one relative to its velocity, every other vehicle (separation_m > 0)."""
+def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, response):
+    """gcs.control.step.guard for vehicle i commanding (vx, vy), whose velocity response
+    time is response: every static obstacle, every moving one relative to its velocity,
+    every other vehicle (separation_m > 0)."""
     a_b = 0.5 * gp[A_MAX]
     for k in range(st_c.shape[0]):
         vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
-                        st_rmin[k], a_b, gp[RESPONSE], gp[RECOVER])
+                        st_rmin[k], a_b, response, gp[RECOVER])
     for k in range(mv_start.shape[0]):
         bx, by = mv_vel[k, 0], mv_vel[k, 1]
         vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
-                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, gp[RESPONSE], gp[RECOVER])
+                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, response, gp[RECOVER])
     if gp[SEPARATION] > 0.0:
         for j in range(pos.shape[0]):
             if j != i:
                 vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], gp[RESPONSE],
-                                gp[RECOVER])
+                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], response, gp[RECOVER])
     return vx, vy
 
 
 @njit(cache=True)
-def guard_kernel(t, pos, vel, v, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp):
-    """gcs.control.step.guard on v (n, 2) in place (the caller checks the guard switch)."""
+def guard_kernel(t, pos, vel, v, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, response):
+    """gcs.control.step.guard on v (n, 2) in place, response (n,) each vehicle's response
+    time (the caller checks the guard switch)."""
     for i in range(v.shape[0]):
-        v[i, 0], v[i, 1] = _guards(i, v[i, 0], v[i, 1], t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
+        v[i, 0], v[i, 1] = _guards(i, v[i, 0], v[i, 1], t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp,
+                                   response[i])
 
 
 @njit(cache=True, inline="always")
@@ -284,6 +286,6 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
             scale = gp[V_MIN] / max(s, _EPS)
         vx, vy = vx * scale, vy * scale
         if guard:
-            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp)
+            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, gp[RESPONSE])
         dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
         out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy

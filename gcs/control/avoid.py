@@ -123,7 +123,8 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     c = 10), so a vehicle at v_max overshoots into the obstacle before it bites (UAV1 cut
     O1 to 3.7 m from its centre on missions/paper.json). Only the component towards the
     obstacle is removed, so the vehicle slides round it. pos, vel (n, 2); obstacles (k, 2),
-    r_safe (k,); zero obstacles leave v unchanged. obs_vel (k, 2): moving obstacles'
+    r_safe (k,); response_s a float or one per vehicle (n,); zero obstacles leave v
+    unchanged. obs_vel (k, 2): moving obstacles'
     velocities; the guard then acts on the velocity relative to each (also not in the
     paper: eq. 21's field alone let a vehicle close on M1 at 9 m/s from 43 m on PX4)."""
     if len(centres) == 0:
@@ -131,7 +132,8 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     ov = np.zeros_like(centres) if obs_vel is None else obs_vel
     delta = pos[:, None, :] - centres[None]                          # (n, k, 2): obstacle to vehicle
     n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), _EPS)[..., None]
-    ahead = np.linalg.norm(delta + response_s * (vel[:, None, :] - ov[None]), axis=-1)
+    lag = np.reshape(response_s, (-1, 1, 1)) if np.ndim(response_s) else response_s   # (n,): one per vehicle
+    ahead = np.linalg.norm(delta + lag * (vel[:, None, :] - ov[None]), axis=-1)
     gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe[None] - margin_m
     allowed = np.where(gap > 0.0, np.sqrt(2.0 * a_brake * np.maximum(gap, 0.0)),
                        np.maximum(recover_1_s * gap, -RECOVER_MAX_M_S))

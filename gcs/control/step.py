@@ -226,33 +226,36 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
 
 
 def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Gains,
-          backend: str = "compiled") -> np.ndarray:
+          backend: str = "compiled", response_s: np.ndarray | None = None) -> np.ndarray:
     """The braking guards (avoid.braking_guard, docs/avoidance.md; not in the paper) on
     velocities v (n, 2) of vehicles at pos, flying vel (n, 2): every static obstacle, every
     moving one (relative to its velocity) and, when g.separation_m > 0, every other vehicle.
     No-op when g.guard is off. control_step applies it to V_out; gcs fly and gcs sim apply
     it again to the setpoint after the tracking stage (gcs.control.track), whose speed
     correction along V_out scales V_out's approach component with it (UAV1 came to 1.4 m
-    of O1's safe radius in sim, 0.6 m on PX4, against the 2.5 m the guard aims at)."""
+    of O1's safe radius in sim, 0.6 m on PX4, against the 2.5 m the guard aims at).
+    response_s (n,): each vehicle's response time, s (default g.response_s for all;
+    gcs fly gives a vehicle slower than the model its fitted one, gcs.control.response)."""
     if not g.guard:
         return v
+    resp = np.full(len(v), g.response_s) if response_s is None else np.asarray(response_s, float)
     if backend == "compiled":
         from gcs.control._kernel import guard_kernel
 
         out = np.array(v, float, order="C")
         guard_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), out,
                      obs.static_centre_m, obs.static_r_min_m, obs.moving_start_m, obs.moving_vel_m_s,
-                     obs.moving_r_min_m, g.array)
+                     obs.moving_r_min_m, g.array, resp)
         return out
     centres = obs.moving_at(t_s)
-    k = g.guard_recover_1_s
-    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, g.response_s,
+    k, lag = g.guard_recover_1_s, resp
+    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, lag,
                             recover_1_s=k)
-    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, g.response_s,
+    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, lag,
                             obs_vel=obs.moving_vel_m_s, recover_1_s=k)
     if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
         v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                g.response_s, obs_vel=vel, recover_1_s=k)
+                                lag, obs_vel=vel, recover_1_s=k)
     return v
 
 
