@@ -109,6 +109,7 @@ class Flight:
         self.track_i = np.zeros(self.n)        # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
         self._returning: set[int] = set()      # lost vehicles heard again, being brought back
+        self.left_offboard: dict[int, int] = {}   # vehicles switched out of OFFBOARD by others: their mode
         self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
         self._stale = np.zeros(self.n, bool)
         self._side_tasks: list[asyncio.Task] = []
@@ -361,6 +362,9 @@ class Flight:
         async def make_safe(i: int, lk: VehicleLink) -> None:
             if not lk.state.armed or (i in self.grounded and lk.state.custom_mode == px4.LAND_MODE):
                 return                                       # disarmed, or already landing by the safety policy
+            if i in self.left_offboard:
+                self.event(f"abort: {lk.name} left in {px4.mode_name(lk.state.custom_mode)}, as it was put")
+                return
             try:
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
                     wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
@@ -440,6 +444,7 @@ class Flight:
             gains = self.gains
             if self.phase == "formation":
                 self._watch_links()
+                self._watch_modes()
                 self._replan_step(pos, tm)
             else:
                 # stop on the paths with avoidance still on: the formation's speed ramps to
@@ -574,6 +579,20 @@ class Flight:
             else:
                 self.event(f"{lk.name} lost: nothing heard for {LOST_AFTER_S:g} s; policy continue: "
                            f"{', '.join(l.name for j, l in enumerate(self.links) if j not in self.lost)} fly on")
+
+    def _watch_modes(self) -> None:
+        """A live vehicle out of OFFBOARD mid-formation (PX4's own failsafe, a pilot's RC
+        switch, another ground station) no longer flies its setpoints, and the rest would
+        fly into it: the flight ends under flight.on_abort, raised like the safety policy,
+        and that vehicle is left in the mode it was put in (not ours to override)."""
+        for i, lk in enumerate(self.links):
+            mode = lk.state.custom_mode
+            if self._live(i) and i not in self._returning and mode is not None and mode != px4.OFFBOARD_MODE:
+                self.left_offboard[i] = mode
+        if self.left_offboard:
+            who = ", ".join(f"{self.links[i].name} (now {px4.mode_name(mode)})" for i, mode in self.left_offboard.items())
+            raise GcsError(f"{who} left OFFBOARD mid-formation: its own failsafe, a pilot or another ground "
+                           f"station; flight.on_abort ({self.m.flight.on_abort}) for the rest")
 
     async def _vehicle_back(self, i: int) -> None:
         """Vehicle i is heard again after being lost. Policy rejoin: if it is armed and in

@@ -11,9 +11,12 @@ import time
 
 import numpy as np
 
+from gcs import px4
 from sitl_stub import physics
 from sitl_stub.faults import Faults
 from sitl_stub.server import StubConfig, StubServer
+
+SWITCH_MODES = {"hold": px4.HOLD_MODE, "land": px4.LAND_MODE, "position": px4.custom_mode(px4.POSCTL)}
 
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
@@ -74,6 +77,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--back-at", type=float, help="with --dead-at: the links come back at this simulated time, s")
     p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
     p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
+    p.add_argument("--mode-switch", action="append", default=[], metavar="I@T:MODE",
+                   help="fault: from T s on, the first time vehicle I is in OFFBOARD, it is switched to MODE (hold, land or position), "
+                        "as a pilot's RC switch or another ground station would (e.g. 2@20:hold)")
     p.add_argument("--flyaway", action="append", default=[], metavar="I@T:VN,VE",
                    help="fault: from simulated time T, vehicle I flies (VN, VE) m/s while in OFFBOARD, whatever "
                         "it is sent (other modes still work)")
@@ -132,6 +138,19 @@ def config_from_args(a) -> StubConfig:
             raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
         if not 0 <= int(who) < n:
             raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: no vehicle {who} (0..{n - 1})")
+    switch = {}
+    for spec in a.mode_switch:
+        who, _, rest = spec.partition("@")
+        when, _, mode = rest.partition(":")
+        try:
+            i, t = int(who), float(when)
+        except ValueError:
+            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: expected I@T:MODE, e.g. 2@20:hold")
+        if mode not in SWITCH_MODES:
+            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: MODE is one of {', '.join(SWITCH_MODES)}")
+        if not 0 <= i < n:
+            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: no vehicle {i} (0..{n - 1})")
+        switch[i] = (t, SWITCH_MODES[mode])
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
@@ -142,7 +161,7 @@ def config_from_args(a) -> StubConfig:
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
         faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at, a.back_at), muted=muted, deny_arm=deny,
-        dead_vehicles=dead, params=params, flyaway=flyaway)
+        dead_vehicles=dead, params=params, flyaway=flyaway, mode_switch=switch)
     if home:
         cfg.origin_lla = home
     if a.signing_key:

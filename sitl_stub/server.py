@@ -44,6 +44,7 @@ class StubConfig:
     ekf_ready_s: float = 3.0
     params: dict[str, float] = field(default_factory=dict)
     flyaway: dict[int, tuple[float, float, float]] = field(default_factory=dict)   # index: (from s, vn, ve)
+    mode_switch: dict[int, tuple[float, int]] = field(default_factory=dict)      # index: (at s, custom mode)
     signing_key: bytes | None = None                # MAVLink 2 signing on every link (gcs.signing)
 
 
@@ -106,6 +107,7 @@ class StubServer:
             v.muted = i in cfg.muted
             v.deny_arm = i in cfg.deny_arm
             v.flyaway = cfg.flyaway.get(i)
+            v.mode_switch = cfg.mode_switch.get(i)
             self.vehicles.append(v)
         self.dt = 1.0 / cfg.physics_hz
         self.ticks = 0

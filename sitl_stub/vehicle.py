@@ -48,6 +48,7 @@ class Px4Vehicle:
         self.muted = False                         # fault: a vehicle that never answers
         self.deny_arm = False                      # fault: a preflight check that fails
         self.flyaway: tuple[float, float, float] | None = None   # fault: (from s, vn, ve): in OFFBOARD
+        self.mode_switch: tuple[float, int] | None = None        # fault: (at s, custom mode): out of OFFBOARD
         # it flies (vn, ve) m/s whatever it is sent (a bad estimate, a frame bug); modes still work
         self.now = 0.0
 
@@ -338,6 +339,9 @@ class Px4Vehicle:
         if (self.mode == px4.OFFBOARD_MODE and self.armed and not self.failsafe
                 and now - self.last_sp_time > self.params["COM_OF_LOSS_T"]):
             self._offboard_lost()
+        if self.mode_switch is not None and now >= self.mode_switch[0] and self.mode == px4.OFFBOARD_MODE:
+            self._set_mode(self.mode_switch[1])       # someone else's switch: once
+            self.mode_switch = None
         if self._flying_away() and not self.failsafe:
             self.world.pos_sp[self.i] = (np.nan, np.nan, self.pos[2])
             self.world.vel_sp[self.i] = (self.flyaway[1], self.flyaway[2], 0.0)

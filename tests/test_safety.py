@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs import mission, safety
+from gcs import mission, px4, safety
 from gcs.formation import plan_tables
 from tests.conftest import low
 from tests.test_fly import _fly_doc as _fly, _tlog
@@ -146,6 +146,28 @@ def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_p
     # it was caught before it got there: no recorded position beyond the fence
     ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert ts["UAV1_e_m"].min() > -paper_doc["safety"].get("geofence_margin_m", 5.0)
+
+
+def test_a_vehicle_switched_out_of_offboard_ends_the_flight_and_keeps_its_mode(tmp_path, paper_doc):
+    """UAV3 is switched to AUTO.LOITER at 22 s by someone else (a pilot's RC switch,
+    another ground station; the stub's --mode-switch): it no longer flies its setpoints,
+    so the flight ends under flight.on_abort (hold) for the rest with one line naming it,
+    and UAV3 is left in the mode it was put in."""
+    low(paper_doc)
+    paper_doc["sim"]["duration_s"] = 26
+    proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--mode-switch=2@22:hold")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "UAV3 (now AUTO.LOITER) left OFFBOARD mid-formation" in line and "flight.on_abort (hold)" in line, line
+    events = (out / "events.log").read_text()
+    assert "abort: UAV3 left in AUTO.LOITER, as it was put" in events, events
+    for name in ("UAV1", "UAV2"):
+        assert f"abort: {name} holding" in events, events
+    assert "abort: UAV3 holding" not in events
+    # nothing but the start's OFFBOARD was asked of UAV3: no hold (DO_SET_MODE to AUTO), no NAV_LAND
+    asked = [(m.command, int(m.param2)) for m in _tlog(out / "flight.tlog")
+             if m.get_type() == "COMMAND_LONG" and m.target_system == 3 and m.command in (176, 21)]
+    assert asked == [(176, px4.OFFBOARD)], asked
 
 
 def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_path, paper_doc):

@@ -90,6 +90,11 @@ def test_cli_bad_arguments_are_one_line():
                          capture_output=True, text=True, timeout=30)
     assert out.returncode != 0 and "Traceback" not in out.stderr
     assert "--out-ports: expected 2 ports" in out.stderr
+    for spec, said in (("2@x:hold", "expected I@T:MODE"), ("0@5:acro", "MODE is one of hold, land, position"),
+                       ("3@5:hold", "no vehicle 3 (0..1)")):
+        out = subprocess.run([sys.executable, "-m", "sitl_stub", "--count", "2", f"--mode-switch={spec}"],
+                             capture_output=True, text=True, timeout=30)
+        assert out.returncode != 0 and "Traceback" not in out.stderr and said in out.stderr, out.stderr
 
 
 def test_gcs_link_streams_to_its_own_port_and_answers_there():
