@@ -78,8 +78,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--mute", help="fault: comma-separated vehicle indices that never answer")
     p.add_argument("--deny-arm", help="fault: comma-separated vehicle indices whose preflight check fails")
     p.add_argument("--mode-switch", action="append", default=[], metavar="I@T:MODE",
-                   help="fault: from T s on, the first time vehicle I is in OFFBOARD, it is switched to MODE (hold, land or position), "
-                        "as a pilot's RC switch or another ground station would (e.g. 2@20:hold)")
+                   help="fault: from T s on, the first time vehicle I is in OFFBOARD, it is switched to MODE "
+                        "(hold, land or position), as a pilot's RC switch or another ground station would "
+                        "(e.g. 2@20:hold)")
     p.add_argument("--flyaway", action="append", default=[], metavar="I@T:VN,VE",
                    help="fault: from simulated time T, vehicle I flies (VN, VE) m/s while in OFFBOARD, whatever "
                         "it is sent (other modes still work)")
