@@ -112,7 +112,8 @@ def track_kernel(v_out, vel, integ, gp, dt, sp):
 @njit(cache=True)
 def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
         s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
-        adjacency, offsets, leader, pp, wind, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, max_acc):
+        adjacency, offsets, leader, pp, wind, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, rec_avoid,
+        max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
     last step, `steps`, only records), updating the state arrays in place. Returns the
     next step. noise (ticks, 2, n, 2): standard normal draws for position and velocity."""
@@ -151,6 +152,8 @@ def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, no
             rec_cmd[tick] = v_out
             rec_zeta[tick] = zeta
             rec_cross[tick] = o_cross
+            for i in range(n):
+                rec_avoid[tick, i] = math.sqrt(w[i, 0] * w[i, 0] + w[i, 1] * w[i, 1])
             for j in range(mv_start.shape[0]):
                 rec_moving[tick, j, 0] = mv_start[j, 0] + t * mv_vel[j, 0]
                 rec_moving[tick, j, 1] = mv_start[j, 1] + t * mv_vel[j, 1]

@@ -55,13 +55,14 @@ class FlightRecord:
     zeta: list = field(default_factory=list)
     cross: list = field(default_factory=list)
     moving: list = field(default_factory=list)
+    avoid: list = field(default_factory=list)
     tables: list = field(default_factory=list)
     events: list = field(default_factory=list)
 
     def arrays(self):
         self.t_s, self.pos_m, self.vel_m_s = np.array(self.t), np.array(self.pos), np.array(self.vel)
         self.cmd_m_s, self.zeta_m, self.cross_m = np.array(self.cmd), np.array(self.zeta), np.array(self.cross)
-        self.moving_m = np.array(self.moving)
+        self.moving_m, self.avoid_m_s = np.array(self.moving), np.array(self.avoid)
         # telemetry arrives asynchronously (50 Hz GLOBAL_POSITION_INT, cm/s): difference it
         # over spans of at least 0.1 s, not tick by tick, or sample timing reads as acceleration
         keep = [0]
@@ -472,6 +473,7 @@ class Flight:
                 r.zeta.append(zeta)
                 r.cross.append(diag.cross_track_m.copy())
                 r.moving.append(self.obs.moving_at(tm))
+                r.avoid.append(np.linalg.norm(self.cst.w_avoid_m_s, axis=1))
                 li = self.cst.idx[self.leader]
                 done = self.tables.s_m[-1] - self.tables.s_m[li] < 1.0 and np.linalg.norm(vel[self.leader, :2]) < 0.5
                 if done or tm > self.m.sim.duration_s:

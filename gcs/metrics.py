@@ -31,13 +31,20 @@ def convergence_after(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = C
 
 STEADY_AFTER_S = 10.0         # a straight, obstacle-free leg counts as steady this long after it began
 STRAIGHT_RATE_RAD_S = 0.02    # the leader's course changes slower than this on a straight leg
+AVOID_QUIET_M_S = 0.1         # eq. 25's avoidance term under this for every vehicle on a steady leg
 
 
 def steady(res, mission) -> np.ndarray:
     """(T,) bool: the samples of a steady straight leg, where #12 asks for under 1 m of
     formation error: the leader under way (over 1 m/s) on a straight course (its course
     rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S), every vehicle outside every
-    obstacle's influence radius, and all of that for the last STEADY_AFTER_S."""
+    obstacle's influence radius, with the avoidance term (eq. 25's w: the field reaches
+    past the influence radius through section 3.2's path prediction, and in overtake held
+    the leader 43 m behind a 40 m radius) under AVOID_QUIET_M_S, on no predicted conflict with a moving obstacle
+    (avoid.predicted_conflict on its measured velocity: the conflict prediction starts an
+    evasion up to 65 m out, before the influence radius; counted as steady, the start of
+    the evasions in cross_90, large_area and overtake read as a 1.3-2.7 m "overshoot"),
+    and all of that for the last STEADY_AFTER_S."""
     t = res.t_s
     if len(t) < 3:
         return np.zeros(len(t), bool)
@@ -54,9 +61,30 @@ def steady(res, mission) -> np.ndarray:
         ok &= (np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2) > o.influence_m).all(axis=1)
     for j, o in enumerate(mission.moving_obstacles):
         ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > o.influence_m).all(axis=1)
+    ok &= ~_in_conflict(res, mission)
+    avoid = getattr(res, "avoid_m_s", None)           # a result recorded before it was kept has none
+    if avoid is not None and len(avoid) == len(t):
+        ok &= (avoid < AVOID_QUIET_M_S).all(axis=1)
     # held for STEADY_AFTER_S: the time since the last sample that was not ok
     last_bad = np.maximum.accumulate(np.where(ok, -np.inf, t))
     return ok & (t - last_bad >= STEADY_AFTER_S)
+
+
+def _in_conflict(res, mission) -> np.ndarray:
+    """(T,) bool: some vehicle, flying its measured velocity, is on a conflict the
+    controller's prediction would evade (gcs.control.avoid.predicted_conflict)."""
+    from gcs.control import avoid
+    from gcs.control.step import Gains, Obstacles
+
+    g, obs = Gains.of(mission), Obstacles.of([], mission.moving_obstacles, mission.control.clearance_m)
+    T, n = res.pos_m.shape[:2]
+    out = np.zeros(T, bool)
+    for j in range(len(mission.moving_obstacles)):
+        centre = np.repeat(res.moving_m[:, j], n, axis=0)            # (T n, 2), vehicle-major within a sample
+        hit, _ = avoid.predicted_conflict(res.vel_m_s.reshape(-1, 2), res.pos_m.reshape(-1, 2), centre,
+                                          obs.moving_vel_m_s[j], obs.moving_r_min_m[j], g.a_max, g.response_s)
+        out |= hit.reshape(T, n).any(axis=1)
+    return out
 
 
 def clearances(res, mission) -> dict[str, np.ndarray]:

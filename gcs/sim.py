@@ -28,6 +28,7 @@ class SimResult:
     zeta_m: np.ndarray = None              # (T, n, 2) formation error (true positions, leader's SF frame)
     cross_m: np.ndarray = None             # (T, n) distance to own path
     moving_m: np.ndarray = None            # (T, m, 2) moving obstacle centres
+    avoid_m_s: np.ndarray = None           # (T, n) |the avoidance term| (eq. 25's w) after each tick
     max_accel_m_s2: np.ndarray = None      # (n,) at the physics rate
     tables: list = field(default_factory=list)       # (t_s, PathTables) per plan, first at 0
     events: list = field(default_factory=list)       # (t_s, text)
@@ -129,7 +130,7 @@ class _Run:
 
 def _loop_numpy(r: _Run) -> None:
     n, leader, m = len(r.alt), r.leader, r.mission
-    rec = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving")}
+    rec = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving", "avoid")}
     max_acc = np.zeros(n)
     pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
     sig_p, sig_v = r.sigmas
@@ -152,6 +153,7 @@ def _loop_numpy(r: _Run) -> None:
                                                r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
             rec["moving"].append(r.obs.moving_at(t))
+            rec["avoid"].append(np.linalg.norm(r.cst.w_avoid_m_s, axis=1))
             sp, integ = track(r.v_out, meas_v, integ, sp, r.g, r.every * r.dt)      # the setpoint sent,
             sp = guard(t, sp, meas_p, meas_v, r.obs, r.g, backend="numpy")          # guarded again
         if k == r.steps:
@@ -164,7 +166,7 @@ def _loop_numpy(r: _Run) -> None:
     res = r.res
     res.t_s = np.array(rec["t"])
     for key, attr in (("pos", "pos_m"), ("vel", "vel_m_s"), ("cmd", "cmd_m_s"), ("zeta", "zeta_m"),
-                      ("cross", "cross_m"), ("moving", "moving_m")):
+                      ("cross", "cross_m"), ("moving", "moving_m"), ("avoid", "avoid_m_s")):
         setattr(res, attr, np.array(rec[key]))
     res.max_accel_m_s2 = max_acc
 
@@ -178,7 +180,7 @@ def _loop_compiled(r: _Run) -> None:
     noise = r.rng.standard_normal((ticks, 2, n, 2))      # the numpy loop's draws, in its order
     n_mov = len(m.moving_obstacles)
     res = r.res
-    res.t_s, res.cross_m = np.empty(ticks), np.empty((ticks, n))
+    res.t_s, res.cross_m, res.avoid_m_s = np.empty(ticks), np.empty((ticks, n)), np.empty((ticks, n))
     res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m = (np.empty((ticks, n, 2)) for _ in range(4))
     res.moving_m = np.empty((ticks, n_mov, 2))
     res.max_accel_m_s2 = np.zeros(n)
@@ -206,7 +208,7 @@ def _loop_compiled(r: _Run) -> None:
         k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise, sig_p, sig_v, idx, course, w,
                            v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
                            pp, r.wind, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
-                           res.max_accel_m_s2)
+                           res.avoid_m_s, res.max_accel_m_s2)
     r.state = physics.State(pos, vel, thrust, vint)
 
 

@@ -126,7 +126,8 @@ def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, v
                  vehicle=vehicle)
     b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur, vehicle=vehicle)
     assert a.events == b.events and len(a.tables) == len(b.tables)
-    for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "max_accel_m_s2"):
+    for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "avoid_m_s",
+                "max_accel_m_s2"):
         np.testing.assert_allclose(getattr(b, key), getattr(a, key), atol=1e-9, err_msg=key)
 
 

@@ -154,6 +154,21 @@ def evasion_horizon_s(closing_m_s: np.ndarray, r_m: np.ndarray, a_max: float, re
 EVADE_LAG = 0.5      # the cone's radius grows by this x response_s x |w|: a lagging vehicle cuts inside its edge
 
 
+def predicted_conflict(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.ndarray, r_m: float,
+                       a_max: float, response_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """evade_moving's test, (conflict (N,) bool, r (N,) m): flying v (N, 2) from pos (N, 2),
+    the relative track against an obstacle at centre ((2,) or (N, 2)) moving at v_b (2,)
+    passes inside r = r_m + EVADE_LAG response_s |w| within evasion_horizon_s."""
+    d = pos - centre
+    w = v - v_b
+    ww = np.sum(w * w, axis=1)
+    r = r_m + EVADE_LAG * response_s * np.sqrt(ww)
+    t_cpa = np.maximum(-np.sum(d * w, axis=1) / np.maximum(ww, 1e-9), 0.0)
+    miss = np.linalg.norm(d + t_cpa[:, None] * w, axis=1)
+    horizon = evasion_horizon_s(np.sqrt(ww), r, a_max, response_s)
+    return (miss < r) & (t_cpa <= horizon) & (ww > 1e-6), r
+
+
 def evade_moving(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.ndarray, r_m: float,
                  a_max: float, response_s: float) -> np.ndarray:
     """Commands v (n, 2) turned out of one moving obstacle's collision cone when a
@@ -169,17 +184,12 @@ def evade_moving(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.nda
     along the obstacle's track), or, when neither is behind (head-on), the one to the
     right (the rules of the air). The paper's APF and 90-degree rule stay as the
     near-field law. Already inside r: the approach is removed."""
+    conflict, r = predicted_conflict(v, pos, centre, v_b, r_m, a_max, response_s)
+    if not conflict.any():
+        return v
     d = pos - centre[None]
     w = v - v_b[None]
     dist = np.linalg.norm(d, axis=1)
-    ww = np.sum(w * w, axis=1)
-    r = r_m + EVADE_LAG * response_s * np.sqrt(ww)
-    t_cpa = np.maximum(-np.sum(d * w, axis=1) / np.maximum(ww, 1e-9), 0.0)
-    miss = np.linalg.norm(d + t_cpa[:, None] * w, axis=1)
-    horizon = evasion_horizon_s(np.sqrt(ww), r, a_max, response_s)
-    conflict = (miss < r) & (t_cpa <= horizon) & (ww > 1e-6)
-    if not conflict.any():
-        return v
     axis = -d / np.maximum(dist, _EPS)[:, None]                      # towards the obstacle
     half = np.arcsin(np.clip(r / np.maximum(dist, _EPS), 0.0, 1.0))
     b_hat = v_b / max(float(np.linalg.norm(v_b)), _EPS)
