@@ -154,6 +154,11 @@ class Flight:
     async def _run(self) -> dict:
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
         self.out.mkdir(parents=True, exist_ok=True)
+        log = self.out / "events.log"
+        if log.exists() and log.stat().st_size:    # a reused run folder: the log is kept, the rest rewritten
+            with open(log, "a") as f:
+                f.write(f"--- a new run, {time.strftime('%Y-%m-%d %H:%M:%S')}: the lines above are an "
+                        f"earlier run's ---\n")
         self.tlog = TlogWriter(self.out / "flight.tlog")
         try:
             await self._connect()

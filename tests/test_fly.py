@@ -166,10 +166,15 @@ def test_a_vehicle_that_never_answers_is_named_and_nothing_is_armed(tmp_path, pa
     paper_doc["flight"]["connect_timeout_s"] = 1.0
     bad = tmp_path / "silent.json"
     bad.write_text(json.dumps(paper_doc))
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "events.log").write_text("    1.000 s  an earlier run's line\n")   # a reused folder
     proc = _fly(bad, tmp_path / "run", k=1.0, timeout=60)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line = proc.stderr.strip().splitlines()[-1]
     assert line.startswith("gcs: error: vehicle UAV1") and "no heartbeat within 1 s" in line
+    log = (tmp_path / "run" / "events.log").read_text().splitlines()     # kept, and told apart from this run's
+    assert log[0].endswith("an earlier run's line") and log[1].startswith("--- a new run, ")
+    assert "no heartbeat within 1 s" in log[-1]
     sent = [m for m in _tlog(tmp_path / "run" / "flight.tlog") if m.get_type() == "COMMAND_LONG"]
     assert sent == []                                                     # nothing was even asked to arm
 
