@@ -661,6 +661,9 @@ class Flight:
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
+        for lk in self.links:                      # what the vehicles said after the last tick
+            while lk.notices:
+                self.event(lk.notices.pop(0))
         r = self.record
         self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
                         "lost": [self.links[i].name for i in sorted(self.lost)],

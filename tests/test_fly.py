@@ -83,6 +83,8 @@ def test_fly_completes_and_writes_the_run_folder(flown):
     for step in ("connected", "armed: all", "OFFBOARD: all", "formation: flying", "re-planned",
                  "finished: landed and disarmed"):
         assert step in events, step
+    for v in ("UAV1", "UAV2", "UAV3"):                    # each vehicle's STATUSTEXTs, named, with severity
+        assert f"{v} says (info): Armed by external command" in events, events
 
 
 def test_fly_keeps_the_papers_safety_results_and_matches_sim(flown, paper_mission):

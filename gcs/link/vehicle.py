@@ -92,6 +92,11 @@ def to_ned(links) -> None:
         lk.state.fresh = False
 
 
+def _severity_name(severity: int) -> str:
+    """MAV_SEVERITY as a word: 'warning', 'critical', 'info' (the number if unknown)."""
+    entry = mav.enums["MAV_SEVERITY"].get(severity)
+    return entry.name.removeprefix("MAV_SEVERITY_").lower() if entry is not None else str(severity)
+
 class VehicleLink(asyncio.DatagramProtocol):
     def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple, tlog: TlogWriter | None,
                  expect_sysid: int | None = None, signing_key: bytes | None = None, link_id: int = 0):
@@ -259,6 +264,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             text = self._statustext(m)
             if text is not None:
                 s.texts.append((now, m.severity, text))
+                self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text}")
         elif t == "COMMAND_ACK":
             self._acks.setdefault(m.command, []).append(m.result)
             self._wake(("ack", m.command))
