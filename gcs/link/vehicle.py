@@ -264,7 +264,8 @@ class VehicleLink(asyncio.DatagramProtocol):
             text = self._statustext(m)
             if text is not None:
                 s.texts.append((now, m.severity, text))
-                self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text}")
+                # PX4 ends some with a tab
+                self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text.strip()}")
         elif t == "COMMAND_ACK":
             self._acks.setdefault(m.command, []).append(m.result)
             self._wake(("ack", m.command))
