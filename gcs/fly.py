@@ -433,11 +433,15 @@ class Flight:
         finally:
             csv_f.close()
 
-    def _tick(self, writer) -> None:
-        t = self.now()
+    def _drain_notices(self) -> None:
+        """Every link's notices (what a vehicle said, traffic ignored) into the event log."""
         for lk in self.links:
             while lk.notices:
                 self.event(lk.notices.pop(0))
+
+    def _tick(self, writer) -> None:
+        t = self.now()
+        self._drain_notices()
         pos, vel = self._state()
         vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
         zeta = np.zeros((self.n, 2))
@@ -594,7 +598,7 @@ class Flight:
         and that vehicle is left in the mode it was put in (not ours to override)."""
         for i, lk in enumerate(self.links):
             mode = lk.state.custom_mode
-            if self._live(i) and i not in self._returning and mode is not None and mode != px4.OFFBOARD_MODE:
+            if self._live(i) and mode is not None and mode != px4.OFFBOARD_MODE:   # a returning one is still lost
                 self.left_offboard[i] = mode
         if self.left_offboard:
             who = ", ".join(f"{self.links[i].name} (now {px4.mode_name(mode)})" for i, mode in self.left_offboard.items())
@@ -661,9 +665,7 @@ class Flight:
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
-        for lk in self.links:                      # what the vehicles said after the last tick
-            while lk.notices:
-                self.event(lk.notices.pop(0))
+        self._drain_notices()                      # what the vehicles said after the last tick
         r = self.record
         self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
                         "lost": [self.links[i].name for i in sorted(self.lost)],
@@ -704,7 +706,7 @@ def _plan_and_warm(mission, offsets: np.ndarray, gains: Gains):
     obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
     v, _, _ = control_step(0.0, pos, np.zeros((n, 2)), st, tables, obs, gains, mission.adjacency, offsets,
                            mission.leader_index, 1.0 / mission.control.rate_hz)
-    guard(0.0, v, pos, np.zeros((n, 2)), obs, gains, response_s=np.full(n, gains.response_s))
+    guard(0.0, v, pos, np.zeros((n, 2)), obs, gains)
     return tables
 
 

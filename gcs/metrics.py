@@ -40,11 +40,12 @@ def steady(res, mission) -> np.ndarray:
     rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S), every vehicle outside every
     obstacle's influence radius, with the avoidance term (eq. 25's w: the field reaches
     past the influence radius through section 3.2's path prediction, and in overtake held
-    the leader 43 m behind a 40 m radius) under AVOID_QUIET_M_S, on no predicted conflict with a moving obstacle
-    (avoid.predicted_conflict on its measured velocity: the conflict prediction starts an
-    evasion up to 65 m out, before the influence radius; counted as steady, the start of
-    the evasions in cross_90, large_area and overtake read as a 1.3-2.7 m "overshoot"),
-    and all of that for the last STEADY_AFTER_S."""
+    the leader 43 m behind a 40 m radius) under AVOID_QUIET_M_S where it was recorded, on
+    no predicted conflict with a moving obstacle (avoid.predicted_conflict on its measured
+    velocity: the conflict prediction starts an evasion up to 65 m out, before the
+    influence radius; counted as steady, the start of the evasions in cross_90, large_area
+    and overtake read as a 1.3-2.7 m "overshoot"), and all of that for the last
+    STEADY_AFTER_S."""
     t = res.t_s
     if len(t) < 3:
         return np.zeros(len(t), bool)
@@ -62,9 +63,8 @@ def steady(res, mission) -> np.ndarray:
     for j, o in enumerate(mission.moving_obstacles):
         ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > o.influence_m).all(axis=1)
     ok &= ~_in_conflict(res, mission)
-    avoid = getattr(res, "avoid_m_s", None)           # a result recorded before it was kept has none
-    if avoid is not None and len(avoid) == len(t):
-        ok &= (avoid < AVOID_QUIET_M_S).all(axis=1)
+    if res.avoid_m_s is not None:
+        ok &= (res.avoid_m_s < AVOID_QUIET_M_S).all(axis=1)
     # held for STEADY_AFTER_S: the time since the last sample that was not ok
     last_bad = np.maximum.accumulate(np.where(ok, -np.inf, t))
     return ok & (t - last_bad >= STEADY_AFTER_S)

@@ -19,6 +19,20 @@ from sitl_stub.server import StubConfig, StubServer
 SWITCH_MODES = {"hold": px4.HOLD_MODE, "land": px4.LAND_MODE, "position": px4.custom_mode(px4.POSCTL)}
 
 
+def _vehicle_at(spec: str, flag: str, form: str, n: int) -> tuple[int, float, str]:
+    """A fault's 'I@T:WHAT' (vehicle index, simulated time s, the rest), I in 0..n-1; a
+    one-line SystemExit naming flag and form otherwise."""
+    who, _, rest = spec.partition("@")
+    when, _, what = rest.partition(":")
+    try:
+        i, t = int(who), float(when)
+    except ValueError:
+        raise SystemExit(f"sitl-stub: error: {flag} {spec!r}: expected {form}")
+    if not 0 <= i < n:
+        raise SystemExit(f"sitl-stub: error: {flag} {spec!r}: no vehicle {i} (0..{n - 1})")
+    return i, t, what
+
+
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(x) for x in text.split(","))
@@ -130,27 +144,17 @@ def config_from_args(a) -> StubConfig:
     dead = tuple(int(x) for x in a.dead_vehicles.split(",")) if a.dead_vehicles else None
     flyaway = {}
     for spec in a.flyaway:
+        i, t, vel = _vehicle_at(spec, "--flyaway", "I@T:VN,VE, e.g. 0@20:0,-8", n)
         try:
-            who, _, rest = spec.partition("@")
-            when, _, vel = rest.partition(":")
             vn, ve = (float(x) for x in vel.split(","))
-            flyaway[int(who)] = (float(when), vn, ve)
         except ValueError:
             raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
-        if not 0 <= int(who) < n:
-            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: no vehicle {who} (0..{n - 1})")
+        flyaway[i] = (t, vn, ve)
     switch = {}
     for spec in a.mode_switch:
-        who, _, rest = spec.partition("@")
-        when, _, mode = rest.partition(":")
-        try:
-            i, t = int(who), float(when)
-        except ValueError:
-            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: expected I@T:MODE, e.g. 2@20:hold")
+        i, t, mode = _vehicle_at(spec, "--mode-switch", "I@T:MODE, e.g. 2@20:hold", n)
         if mode not in SWITCH_MODES:
             raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: MODE is one of {', '.join(SWITCH_MODES)}")
-        if not 0 <= i < n:
-            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: no vehicle {i} (0..{n - 1})")
         switch[i] = (t, SWITCH_MODES[mode])
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,

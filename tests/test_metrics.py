@@ -22,8 +22,8 @@ def _run(m, pos, moving=None):
     vel = np.gradient(pos, 0.1, axis=0)
     return SimpleNamespace(t_s=t, pos_m=pos, vel_m_s=vel, cmd_m_s=vel, zeta_m=np.zeros_like(pos),
                            cross_m=np.zeros(pos.shape[:2]), moving_m=np.zeros((len(t), len(m.moving_obstacles), 2))
-                           if moving is None else moving, max_accel_m_s2=np.zeros(pos.shape[1]), events=[],
-                           control_rate_hz=10.0, seed=0)
+                           if moving is None else moving, avoid_m_s=None, max_accel_m_s2=np.zeros(pos.shape[1]),
+                           events=[], control_rate_hz=10.0, seed=0)
 
 
 def test_clearance_is_to_the_safe_radius_and_a_violation_is_named():

@@ -248,14 +248,14 @@ def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obst
                      obs.moving_r_min_m, g.array, resp)
         return out
     centres = obs.moving_at(t_s)
-    k, lag = g.guard_recover_1_s, resp
-    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, lag,
+    k = g.guard_recover_1_s
+    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, resp,
                             recover_1_s=k)
-    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, lag,
+    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, resp,
                             obs_vel=obs.moving_vel_m_s, recover_1_s=k)
     if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
         v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                lag, obs_vel=vel, recover_1_s=k)
+                                resp, obs_vel=vel, recover_1_s=k)
     return v
 
 

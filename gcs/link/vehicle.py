@@ -97,6 +97,7 @@ def _severity_name(severity: int) -> str:
     entry = mav.enums["MAV_SEVERITY"].get(severity)
     return entry.name.removeprefix("MAV_SEVERITY_").lower() if entry is not None else str(severity)
 
+
 class VehicleLink(asyncio.DatagramProtocol):
     def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple, tlog: TlogWriter | None,
                  expect_sysid: int | None = None, signing_key: bytes | None = None, link_id: int = 0):
@@ -264,8 +265,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             text = self._statustext(m)
             if text is not None:
                 s.texts.append((now, m.severity, text))
-                # PX4 ends some with a tab
-                self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text.strip()}")
+                self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text}")
         elif t == "COMMAND_ACK":
             self._acks.setdefault(m.command, []).append(m.result)
             self._wake(("ack", m.command))
@@ -298,14 +298,15 @@ class VehicleLink(asyncio.DatagramProtocol):
 
     def _statustext(self, m) -> str | None:
         """Whole texts from STATUSTEXT chunks (MAVLink 2: chunks share a nonzero id; a chunk
-        shorter than 50 bytes ends the text). None while a text is incomplete."""
+        shorter than 50 bytes ends the text), without the whitespace PX4 ends some with (a
+        tab). None while a text is incomplete."""
         if not getattr(m, "id", 0):
-            return m.text
+            return m.text.strip()
         parts = self._chunks.setdefault(m.id, {})
         parts[m.chunk_seq] = m.text
         if len(m.text.encode()) < 50:
             del self._chunks[m.id]
-            return "".join(parts[k] for k in sorted(parts))
+            return "".join(parts[k] for k in sorted(parts)).strip()
         return None
 
     # ----------------------------------------------------------------- sending
