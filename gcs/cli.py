@@ -37,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--vehicle", choices=("px4", "paper"), default="px4",
                      help="vehicle model: PX4's velocity control over SIH's quadrotor (default: what flight sees), "
                           "or the paper's double integrator (eq. 1-2)")
+    sim.add_argument("--start", choices=("mission", "hover"), default="mission",
+                     help="the vehicles' velocities at the start: the mission's (default, the paper's initial "
+                          "conditions) or at rest, as gcs fly starts the formation")
     sim.add_argument("--backend", choices=("compiled", "numpy"), default="compiled",
                      help="compiled kernels (default) or the numpy reference (same result, ~100x slower)")
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
@@ -147,7 +150,7 @@ def _sim(args) -> int:
         raise GcsError(f"--control-rate: must be > 0, got {args.control_rate:g}")
     methods = ("improved", "traditional") if args.method == "both" else (args.method,)
     results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend,
-                            vehicle=args.vehicle) for k in methods}
+                            vehicle=args.vehicle, start=args.start) for k in methods}
     summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}
     if len(methods) == 2:
         summary["ratio_improved_to_traditional"] = metrics.ratios(summary["methods"]["improved"],

@@ -139,36 +139,57 @@ def _chord_fits(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> bool
 
 
 def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
-    """Push samples inside (safe radius + margin) radially out to it, then smooth the
-    dents so the path stays flyable; tangents follow the new polyline."""
+    """Move the samples inside (safe radius + margin) out to it, each run of them onto one
+    side of the obstacle (_one_side), then smooth the dents so the path stays flyable, and
+    push out again what the smoothing pulled back in; tangents follow the new polyline."""
     pts = pts.copy()
     # the path's two ends stay where they are (the end is the vehicle's slot at the goal: an
     # edge-padded average pulled UAV1's 2 m back from it, 14 m from P1): the smoothing is
     # blended in over the last _END_BLEND samples at each end
     k_end = np.minimum(np.arange(len(pts)), np.arange(len(pts))[::-1])
     blend = np.clip(k_end / _END_BLEND, 0.0, 1.0)[:, None]
+    circles = list(zip(obs.center_m, obs.safe_radius_m + margin_m))
     for _ in range(3):                            # pushing out of one circle may enter another
-        moved = False
-        for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
-            off = pts - c
-            dist = np.linalg.norm(off, axis=1)
-            inside = dist < r
-            if inside.any():
-                pts[inside] = c + off[inside] / np.maximum(dist[inside], 1e-9)[:, None] * r
-                moved = True
-        if not moved:
+        if not any(_one_side(pts, c, r) for c, r in circles):
             break
         k = np.ones(9) / 9.0                       # a 4 m moving average over the dents
         pad = np.pad(pts, ((4, 4), (0, 0)), mode="edge")
         smooth = np.stack([np.convolve(pad[:, j], k, mode="valid") for j in range(2)], axis=1)
         near = np.zeros(len(pts), bool)
-        for c, r in zip(obs.center_m, obs.safe_radius_m + margin_m):
+        for c, r in circles:
             near |= np.linalg.norm(pts - c, axis=1) < r + 6.0
         pts[near] += (blend * (smooth - pts))[near]
+    for c, r in circles:                          # what the last smoothing pulled in, out again
+        _one_side(pts, c, r)
     d = np.gradient(pts, axis=0)
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     tan = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), tan)
     return pts, tan
+
+
+def _one_side(pts: np.ndarray, c: np.ndarray, r: float) -> bool:
+    """Move each run of samples of pts (N, 2) inside the circle (c, r) onto its edge, in
+    place, all on one side of the run's chord, the side most of the run is on. Pushed
+    straight out from the centre instead, a path through the middle had its samples sent
+    to both sides, a jump of 2 r across the obstacle in a few samples that the vehicle
+    could not fly. Whether any sample moved."""
+    inside = np.linalg.norm(pts - c, axis=1) < r
+    if not inside.any():
+        return False
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    for a, b in zip(runs[::2], runs[1::2]):       # samples a .. b-1 inside
+        lo, hi = max(a - 1, 0), min(b, len(pts) - 1)
+        chord = pts[hi] - pts[lo]
+        if np.linalg.norm(chord) < 1e-9:
+            chord = pts[min(hi + 1, len(pts) - 1)] - pts[max(lo - 1, 0)]
+        t = chord / max(np.linalg.norm(chord), 1e-9)
+        nrm = np.array([-t[1], t[0]])
+        off = pts[a:b] - c
+        along, across = off @ t, off @ nrm
+        side = 1.0 if across.sum() >= 0.0 else -1.0
+        # on the circle: the same place along the chord, the edge's distance across it
+        pts[a:b] = c + along[:, None] * t + (side * np.sqrt(np.maximum(r * r - along * along, 0.0)))[:, None] * nrm
+    return True
 
 
 def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePath:

@@ -36,15 +36,19 @@ class SimResult:
 
 def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
              dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
-             vehicle: str = "px4") -> SimResult:
+             vehicle: str = "px4", start: str = "mission") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
     mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
     "compiled" runs the loop in gcs._simkernel; "numpy" steps sitl_stub.physics.step and
     control_step from Python (the reference: the same draws, the same result). vehicle
     "px4" (default) flies sitl_stub.physics' PX4-like model, so that sim predicts flight;
-    "paper" the paper's double integrator (eq. 1-2) under the mission's a_max and v_max."""
+    "paper" the paper's double integrator (eq. 1-2) under the mission's a_max and v_max.
+    start "mission" (default) starts every vehicle at its velocity_m_s (the paper's initial
+    conditions, section 4); "hover" at rest, as gcs fly starts the formation after takeoff."""
     if vehicle not in ("px4", "paper"):
         raise ValueError(f"unknown vehicle model {vehicle!r} (px4 or paper)")
+    if start not in ("mission", "hover"):
+        raise ValueError(f"unknown start {start!r} (mission or hover)")
     seed = mission.noise.seed if seed is None else seed
     rate = control_rate_hz or mission.control.rate_hz
     dt = dt_s or mission.sim.dt_s
@@ -55,7 +59,7 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
     alt = np.array([v.altitude_m for v in mission.vehicles])
     tables = plan_tables(mission, offsets)
     pos0 = np.array([v.position_m for v in mission.vehicles])
-    vel0 = np.array([v.velocity_m_s for v in mission.vehicles])
+    vel0 = np.array([v.velocity_m_s for v in mission.vehicles]) * (start == "mission")
     g = Gains.of(mission)
     clearance = mission.control.clearance_m
     if vehicle == "paper":        # the paper's vehicle and laws as printed: it flies V_out (eq. 1-2), so

@@ -547,3 +547,26 @@ def test_a_hovering_vehicle_starts_towards_its_path_not_along_its_velocity_noise
     np.testing.assert_allclose(np.cos(st.course_rad), 1.0, atol=0.01)   # north, along the paths
     st = initial_state(tables, pos, np.array([[0.0, 3.0], [3.0, 3.0]]))
     np.testing.assert_allclose(st.course_rad, [np.pi / 2, np.pi / 4])
+
+
+@pytest.mark.parametrize("across_m", [-3.0, -0.3, 0.0, 0.3, 3.0])
+def test_an_offset_path_through_an_obstacle_goes_round_one_side(across_m):
+    """A follower 20 m right of a straight leader, an obstacle on its line (or across_m
+    off it) that the leader clears: its path goes round the obstacle on one side, outside
+    safe radius + margin, the side most of it was on, no sample more than 2 m from the one
+    before (the table's step is 0.5 m). Pushed straight out from the centre, the samples
+    either side of the middle went to either side, and the smoothing pulled them back in:
+    1.1 m from the centre, the margin's circle at 10 m."""
+    from gcs.planning.grid import ObstacleArrays
+
+    leader = HermitePath.through(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]]))
+    centre = np.array([100.0, 20.0 + across_m])
+    obs = ObstacleArrays(centre[None], np.array([8.0]), np.array([20.0]), np.array([1.0]))
+    p = follower_tables(leader, np.array([[0.0, 0.0], [0.0, 20.0]]), obstacles=obs, margin_m=2.0).points_m[1]
+    assert np.linalg.norm(p - centre, axis=1).min() >= 10.0 - 1e-6
+    near = np.abs(p[:, 0] - centre[0]) < 9.0
+    sides = np.sign(p[near, 1] - centre[1])
+    assert (sides == sides[0]).all()
+    if across_m:
+        assert sides[0] == -np.sign(across_m)     # the path was on the other side of the centre
+    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() < 2.0

@@ -115,3 +115,25 @@ def test_turn_kink_is_dropped_where_the_chord_is_clear():
     fitted = fit_route(poly, empty, 5.0, reduce=False)
     assert fitted.min_turn_radius_m >= 5.0 and fitted.repairs >= 1
     np.testing.assert_allclose(fitted.knots_m[[0, -1]], poly[[0, -1]])
+
+
+def test_a_replan_joins_without_a_kink_wherever_the_leader_stands(paper_mission):
+    """P1 pops up with the leader anywhere in the 3 m of its first path where it is at 20 s
+    in sim (about 87 m along it; in flight where it is then varies): the spliced
+    path runs within 10 degrees of its course at the join for the 15 m after it. The new
+    route starts at the join's grid cell; its first knot, where that cell's staircase
+    turns 4 m on, had turned the path 25 degrees there for some of these places (the leader
+    0.2 m further on), and a follower 20 m out swung 7 m in half a second."""
+    from gcs.planning.replan import JOIN_AHEAD_M, KEEP_BEHIND_M, replan_from
+
+    current = plan_leader_path(paper_mission).fitted.path
+    known = paper_mission.obstacles_known_at(1e9)
+    worst = []
+    for s in np.arange(85.5, 88.5, 0.25):
+        here = current.position(current.u_at(s))
+        _, path = replan_from(paper_mission, current, here, known)
+        u_join = path.u_at(KEEP_BEHIND_M + JOIN_AHEAD_M)       # the spliced path starts KEEP_BEHIND_M back
+        u = np.linspace(float(u_join), float(path.u_at(float(path.arc_length(u_join)) + 15.0)), 60)
+        tan = path.tangent(u)
+        worst.append(np.degrees(np.arccos(np.clip(tan @ tan[0], -1.0, 1.0))).max())
+    assert max(worst) < 10.0, np.round(worst, 1).tolist()

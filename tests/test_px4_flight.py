@@ -50,14 +50,37 @@ def _with_margins(flown: tuple) -> dict:
     return met
 
 
+SIM_SEEDS = 6      # gcs sim's prediction: the PX4-like model from a hover, over this many noise seeds
+
+
 def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_mission):
+    """Each follower's formation error RMS within 1.3x of gcs sim's (#11's bar), sim started
+    as the flight is, from a hover (the mission's initial velocities gave the sim a 2 s
+    head start: 7.7 m against 6.9-8.6 m flown). The prediction is the range over SIM_SEEDS
+    noise seeds: where the leader stands when P1 pops up picks the re-planned route's grid
+    cells, and with them UAV1's way round O2 (7.5 or 8.6 m in sim, 10.3 m once on CI)."""
     m = paper_mission
     met = _with_margins(flown_on_px4["paper"])
-    ref = metrics.method_metrics(simulate(m, "improved"), m)["vehicles"]       # the PX4-like model
+    runs = [metrics.method_metrics(simulate(m, "improved", seed=k, start="hover"), m)["vehicles"]
+            for k in range(SIM_SEEDS)]
+    out = flown_on_px4["paper"][3]
     for i, v in enumerate(m.vehicles):
         if i != m.leader_index:
-            fly_rms, sim_rms = met[v.id]["formation_error_rms_m"], ref[v.id]["formation_error_rms_m"]
-            assert sim_rms / 1.3 <= fly_rms <= sim_rms * 1.3, (v.id, fly_rms, sim_rms)
+            fly_rms = met[v.id]["formation_error_rms_m"]
+            sim_rms = [r[v.id]["formation_error_rms_m"] for r in runs]
+            assert min(sim_rms) / 1.3 <= fly_rms <= max(sim_rms) * 1.3, (v.id, fly_rms, sim_rms, _windows(out, v.id))
+
+
+def _windows(out, vid: str) -> dict:
+    """For a failure's message: vid's formation error RMS in each 5 s of the formation
+    flown, and the ground station's tick lateness."""
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    t, formation = ts["t_s"], ts["phase"] == "formation"
+    t = t - t[formation][0]
+    err = np.hypot(ts[f"{vid}_zeta_along_m"], ts[f"{vid}_zeta_right_m"])
+    windows = [round(float(np.sqrt(np.mean(err[formation & (t >= a) & (t < a + 5)] ** 2))), 1)
+               for a in range(0, int(t[formation][-1]), 5)]
+    return {"rms_per_5_s": windows, "ticks_late_ms": json.loads((out / "summary.json").read_text())["tick_lateness_ms"]}
 
 
 def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(flown_on_px4):

@@ -177,3 +177,14 @@ def test_an_edit_to_the_control_kernels_empties_the_sim_kernels_cache(monkeypatc
     mark.write_text("an older gcs.control._kernel")
     _simkernel._drop_stale_cache()
     assert len(flushed) == 3 and mark.read_text() == stamp
+
+
+def test_start_hover_starts_at_rest_like_gcs_fly(paper_mission):
+    """start "hover": every vehicle at rest at the start, as gcs fly starts the formation
+    after takeoff; "mission" (default) at the mission's velocity_m_s (the paper's)."""
+    hover = simulate(paper_mission, "improved", duration_s=2.0, start="hover")
+    flying = simulate(paper_mission, "improved", duration_s=2.0)
+    assert np.abs(hover.vel_m_s[0]).max() < 0.05
+    np.testing.assert_allclose(flying.vel_m_s[0], [v.velocity_m_s for v in paper_mission.vehicles], atol=0.3)
+    with pytest.raises(ValueError, match="unknown start"):
+        simulate(paper_mission, "improved", duration_s=1.0, start="cruise")

@@ -17,6 +17,7 @@ from gcs.planning.leader import plan_leader_path
 
 JOIN_AHEAD_M = 10.0
 KEEP_BEHIND_M = 30.0
+JOIN_SETTLE_CELLS = 2.9       # the new route's knots this near the join (x the grid cell) are dropped first
 
 
 def replan_from(mission, current: HermitePath, leader_pos_m, obstacles, join_ahead_m: float = JOIN_AHEAD_M,
@@ -24,7 +25,14 @@ def replan_from(mission, current: HermitePath, leader_pos_m, obstacles, join_ahe
     """(LeaderPlan, spliced HermitePath): the current path from keep_behind_m behind the
     leader (so followers that lag their slots still have a path under them) to
     join_ahead_m ahead of it, then the newly planned route. Falls back to the unspliced
-    plan from the leader's position where the splice would not be clear."""
+    plan from the leader's position where the splice would not be clear.
+
+    The new route's knots within JOIN_SETTLE_CELLS grid cells of the join are left out
+    when the splice stays clear without them: the route starts from the join's grid cell,
+    so its first knot is where that cell's staircase turns, up to two cells off the
+    current line: on the paper mission's re-plan, with the leader 0.2 m further on, a knot
+    4 m after the join turned the leader's path 25 degrees there, and UAV1, 20 m out,
+    swung 7 m in half a second."""
     u0 = float(current.nearest(np.asarray(leader_pos_m, float)[None])[0])
     u_back = float(current.u_at(max(0.0, float(current.arc_length(u0)) - keep_behind_m)))
     u_join = float(current.point_ahead(u0, join_ahead_m))
@@ -37,20 +45,29 @@ def replan_from(mission, current: HermitePath, leader_pos_m, obstacles, join_ahe
     new = plan.fitted.path.params
     inner = current.params.u[(current.params.u > u_back + 1e-6) & (current.params.u < u0 - 1e-6)]
     lead_u = np.unique(np.concatenate([[u_back], inner, [u0, 0.5 * (u0 + u_join), u_join]]))
-    pts = np.vstack([current.position(lead_u), new.points_m[1:]])
-    tan = np.vstack([current.tangent(lead_u), new.derivs[1:] / np.linalg.norm(new.derivs[1:], axis=1, keepdims=True)])
+    new_pts, new_tan = new.points_m[1:], new.derivs[1:] / np.linalg.norm(new.derivs[1:], axis=1, keepdims=True)
+    settled = np.linalg.norm(new_pts - join, axis=1) >= JOIN_SETTLE_CELLS * mission.area.cell_m
+    settled[-1] = True                            # the goal stays
+    for keep_new in (settled, np.ones(len(new_pts), bool)):
+        spliced = _splice(np.vstack([current.position(lead_u), new_pts[keep_new]]),
+                          np.vstack([current.tangent(lead_u), new_tan[keep_new]]))
+        _, samples = spliced.sample(0.25)
+        if not len(plan.grid.obstacles.weight) or clearance(samples, plan.grid.obstacles).min() >= 0.0:
+            return plan, spliced
+    plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
+    return plan, plan.fitted.path
+
+
+def _splice(pts: np.ndarray, tan: np.ndarray) -> HermitePath:
+    """A Hermite path through knots pts (k, 2) with unit tangents tan (k, 2), a knot that
+    crowds the one before (within 1 m) left out."""
     keep = [0]
-    for k in range(1, len(pts)):                  # drop knots crowding the one before
+    for k in range(1, len(pts)):
         if np.linalg.norm(pts[k] - pts[keep[-1]]) > 1.0 or k == len(pts) - 1:
             keep.append(k)
     pts, tan = pts[keep], tan[keep]
     u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    spliced = HermitePath(PathParams(u, pts, tan))
-    _, samples = spliced.sample(0.25)
-    if len(plan.grid.obstacles.weight) and clearance(samples, plan.grid.obstacles).min() < 0.0:
-        plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
-        return plan, plan.fitted.path
-    return plan, spliced
+    return HermitePath(PathParams(u, pts, tan))
 
 
 __all__ = ["replan_from"]
