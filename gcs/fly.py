@@ -400,11 +400,12 @@ class Flight:
     # -------------------------------------------------------------- control
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) positions and velocities now: each vehicle's last fix moved on by its
-        velocity over the fix's age (time since arrival plus the link's latency), so a late
-        or lost sample does not read as the vehicle standing still. Sets self.ages_s (mission s)."""
+        velocity over the fix's age (VehicleState.age_s: since arrival plus the link's
+        latency, or by the vehicle's clock), so a late or lost sample does not read as the
+        vehicle standing still. Sets self.ages_s (mission s)."""
         to_ned(self.links)
         now = time.monotonic()
-        self.ages_s = np.array([lk.state.age_s(now) for lk in self.links]) * self.k
+        self.ages_s = np.array([lk.state.age_s(now, self.k) for lk in self.links]) * self.k
         pos = np.array([lk.state.pos_ned_m for lk in self.links])
         vel = np.array([lk.state.vel_ned_m_s for lk in self.links])
         return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None], vel

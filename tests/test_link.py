@@ -138,13 +138,33 @@ def test_timesync_measures_the_links_latency_and_commands_survive_loss():
             await asyncio.sleep(0.05)
         assert 0.045 < link.state.latency_s < 0.08, link.state.latency_s
         import time
-        assert link.state.age_s(time.monotonic()) >= link.state.latency_s
+        assert link.state.age_s(time.monotonic(), 2.0) >= link.state.latency_s
         for _ in range(5):
             assert await link.param_set("COM_OBL_RC_ACT", 4) == 4.0
             assert await link.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 20000) == mav.MAV_RESULT_ACCEPTED
         link.close()
     with running_stub(1, speed_factor=2.0, faults=Faults(loss=0.2, latency_s=0.1)) as srv:
         asyncio.run(go(srv))
+
+
+def test_a_fix_that_waited_in_a_queue_is_as_old_as_the_vehicles_clock_says():
+    """Fixes every 0.1 s arriving at once, then one stamped 1.1 s that arrives at 2.0 s (it
+    waited 0.9 s in a queue): its age is 0.9 s by the vehicle's clock, not the 0 s since it
+    arrived; on a vehicle whose clock runs at twice real time (the stub sped up) the same
+    fix is half as old in real seconds."""
+    from gcs.link.vehicle import VehicleState
+
+    for rate in (1.0, 2.0):
+        s = VehicleState()
+        for k in range(11):
+            s.clock.append((k * 0.1 * rate, 100.0 + k * 0.1))
+        s.clock.append((1.1 * rate, 102.0))
+        s.pos_time_s, s.pos_rx_s = 1.1 * rate, 102.0
+        assert s.age_s(102.0, rate) == pytest.approx(0.9)
+        assert s.age_s(102.5, rate) == pytest.approx(1.4)
+        fresh = VehicleState(pos_time_s=1.0, pos_rx_s=101.0, latency_s=0.02)
+        fresh.clock.append((1.0, 101.0))
+        assert fresh.age_s(101.1) == pytest.approx(0.12)          # no clock evidence: since arrival + latency
 
 
 def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():

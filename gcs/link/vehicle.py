@@ -46,10 +46,17 @@ class VehicleState:
     latency_s: float = 0.0                    # one-way transport delay, real s (half the best TIMESYNC round trip)
     texts: list = field(default_factory=list)
 
-    def age_s(self, now: float) -> float:
+    def age_s(self, now: float, rate: float = 1.0) -> float:
         """How old the position is, real seconds: time since it arrived plus the time it
-        spent on the way."""
-        return now - self.pos_rx_s + self.latency_s
+        spent on the way, or, if more, the vehicle's clock now (vehicle_time_s) less the
+        fix's own timestamp. Why the clock: a fix that waited in a queue (a starved reader,
+        a radio's buffer) arrives looking new; on PX4 under load UAV1's fixes came up to
+        1.9 s later than the least delayed ones, and it flew into P1's safe radius on them."""
+        arrived = now - self.pos_rx_s + self.latency_s
+        vt = self.vehicle_time_s(now, rate)
+        if vt is None or not math.isfinite(self.pos_time_s):
+            return arrived
+        return max(arrived, (vt - self.pos_time_s) / rate)
 
     def vehicle_time_s(self, now: float, rate: float) -> float | None:
         """The vehicle's clock now, from its message timestamps: of the recent samples, the
