@@ -106,9 +106,9 @@ def _emit(summary, as_json: bool, table) -> None:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
         return
-    from rich.console import Console
+    from gcs import report
 
-    table(Console())
+    table(report.console())
 
 
 def _check(args) -> int:
@@ -237,10 +237,8 @@ def _fly(args) -> int:
     except asyncio.CancelledError:
         raise GcsError(f"interrupted: vehicles left in {m.flight.on_abort}; run folder {out}") from None
     if "metrics" in summary:
-        from rich.console import Console
-
         if not args.quiet:
-            report.sim_table({"methods": {"flight": summary["metrics"]}}, Console(), m)
+            report.sim_table({"methods": {"flight": summary["metrics"]}}, report.console(), m)
     print(f"run folder: {out}" + ("" if summary["completed"] else " (flight did not complete)"))
     return 0 if summary["completed"] else 3
 

@@ -2,8 +2,22 @@
 
 from __future__ import annotations
 
+import sys
+
 from rich.console import Console
 from rich.table import Table
+
+PIPED_WIDTH = 400          # columns a table may take when stdout is not a terminal
+
+
+def console() -> Console:
+    """Where the tables go: the terminal at its width, or, piped or redirected, a console
+    as wide as the widest table needs (rich would cut it to 80 columns: `vehic…`), plain
+    characters and no colour, so a file or `grep` gets every header whole."""
+    if sys.stdout.isatty():
+        return Console()
+    return Console(width=PIPED_WIDTH, color_system=None, legacy_windows=False, safe_box=True, emoji=False,
+                   highlight=False, soft_wrap=False)
 
 
 def plan_summary(plans: dict) -> dict:

@@ -53,3 +53,13 @@ def test_check_and_missing_file(tmp_path):
     assert _gcs("check", str(PAPER)).returncode == 0
     out = _gcs("check", str(tmp_path / "nope.json"))
     assert out.returncode == 2 and "nope.json: cannot read mission file" in out.stderr
+
+
+def test_a_piped_table_keeps_every_header_whole():
+    """Captured (not a terminal), gcs sim's table is as wide as it needs, no header cut to
+    'vehic…' and no colour codes (#14 item 5)."""
+    out = _gcs("sim", str(PAPER), "--method", "improved")
+    assert out.returncode == 0, out.stderr
+    assert "…" not in out.stdout and "\x1b[" not in out.stdout
+    for header in ("vehicle", "err RMS settled (m)", "min clearance (m)", "cross-track RMS (m)"):
+        assert header in out.stdout
