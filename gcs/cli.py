@@ -93,6 +93,14 @@ def _parser() -> argparse.ArgumentParser:
     sitl.set_defaults(run=lambda a: __import__("gcs.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
                                                                                   a.first_instance))
 
+    export = sub.add_parser("export", help="a run's tracks and obstacles for map tools (KML)",
+                            description="Write a gcs fly run folder's tracks and the mission's obstacles as "
+                                        "KML (Google Earth), from its tracks.geojson, or rebuilt from its "
+                                        "timeseries.csv and mission.json.")
+    export.add_argument("run_dir", metavar="RUN", help="gcs fly run folder")
+    export.add_argument("--kml", metavar="FILE.kml", required=True, help="where to write the KML")
+    export.set_defaults(run=_export)
+
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
     check.add_argument("mission", help="mission JSON file")
@@ -109,6 +117,28 @@ def _emit(summary, as_json: bool, table) -> None:
     from gcs import report
 
     table(report.console())
+
+
+def _export(args) -> int:
+    from pathlib import Path
+
+    from gcs import geo, mission
+
+    run = Path(args.run_dir)
+    if not run.is_dir():
+        raise GcsError(f"{run}: not a run folder")
+    tracks = run / "tracks.geojson"
+    if not tracks.exists():
+        if not (run / "mission.json").exists():
+            raise GcsError(f"{run}: has neither tracks.geojson nor mission.json (not a gcs fly run folder?)")
+        geo.write_tracks(run, mission.load(run / "mission.json"))
+    try:
+        collection = json.loads(tracks.read_text())
+    except (OSError, ValueError) as e:
+        raise GcsError(f"{tracks}: not readable GeoJSON ({e})") from None
+    Path(args.kml).write_text(geo.geojson_to_kml(collection))
+    print(f"KML: {args.kml} ({len(collection.get('features', []))} placemarks)")
+    return 0
 
 
 def _check(args) -> int:
@@ -207,6 +237,7 @@ def _sweep(args) -> int:
 
 def _fly(args) -> int:
     import asyncio
+    import shutil
     import signal
     import time as _time
     from pathlib import Path
@@ -224,6 +255,13 @@ def _fly(args) -> int:
     if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
         raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(args.mission, out / "mission.json")      # the run folder says what was flown
+    except shutil.SameFileError:
+        pass
+    except OSError as e:
+        raise GcsError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
                     log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots)
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import metrics, px4, safety, safety_response
+from gcs import geo, metrics, px4, safety, safety_response
 from gcs.control.response import GuardResponse
 from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
@@ -418,7 +418,7 @@ class Flight:
         writer = csv.writer(csv_f)
         writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in
                                             ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "cmd_n_m_s", "cmd_e_m_s",
-                                             "cmd_d_m_s", "zeta_along_m", "zeta_right_m")])
+                                             "cmd_d_m_s", "zeta_along_m", "zeta_right_m", "lat_deg", "lon_deg")])
         self.lateness_s = []
         try:
             while not self.done.is_set():
@@ -491,8 +491,10 @@ class Flight:
                     self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
         if self.phase in ("climb", "formation", "arrived"):
             self._monitor(t, pos, vel)
-        writer.writerow([f"{t:.4f}", self.phase] + [f"{x:.4f}" for i in range(self.n) for x in
-                                                    (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])])
+        lat, lon, _ = geo.ned_to_geodetic(self.m.geodetic_origin, pos)
+        writer.writerow([f"{t:.4f}", self.phase] + [y for i in range(self.n) for y in
+                                                    [f"{x:.4f}" for x in (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])]
+                                                    + [f"{lat[i]:.8f}", f"{lon[i]:.8f}"]])
 
     def _monitor(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
         """The safety monitor on this tick's state and commands (gcs.safety_response): a
@@ -679,6 +681,10 @@ class Flight:
         self.summary["gcs_cpu_s"] = round(time.process_time() - self._cpu0, 3)   # this process only
         self.summary["wall_s"] = round(time.monotonic() - self._wall0, 3)
         self.summary["velocity_response_s"] = self.response.summary()
+        try:
+            geo.write_tracks(self.out, self.m)
+        except Exception as e:                      # a map file never costs the flight's data
+            self.summary["tracks_error"] = str(e)
         (self.out / "summary.json").write_text(json.dumps(self.summary, indent=2))
         if len(r.t) >= 2:
             r.arrays()

@@ -63,3 +63,28 @@ def test_a_piped_table_keeps_every_header_whole():
     assert "…" not in out.stdout and "\x1b[" not in out.stdout
     for header in ("vehicle", "err RMS settled (m)", "min clearance (m)", "cross-track RMS (m)"):
         assert header in out.stdout
+
+
+def test_export_kml_rebuilds_tracks_and_names_a_bad_run_folder(tmp_path):
+    """gcs export RUN --kml: from timeseries.csv and mission.json where tracks.geojson is
+    missing (it writes that too); a folder that is not a run, or garbage in the series, is
+    one line naming the file, exit 2."""
+    doc = json.loads(PAPER.read_text())
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "mission.json").write_text(json.dumps(doc))
+    ids = [v["id"] for v in doc["vehicles"]]
+    header = ["t_s", "phase"] + [f"{v}_{q}" for v in ids for q in ("n_m", "e_m", "d_m")]
+    rows = [[0.0, "formation"] + [x for k in range(3) for x in (10.0 * k, 5.0, -10.0)],
+            [1.0, "formation"] + [x for k in range(3) for x in (10.0 * k + 4.0, 5.0, -10.0)]]
+    (run / "timeseries.csv").write_text("\n".join(",".join(map(str, r)) for r in [header] + rows) + "\n")
+    out = _gcs("export", str(run), "--kml", str(tmp_path / "a.kml"))
+    assert out.returncode == 0, out.stderr
+    assert (run / "tracks.geojson").exists() and "<Placemark>" in (tmp_path / "a.kml").read_text()
+    bad = _gcs("export", str(tmp_path / "nowhere"), "--kml", str(tmp_path / "b.kml"))
+    assert bad.returncode == 2 and "not a run folder" in bad.stderr and "Traceback" not in bad.stderr
+    (run / "tracks.geojson").unlink()
+    (run / "timeseries.csv").write_text("t_s,phase\nx,formation\n")
+    bad = _gcs("export", str(run), "--kml", str(tmp_path / "c.kml"))
+    assert bad.returncode == 2 and "timeseries.csv: not a gcs fly time series" in bad.stderr, bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1

@@ -316,3 +316,45 @@ def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, 
     for vid, v in json.loads((out / "metrics.json").read_text())["vehicles"].items():
         for oid, d in v["min_obstacle_distance_m"].items():
             assert d - safe[oid] >= 1.0, (vid, oid, d)
+
+
+def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tmp_path):
+    """#14 item 4: timeseries.csv's latitude and longitude are its NED positions about the
+    mission's origin (1 cm); tracks.geojson has each vehicle's track on them and every
+    obstacle's safe-radius circle; gcs export RUN --kml writes them as KML placemarks; the
+    run folder keeps the mission flown."""
+    import xml.etree.ElementTree as ET
+
+    import pymap3d
+
+    _, out = flown
+    m, o = paper_mission, paper_mission.geodetic_origin
+    assert json.loads((out / "mission.json").read_text())["name"] == json.loads(PAPER.read_text())["name"]
+    ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    for v in m.vehicles:
+        n, e, _ = pymap3d.geodetic2ned(ts[f"{v.id}_lat_deg"], ts[f"{v.id}_lon_deg"], o.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
+        np.testing.assert_allclose(n, ts[f"{v.id}_n_m"], atol=0.01)
+        np.testing.assert_allclose(e, ts[f"{v.id}_e_m"], atol=0.01)
+    gj = json.loads((out / "tracks.geojson").read_text())
+    assert gj["type"] == "FeatureCollection"
+    tracks = {f["properties"]["id"]: f for f in gj["features"] if f["properties"]["kind"] == "track"}
+    assert set(tracks) == {v.id for v in m.vehicles}
+    last = tracks["UAV1"]["geometry"]["coordinates"][-1]                 # [lon, lat, alt]
+    assert last[1] == pytest.approx(ts["UAV1_lat_deg"][-1], abs=1e-7) and last[0] == pytest.approx(ts["UAV1_lon_deg"][-1], abs=1e-7)
+    circles = {f["properties"]["id"]: f for f in gj["features"] if f["properties"]["kind"] == "obstacle"}
+    assert set(circles) == {ob.id for ob in list(m.obstacles) + list(m.popup_obstacles)}
+    for ob in m.obstacles:
+        ring = np.array(circles[ob.id]["geometry"]["coordinates"][0])
+        assert (ring[0] == ring[-1]).all()
+        n, e, _ = pymap3d.geodetic2ned(ring[:, 1], ring[:, 0], o.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
+        np.testing.assert_allclose(np.hypot(n - ob.center_m[0], e - ob.center_m[1]), ob.safe_radius_m, atol=0.01)
+    kml = tmp_path / "flight.kml"
+    done = subprocess.run([sys.executable, "-m", "gcs", "export", str(out), "--kml", str(kml)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    ns = {"k": "http://www.opengis.net/kml/2.2"}
+    marks = ET.parse(kml).getroot().findall(".//k:Placemark", ns)
+    assert len(marks) == len(gj["features"])
+    uav1 = next(p for p in marks if p.find("k:name", ns).text == "UAV1")
+    first = uav1.find(".//k:coordinates", ns).text.split()[0].split(",")
+    assert [float(x) for x in first[:2]] == pytest.approx(tracks["UAV1"]["geometry"]["coordinates"][0][:2], abs=1e-7)
