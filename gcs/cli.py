@@ -93,13 +93,26 @@ def _parser() -> argparse.ArgumentParser:
     sitl.set_defaults(run=lambda a: __import__("gcs.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
                                                                                   a.first_instance))
 
-    export = sub.add_parser("export", help="a run's tracks and obstacles for map tools (KML)",
-                            description="Write a gcs fly run folder's tracks and the mission's obstacles as "
+    export = sub.add_parser("export", help="a run for map tools (KML), or a mission for QGroundControl (.plan)",
+                            description="RUN --kml: a gcs fly run folder's tracks and the mission's obstacles as "
                                         "KML (Google Earth), from its tracks.geojson, or rebuilt from its "
-                                        "timeseries.csv and mission.json.")
-    export.add_argument("run_dir", metavar="RUN", help="gcs fly run folder")
-    export.add_argument("--kml", metavar="FILE.kml", required=True, help="where to write the KML")
+                                        "timeseries.csv and mission.json. MISSION --qgc: the mission's area, "
+                                        "obstacles and the leader's planned route as a QGroundControl plan.")
+    export.add_argument("source", metavar="RUN|MISSION", help="gcs fly run folder (--kml) or mission file (--qgc)")
+    what = export.add_mutually_exclusive_group(required=True)
+    what.add_argument("--kml", metavar="FILE.kml", help="write the run as KML")
+    what.add_argument("--qgc", metavar="FILE.plan", help="write the mission as a QGroundControl plan")
     export.set_defaults(run=_export)
+
+    imp = sub.add_parser("import", help="a mission from a QGroundControl plan",
+                         description="Make a mission from a QGroundControl plan: the area from its inclusion "
+                                     "polygon, obstacles from its exclusion circles, the route from its first "
+                                     "and last waypoint; vehicles, limits and gains from --template.")
+    imp.add_argument("plan", metavar="FILE.plan", help="QGroundControl plan file")
+    imp.add_argument("--out", metavar="MISSION.json", required=True, help="where to write the mission")
+    imp.add_argument("--template", metavar="MISSION", help="mission whose vehicles, limits and gains to fly "
+                                                          "(default: a leader with a follower 20 m either side)")
+    imp.set_defaults(run=_import)
 
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
@@ -119,12 +132,35 @@ def _emit(summary, as_json: bool, table) -> None:
     table(report.console())
 
 
+def _read_json(path, what: str):
+    """A JSON file, or a one-line GcsError naming it."""
+    from pathlib import Path
+
+    try:
+        return json.loads(Path(path).read_text())
+    except OSError as e:
+        raise GcsError(f"{path}: cannot read {what} ({e.strerror or e})") from None
+    except ValueError as e:
+        raise GcsError(f"{path}: not JSON ({e})") from None
+
+
 def _export(args) -> int:
     from pathlib import Path
 
     from gcs import geo, mission
 
-    run = Path(args.run_dir)
+    if args.qgc:
+        from gcs import qgc
+        from gcs.planning import plan_leader_path
+
+        m = mission.load(args.source)
+        route = plan_leader_path(m).fitted.path.params.points_m
+        plan = qgc.to_plan(m, route)
+        Path(args.qgc).write_text(json.dumps(plan, indent=2) + "\n")
+        print(f"QGroundControl plan: {args.qgc} ({len(plan['mission']['items'])} mission items, "
+              f"{len(plan['geoFence']['circles'])} exclusion circles)")
+        return 0
+    run = Path(args.source)
     if not run.is_dir():
         raise GcsError(f"{run}: not a run folder")
     tracks = run / "tracks.geojson"
@@ -138,6 +174,25 @@ def _export(args) -> int:
         raise GcsError(f"{tracks}: not readable GeoJSON ({e})") from None
     Path(args.kml).write_text(geo.geojson_to_kml(collection))
     print(f"KML: {args.kml} ({len(collection.get('features', []))} placemarks)")
+    return 0
+
+
+def _import(args) -> int:
+    from pathlib import Path
+
+    from gcs import mission, qgc
+    from gcs.errors import MissionError
+
+    plan = _read_json(args.plan, "the plan")
+    template = _read_json(args.template, "the template mission") if args.template else None
+    try:
+        doc = qgc.from_plan(plan, template, Path(args.out).stem)
+        m = mission.parse(doc)
+    except MissionError as e:
+        raise GcsError(f"{args.plan}: {e}") from None
+    Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"mission: {args.out} ({len(m.obstacles)} obstacles, area {m.area.size_m[0]:g} x {m.area.size_m[1]:g} m, "
+          f"route {list(m.start_m)} -> {list(m.goal_m)} m)")
     return 0
 
 

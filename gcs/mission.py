@@ -237,6 +237,9 @@ def parse(data) -> Mission:
     root = Obj(data, "")
     name = root.str("name", "mission")
     root.raw("description", "")
+    schema = root.raw("$schema", None)            # an editor's pointer to the format's JSON Schema
+    if schema is not None and not isinstance(schema, str):
+        raise MissionError(f"$schema: expected a string (a URI), got {schema!r}")
     geo = _geodetic(root.obj("geodetic_origin"))
     area = _area(root.obj("area"))
     limits = _limits(root.obj("limits"))

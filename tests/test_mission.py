@@ -130,3 +130,14 @@ def test_cli_bad_mission_is_one_line_no_traceback(tmp_path, paper_doc):
     assert len(lines) == 1, out.stderr
     assert "Traceback" not in out.stderr
     assert lines[0].startswith("gcs: error: ") and "limits.v_min_m_s" in lines[0] and "bad.json" in lines[0]
+
+
+def test_a_schema_pointer_is_accepted_and_must_be_a_string(paper_doc):
+    """Editors put "$schema" at the top to validate as you type (#14 item 5)."""
+    from gcs.mission import parse
+
+    paper_doc["$schema"] = "https://example.org/formation-gcs/mission.schema.json"
+    assert parse(paper_doc).name == "paper"
+    paper_doc["$schema"] = 3
+    with pytest.raises(MissionError, match=r"^\$schema: expected a string"):
+        parse(paper_doc)
