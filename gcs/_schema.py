@@ -7,11 +7,13 @@ the format rather than as type checking.
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from gcs.errors import MissionError
 
 _TYPE_NAMES = {dict: "an object", list: "a list", str: "a string", bool: "true or false"}
+_recording: list | None = None     # (path pattern, key, JSON Schema of the key, required) while record() runs
 
 
 class Obj:
@@ -28,7 +30,17 @@ class Obj:
     def has(self, key: str) -> bool:
         return key in self.value
 
-    def raw(self, key: str, default: Any = ..., *, required: bool = False) -> Any:
+    def _note(self, key: str, spec: dict, default: Any) -> None:
+        """What this getter accepts, for the JSON Schema (record); nothing outside it."""
+        if _recording is not None:
+            if default is not ... and default is not None and not callable(default):
+                spec = {**spec, "default": list(default) if isinstance(default, tuple) else default}
+            _recording.append((re.sub(r"\[\d+\]", "[]", self.path), key, spec, default is ...))
+
+    def raw(self, key: str, default: Any = ..., *, required: bool = False, spec: dict | None = None) -> Any:
+        """The value as it is; `spec` says what it may be, for the JSON Schema only (the
+        caller checks it)."""
+        self._note(key, spec or {}, ... if required else default)
         self._seen.add(key)
         if key not in self.value:
             if required or default is ...:
@@ -37,6 +49,7 @@ class Obj:
         return self.value[key]
 
     def obj(self, key: str, *, required: bool = True) -> "Obj":
+        self._note(key, {"type": "object"}, ... if required else None)
         v = self.raw(key, None if not required else ..., required=required)
         return Obj({} if v is None else v, self.at(key))
 
@@ -49,6 +62,12 @@ class Obj:
     # typed getters ---------------------------------------------------------------
     def num(self, key: str, default: Any = ..., *, lo: float | None = None, hi: float | None = None,
             lo_open: bool = False, hi_open: bool = False) -> float:
+        spec = {"type": "number"}
+        if lo is not None:
+            spec["exclusiveMinimum" if lo_open else "minimum"] = lo
+        if hi is not None:
+            spec["exclusiveMaximum" if hi_open else "maximum"] = hi
+        self._note(key, spec, default)
         return number(self.raw(key, default), self.at(key), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
 
     def pos(self, key: str, default: Any = ...) -> float:
@@ -59,6 +78,7 @@ class Obj:
         return self.num(key, default, lo=0.0)
 
     def int(self, key: str, default: Any = ..., *, lo: int = 1, hi: int | None = None) -> int:
+        self._note(key, {"type": "integer", "minimum": lo, **({} if hi is None else {"maximum": hi})}, default)
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise MissionError(f"{self.at(key)}: expected a whole number, got {_describe(v)}")
@@ -69,6 +89,8 @@ class Obj:
         return v
 
     def str(self, key: str, default: Any = ..., *, choices: tuple[str, ...] | None = None) -> str:
+        self._note(key, {"type": "string", "minLength": 1, **({} if choices is None else {"enum": list(choices)})},
+                   default)
         v = self.raw(key, default)
         if not isinstance(v, str) or not v:
             raise MissionError(f"{self.at(key)}: expected a non-empty string, got {_describe(v)}")
@@ -77,15 +99,18 @@ class Obj:
         return v
 
     def bool(self, key: str, default: Any = ...) -> bool:
+        self._note(key, {"type": "boolean"}, default)
         v = self.raw(key, default)
         if not isinstance(v, bool):
             raise MissionError(f"{self.at(key)}: expected true or false, got {_describe(v)}")
         return v
 
     def vec(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
+        self._note(key, {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}, default)
         return vector(self.raw(key, default), self.at(key), n)
 
     def list(self, key: str, default: Any = ...) -> list:
+        self._note(key, {"type": "array"}, default)
         v = self.raw(key, default)
         if not isinstance(v, list):
             raise MissionError(f"{self.at(key)}: expected a list, got {_describe(v)}")
@@ -120,3 +145,42 @@ def _describe(v: Any) -> str:
             return f"{name} {v!r}" if t is str else name
     text = repr(v)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+def record(parse, documents) -> dict:
+    """A JSON Schema (draft 2020-12) of what `parse` accepts, from the getters it calls on
+    `documents` (valid ones, between them holding every kind of list item): each key's
+    type, bounds, choices and default, required keys, unknown keys refused. Rules that
+    span keys (v_min below v_max, one leader, ...) stay parse's, so the schema is a
+    subset of the checks, what an editor can show while typing."""
+    global _recording
+    _recording = []
+    try:
+        for doc in documents:
+            parse(doc)
+        notes = _recording
+    finally:
+        _recording = None
+    keys: dict[str, dict[str, dict]] = {}
+    required: dict[str, set] = {}
+    for pattern, key, spec, req in notes:
+        have = keys.setdefault(pattern, {}).get(key, {})
+        keys[pattern][key] = {**spec, **have} if len(have) > len(spec) else {**have, **spec}
+        if req:
+            required.setdefault(pattern, set()).add(key)
+
+    def node(pattern: str) -> dict:
+        props = {}
+        for key, spec in keys.get(pattern, {}).items():
+            child = f"{pattern}.{key}" if pattern else key
+            if child in keys:
+                spec = {**spec, "type": "object", **node(child)}
+            if f"{child}[]" in keys:
+                spec = {**spec, "items": {"type": "object", **node(f"{child}[]")}}
+            props[key] = spec
+        out = {"properties": props, "additionalProperties": False}
+        if required.get(pattern):
+            out["required"] = sorted(required[pattern])
+        return out
+
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "type": "object", **node("")}

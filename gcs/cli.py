@@ -7,7 +7,7 @@ import json
 import sys
 
 from gcs import __version__
-from gcs.errors import GcsError
+from gcs.errors import GcsError, MissionError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -114,6 +114,14 @@ def _parser() -> argparse.ArgumentParser:
                                                           "(default: a leader with a follower 20 m either side)")
     imp.set_defaults(run=_import)
 
+    schema = sub.add_parser("schema", help="print the mission format's JSON Schema",
+                            description="Print the JSON Schema of mission files (draft 2020-12), for an editor "
+                                        "(a mission may name it in \"$schema\"). --from: the schema the given "
+                                        "mission files' keys make (how the published one is made).")
+    schema.add_argument("--from", dest="sources", nargs="+", metavar="MISSION",
+                        help="mission files or folders to make it from")
+    schema.set_defaults(run=_schema)
+
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
     check.add_argument("mission", help="mission JSON file")
@@ -181,7 +189,6 @@ def _import(args) -> int:
     from pathlib import Path
 
     from gcs import mission, qgc
-    from gcs.errors import MissionError
 
     plan = _read_json(args.plan, "the plan")
     template = _read_json(args.template, "the template mission") if args.template else None
@@ -193,6 +200,25 @@ def _import(args) -> int:
     Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
     print(f"mission: {args.out} ({len(m.obstacles)} obstacles, area {m.area.size_m[0]:g} x {m.area.size_m[1]:g} m, "
           f"route {list(m.start_m)} -> {list(m.goal_m)} m)")
+    return 0
+
+
+def _schema(args) -> int:
+    from pathlib import Path
+
+    from gcs import mission
+
+    if not args.sources:
+        print(json.dumps(mission.json_schema(), indent=2))
+        return 0
+    files = [f for src in map(Path, args.sources) for f in (sorted(src.rglob("*.json")) if src.is_dir() else [src])]
+    docs = [_read_json(f, "the mission") for f in files]
+    for f, d in zip(files, docs):                       # each valid, or its own one-line error
+        try:
+            mission.parse(d)
+        except MissionError as e:
+            raise GcsError(f"{f}: {e}") from None
+    print(json.dumps(mission.json_schema(docs), indent=2))
     return 0
 
 

@@ -232,12 +232,27 @@ def load(path: str | Path) -> Mission:
     return m
 
 
+SCHEMA_FILE = Path(__file__).with_name("mission.schema.json")     # `gcs schema`; tests keep it current
+
+
+def json_schema(documents=None) -> dict:
+    """The mission format's JSON Schema: the published one (SCHEMA_FILE), or, given mission
+    documents, the one their parse records (gcs._schema.record)."""
+    if documents is None:
+        return json.loads(SCHEMA_FILE.read_text())
+    from gcs._schema import record
+
+    schema = record(parse, documents)
+    schema["title"] = "formation-gcs mission"
+    return schema
+
+
 def parse(data) -> Mission:
     """Validate a decoded JSON document into a Mission."""
     root = Obj(data, "")
     name = root.str("name", "mission")
-    root.raw("description", "")
-    schema = root.raw("$schema", None)            # an editor's pointer to the format's JSON Schema
+    root.raw("description", "", spec={"type": "string"})
+    schema = root.raw("$schema", None, spec={"type": "string"})   # an editor's pointer to the format's JSON Schema
     if schema is not None and not isinstance(schema, str):
         raise MissionError(f"$schema: expected a string (a URI), got {schema!r}")
     geo = _geodetic(root.obj("geodetic_origin"))
@@ -257,7 +272,7 @@ def parse(data) -> Mission:
     moving = _moving(root.list("moving_obstacles", []))
     _unique([o.id for o in obstacles + popups] + [m.id for m in moving], "obstacle id",
             ["obstacles", "popup_obstacles", "moving_obstacles"])
-    adjacency = _adjacency(root.raw("communication", "complete"), vehicles)
+    adjacency = _adjacency(root.raw("communication", "complete", spec=_COMMUNICATION), vehicles)
     planner = _planner(root.obj("planner", required=False))
     control = _control(root.obj("control", required=False))
     noise = _noise(root.obj("noise", required=False))
@@ -278,7 +293,8 @@ def _geodetic(o: Obj) -> GeodeticOrigin:
 
 def _area(o: Obj) -> Area:
     size = o.vec("size_m", 2)
-    cells = o.raw("cells", required=True)
+    cells = o.raw("cells", required=True, spec={"type": "array", "items": {"type": "integer", "minimum": 2},
+                                                "minItems": 2, "maxItems": 2})
     if not (isinstance(cells, list) and len(cells) == 2 and all(isinstance(c, int) and not isinstance(c, bool) for c in cells)):
         raise MissionError(f"area.cells: expected a list of 2 whole numbers, got {cells!r}")
     for i, s in enumerate(size):
@@ -315,7 +331,7 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
         role = o.str("role", "follower", choices=("leader", "follower"))
         v = Vehicle(o.str("id"), role, o.vec("position_m", 2), o.vec("velocity_m_s", 2, [0.0, 0.0]),
                     o.pos("altitude_m", 10.0), o.vec("offset_m", 3, [0.0, 0.0, 0.0]), o.str("connection", "stub"))
-        if o.raw("sysid", None) is not None:
+        if o.raw("sysid", None, spec={"type": "integer", "minimum": 1, "maximum": 255}) is not None:
             v = replace(v, sysid=o.int("sysid", lo=1, hi=255))
         o.done()
         if not area.contains(v.position_m):
@@ -369,6 +385,11 @@ def _moving(items: list) -> tuple[MovingObstacle, ...]:
         o.done()
         out.append(MovingObstacle(oid, start, speed, heading, infl, safe))
     return tuple(out)
+
+
+_COMMUNICATION = {"oneOf": [{"const": "complete"},
+                            {"type": "array", "items": {"type": "array", "items": {"type": "string"},
+                                                        "minItems": 2, "maxItems": 2}}]}
 
 
 def _adjacency(spec, vehicles: tuple[Vehicle, ...]) -> np.ndarray:
@@ -456,7 +477,7 @@ def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
                      o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5),
-                     o.str("signing_key_file") if o.raw("signing_key_file", None) is not None else None,
+                     o.str("signing_key_file") if o.raw("signing_key_file", None, spec={"type": "string"}) is not None else None,
                      o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
                      o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
     o.done()

@@ -141,3 +141,34 @@ def test_a_schema_pointer_is_accepted_and_must_be_a_string(paper_doc):
     paper_doc["$schema"] = 3
     with pytest.raises(MissionError, match=r"^\$schema: expected a string"):
         parse(paper_doc)
+
+
+def test_the_published_json_schema_is_what_the_loader_accepts(tmp_path):
+    """gcs schema (#14 item 5): the published schema is the one the loader's own getters
+    record over missions/ (so it cannot fall behind the format); every mission there
+    validates against it; an unknown key, a string for a number, a role outside its
+    choices and a missing required key do not; it is valid draft 2020-12."""
+    import copy
+    from pathlib import Path
+
+    import jsonschema
+
+    root = Path(__file__).resolve().parents[1]
+    docs = [json.loads(f.read_text()) for f in sorted((root / "missions").rglob("*.json"))]
+    published = mission.json_schema()
+    assert published == mission.json_schema(docs), "run: gcs schema --from missions > gcs/mission.schema.json"
+    jsonschema.Draft202012Validator.check_schema(published)
+    check = jsonschema.Draft202012Validator(published)
+    for d in docs:
+        check.validate(d)
+    paper = next(d for d in docs if d["name"] == "paper")
+    for mutate in (lambda d: d.update(colour="red"), lambda d: d["limits"].update(a_max_m_s2="5"),
+                   lambda d: d["vehicles"][0].update(role="wingman"), lambda d: d.pop("area"),
+                   lambda d: d["obstacles"][0].update(radius_m=-1)):
+        bad = copy.deepcopy(paper)
+        mutate(bad)
+        assert not check.is_valid(bad)
+        with pytest.raises(MissionError):
+            mission.parse(bad)
+    out = subprocess.run([sys.executable, "-m", "gcs", "schema"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and json.loads(out.stdout) == published
