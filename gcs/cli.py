@@ -76,6 +76,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="write no figures into the run folder (the data, metrics and logs are written)")
     fly.add_argument("--stub-arg", action="append", default=[], metavar="ARG",
                      help="pass ARG to the bundled sitl-stub (fault injection, e.g. --stub-arg=--deny-arm=1)")
+    fly.add_argument("--forward", action="append", default=[], metavar="URL",
+                     help="send every vehicle's frames to URL too, and what comes back to the vehicle it names "
+                          "(QGroundControl beside gcs: udpout://127.0.0.1:14550); repeatable")
     fly.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
                      "passphrase, mode 600); overrides the mission's flight.signing_key_file")
     fly.set_defaults(run=_fly)
@@ -335,6 +338,11 @@ def _fly(args) -> int:
         raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
     if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
         raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
+    from gcs.link.urls import parse as parse_url
+
+    for url in args.forward:
+        if parse_url(url).kind not in ("udpin", "udpout"):
+            raise GcsError(f"--forward {url}: only UDP (udpout://HOST:PORT or udpin:HOST:PORT)")
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -344,7 +352,8 @@ def _fly(args) -> int:
     except OSError as e:
         raise GcsError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
-                    log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots)
+                    log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots,
+                    forward=args.forward)
 
     async def go():
         task = asyncio.current_task()

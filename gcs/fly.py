@@ -26,6 +26,7 @@ from gcs.control.step import Gains, Obstacles, control_step, guard, initial_stat
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import plan_tables, replan_tables
+from gcs.link.forward import Forwarder
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink, to_ned
@@ -77,8 +78,11 @@ class FlightRecord:
 
 class Flight:
     def __init__(self, mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
-                 quiet: bool = False, log=print, stub_args: list[str] | None = None, plots: bool = True):
+                 quiet: bool = False, log=print, stub_args: list[str] | None = None, plots: bool = True,
+                 forward: list[str] | tuple = ()):
         self.m, self.out, self.k = mission, out_dir, speed_factor
+        self.forward_urls = list(forward)      # gcs.link.forward: other ground stations watching
+        self.forwarders: list = []
         self.plots = plots                     # the run folder's figures (about 3 s of CPU at the end)
         self.on_finish = on_finish or mission.flight.on_finish
         self.quiet, self.log = quiet, log
@@ -174,6 +178,8 @@ class Flight:
         finally:
             for link in self.links:
                 link.close()
+            for fw in self.forwarders:
+                fw.close()
             self.tlog.close()
             if self.stub is not None:
                 self.stub.stop()
@@ -202,6 +208,14 @@ class Flight:
         for link in self.links:
             link.time_scale = self.k
             await link.open()
+        for url in self.forward_urls:
+            fw = Forwarder(url, parse(url), self.links)
+            await fw.open()
+            self.forwarders.append(fw)
+            for link in self.links:
+                link.forwards.append(fw)
+        if self.forwarders:
+            self.event("forwarding every vehicle's frames to " + ", ".join(self.forward_urls))
         if stub_idx:
             extra = self.stub_args + (["--signing-key", str(key_file)] if key is not None else [])
             if any(m.sim.wind_m_s) and not any(a.startswith("--wind") for a in self.stub_args):

@@ -21,6 +21,7 @@ ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED,
                                                          mav.MAV_RESULT_DENIED, mav.MAV_RESULT_UNSUPPORTED,
                                                          mav.MAV_RESULT_FAILED)
 FORCE_MAGIC = 21196
+BRAKE_FROM_M_S = 0.5          # faster than this at a switch to a position mode, the vehicle brakes first
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
             | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS)
 _CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -49,6 +50,7 @@ class Px4Vehicle:
         self.deny_arm = False                      # fault: a preflight check that fails
         self.flyaway: tuple[float, float, float] | None = None   # fault: (from s, vn, ve): in OFFBOARD
         self.mode_switch: tuple[float, int] | None = None        # fault: (at s, custom mode): out of OFFBOARD
+        self.brake: tuple[float, np.ndarray] | None = None       # braking into a hold: (since s, velocity at the switch)
         # it flies (vn, ve) m/s whatever it is sent (a bad estimate, a frame bug); modes still work
         self.now = 0.0
 
@@ -100,9 +102,36 @@ class Px4Vehicle:
                 self._hold_here()
 
     def _hold_here(self) -> None:
+        """Hold where it is; a vehicle moving in the air first brakes, as PX4's position
+        modes do (_brake)."""
         p = self.pos.copy()
         self.world.pos_sp[self.i] = p if self.in_air else (p[0], p[1], 0.0)
         self.world.vel_sp[self.i] = 0.0
+        v = self.world.state.vel_ned_m_s[self.i, :2].copy()
+        self.brake = None
+        holds = self.mode == px4.HOLD_MODE or px4.decode_mode(self.mode)[0] in (px4.POSCTL, px4.ALTCTL)
+        if holds and self.in_air and np.hypot(*v) > BRAKE_FROM_M_S:
+            self.brake = (self.now, v)
+            self.world.pos_sp[self.i, :2] = np.nan
+            self.world.vel_sp[self.i, :2] = v
+
+    def _brake(self) -> None:
+        """While braking into a hold: the horizontal velocity setpoint ramps from the speed
+        at the switch to zero at MPC_ACC_HOR, then the vehicle holds where it is. PX4 1.16
+        SIH, from 4.4 m/s in OFFBOARD to AUTO.LOITER: decelerating at up to 2.9 m/s2
+        (MPC_ACC_HOR 3, jerk-limited), stopped 7.2 m on after 3.8 s, then within 0.5 m of
+        there; the stub so: at most 3 m/s2, 7.6 m (docs/px4-behaviour.md). Its velocity
+        step to zero had braked at up to 8 m/s2, which the ground station's monitor read
+        as an acceleration violation before the mode switch's heartbeat came."""
+        t0, v0 = self.brake
+        a = self.params["MPC_ACC_HOR"]
+        left = 1.0 - a * (self.now - t0) / np.hypot(*v0)
+        if left > 0.0:
+            self.world.vel_sp[self.i, :2] = v0 * left
+            return
+        self.brake = None
+        self.world.vel_sp[self.i, :2] = 0.0
+        self.world.pos_sp[self.i, :2] = self.pos[:2]
 
     def _arm(self, now: float) -> None:
         self.world.armed[self.i] = True
@@ -302,6 +331,11 @@ class Px4Vehicle:
             if self.landed_state != mav.MAV_LANDED_STATE_LANDING:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
         main, sub = px4.decode_mode(self.mode)
+        if self.brake is not None:
+            if armed and self.in_air and (self.mode == px4.HOLD_MODE or main in (px4.POSCTL, px4.ALTCTL)):
+                self._brake()
+            else:
+                self.brake = None
         if self.mode == px4.TAKEOFF_MODE and armed:
             self.landed_state = mav.MAV_LANDED_STATE_TAKEOFF if z > -self.takeoff_alt_m + 0.3 else self.landed_state
             self.world.pos_sp[self.i, 2] = -self.takeoff_alt_m

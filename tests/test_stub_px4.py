@@ -2,6 +2,7 @@
 
 import random
 import struct
+import threading
 import time
 
 import numpy as np
@@ -270,3 +271,37 @@ def test_fuzzed_input_leaves_every_vehicle_answering():
             assert c.recv("PARAM_VALUE", 3, since=k) is not None
             assert c.recv("HEARTBEAT", 3) is not None
         assert srv.vehicles[0].links[0].rx_bad > 0
+
+
+def test_a_switch_to_hold_at_speed_brakes_like_px4():
+    """OFFBOARD at 4.4 m/s north, then AUTO.LOITER (a pilot's switch, another ground
+    station, COM_OBL_RC_ACT 5): PX4 1.16 SIH brakes at up to 2.9 m/s2 (MPC_ACC_HOR 3) and
+    stops 7.2 m on (docs/px4-behaviour.md); the stub within MPC_ACC_HOR and 25 % of that
+    distance, stopped within 7 s (its step to zero had braked at 8 m/s2)."""
+    with running_stub(1, speed_factor=K) as srv:
+        c = ready_client(srv)
+        with Streamer(c) as stream:
+            take_off_offboard(c, stream)
+            stream.vel_ned = (4.4, 0.0, 0.0)
+            assert wait_for(lambda: abs(srv.world.state.vel_ned_m_s[0, 0] - 4.4) < 0.1, 10)
+            time.sleep(2.0 / K)
+            rows, t0 = [], srv.now()
+
+            def sample():
+                while srv.now() < t0 + 7.0:
+                    if srv.vehicles[0].mode == px4.HOLD_MODE:          # from the switch on
+                        rows.append((srv.now(), srv.world.state.vel_ned_m_s[0, 0], srv.world.state.pos_ned_m[0, 0]))
+                    time.sleep(0.01)
+            sampler = threading.Thread(target=sample)
+            sampler.start()
+            assert results(c.command(mav.MAV_CMD_DO_SET_MODE, 1, px4.AUTO, px4.AUTO_LOITER))[-1] == 0
+            stream.stop()
+            sampler.join()
+    t, vx, x = np.array(rows).T
+    keep = np.concatenate([[True], np.diff(t) > 1e-6])
+    t, vx, x = t[keep], vx[keep], x[keep]
+    t0, x0 = t[0], x[0]
+    decel = -np.diff(vx) / np.diff(t)
+    assert decel.max() <= DEFAULTS["MPC_ACC_HOR"][1] * 1.1, decel.max()
+    assert abs(vx[-1]) < 0.3
+    assert x.max() - x0 == pytest.approx(7.2, rel=0.25)

@@ -124,6 +124,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             signing.enable(self._tx, signing_key, link_id)
             signing.enable(self._rx, signing_key, link_id, frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS}))
         self.ignored: dict[int, int] = {}                   # frames from other systems, per sysid
+        self.forwards: list = []                            # gcs.link.forward.Forwarder: frames out as they came
         self.notices: list[str] = []                        # for the flight's event log
         self._transport = None
         self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
@@ -235,8 +236,12 @@ class VehicleLink(asyncio.DatagramProtocol):
                 continue
             if addr is not None and (self._peer is None or self.endpoint.kind == "udpin"):
                 self._peer = addr
-            if self.tlog is not None:
-                self.tlog.write(bytes(m.get_msgbuf()))
+            if self.tlog is not None or self.forwards:
+                frame = bytes(m.get_msgbuf())
+                if self.tlog is not None:
+                    self.tlog.write(frame)
+                for f in self.forwards:               # gcs.link.forward: another ground station watching
+                    f.from_vehicle(frame)
             self._handle(m)
 
     def _ignore(self, sysid: int, flies: int) -> None:
@@ -322,6 +327,12 @@ class VehicleLink(asyncio.DatagramProtocol):
             return
         frame = msg.pack(self._tx)
         self._tx.seq = (self._tx.seq + 1) % 256
+        self.send_raw(frame)
+
+    def send_raw(self, frame: bytes) -> None:
+        """A frame packed elsewhere (another ground station's, gcs.link.forward), as it is."""
+        if self._transport is None or self._peer is None:
+            return
         if self.tlog is not None:
             self.tlog.write(frame)
         if isinstance(self._transport, _StreamTransport):
