@@ -205,9 +205,12 @@ class Flight:
                      for v in m.vehicles]
         self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i], key, link_id=i) for i, (v, ep) in
                       enumerate(zip(m.vehicles, endpoints))]
-        for link in self.links:
+        shared: dict[str, list] = {}               # one transport per connection: several vehicles on one radio or port
+        for i, (v, link) in enumerate(zip(m.vehicles, self.links)):
             link.time_scale = self.k
-            await link.open()
+            shared.setdefault(v.connection if v.connection != "stub" else f"stub {i}", []).append(link)
+        for links in shared.values():
+            await links[0].open(links)
         for url in self.forward_urls:
             fw = Forwarder(url, parse(url), self.links)
             await fw.open()
@@ -649,6 +652,9 @@ class Flight:
             self.adjacency[i, back] = full[i, back]
             self.adjacency[back, i] = full[back, i]
             self.lost.discard(i)
+            # it may have come back low (PX4's land failsafe): the floor holds again once it
+            # has climbed clear of it, as at the start (UAV3 rejoined at 1.9 m, floor 2 m)
+            self.watch.at_altitude[i] = False
             self.event(f"{lk.name} back in the formation")
         except GcsError as e:
             self.event(f"{lk.name} could not rejoin ({e}); it stays out")

@@ -345,6 +345,16 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
             raise MissionError(f"vehicles[{i}].offset_m: the leader's offset must be [0, 0, 0], got {list(v.offset_m)}")
         out.append(v)
     _unique([v.id for v in out], "vehicle id", ["vehicles"])
+    by_link: dict[str, list[int]] = {}
+    for i, v in enumerate(out):
+        if v.connection != "stub":
+            by_link.setdefault(v.connection, []).append(i)
+    for url, idx in by_link.items():           # one radio or port, several vehicles: told apart by system id
+        ids = [out[i].sysid for i in idx]
+        if len(idx) > 1 and (None in ids or len(set(ids)) < len(ids)):
+            k = next(i for i in idx if out[i].sysid is None or ids.count(out[i].sysid) > 1)
+            raise MissionError(f"vehicles[{k}].sysid: vehicles {', '.join(out[i].id for i in idx)} share connection "
+                               f"{url!r}, so each needs its own sysid")
     leaders = [i for i, v in enumerate(out) if v.role == "leader"]
     if not leaders:
         raise MissionError("vehicles: no vehicle has role \"leader\" (exactly one must)")

@@ -69,6 +69,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--base-out-port", type=int, default=14540, help="vehicle i sends to this + i (default 14540)")
     p.add_argument("--in-ports", help="comma-separated listen ports, one per vehicle (0 = ephemeral); overrides the base")
     p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle; overrides the base")
+    p.add_argument("--shared-port", action="store_true",
+                   help="every vehicle on one UDP port (the first listen and target port), as one telemetry radio "
+                        "carries several vehicles; each answers what is addressed to its system id")
     p.add_argument("--gcs-port", type=int, default=14550, help="with --gcs-link: where the GCS link sends (default 14550)")
     p.add_argument("--gcs-link", action="store_true", help="also open PX4's GCS link (18570+i -> 14550)")
     p.add_argument("--gcs-in-base", type=int, default=18570, help="with --gcs-link: vehicle i's GCS link listens on "
@@ -166,7 +169,7 @@ def config_from_args(a) -> StubConfig:
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
         faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at, a.back_at), muted=muted, deny_arm=deny,
-        dead_vehicles=dead, params=params, flyaway=flyaway, mode_switch=switch)
+        dead_vehicles=dead, params=params, flyaway=flyaway, mode_switch=switch, shared_port=a.shared_port)
     if home:
         cfg.origin_lla = home
     if a.signing_key:

@@ -46,6 +46,7 @@ class StubConfig:
     flyaway: dict[int, tuple[float, float, float]] = field(default_factory=dict)   # index: (from s, vn, ve)
     mode_switch: dict[int, tuple[float, int]] = field(default_factory=dict)      # index: (at s, custom mode)
     signing_key: bytes | None = None                # MAVLink 2 signing on every link (gcs.signing)
+    shared_port: bool = False                       # every vehicle's offboard link on one socket (in_ports[0], out_ports[0])
 
 
 class _Endpoint(asyncio.DatagramProtocol):
@@ -55,15 +56,18 @@ class _Endpoint(asyncio.DatagramProtocol):
     later sender, even of garbage, cannot take the telemetry away. Messages from any
     sender are still handled, as PX4 handles them."""
 
-    def __init__(self, server: "StubServer", vehicle: Px4Vehicle, peer: tuple[str, int], faults: Faults, rng):
-        self.server, self.vehicle, self.peer = server, vehicle, peer
+    def __init__(self, server: "StubServer", vehicles: list[Px4Vehicle], peer: tuple[str, int], faults: Faults, rng):
+        """vehicles: one, or several on one socket (StubConfig.shared_port: one radio
+        carrying several vehicles, each answering what is addressed to it)."""
+        self.server, self.vehicles, self.peer = server, vehicles, peer
         self.partner_latched = False
         self.transport: asyncio.DatagramTransport | None = None
         k = server.cfg.speed_factor
         self.send_pipe = FaultyPipe(self._sendto, faults, server.now, k, rng) if faults.active else self._sendto
         self.recv_pipe = FaultyPipe(self._deliver, faults, server.now, k, rng) if faults.active else self._deliver
-        self.link = Link(vehicle.sysid, self.send_pipe)
-        vehicle.links.append(self.link)
+        self.links = [Link(v.sysid, self.send_pipe) for v in vehicles]
+        for v, link in zip(vehicles, self.links):
+            v.links.append(link)
 
     def connection_made(self, transport) -> None:
         self.transport = transport
@@ -79,11 +83,12 @@ class _Endpoint(asyncio.DatagramProtocol):
 
     def _deliver(self, data: bytes) -> None:
         now = self.server.now()
-        for msg in self.link.feed(data):
-            try:
-                self.vehicle.on_message(msg, self.link, now)
-            except Exception as e:                  # one bad message never takes the stub down
-                self.server.errors.append(f"vehicle {self.vehicle.sysid}: {type(e).__name__}: {e}")
+        for vehicle, link in zip(self.vehicles, self.links):   # each takes what is for it (target_system)
+            for msg in link.feed(data):
+                try:
+                    vehicle.on_message(msg, link, now)
+                except Exception as e:              # one bad message never takes the stub down
+                    self.server.errors.append(f"vehicle {vehicle.sysid}: {type(e).__name__}: {e}")
         self.server.flush()
 
     def error_received(self, exc) -> None:
@@ -125,23 +130,37 @@ class StubServer:
         loop = asyncio.get_running_loop()
         cfg = self.cfg
         rng = np.random.default_rng(cfg.seed + 1)
+        shared = None
+        if cfg.shared_port:                         # one socket for every vehicle's offboard link
+            port = cfg.in_ports[0] if cfg.in_ports else 14580
+            peer = (cfg.target_host, cfg.out_ports[0] if cfg.out_ports else 14540)
+            tr, shared = await loop.create_datagram_endpoint(
+                lambda: _Endpoint(self, self.vehicles, peer, cfg.faults, rng), local_addr=(cfg.bind, port))
+            for k, link in enumerate(shared.links):
+                link.name = "offboard"
+                if cfg.signing_key is not None:
+                    link.enable_signing(cfg.signing_key, k)
+            self.endpoints.append(shared)
         for i, v in enumerate(self.vehicles):
             in_port = cfg.in_ports[i] if cfg.in_ports else 14580 + i
             out_port = cfg.out_ports[i] if cfg.out_ports else 14540 + i
-            links = [(in_port, (cfg.target_host, out_port), "offboard")]
+            links = [] if shared else [(in_port, (cfg.target_host, out_port), "offboard")]
             if cfg.gcs_link:
                 links.append((cfg.gcs_in_base + i if cfg.gcs_in_base else 0, (cfg.target_host, cfg.gcs_out_port),
                               "gcs"))
             entry = {"sysid": v.sysid}
+            if shared:
+                entry["offboard_listen"] = shared.transport.get_extra_info("sockname")[1]
+                entry["offboard_target"] = shared.peer[1]
             faults = cfg.faults
             if cfg.dead_vehicles is not None and i not in cfg.dead_vehicles:
                 faults = replace(faults, dead_at_s=None, back_at_s=None)
             for port, peer, name in links:
                 tr, ep = await loop.create_datagram_endpoint(
-                    lambda v=v, peer=peer, f=faults: _Endpoint(self, v, peer, f, rng), local_addr=(cfg.bind, port))
-                ep.link.name = name
+                    lambda v=v, peer=peer, f=faults: _Endpoint(self, [v], peer, f, rng), local_addr=(cfg.bind, port))
+                ep.links[0].name = name
                 if cfg.signing_key is not None:
-                    ep.link.enable_signing(cfg.signing_key, len(self.endpoints))
+                    ep.links[0].enable_signing(cfg.signing_key, len(self.endpoints))
                 self.endpoints.append(ep)
                 entry[f"{name}_listen"] = tr.get_extra_info("sockname")[1]
                 entry[f"{name}_target"] = peer[1]

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mav
 from gcs.errors import GcsError
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink
-from tests.stubkit import ORIGIN, running_stub
+from tests.stubkit import ORIGIN, free_udp_port, running_stub
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -180,3 +180,80 @@ def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():
         link.state.texts.append((2.0, mav.MAV_SEVERITY_INFO, "Armed by external command"))
         assert link.last_text() is None
     asyncio.run(go())
+
+
+def test_two_vehicles_on_one_port_each_hear_and_answer_their_own():
+    """#14 item 2: the stub serving two vehicles on one UDP port (--shared-port, as one
+    radio carries several), and two links on one connection sharing one socket: each
+    link takes its own system's telemetry and nobody else's, a parameter set through one
+    reaches only that vehicle, an arm through one arms only that vehicle, and neither
+    reports the other as stray traffic."""
+    async def go(srv):
+        ep = Endpoint("udpin", "127.0.0.1", srv.out_ports[0])
+        links = [VehicleLink(f"V{i + 1}", ep, ORIGIN, None, expect_sysid=i + 1) for i in range(2)]
+        await links[0].open(links)
+        for lk in links:
+            await lk.wait_heartbeat(5)
+        await asyncio.sleep(0.3)
+        assert [lk.state.sysid for lk in links] == [1, 2]
+        np.testing.assert_allclose([lk.state.pos_ned_m[:2] for lk in links], [[0.0, 0.0], [30.0, -40.0]], atol=0.05)
+        assert await links[1].param_set("MPC_XY_VEL_P_ACC", 1.2) == pytest.approx(1.2)
+        assert srv.vehicles[1].params["MPC_XY_VEL_P_ACC"] == pytest.approx(1.2)
+        assert srv.vehicles[0].params["MPC_XY_VEL_P_ACC"] == pytest.approx(1.8)
+        while srv.now() < srv.cfg.ekf_ready_s + 0.5:
+            await asyncio.sleep(0.05)
+        assert await links[0].command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+        await asyncio.sleep(0.5)
+        assert srv.world.armed.tolist() == [True, False]
+        assert links[0].state.armed and not links[1].state.armed
+        assert all(not lk.notices for lk in links), [lk.notices for lk in links]
+        for lk in links:
+            lk.close()
+    spawns = np.array([[0.0, 0.0], [30.0, -40.0]])
+    port = free_udp_port()
+    with running_stub(2, out_ports=[port, port], speed_factor=2.0, spawns_ned_m=spawns, shared_port=True) as srv:
+        assert len({p["offboard_listen"] for p in srv.ports}) == 1
+        asyncio.run(go(srv))
+
+
+def test_vehicles_sharing_a_connection_must_each_name_their_sysid(paper_doc):
+    from gcs.errors import MissionError
+    from gcs.mission import parse
+
+    for v in paper_doc["vehicles"]:
+        v["connection"] = "udpin:0.0.0.0:14550"
+    with pytest.raises(MissionError, match=r"^vehicles\[0\]\.sysid: vehicles UAV1, UAV2, UAV3 share connection"):
+        parse(paper_doc)
+    for k, v in enumerate(paper_doc["vehicles"]):
+        v["sysid"] = k + 1
+    assert [v.sysid for v in parse(paper_doc).vehicles] == [1, 2, 3]
+
+
+def test_two_vehicles_on_one_serial_radio_each_take_their_own_frames():
+    """#14 item 2 over serial: one telemetry radio (a pseudo-terminal), systems 7 and 8 on
+    it, two links sharing the port; each link latches its own system, and what each sends
+    goes out on the one port addressed from the ground station."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    name = os.ttyname(slave)
+
+    async def go():
+        url = parse(f"serial://{name}:57600")
+        links = [VehicleLink(f"R{s}", url, ORIGIN, None, expect_sysid=s) for s in (7, 8)]
+        await links[0].open(links)
+        os.write(master, _vehicle_frames(mav.MAVLink(None, 8, 1))[0] + _vehicle_frames(mav.MAVLink(None, 7, 1))[0])
+        for lk in links:
+            await lk.wait_heartbeat(3)
+        assert [lk.state.sysid for lk in links] == [7, 8] and all(not lk.notices for lk in links)
+        links[1].heartbeat()
+        loop = asyncio.get_running_loop()
+        data = await asyncio.wait_for(loop.run_in_executor(None, os.read, master, 1024), 3)
+        assert [m.get_type() for m in mav.MAVLink(None).parse_buffer(data) or []] == ["HEARTBEAT"]
+        for lk in links:
+            lk.close()
+    try:
+        asyncio.run(go())
+    finally:
+        os.close(master)
+        os.close(slave)

@@ -85,6 +85,25 @@ class _StreamTransport:
                 pass
 
 
+class _Demux(asyncio.DatagramProtocol):
+    """One UDP socket under several VehicleLinks (one port, several vehicles): every
+    datagram to each link, which keeps its own system's frames (VehicleLink._on_bytes)."""
+
+    def __init__(self, links):
+        self.links = links
+
+    def connection_made(self, transport) -> None:
+        for lk in self.links:
+            lk.connection_made(transport)
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        for lk in self.links:
+            lk.datagram_received(data, addr)
+
+    def error_received(self, exc) -> None:
+        pass
+
+
 def to_ned(links) -> None:
     """Convert every link's newest geodetic fix to the mission's NED frame, in one
     vectorised call for all vehicles (a real geodetic conversion, not flat earth)."""
@@ -125,6 +144,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             signing.enable(self._rx, signing_key, link_id, frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS}))
         self.ignored: dict[int, int] = {}                   # frames from other systems, per sysid
         self.forwards: list = []                            # gcs.link.forward.Forwarder: frames out as they came
+        self.siblings: set = set()                          # system ids of the links sharing this one's connection
         self.notices: list[str] = []                        # for the flight's event log
         self._transport = None
         self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
@@ -142,22 +162,30 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._rtts: deque = deque(maxlen=10)
 
     # ----------------------------------------------------------------- transport
-    async def open(self) -> None:
+    async def open(self, shared: list["VehicleLink"] | None = None) -> None:
+        """Open the link's transport; shared: every link on this same connection (several
+        vehicles on one radio or UDP port, told apart by system id), this one first; they
+        all get the one transport and each the bytes that arrive on it."""
         loop = asyncio.get_running_loop()
         ep = self.endpoint
+        links = shared or [self]
+        for lk in links:
+            lk.siblings = {o.expect_sysid for o in links if o is not lk}
+        proto = self if len(links) == 1 else _Demux(links)
         if ep.kind == "udpin":
-            await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
+            await loop.create_datagram_endpoint(lambda: proto, local_addr=(ep.host, ep.port))
         elif ep.kind == "udpout":
-            await loop.create_datagram_endpoint(lambda: self, remote_addr=(ep.host, ep.port))
+            await loop.create_datagram_endpoint(lambda: proto, remote_addr=(ep.host, ep.port))
         elif ep.kind == "tcp":
             try:
                 reader, writer = await asyncio.open_connection(ep.host, ep.port)
             except OSError as e:
                 raise GcsError(f"vehicle {self.name}: cannot connect to tcp:{ep.host}:{ep.port} "
                                f"({e.strerror or e})") from None
-            self._transport = _StreamTransport(writer.write, writer.close)
-            self._peer = "stream"
-            self._reader_task = asyncio.create_task(self._read_stream(reader))
+            tr = _StreamTransport(writer.write, writer.close)
+            for lk in links:
+                lk._transport, lk._peer = tr, "stream"
+            self._reader_task = asyncio.create_task(self._read_stream(reader, links))
         elif ep.kind == "serial":
             import serial                            # pyserial; only needed for serial links
 
@@ -165,21 +193,27 @@ class VehicleLink(asyncio.DatagramProtocol):
                 port = serial.Serial(ep.device, ep.port, timeout=0.05)
             except (serial.SerialException, OSError) as e:
                 raise GcsError(f"vehicle {self.name}: cannot open serial port {ep.device} ({e})") from None
-            self._transport = _StreamTransport(port.write, port.close)
-            self._peer = "stream"
-            self._serial_thread(port, loop)
+            tr = _StreamTransport(port.write, port.close)
+            for lk in links:
+                lk._transport, lk._peer = tr, "stream"
+            self._serial_thread(port, loop, links)
         else:
             raise GcsError(f"vehicle {self.name}: unsupported link {ep.kind}")
 
-    async def _read_stream(self, reader) -> None:
+    async def _read_stream(self, reader, links) -> None:
         while True:
             data = await reader.read(4096)
             if not data:
                 return
-            self._on_bytes(data, stream=True)
+            for lk in links:                       # each parses the stream, keeps its own system's frames
+                lk._on_bytes(data, stream=True)
 
-    def _serial_thread(self, port, loop) -> None:
+    def _serial_thread(self, port, loop, links) -> None:
         import threading
+
+        def feed(data):
+            for lk in links:
+                lk._on_bytes(data, True)
 
         def run():
             while self._transport is not None and not self._transport.is_closing():
@@ -188,7 +222,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 except Exception:
                     return
                 if data:
-                    loop.call_soon_threadsafe(self._on_bytes, data, True)
+                    loop.call_soon_threadsafe(feed, data)
         threading.Thread(target=run, name=f"serial-{self.name}", daemon=True).start()
 
     def connection_made(self, transport) -> None:
@@ -245,7 +279,7 @@ class VehicleLink(asyncio.DatagramProtocol):
             self._handle(m)
 
     def _ignore(self, sysid: int, flies: int) -> None:
-        if sysid not in self.ignored and sysid != GCS_SYSID:
+        if sysid not in self.ignored and sysid != GCS_SYSID and sysid not in self.siblings:
             self.notices.append(f"{self.name}: ignoring traffic from system {sysid} (this link flies system {flies})")
         self.ignored[sysid] = self.ignored.get(sysid, 0) + 1
 
