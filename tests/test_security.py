@@ -96,7 +96,7 @@ def test_a_signed_stub_obeys_only_correctly_signed_fresh_frames(tmp_path):
             assert not v.armed and v.mode == px4.HOLD_MODE and v.last_sp_time == float("-inf"), key
             assert v.pos[2] > -0.5 and not v.in_air, key                   # still on the ground
             rogue.close()
-        assert server.endpoints[0].link.rx_bad > 0
+        assert server.endpoints[0].links[0].rx_bad > 0
         # the key holder arms; a replay of its ARM after it disarmed is refused
         arm = legit.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         arm_frame = bytes(arm.pack(legit.mav))
