@@ -338,11 +338,10 @@ def _fly(args) -> int:
         raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
     if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
         raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
-    from gcs.link.urls import parse as parse_url
+    from gcs.link import forward
 
-    for url in args.forward:
-        if parse_url(url).kind not in ("udpin", "udpout"):
-            raise GcsError(f"--forward {url}: only UDP (udpout://HOST:PORT or udpin:HOST:PORT)")
+    for url in args.forward:                       # named before anything starts
+        forward.endpoint(url)
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
     try:
         out.mkdir(parents=True, exist_ok=True)

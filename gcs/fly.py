@@ -212,7 +212,7 @@ class Flight:
         for links in shared.values():
             await links[0].open(links)
         for url in self.forward_urls:
-            fw = Forwarder(url, parse(url), self.links)
+            fw = Forwarder(url, self.links)
             await fw.open()
             self.forwarders.append(fw)
             for link in self.links:

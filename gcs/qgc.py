@@ -17,12 +17,12 @@ side), placed in formation at the route's start.
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 import pymap3d
 
 from gcs import geo
+from gcs._schema import number
 from gcs.errors import MissionError
 from gcs.formation import from_sf
 
@@ -76,19 +76,10 @@ def to_plan(mission, route_ned_m: np.ndarray) -> dict:
             "geoFence": fence, "rallyPoints": {"version": 2, "points": []}}
 
 
-def _num(v, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise MissionError(f"{what}: expected a number, got {v!r}")
-    return float(v)
-
-
 def _latlon(p, what: str) -> tuple[float, float]:
     if not isinstance(p, list) or len(p) < 2:
         raise MissionError(f"{what}: expected [latitude, longitude], got {p!r}")
-    lat, lon = _num(p[0], what), _num(p[1], what)
-    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-        raise MissionError(f"{what}: ({lat:g}, {lon:g}) is not a latitude and longitude")
-    return lat, lon
+    return number(p[0], what, lo=-90, hi=90), number(p[1], what, lo=-180, hi=180)
 
 
 def _waypoints(plan: dict) -> list[tuple[float, float, float]]:
@@ -106,7 +97,7 @@ def _waypoints(plan: dict) -> list[tuple[float, float, float]]:
             continue                                   # a command with no place (speed, camera, ...)
         lat, lon = _latlon(params[4:6], f"mission.items[{k}].params")
         alt = it.get("Altitude", params[6])
-        out.append((lat, lon, _num(alt if alt is not None else 0.0, f"mission.items[{k}].Altitude")))
+        out.append((lat, lon, number(alt if alt is not None else 0.0, f"mission.items[{k}].Altitude")))
     return out
 
 
@@ -124,7 +115,7 @@ def from_plan(plan: dict, template: dict | None = None, name: str = "imported") 
     if not isinstance(home, list) or len(home) < 3:
         raise MissionError("mission.plannedHomePosition: expected [latitude, longitude, altitude]")
     lat0, lon0 = _latlon(home, "mission.plannedHomePosition")
-    alt0 = _num(home[2], "mission.plannedHomePosition[2]")
+    alt0 = number(home[2], "mission.plannedHomePosition[2]")
     ring = [_latlon(p, f"geoFence.polygons[0].polygon[{k}]") for k, p in enumerate(polys[0].get("polygon", []))]
     if len(ring) < 3:
         raise MissionError("geoFence.polygons[0].polygon: fewer than 3 vertices")
@@ -145,7 +136,7 @@ def from_plan(plan: dict, template: dict | None = None, name: str = "imported") 
     obstacles = []
     for k, c in enumerate(circles):
         circle = c.get("circle") or {}
-        r = _num(circle.get("radius"), f"geoFence.circles[{k}].circle.radius")
+        r = number(circle.get("radius"), f"geoFence.circles[{k}].circle.radius")
         if r <= 0:
             raise MissionError(f"geoFence.circles[{k}].circle.radius: must be > 0, got {r:g}")
         centre = ne(*_latlon(circle.get("center"), f"geoFence.circles[{k}].circle.center"))

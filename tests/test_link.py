@@ -2,6 +2,7 @@
 transports (a loopback TCP peer and a pseudo-terminal pair, no hardware)."""
 
 import asyncio
+import contextlib
 import os
 import tty
 
@@ -81,13 +82,21 @@ def test_a_link_that_cannot_open_is_a_clear_error(name, url, message):
     asyncio.run(go())
 
 
-def test_serial_link_over_a_pseudo_terminal():
+@contextlib.contextmanager
+def _pseudo_terminal():
+    """(master fd, the slave's device path) of a raw pseudo-terminal: a serial port."""
     master, slave = os.openpty()
     tty.setraw(master)
     tty.setraw(slave)
-    name = os.ttyname(slave)
+    try:
+        yield master, os.ttyname(slave)
+    finally:
+        os.close(master)
+        os.close(slave)
 
-    async def go():
+
+def test_serial_link_over_a_pseudo_terminal():
+    async def go(master, name):
         enc = mav.MAVLink(None, 7, 1)
         link = VehicleLink("SER", parse(f"serial://{name}:57600"), ORIGIN, None)
         await link.open()
@@ -100,11 +109,8 @@ def test_serial_link_over_a_pseudo_terminal():
         got = [m.get_type() for m in mav.MAVLink(None).parse_buffer(data) or []]
         assert got == ["HEARTBEAT"]
         link.close()
-    try:
-        asyncio.run(go())
-    finally:
-        os.close(master)
-        os.close(slave)
+    with _pseudo_terminal() as (master, name):
+        asyncio.run(go(master, name))
 
 
 def test_geodesy_puts_spawn_offsets_in_the_common_frame():
@@ -233,12 +239,7 @@ def test_two_vehicles_on_one_serial_radio_each_take_their_own_frames():
     """#14 item 2 over serial: one telemetry radio (a pseudo-terminal), systems 7 and 8 on
     it, two links sharing the port; each link latches its own system, and what each sends
     goes out on the one port addressed from the ground station."""
-    master, slave = os.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)
-    name = os.ttyname(slave)
-
-    async def go():
+    async def go(master, name):
         url = parse(f"serial://{name}:57600")
         links = [VehicleLink(f"R{s}", url, ORIGIN, None, expect_sysid=s) for s in (7, 8)]
         await links[0].open(links)
@@ -252,8 +253,5 @@ def test_two_vehicles_on_one_serial_radio_each_take_their_own_frames():
         assert [m.get_type() for m in mav.MAVLink(None).parse_buffer(data) or []] == ["HEARTBEAT"]
         for lk in links:
             lk.close()
-    try:
-        asyncio.run(go())
-    finally:
-        os.close(master)
-        os.close(slave)
+    with _pseudo_terminal() as (master, name):
+        asyncio.run(go(master, name))

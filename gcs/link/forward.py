@@ -18,19 +18,28 @@ import asyncio
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import GcsError
-from gcs.link.urls import Endpoint
+from gcs.link.urls import Endpoint, parse
 from gcs.mavframes import parse_datagram
 
 
+def endpoint(url: str) -> Endpoint:
+    """The forward URL's endpoint; GcsError naming it unless it is UDP."""
+    ep = parse(url)
+    if ep.kind not in ("udpin", "udpout"):
+        raise GcsError(f"--forward {url}: only UDP (udpout://HOST:PORT or udpin:HOST:PORT)")
+    return ep
+
+
 class Forwarder(asyncio.DatagramProtocol):
-    def __init__(self, url: str, endpoint: Endpoint, links):
-        """endpoint: udpout (send to host:port; replies come back to our port) or udpin
+    def __init__(self, url: str, links):
+        """url: udpout (send to host:port; replies come back to our port) or udpin
         (listen; forward to whoever sent last). links: the flight's VehicleLinks."""
-        self.url, self.endpoint, self.links = url, endpoint, links
+        self.url, self.endpoint, self.links = url, endpoint(url), links
         self._rx = mav.MAVLink(None)
         self._rx.robust_parsing = True
         self._transport = None
-        self._peer = (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None
+        ep = self.endpoint
+        self._peer = (ep.host, ep.port) if ep.kind == "udpout" else None
         self.sent = self.received = self.routed = 0
 
     async def open(self) -> None:
@@ -39,10 +48,8 @@ class Forwarder(asyncio.DatagramProtocol):
         try:
             if ep.kind == "udpout":
                 await loop.create_datagram_endpoint(lambda: self, remote_addr=(ep.host, ep.port))
-            elif ep.kind == "udpin":
-                await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
             else:
-                raise GcsError(f"--forward {self.url}: only UDP (udpout://HOST:PORT or udpin:HOST:PORT)")
+                await loop.create_datagram_endpoint(lambda: self, local_addr=(ep.host, ep.port))
         except OSError as e:
             raise GcsError(f"--forward {self.url}: cannot open ({e.strerror or e})") from None
 
