@@ -1,6 +1,6 @@
 """gcs.sim's inner loop compiled (numba, cached on disk): between two events (a pop-up
 obstacle becoming known) every physics step and control tick runs here, so the paper's
-1 ms step costs microseconds. The vehicle model is sitl_stub.physics.step (either model) for velocity
+1 ms step costs microseconds. The vehicle model is px4wire.physics.step (either model) for velocity
 commands with an altitude hold (no wind, always armed), the control tick is
 gcs.control._kernel.control_kernel; tests check both against their numpy originals.
 """
@@ -15,7 +15,7 @@ from numba import njit
 from gcs.control.track import _MIN_SPEED_M_S as MIN_TRACK_SPEED
 from gcs.control._kernel import RESPONSE, TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error, guard_kernel
 
-# physics parameters, in this order (sitl_stub.physics.VehicleParams; model: 1 px4, 0 paper)
+# physics parameters, in this order (px4wire.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
                "k_pos_1_s", "vel_p_acc_1_s", "vel_i_acc_1_s2", "vel_d_acc", "z_vel_p_acc_1_s", "z_vel_i_acc_1_s2",
                "a_tilt_m_s2", "att_tau_s", "drag_1_s")
@@ -28,7 +28,7 @@ def phys_params(vp) -> np.ndarray:
 
 @njit(cache=True)
 def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp, wind):
-    """sitl_stub.physics.step in place for velocity setpoints vel_sp (n, 2) and an
+    """px4wire.physics.step in place for velocity setpoints vel_sp (n, 2) and an
     altitude setpoint z_sp (n,) (NED down), no wind, always armed: PX4's velocity loop
     (pp[0] = 1; thrust and vint are its state, (n, 3)) or eq. 1-2 under the first-order loop."""
     a_max, v_max, tau, a_max_z, v_up, v_down, k_pos = pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7]

@@ -8,6 +8,7 @@ import sys
 
 from gcs import __version__
 from gcs.errors import GcsError, MissionError
+from px4wire.errors import WireError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -374,7 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         return args.run(args)
-    except GcsError as e:
+    except WireError as e:                       # GcsError, or the shared package's (a key file)
         print(f"gcs: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:                          # a socket, a file: one line, never a traceback

@@ -1,8 +1,11 @@
 """The one exception type the CLI turns into a one-line error and a non-zero exit."""
 
+from px4wire.errors import WireError
 
-class GcsError(Exception):
-    """A user-facing failure: its message is one line that names the thing at fault."""
+
+class GcsError(WireError):
+    """A user-facing failure: its message is one line that names the thing at fault (a
+    WireError, as the shared package's own: a key file, say, is reported alike)."""
 
 
 class MissionError(GcsError):

@@ -1,42 +1,40 @@
 """`gcs fly`: the formation flown over MAVLink, on the bundled stub or real PX4 vehicles.
 
-Structure (DESIGN.md lesson 4): one TaskGroup with the links' heartbeat, the control loop
-(which streams setpoints to every vehicle at the control rate, whatever else is being
+Structure (docs/architecture.md): one TaskGroup with the links' heartbeat, the control
+loop (which streams setpoints to every vehicle at the control rate, whatever else is being
 awaited), and the status display; the flight sequence awaits commands beside them. Any
 failure, or Ctrl-C, leaves every airborne vehicle in hold or landing before exit.
-The control step is gcs.control.step.control_step, the very one `gcs sim` runs.
+Flight keeps the tasks, the links and the clock; the policies are gcs.supervisor's (pure),
+the run folder gcs.recorder's, the formation's control gcs.formation_control's.
 """
 
 from __future__ import annotations
 
 import asyncio
-import csv
 import gc
-import json
 import time
-from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import geo, metrics, px4, safety, safety_response
+from gcs import safety, safety_response
 from gcs.control.response import GuardResponse
-from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
-from gcs.control.track import track
+from gcs.control.step import Gains
 from gcs.errors import GcsError
-from gcs.formation import plan_tables, replan_tables
-from gcs.link.forward import Forwarder
-from gcs.link.tlog import TlogWriter
-from gcs.link.urls import Endpoint, parse
+from gcs.flight_links import FlightLinks, open_links
+from gcs.formation import replan_tables
+from gcs.formation_control import FormationControl, plan_and_warm
 from gcs.link.vehicle import VehicleLink, to_ned
+from gcs.mission import Mission
+from gcs.recorder import Recorder
 from gcs.safety_watch import SafetyWatch
-from gcs.stubproc import StubProcess
+from gcs.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
+from px4wire import px4
 
 _CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
 TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tracking correction
 STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as stopped before it is told to land or hold
-LOST_AFTER_S = 3.0        # mission seconds without a frame (HEARTBEAT, position, ...) before a vehicle is lost
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
 STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
@@ -44,80 +42,47 @@ STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_E
               mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
 
 
-@dataclass
-class FlightRecord:
-    """What was flown, shaped like gcs.sim.SimResult so metrics and plots serve both."""
-    control_rate_hz: float
-    seed: None = None
-    t: list = field(default_factory=list)
-    pos: list = field(default_factory=list)
-    vel: list = field(default_factory=list)
-    cmd: list = field(default_factory=list)
-    zeta: list = field(default_factory=list)
-    cross: list = field(default_factory=list)
-    moving: list = field(default_factory=list)
-    avoid: list = field(default_factory=list)
-    tables: list = field(default_factory=list)
-    events: list = field(default_factory=list)
-
-    def arrays(self):
-        self.t_s, self.pos_m, self.vel_m_s = np.array(self.t), np.array(self.pos), np.array(self.vel)
-        self.cmd_m_s, self.zeta_m, self.cross_m = np.array(self.cmd), np.array(self.zeta), np.array(self.cross)
-        self.moving_m, self.avoid_m_s = np.array(self.moving), np.array(self.avoid)
-        # telemetry arrives asynchronously (50 Hz GLOBAL_POSITION_INT, cm/s): difference it
-        # over spans of at least 0.1 s, not tick by tick, or sample timing reads as acceleration
-        keep = [0]
-        for k in range(1, len(self.t_s)):
-            if self.t_s[k] - self.t_s[keep[-1]] >= 0.1:
-                keep.append(k)
-        t, v = self.t_s[keep], self.vel_m_s[keep]
-        dv = np.linalg.norm(np.diff(v, axis=0), axis=2) / np.maximum(np.diff(t), 1e-6)[:, None]
-        self.max_accel_m_s2 = dv.max(axis=0) if len(dv) else np.zeros(self.pos_m.shape[1])
-        return self
-
-
 class Flight:
-    def __init__(self, mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
+    def __init__(self, mission: Mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
                  quiet: bool = False, log=print, stub_args: list[str] | None = None, plots: bool = True,
                  forward: list[str] | tuple = ()):
-        self.m, self.out, self.k = mission, out_dir, speed_factor
+        self.m, self.out, self.k = mission, Path(out_dir), speed_factor
         self.forward_urls = list(forward)      # gcs.link.forward: other ground stations watching
-        self.forwarders: list = []
         self.plots = plots                     # the run folder's figures (about 3 s of CPU at the end)
-        self.on_finish = on_finish or mission.flight.on_finish
         self.quiet, self.log = quiet, log
         self.n = len(mission.vehicles)
         self.leader = mission.leader_index
         self.rate = mission.control.rate_hz
         self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
         self.alt = np.array([v.altitude_m for v in mission.vehicles])
-        self.phase = "connect"
+        self.sup = Supervisor.of(mission, on_finish)
+        self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))
+        self.record = self.rec.record
         self.v_cmd = np.zeros((self.n, 3))
-        self.record = FlightRecord(self.rate)
         self.links: list[VehicleLink] = []
-        self.stub: StubProcess | None = None
+        self.fl: FlightLinks | None = None
         self.stub_args = stub_args or []
         self.t_start = time.monotonic()
         self.done = asyncio.Event()
-        self.lost: set[int] = set()
-        self._vt0 = None
-        self.adjacency = mission.adjacency.copy()
+        self._vt0: float | None = None
         self.gains = Gains.of(mission)
         self.watch = SafetyWatch(mission)
         self.response = GuardResponse([v.id for v in mission.vehicles], self.gains.response_s, self.rate)
-        self.grounded: set[int] = set()        # landed by the safety policy land_offender
-        self.abort_mode: str | None = None     # the safety policy's choice over flight.on_abort
+        self.control: FormationControl | None = None
+        self.tables = None                     # the paths flown (gcs.formation.PathTables), once planned
+        self.pending: list = []                # pop-up obstacles not yet known
+        self._replan_job: tuple | None = None  # (the pop-up, the worker's future)
+        self.t_formation = 0.0                 # mission time the formation phase began
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
-        self.sp: np.ndarray | None = None      # the last horizontal setpoint sent in formation (n, 2)
-        self.speed_scale = 1.0                 # the formation's speed, ramped to zero once it has arrived
-        self.track_i = np.zeros(self.n)        # gcs.control.track's integral
         self.ages_s = np.zeros(self.n)
-        self._returning: set[int] = set()      # lost vehicles heard again, being brought back
-        self.left_offboard: dict[int, int] = {}   # vehicles switched out of OFFBOARD by others: their mode
-        self._streaming_to: set[int] = set()   # lost ones that get setpoints again (before OFFBOARD)
-        self._stale = np.zeros(self.n, bool)
+        self.lateness_s: list[float] = []
+        self.summary: dict = {}
         self._side_tasks: list[asyncio.Task] = []
+
+    @property
+    def phase(self) -> Phase:
+        return self.sup.phase
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
@@ -134,11 +99,20 @@ class Flight:
         return (mono - self.t_start) * self.k
 
     def event(self, text: str) -> None:
-        self.record.events.append((self.now(), text))
-        with open(self.out / "events.log", "a") as f:
-            f.write(f"{self.now():9.3f} s  {text}\n")
-        if not self.quiet:
-            self.log(f"[{self.now():7.2f} s] {text}")
+        self.rec.event(self.now(), text)
+
+    def _apply(self, actions: list[Action]) -> None:
+        """Carry out the supervisor's actions; an Abort is raised, so every task stops and
+        _abort leaves the vehicles safe."""
+        for a in actions:
+            if isinstance(a, Event):
+                self.event(a.text)
+            elif isinstance(a, Land):
+                self._side_tasks.append(asyncio.ensure_future(self.links[a.vehicle].command(mav.MAV_CMD_NAV_LAND)))
+            elif isinstance(a, Rejoin):
+                self._side_tasks.append(asyncio.ensure_future(self._vehicle_back(a.vehicle)))
+            elif isinstance(a, Abort):
+                raise GcsError(a.reason)
 
     # -------------------------------------------------------------- run
     async def run(self) -> dict:
@@ -157,13 +131,7 @@ class Flight:
 
     async def _run(self) -> dict:
         self._cpu0, self._wall0 = time.process_time(), time.monotonic()
-        self.out.mkdir(parents=True, exist_ok=True)
-        log = self.out / "events.log"
-        if log.exists() and log.stat().st_size:    # a reused run folder: the log is kept, the rest rewritten
-            with open(log, "a") as f:
-                f.write(f"--- a new run, {time.strftime('%Y-%m-%d %H:%M:%S')}: the lines above are an "
-                        f"earlier run's ---\n")
-        self.tlog = TlogWriter(self.out / "flight.tlog")
+        self.rec.open()
         try:
             await self._connect()
             async with asyncio.TaskGroup() as tg:
@@ -176,60 +144,20 @@ class Flight:
             await self._abort(e)
             raise _unwrap(e) from None
         finally:
-            for link in self.links:
-                link.close()
-            for fw in self.forwarders:
-                fw.close()
-            self.tlog.close()
-            if self.stub is not None:
-                self.stub.stop()
+            if self.fl is not None:
+                self.fl.close()
             self._write_outputs()
         return self.summary
 
     async def _connect(self) -> None:
-        m = self.m
-        origin = (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
-        stub_idx = [i for i, v in enumerate(m.vehicles) if v.connection == "stub"]
-        expect = [v.sysid for v in m.vehicles]
-        for j, i in enumerate(stub_idx):
-            expect[i] = j + 1                             # the stub's instance j has sysid j + 1
-        key_file = m.flight.signing_key_file
-        key = None
-        if key_file is not None:
-            from gcs import signing
-
-            key = signing.load_key(key_file)
-        # stub vehicles: our sockets are bound first (ephemeral loopback ports) and the stub is
-        # told to send there, so no other socket can take a port between choice and bind
-        endpoints = [Endpoint("udpin", "127.0.0.1", 0) if v.connection == "stub" else parse(v.connection)
-                     for v in m.vehicles]
-        self.links = [VehicleLink(v.id, ep, origin, self.tlog, expect[i], key, link_id=i) for i, (v, ep) in
-                      enumerate(zip(m.vehicles, endpoints))]
-        shared: dict[str, list] = {}               # one transport per connection: several vehicles on one radio or port
-        for i, (v, link) in enumerate(zip(m.vehicles, self.links)):
-            link.time_scale = self.k
-            shared.setdefault(v.connection if v.connection != "stub" else f"stub {i}", []).append(link)
-        for links in shared.values():
-            await links[0].open(links)
-        for url in self.forward_urls:
-            fw = Forwarder(url, self.links)
-            await fw.open()
-            self.forwarders.append(fw)
-            for link in self.links:
-                link.forwards.append(fw)
-        if self.forwarders:
+        self.fl = await open_links(self.m, self.k, self.rec.tlog, self.forward_urls, self.stub_args)
+        self.links = self.fl.links
+        if self.fl.forwarders:
             self.event("forwarding every vehicle's frames to " + ", ".join(self.forward_urls))
-        if stub_idx:
-            extra = self.stub_args + (["--signing-key", str(key_file)] if key is not None else [])
-            if any(m.sim.wind_m_s) and not any(a.startswith("--wind") for a in self.stub_args):
-                extra += [f"--wind={m.sim.wind_m_s[0]:g},{m.sim.wind_m_s[1]:g},0"]     # the mission's weather
-            self.stub = StubProcess([m.vehicles[i].position_m for i in stub_idx], origin, self.k, extra,
-                                    out_ports=[self.links[i].local_port for i in stub_idx])
-            await self.stub.start()
         self.t_start = time.monotonic()
-        await asyncio.gather(*(link.wait_heartbeat(m.flight.connect_timeout_s) for link in self.links))
+        await asyncio.gather(*(link.wait_heartbeat(self.m.flight.connect_timeout_s) for link in self.links))
         self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links)
-                   + (" (MAVLink 2 signed)" if key is not None else ""))
+                   + (" (MAVLink 2 signed)" if self.fl.signed else ""))
 
     async def _status(self) -> None:
         """The live view (rich): per vehicle mode, armed, position, speed, formation error
@@ -278,7 +206,7 @@ class Flight:
         await asyncio.gather(*(self._offboard_loss_action(lk) for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
-        self.tables = await asyncio.get_running_loop().run_in_executor(None, _plan_and_warm, m, self.offsets,
+        self.tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets,
                                                                        self.gains)
         self.record.tables.append((self.now(), self.tables))
         report = safety.check_plan(m, self.tables)
@@ -287,7 +215,7 @@ class Flight:
         if report.errors:
             raise GcsError(f"pre-arm: mission refused, nothing armed: {'; '.join(report.errors)}")
         self.event("pre-arm: plan checked (geofence, obstacles, turn radius, altitudes, separation)")
-        self.phase = "stream"                            # setpoints first (PX4-OFFBOARD.md)
+        self.sup.phase = Phase.STREAM                    # setpoints first (docs/px4-behaviour.md)
         await self._sleep_mission(1.2)
         # all at once: one after the other, the first would sit armed on the ground past
         # COM_DISARM_PRFLT in a large swarm and PX4 would disarm them again
@@ -298,7 +226,7 @@ class Flight:
         self.event("armed: all")
         await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
         self.event("OFFBOARD: all")
-        self.phase = "climb"
+        self.sup.phase = Phase.CLIMB
         at_alt = lambda: [abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)]  # noqa: E731
         try:
             await self._wait_for(lambda: all(at_alt()), 30.0, "")
@@ -306,14 +234,13 @@ class Flight:
             low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         pos, vel = self._state()
-        self.cst = initial_state(self.tables, pos[:, :2], vel[:, :2], self.gains.l1_m)
-        self.obs = Obstacles.of(m.obstacles, m.moving_obstacles, m.control.clearance_m)
-        self.track_i, self.sp = np.zeros(self.n), vel[:, :2].copy()
+        self.control = FormationControl(m, self.gains, self.tables, pos[:, :2], vel[:, :2], self.response)
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
         self.event("formation: flying")
-        self.phase = "formation"
-        await self._wait_for(lambda: self.phase == "arrived", m.sim.duration_s + 5.0, "formation: did not finish")
+        self.sup.phase = Phase.FORMATION
+        await self._wait_for(lambda: self.sup.phase == Phase.ARRIVED, m.sim.duration_s + 5.0,
+                             "formation: did not finish")
         await self._stop()
         await self._finish()
 
@@ -322,17 +249,13 @@ class Flight:
         or hold: handed over at speed (the mission time ran out with a follower at 8 m/s),
         PX4's LAND or HOLD brakes at its tilt limit, past a_max."""
         def moving() -> list[str]:
-            return [lk.name for i, lk in enumerate(self.links) if self._live(i)
+            return [lk.name for i, lk in enumerate(self.links) if self.sup.live(i)
                     and lk.state.vel_ned_m_s is not None and np.hypot(*lk.state.vel_ned_m_s[:2]) >= STOPPED_M_S]
         within_s = self.m.limits.v_max_m_s / self.gains.track_slew_m_s2 + 5.0
         try:
             await self._wait_for(lambda: not moving(), within_s, "")
         except GcsError:
             self.event(f"warning: {', '.join(moving())} still moving {within_s:.0f} s after the formation ended")
-
-    def _live(self, i: int) -> bool:
-        """Vehicle i is still flown by us: neither lost nor grounded by the safety policy."""
-        return i not in self.lost and i not in self.grounded
 
     async def _try_land(self, lk: VehicleLink) -> None:
         try:
@@ -358,41 +281,42 @@ class Flight:
             self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
 
     async def _finish(self) -> None:
-        live = [lk for i, lk in enumerate(self.links) if self._live(i)]
-        if self.lost:                              # if one can still hear us, it lands; else its own failsafe
-            await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(self.lost)))
-        if self.on_finish == "hold":
+        sup = self.sup
+        live = [lk for i, lk in enumerate(self.links) if sup.live(i)]
+        if sup.lost:                               # if one can still hear us, it lands; else its own failsafe
+            await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(sup.lost)))
+        if sup.on_finish == "hold":
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 5.0) for lk in live))
             self.event("finished: holding")
         else:
             # all at once, as in _abort: on a lossy link one vehicle's retries must not hold up the rest
             await asyncio.gather(*(lk.command(mav.MAV_CMD_NAV_LAND) for lk in live))
-            self.phase = "landing"
-            down = live + [self.links[i] for i in self.grounded]
+            sup.phase = Phase.LANDING
+            down = live + [self.links[i] for i in sup.grounded]
             await self._wait_for(lambda: all(not lk.state.armed for lk in down), 60.0,
                                  "landing: not every vehicle disarmed")
-            self.event("finished: landed and disarmed" + (f" (lost: {', '.join(self.links[i].name for i in sorted(self.lost))})"
-                                                          if self.lost else ""))
-        self.phase = "done"
+            lost = f" (lost: {', '.join(self.links[i].name for i in sorted(sup.lost))})" if sup.lost else ""
+            self.event("finished: landed and disarmed" + lost)
+        sup.phase = Phase.DONE
         self.done.set()
 
     async def _abort(self, why: BaseException) -> None:
         """Leave every vehicle safe: airborne ones hold or land, armed ones on the ground disarm."""
         self.done.set()
         self.event(f"abort: {type(_unwrap(why)).__name__}: {_unwrap(why)}")
-        wanted = {}
+        wanted: dict = {}
 
         async def make_safe(i: int, lk: VehicleLink) -> None:
-            if not lk.state.armed or (i in self.grounded and lk.state.custom_mode == px4.LAND_MODE):
+            if not lk.state.armed or (i in self.sup.grounded and lk.state.custom_mode == px4.LAND_MODE):
                 return                                       # disarmed, or already landing by the safety policy
-            if i in self.left_offboard:
+            if i in self.sup.left_offboard:
                 self.event(f"abort: {lk.name} left in {px4.mode_name(lk.state.custom_mode)}, as it was put")
                 return
             try:
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
                     wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
                     await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
-                elif (self.abort_mode or self.m.flight.on_abort) == "land":
+                elif self.sup.abort_action() == "land":
                     wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.LAND_MODE, "landing")
                     await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
                 else:
@@ -431,25 +355,16 @@ class Flight:
         """Stream a setpoint to every vehicle every control period (never paused)."""
         period = 1.0 / (self.rate * self.k)
         next_t = time.monotonic()
-        csv_f = open(self.out / "timeseries.csv", "w", newline="")
-        writer = csv.writer(csv_f)
-        writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in
-                                            ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "cmd_n_m_s", "cmd_e_m_s",
-                                             "cmd_d_m_s", "zeta_along_m", "zeta_right_m", "lat_deg", "lon_deg")])
-        self.lateness_s = []
-        try:
-            while not self.done.is_set():
-                if self.phase in ("stream", "climb", "formation", "arrived"):
-                    self.lateness_s.append(time.monotonic() - next_t)
-                    self._tick(writer)
-                    for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
-                        if (i not in self.lost or i in self._streaming_to) and i not in self.grounded:
-                            lk.velocity(v)
-                    csv_f.flush()
-                next_t += period
-                await asyncio.sleep(max(0.0, next_t - time.monotonic()))
-        finally:
-            csv_f.close()
+        self.rec.open_series()
+        while not self.done.is_set():
+            if self.sup.phase.streaming:
+                self.lateness_s.append(time.monotonic() - next_t)
+                self._tick()
+                for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
+                    if self.sup.commanded(i):
+                        lk.velocity(v)
+            next_t += period
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
 
     def _drain_notices(self) -> None:
         """Every link's notices (what a vehicle said, traffic ignored) into the event log."""
@@ -457,71 +372,53 @@ class Flight:
             while lk.notices:
                 self.event(lk.notices.pop(0))
 
-    def _tick(self, writer) -> None:
-        t = self.now()
+    def _tick(self) -> None:
+        t, phase = self.now(), self.sup.phase
         self._drain_notices()
         pos, vel = self._state()
         vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
         zeta = np.zeros((self.n, 2))
-        if self.phase == "stream":
+        if phase == Phase.STREAM:
             self.v_cmd = np.zeros((self.n, 3))
-        elif self.phase == "climb":
+        elif phase == Phase.CLIMB:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
-        elif self.phase in ("formation", "arrived"):
-            tm = t - self.t_formation
-            gains = self.gains
-            if self.phase == "formation":
-                self._watch_links()
-                self._watch_modes()
-                self._replan_step(pos, tm)
-            else:
-                # stop on the paths with avoidance still on: the formation's speed ramps to
-                # zero at the setpoint's slew rate (a straight-line stop from a turn near an
-                # obstacle ran UAV1 inside O2's safe radius)
-                self.speed_scale = max(0.0, self.speed_scale - gains.track_slew_m_s2 / gains.v_des / self.rate)
-                gains = replace(gains, speed_scale=self.speed_scale)
-            v_out, self.cst, diag = control_step(tm, pos[:, :2], vel[:, :2], self.cst, self.tables, self.obs,
-                                                 gains, self._fresh_adjacency(), self.offsets, self.leader,
-                                                 1.0 / self.rate)
-            self.sp, self.track_i = track(v_out, vel[:, :2], self.track_i, self.sp, gains, 1.0 / self.rate,
-                                          self._fresh_velocity())
-            # again, after tracking; a vehicle fitted slower than the model is braked earlier
-            self.sp = guard(tm, self.sp, pos[:, :2], vel[:, :2], self.obs, gains, response_s=self.response.response_s)
-            for note in self.response.step(self.sp, vel[:, :2], 1.0 / self.rate, self._fresh_velocity()):
-                self.event(note)
-            self.v_cmd = np.column_stack([self.sp, vz])
-            zeta = diag.zeta_sf_m
-            if self.phase == "formation":
-                r = self.record
-                r.t.append(tm)
-                r.pos.append(pos[:, :2].copy())
-                r.vel.append(vel[:, :2].copy())
-                r.cmd.append(v_out.copy())
-                r.zeta.append(zeta)
-                r.cross.append(diag.cross_track_m.copy())
-                r.moving.append(self.obs.moving_at(tm))
-                r.avoid.append(np.linalg.norm(self.cst.w_avoid_m_s, axis=1))
-                li = self.cst.idx[self.leader]
-                done = self.tables.s_m[-1] - self.tables.s_m[li] < 1.0 and np.linalg.norm(vel[self.leader, :2]) < 0.5
-                if done or tm > self.m.sim.duration_s:
-                    self.phase = "arrived"
-                    self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
-        if self.phase in ("climb", "formation", "arrived"):
+        elif phase in (Phase.FORMATION, Phase.ARRIVED):
+            zeta = self._formation_tick(t - self.t_formation, pos, vel, vz)
+        if self.sup.phase in (Phase.CLIMB, Phase.FORMATION, Phase.ARRIVED):
             self._monitor(t, pos, vel)
-        lat, lon, _ = geo.ned_to_geodetic(self.m.geodetic_origin, pos)
-        writer.writerow([f"{t:.4f}", self.phase] + [y for i in range(self.n) for y in
-                                                    [f"{x:.4f}" for x in (*pos[i], *vel[i, :2], *self.v_cmd[i], *zeta[i])]
-                                                    + [f"{lat[i]:.8f}", f"{lon[i]:.8f}"]])
+        self.rec.series_row(t, self.sup.phase.value, pos, vel, self.v_cmd, zeta)
+
+    def _formation_tick(self, tm: float, pos: np.ndarray, vel: np.ndarray, vz: np.ndarray) -> np.ndarray:
+        """The formation's setpoints for this tick (self.v_cmd); its formation error (n, 2)."""
+        flying = self.sup.phase == Phase.FORMATION
+        if flying:
+            now = time.monotonic()
+            self._apply(self.sup.watch_links(np.array([(now - lk.state.rx_s) * self.k for lk in self.links])))
+            self._apply(self.sup.watch_modes([lk.state.custom_mode for lk in self.links], px4.OFFBOARD_MODE,
+                                             px4.mode_name))
+            self._replan_step(pos, tm)
+        c = self.control
+        fresh = self._fresh_velocity()
+        v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], self._fresh_adjacency(), fresh, stopping=not flying)
+        for note in notes:
+            self.event(note)
+        self.v_cmd = np.column_stack([c.sp, vz])
+        if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
+            self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, diag.zeta_sf_m, diag.cross_track_m,
+                            c.obs.moving_at(tm), np.linalg.norm(c.cst.w_avoid_m_s, axis=1))
+            done = c.at_goal(vel[:, :2])
+            if done or tm > self.m.sim.duration_s:
+                self.sup.phase = Phase.ARRIVED
+                self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
+        return diag.zeta_sf_m
 
     def _monitor(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
         """The safety monitor on this tick's state and commands (gcs.safety_response): a
         predicted violation the vehicle can still avoid is a warning and a correction of
         this tick's setpoints; an actual one, or a predicted one inside the stopping
-        distance, triggers the mission's policy: hold_all or land_all end the flight
-        (raised, so every task stops and _abort acts), land_offender lands the offender
-        and the rest fly on."""
-        active = np.array([self._live(i) for i in range(self.n)])
-        tob = t - self.t_formation if self.phase != "climb" else None
+        distance, goes to the supervisor's safety policy (docs/safety.md)."""
+        active = np.array([self.sup.live(i) for i in range(self.n)])
+        tob = t - self.t_formation if self.sup.phase != Phase.CLIMB else None
         names = [lk.name for lk in self.links]
         stamps = np.array([lk.state.pos_time_s for lk in self.links])
         reported = self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps)
@@ -537,28 +434,7 @@ class Flight:
                            f" ({', '.join(names[i] for i in v.vehicles)})")
                 continue
             self.violations.append(text)
-            policy = self.m.safety.policy
-            if policy == "land_offender" and self.leader not in v.vehicles:
-                fresh = [i for i in v.vehicles if i not in self.grounded]
-                self.event(f"{text}; policy land_offender: {', '.join(names[i] for i in fresh)} landing, "
-                           f"the rest fly on")
-                for i in fresh:
-                    self._ground(i)
-                continue
-            self.abort_mode = "hold" if policy == "hold_all" else "land"
-            why = " (the leader is the offender)" if policy == "land_offender" else ""
-            raise GcsError(f"{text}; policy {policy}{why}: all {'holding' if self.abort_mode == 'hold' else 'landing'}")
-
-    def _ground(self, i: int) -> None:
-        """Land vehicle i and take it out of the formation (as a lost one)."""
-        self.grounded.add(i)
-        self._drop_edges(i)
-        self._side_tasks.append(asyncio.ensure_future(self.links[i].command(mav.MAV_CMD_NAV_LAND)))
-
-    def _drop_edges(self, i: int) -> None:
-        """Vehicle i leaves the graph: nobody hears it or is repelled by its position."""
-        self.adjacency[i, :] = 0.0
-        self.adjacency[:, i] = 0.0
+            self._apply(self.sup.violation(tuple(v.vehicles), text))
 
     def _fresh_velocity(self) -> np.ndarray:
         """(n,) bool: whose velocity sample is young enough for the tracking stage to act
@@ -566,110 +442,45 @@ class Flight:
         return self.ages_s <= max(TRACK_FRESH_S, 3.0 / self.rate)
 
     def _fresh_adjacency(self) -> np.ndarray:
-        """The graph for this tick: a follower whose state is older than flight.stale_state_s
-        leaves the consensus (nobody steers by it) until a fresh sample comes; the leader is
-        kept, extrapolated, as every follower's reference."""
-        stale = self.ages_s > self.m.flight.stale_state_s
-        stale[self.leader] = False
-        for i in np.flatnonzero(stale != self._stale):
-            if i not in self.lost:
-                self.event(f"{self.links[i].name} state {self.ages_s[i]:.2f} s old: out of the consensus"
-                           if stale[i] else f"{self.links[i].name} state fresh again: back in the consensus")
-        self._stale = stale
-        if not stale.any():
-            return self.adjacency
-        a = self.adjacency.copy()
-        a[stale, :] = 0.0
-        a[:, stale] = 0.0
+        """The graph for this tick (gcs.supervisor.Supervisor.consensus): stale followers out."""
+        a, actions = self.sup.consensus(self.ages_s)
+        self._apply(actions)
         return a
 
-    def _watch_links(self) -> None:
-        """A vehicle silent for LOST_AFTER_S is lost: it leaves the graph (nobody hears it
-        or is repelled by its stale position) and is no longer commanded; the rest carry on
-        or hold by flight.vehicle_loss; without the leader the formation ends. A lost one
-        heard again is brought back in or landed, by flight.vehicle_return."""
-        now = time.monotonic()
-        for i, lk in enumerate(self.links):
-            silent_s = (now - lk.state.rx_s) * self.k
-            if i in self.lost:
-                if silent_s < 1.0 and i not in self._returning and i != self.leader:
-                    self._returning.add(i)
-                    self._side_tasks.append(asyncio.ensure_future(self._vehicle_back(i)))
-                continue
-            if silent_s < LOST_AFTER_S:
-                continue
-            self.lost.add(i)
-            self._drop_edges(i)
-            policy = self.m.flight.vehicle_loss
-            if i == self.leader:
-                self.event(f"{lk.name} (the leader) lost: nothing heard for {LOST_AFTER_S:g} s; the formation ends")
-                self.phase = "arrived"
-            elif policy == "hold":
-                self.event(f"{lk.name} lost: nothing heard for {LOST_AFTER_S:g} s; policy hold: all hold")
-                self.on_finish, self.phase = "hold", "arrived"
-            else:
-                self.event(f"{lk.name} lost: nothing heard for {LOST_AFTER_S:g} s; policy continue: "
-                           f"{', '.join(l.name for j, l in enumerate(self.links) if j not in self.lost)} fly on")
-
-    def _watch_modes(self) -> None:
-        """A live vehicle out of OFFBOARD mid-formation (PX4's own failsafe, a pilot's RC
-        switch, another ground station) no longer flies its setpoints, and the rest would
-        fly into it: the flight ends under flight.on_abort, raised like the safety policy,
-        and that vehicle is left in the mode it was put in (not ours to override)."""
-        for i, lk in enumerate(self.links):
-            mode = lk.state.custom_mode
-            if self._live(i) and mode is not None and mode != px4.OFFBOARD_MODE:   # a returning one is still lost
-                self.left_offboard[i] = mode
-        if self.left_offboard:
-            who = ", ".join(f"{self.links[i].name} (now {px4.mode_name(mode)})" for i, mode in self.left_offboard.items())
-            raise GcsError(f"{who} left OFFBOARD mid-formation: its own failsafe, a pilot or another ground "
-                           f"station; flight.on_abort ({self.m.flight.on_abort}) for the rest")
-
     async def _vehicle_back(self, i: int) -> None:
-        """Vehicle i is heard again after being lost. Policy rejoin: if it is armed and in
-        the air (holding, or still high while landing, in its own failsafe), stream it setpoints, switch it to OFFBOARD
-        and give it back its edges; policy land, or a vehicle already down: land it, or
-        leave it where it is, out of the formation."""
-        lk, policy = self.links[i], self.m.flight.vehicle_return
+        """Vehicle i is heard again after being lost (gcs.supervisor.Supervisor.heard_again
+        decides): landed and left out, or streamed setpoints, switched to OFFBOARD and given
+        back its edges."""
+        lk, error = self.links[i], None
         try:
-            airborne = lk.state.armed and lk.state.landed_state in (mav.MAV_LANDED_STATE_IN_AIR,
-                                                                    mav.MAV_LANDED_STATE_LANDING) \
-                and -lk.state.pos_ned_m[2] > 2.0
-            if self.phase != "formation" or policy == "land" or not airborne:
-                why = f"policy {policy}" if policy == "land" or self.phase != "formation" else "not in the air"
-                self.event(f"{lk.name} heard again ({why}): landing it, it stays out of the formation")
-                self.grounded.add(i)
-                self.lost.discard(i)
-                if lk.state.armed:
-                    await lk.command(mav.MAV_CMD_NAV_LAND)
+            st = lk.state
+            airborne = st.armed and st.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_LANDING) \
+                and -st.pos_ned_m[2] > 2.0
+            actions = self.sup.heard_again(i, bool(st.armed), bool(airborne))
+            self._apply([a for a in actions if isinstance(a, Event)])
+            if any(isinstance(a, Land) for a in actions):
+                await lk.command(mav.MAV_CMD_NAV_LAND)
+            if i not in self.sup.streaming_to:
                 return
-            self.event(f"{lk.name} heard again: policy rejoin: streaming setpoints, then OFFBOARD")
-            self._streaming_to.add(i)
             await self._sleep_mission(1.2)                    # PX4 wants the stream first
             await lk.set_mode(px4.OFFBOARD_MODE, 5.0)
-            full = self.m.adjacency
-            back = [j for j in range(self.n) if j not in self.lost and j not in self.grounded] + [i]
-            self.adjacency[i, back] = full[i, back]
-            self.adjacency[back, i] = full[back, i]
-            self.lost.discard(i)
             # it may have come back low (PX4's land failsafe): the floor holds again once it
             # has climbed clear of it, as at the start (UAV3 rejoined at 1.9 m, floor 2 m)
             self.watch.at_altitude[i] = False
-            self.event(f"{lk.name} back in the formation")
+            self._apply(self.sup.rejoined(i))
         except GcsError as e:
-            self.event(f"{lk.name} could not rejoin ({e}); it stays out")
+            error = str(e)
         finally:
-            self._streaming_to.discard(i)
-            self._returning.discard(i)
+            self._apply(self.sup.rejoin_over(i, error))
 
-    def _replan_step(self, pos, tm) -> None:
+    def _replan_step(self, pos: np.ndarray, tm: float) -> None:
         """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the
         stream must never wait on planning), and swap the paths in when it is done."""
-        job = getattr(self, "_replan_job", None)
+        job = self._replan_job
         if job is None and self.pending and self.pending[0].known_at_s <= tm:
             pop = self.pending.pop(0)
             known = self.m.obstacles_known_at(tm)
-            self.obs = Obstacles.of(known, self.m.moving_obstacles, self.m.control.clearance_m)  # avoid it at once
+            self.control.known(known)                                        # avoid it at once
             fut = asyncio.get_running_loop().run_in_executor(
                 None, replan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
             self._replan_job = (pop, fut)
@@ -682,59 +493,27 @@ class Flight:
                 self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
                 return
             self.tables = tables
-            self.cst = resync(self.tables, pos[:, :2], self.cst)
-            self.record.tables.append((tm, self.tables))
+            self.control.swap(tables, pos[:, :2])
+            self.record.tables.append((tm, tables))
             self.event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         self._drain_notices()                      # what the vehicles said after the last tick
-        r = self.record
-        self.summary = {"completed": self.phase == "done", "run_dir": str(self.out),
-                        "lost": [self.links[i].name for i in sorted(self.lost)],
-                        "landed_by_safety": [self.links[i].name for i in sorted(self.grounded)],
-                        "safety_violations": self.violations, "safety_warnings": self.warnings}
-        late = np.array(getattr(self, "lateness_s", []) or [0.0]) * 1e3
-        self.summary["tick_lateness_ms"] = {"p50": round(float(np.percentile(late, 50)), 3),
-                                            "p99": round(float(np.percentile(late, 99)), 3),
-                                            "max": round(float(late.max()), 3), "ticks": int(len(late))}
-        self.summary["gcs_cpu_s"] = round(time.process_time() - self._cpu0, 3)   # this process only
-        self.summary["wall_s"] = round(time.monotonic() - self._wall0, 3)
-        self.summary["velocity_response_s"] = self.response.summary()
-        try:
-            geo.write_tracks(self.out, self.m)
-        except Exception as e:                      # a map file never costs the flight's data
-            self.summary["tracks_error"] = str(e)
-        (self.out / "summary.json").write_text(json.dumps(self.summary, indent=2))
-        if len(r.t) >= 2:
-            r.arrays()
-            # the series runs on formation time; so do its events (events.log keeps mission time)
-            t0 = getattr(self, "t_formation", 0.0)
-            r.events = [(t - t0, e) for t, e in r.events if 0.0 <= t - t0 <= r.t_s[-1]]
-            self.summary["metrics"] = metrics.method_metrics(r, self.m, min(10.0, float(r.t_s[-1]) / 2))
-            (self.out / "metrics.json").write_text(json.dumps(self.summary["metrics"], indent=2))
-            try:
-                from gcs import plot
-
-                if self.plots:
-                    plot.sim_figures(self.m, {"flight": r}, self.out)
-            except Exception as e:                  # a picture never costs the flight's data
-                self.summary["plot_error"] = str(e)
-
-
-def _plan_and_warm(mission, offsets: np.ndarray, gains: Gains):
-    """The plan, and one control step and guard on it, so the compiled kernels are loaded
-    (or built, the first time on a machine) here, in the worker thread, not in the first
-    formation tick (a guard built there stalled the setpoints past COM_OF_LOSS_T)."""
-    tables = plan_tables(mission, offsets)
-    n = len(offsets)
-    pos = tables.points_m[:, 0]
-    st = initial_state(tables, pos, np.zeros((n, 2)))
-    obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
-    v, _, _ = control_step(0.0, pos, np.zeros((n, 2)), st, tables, obs, gains, mission.adjacency, offsets,
-                           mission.leader_index, 1.0 / mission.control.rate_hz)
-    guard(0.0, v, pos, np.zeros((n, 2)), obs, gains)
-    return tables
+        sup = self.sup
+        names = [v.id for v in self.m.vehicles]
+        late = np.array(self.lateness_s or [0.0]) * 1e3
+        self.summary = {"completed": sup.phase == Phase.DONE, "run_dir": str(self.out),
+                        "lost": [names[i] for i in sorted(sup.lost)],
+                        "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
+                        "safety_violations": self.violations, "safety_warnings": self.warnings,
+                        "tick_lateness_ms": {"p50": round(float(np.percentile(late, 50)), 3),
+                                             "p99": round(float(np.percentile(late, 99)), 3),
+                                             "max": round(float(late.max()), 3), "ticks": int(len(late))},
+                        "gcs_cpu_s": round(time.process_time() - self._cpu0, 3),   # this process only
+                        "wall_s": round(time.monotonic() - self._wall0, 3),
+                        "velocity_response_s": self.response.summary()}
+        self.summary = self.rec.finish(self.summary, self.t_formation, self.plots)
 
 
 def _unwrap(e: BaseException) -> BaseException:

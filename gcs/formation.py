@@ -1,10 +1,10 @@
-"""Formation geometry (section 2.2, eq. 13-16, NOTES 5-6): Serret-Frenet frame, follower
+"""Formation geometry (section 2.2, eq. 13-16, docs/paper-reading.md §5-6): Serret-Frenet frame, follower
 paths on the leader's path parameter, and the formation error of every vehicle.
 
 Frames: mission NED, (north, east). The SF frame's x axis is the leader path's tangent,
 its y axis the normal to the right of travel, (-t_e, t_n): an offset y > 0 is to the
 right. All vehicles' paths are tabulated on one grid of the leader's arc length s, so
-sample k of every table is the same path parameter (NOTES 5: one shared parameter).
+sample k of every table is the same path parameter (docs/paper-reading.md §5: one shared parameter).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def to_sf(vec_ne: np.ndarray, tangent: np.ndarray) -> np.ndarray:
 
 
 def from_sf(vec_sf: np.ndarray, tangent: np.ndarray) -> np.ndarray:
-    """SF (along, right) vectors (..., 2) into NED: R(lambda) d (eq. 13, NOTES 5)."""
+    """SF (along, right) vectors (..., 2) into NED: R(lambda) d (eq. 13, docs/paper-reading.md §5)."""
     return vec_sf[..., :1] * tangent + vec_sf[..., 1:2] * normal_of(tangent)
 
 
@@ -193,7 +193,7 @@ def _one_side(pts: np.ndarray, c: np.ndarray, r: float) -> bool:
 
 
 def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePath:
-    """The follower's path as a Hermite curve again (NOTES 5), knots about every_m apart."""
+    """The follower's path as a Hermite curve again (docs/paper-reading.md §5), knots about every_m apart."""
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(seg)])
     keep = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], every_m)), [len(pts) - 1]]))
@@ -203,7 +203,7 @@ def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePat
 
 def formation_error(pos_ne_m: np.ndarray, leader_pos_ne_m: np.ndarray, leader_tangent: np.ndarray,
                     offsets_sf_m: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
-    """zeta (n, 2) in the leader's SF frame (eq. 15-16, NOTES 6).
+    """zeta (n, 2) in the leader's SF frame (eq. 15-16, docs/paper-reading.md §6).
 
     D_i: vehicle i in the SF frame at the leader; zeta_i = D_i - (1/deg_i) sum_j a_ij
     (D_j - d_ij), d_ij = d_0j - d_0i; as one expression: E = D - d0, zeta = E - A E / deg.

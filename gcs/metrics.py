@@ -21,7 +21,7 @@ def convergence_time(t_s: np.ndarray, err_m: np.ndarray) -> float | None:
 
 
 def convergence_after(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = CONVERGED_M) -> float | None:
-    """The time after which err stays below threshold_m to the end (NOTES-free: #12's
+    """The time after which err stays below threshold_m to the end (#12's
     honest reading of convergence); None if it is above it at the end."""
     above = np.flatnonzero(err_m >= threshold_m)
     if len(above) == 0:

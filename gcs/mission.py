@@ -97,7 +97,7 @@ class Limits:
 
     @property
     def turn_radius_m(self) -> float:
-        """Smallest turn radius the vehicles can fly at the desired speed: v^2 / a_max (NOTES 4)."""
+        """Smallest turn radius the vehicles can fly at the desired speed: v^2 / a_max (docs/paper-reading.md §4)."""
         return self.desired_speed_m_s ** 2 / self.a_max_m_s2
 
 
@@ -175,7 +175,7 @@ class FlightParams:
     on_abort: str                      # land | hold
     vehicle_loss: str                  # continue | hold
     stale_state_s: float
-    signing_key_file: str | None = None  # MAVLink 2 signing key file (gcs.signing); None: unsigned
+    signing_key_file: str | None = None  # MAVLink 2 signing key file (px4wire.signing); None: unsigned
     offboard_loss: str = "land"        # COM_OBL_RC_ACT set before arming: land | hold | vehicle (leave it)
     vehicle_return: str = "rejoin"     # a lost vehicle heard again: rejoin | land
 

@@ -101,15 +101,14 @@ def flight_status(flight) -> Table:
     """The live table of `gcs fly` (reads the flight's state; computes nothing)."""
     import time
 
-    from gcs import px4
+    from px4wire import px4
 
     now = time.monotonic()
     progress = ""
-    tables = getattr(flight, "tables", None)
-    cst = getattr(flight, "cst", None)
-    if tables is not None and cst is not None:
-        progress = f", {tables.s_m[cst.idx[flight.leader]]:.0f} of {tables.s_m[-1]:.0f} m"
-    t = Table(title=f"{flight.m.name}: {flight.phase} at {flight.now():.1f} s{progress}", title_justify="left")
+    if flight.control is not None:
+        done_m, length_m = flight.control.progress_m()
+        progress = f", {done_m:.0f} of {length_m:.0f} m"
+    t = Table(title=f"{flight.m.name}: {flight.phase.value} at {flight.now():.1f} s{progress}", title_justify="left")
     for col in ("vehicle", "mode", "armed", "north (m)", "east (m)", "alt (m)", "speed (m/s)", "form. err (m)",
                 "link age (s)"):
         t.add_column(col, justify="left" if col in ("vehicle", "mode") else "right")

@@ -108,6 +108,9 @@ def check(t_s: float | None, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, cmd
     return out
 
 
+_SIDES = ("south", "north", "west", "east")
+
+
 def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude, predicted: bool) -> list[Violation]:
     out = []
     idx = np.flatnonzero(active)
@@ -131,16 +134,17 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
             out.append(Violation("obstacle", (int(idx[a]),), float(dist[a, k]), float(r[k]), predicted, ids[k]))
     # geofence: the area plus its margin, and the altitude band
     m = lim.geofence_margin_m
-    for i in idx:
-        n_, e_ = xy[i]
-        beyond = {"south": -m - n_, "north": n_ - lim.area_m[0] - m, "west": -m - e_, "east": e_ - lim.area_m[1] - m}
-        side = max(beyond, key=beyond.get)
-        if beyond[side] > 0:
-            out.append(Violation("geofence", (int(i),), float(beyond[side]), 0.0, predicted, side))
-        alt = -p[i, 2]
-        lo, hi = lim.altitude_band_m
-        if alt > hi or (at_altitude[i] and alt < lo):
-            out.append(Violation("altitude", (int(i),), float(alt), hi if alt > hi else lo, predicted))
+    beyond = np.column_stack([-m - xy[:, 0], xy[:, 0] - lim.area_m[0] - m,
+                              -m - xy[:, 1], xy[:, 1] - lim.area_m[1] - m])      # (n, 4): south, north, west, east
+    alt = -p[:, 2]
+    lo, hi = lim.altitude_band_m
+    out_of_band = (alt > hi) | (at_altitude & (alt < lo))
+    for i in idx[(beyond[idx].max(axis=1) > 0) | out_of_band[idx]]:      # the few at fault, in vehicle order
+        k = int(np.argmax(beyond[i]))
+        if beyond[i, k] > 0:
+            out.append(Violation("geofence", (int(i),), float(beyond[i, k]), 0.0, predicted, _SIDES[k]))
+        if out_of_band[i]:
+            out.append(Violation("altitude", (int(i),), float(alt[i]), hi if alt[i] > hi else lo, predicted))
     return out
 
 
@@ -153,7 +157,7 @@ class PlanReport:
 def check_plan(mission, tables, static=None) -> PlanReport:
     """The pre-arm check of the whole plan: the leader's path and every follower's
     (tables.points_m, (n, N, 2)) against the geofence, the known static obstacles' safe
-    radii and the turn-radius limit v_des^2 / a_max (NOTES 4); the mission's altitudes
+    radii and the turn-radius limit v_des^2 / a_max (docs/paper-reading.md §4); the mission's altitudes
     against the band, and its formation slots and spawn points against the minimum
     separation. A follower path that turns tighter than the limit only warns: a
     multicopter slows there and the coordinator (eq. 19) lets it catch up after."""

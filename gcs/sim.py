@@ -1,4 +1,4 @@
-"""In-process simulation of a mission (section 4): the vehicle model of sitl_stub (its pure
+"""In-process simulation of a mission (section 4): the vehicle model the stub flies (px4wire.physics, pure
 step), the paper's 1 ms step, sensor noise, the moving and the pop-up obstacle, and the
 same control step as `gcs fly`. Deterministic for a seed."""
 
@@ -12,26 +12,9 @@ from gcs.control.step import Gains, Obstacles, control_step, guard, initial_stat
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
-from sitl_stub import physics
+from gcs.result import SimResult
+from px4wire import physics
 
-
-
-@dataclass
-class SimResult:
-    method: str
-    seed: int
-    control_rate_hz: float
-    t_s: np.ndarray = None                 # (T,)
-    pos_m: np.ndarray = None               # (T, n, 2) true NED positions
-    vel_m_s: np.ndarray = None             # (T, n, 2) true velocities
-    cmd_m_s: np.ndarray = None             # (T, n, 2) V_out
-    zeta_m: np.ndarray = None              # (T, n, 2) formation error (true positions, leader's SF frame)
-    cross_m: np.ndarray = None             # (T, n) distance to own path
-    moving_m: np.ndarray = None            # (T, m, 2) moving obstacle centres
-    avoid_m_s: np.ndarray = None           # (T, n) |the avoidance term| (eq. 25's w) after each tick
-    max_accel_m_s2: np.ndarray = None      # (n,) at the physics rate
-    tables: list = field(default_factory=list)       # (t_s, PathTables) per plan, first at 0
-    events: list = field(default_factory=list)       # (t_s, text)
 
 
 def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
@@ -39,9 +22,9 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
              vehicle: str = "px4", start: str = "mission") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
     mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
-    "compiled" runs the loop in gcs._simkernel; "numpy" steps sitl_stub.physics.step and
+    "compiled" runs the loop in gcs._simkernel; "numpy" steps px4wire.physics.step and
     control_step from Python (the reference: the same draws, the same result). vehicle
-    "px4" (default) flies sitl_stub.physics' PX4-like model, so that sim predicts flight;
+    "px4" (default) flies px4wire.physics' PX4-like model, so that sim predicts flight;
     "paper" the paper's double integrator (eq. 1-2) under the mission's a_max and v_max.
     start "mission" (default) starts every vehicle at its velocity_m_s (the paper's initial
     conditions, section 4); "hover" at rest, as gcs fly starts the formation after takeoff."""
@@ -101,7 +84,7 @@ class _Run:
     tables: PathTables
     obs: Obstacles
     pending: list                          # pop-up obstacles not yet known, by known_at_s
-    vehicle: str = "px4"                   # sitl_stub.physics model
+    vehicle: str = "px4"                   # px4wire.physics model
     clearance_m: float = 0.0               # the controller's margin outside safe radii
 
     @property
@@ -218,7 +201,7 @@ def _loop_compiled(r: _Run) -> None:
 
 def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult,
             clearance_m: float):
-    """The pop-up obstacle is known: the leader plans again from where it is (NOTES 4)."""
+    """The pop-up obstacle is known: the leader plans again from where it is (docs/paper-reading.md §4)."""
     known = mission.obstacles_known_at(t)
     obs = Obstacles.of(known, mission.moving_obstacles, clearance_m)
     try:

@@ -8,11 +8,12 @@ import json
 import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from gcs import px4
-from sitl_stub import physics
+from px4wire import physics, px4, signing
+from px4wire.errors import WireError
 from sitl_stub.faults import Faults
 from sitl_stub.server import StubConfig, StubServer
 
@@ -111,18 +112,34 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _mission_spawns(path: str) -> tuple[np.ndarray, tuple[float, float, float]]:
+    """(n, 2) NED spawn positions (m) and the geodetic home (lat deg, lon deg, alt m) of a
+    gcs mission file: only the two things the stub needs (vehicles[].position_m and
+    geodetic_origin); checking the rest of the mission is the ground station's job."""
+    def fail(what: str) -> SystemExit:
+        return SystemExit(f"sitl-stub: error: {path}: {what}")
+    try:
+        root = json.loads(Path(path).read_text())
+    except OSError as e:
+        raise fail(f"cannot read the mission ({e.strerror or e})") from None
+    except ValueError as e:
+        raise fail(f"not JSON ({e})") from None
+    try:
+        spawns = np.array([[float(x) for x in v["position_m"]] for v in root["vehicles"]], float)
+        g = root["geodetic_origin"]
+        home = (float(g["lat_deg"]), float(g["lon_deg"]), float(g.get("alt_m", 0.0)))
+    except (KeyError, TypeError, ValueError) as e:
+        raise fail(f"vehicles[].position_m and geodetic_origin are needed, and unreadable ({e!r})") from None
+    if spawns.ndim != 2 or spawns.shape[1] != 2 or not len(spawns):
+        raise fail("vehicles[].position_m: expected one (north, east) pair per vehicle")
+    return spawns, home
+
+
 def config_from_args(a) -> StubConfig:
     home = _floats(a.home, 3, "--home") if a.home else None
     if a.mission:
-        from gcs import mission
-        from gcs.errors import GcsError
-
-        try:
-            m = mission.load(a.mission)
-        except GcsError as e:
-            raise SystemExit(f"sitl-stub: error: {e}")
-        spawns = np.array([v.position_m for v in m.vehicles])
-        home = home or (m.geodetic_origin.lat_deg, m.geodetic_origin.lon_deg, m.geodetic_origin.alt_m)
+        spawns, mission_home = _mission_spawns(a.mission)
+        home = home or mission_home
     elif a.spawn:
         spawns = np.array([_floats(s, 2, "--spawn") for s in a.spawn.split(";")])
     else:
@@ -173,12 +190,9 @@ def config_from_args(a) -> StubConfig:
     if home:
         cfg.origin_lla = home
     if a.signing_key:
-        from gcs import signing
-        from gcs.errors import GcsError
-
         try:
             cfg.signing_key = signing.load_key(a.signing_key)
-        except GcsError as e:
+        except WireError as e:
             raise SystemExit(f"sitl-stub: error: {e}")
     return cfg
 

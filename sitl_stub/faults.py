@@ -1,4 +1,4 @@
-"""Link faults as transport wrappers (DESIGN.md lesson 10): packet loss, latency with
+"""Link faults as transport wrappers (docs/architecture.md rule 10): packet loss, latency with
 jitter, and a link that goes dead at a set time. Wrap a `send(bytes)` callable; the
 logic behind it never knows. Times are simulated seconds from the stub's clock."""
 

@@ -1,6 +1,6 @@
 """One MAVLink link of a stub vehicle: bytes in, messages out, and its stream schedule.
 
-No sockets here (DESIGN.md lesson 1): `feed(data)` parses a datagram, `send(msg)` packs
+No sockets here (docs/architecture.md rule 3): `feed(data)` parses a datagram, `send(msg)` packs
 and hands the bytes to the sink the transport gave. Telemetry streams are scheduled
 per link on simulated time, as PX4 keeps rates per link.
 """
@@ -13,7 +13,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from gcs.mavframes import parse_datagram
+from px4wire.frames import parse_datagram
 
 try:                                               # the C CRC pymavlink itself uses when present
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
@@ -21,7 +21,7 @@ except ImportError:                                # pragma: no cover
     _mcrf4xx = None
 
 M = mav
-# PX4 1.16's default rates on the offboard link (PX4-OFFBOARD.md), Hz
+# PX4 1.16's default rates on the offboard link (docs/px4-behaviour.md), Hz
 DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
@@ -81,8 +81,8 @@ class Link:
         self.rx_ok = 0
 
     def enable_signing(self, key: bytes, link_id: int) -> None:
-        """MAVLink 2 signing on this link: sign all, accept only signed (gcs.signing)."""
-        from gcs import signing
+        """MAVLink 2 signing on this link: sign all, accept only signed (px4wire.signing)."""
+        from px4wire import signing
 
         signing.enable(self.mav, key, link_id, ACCEPT_UNSIGNED)
 

@@ -1,7 +1,7 @@
 """The PX4 parameters the stub uses, with PX4's names, types and defaults.
 
 PX4 sends integer parameters "bytewise": the int32's four bytes carried in PARAM_VALUE's
-float field (PX4-OFFBOARD.md), so encode/decode reinterpret rather than convert.
+float field (docs/px4-behaviour.md), so encode/decode reinterpret rather than convert.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ DEFAULTS: dict[str, tuple[int, float]] = {
     "MAV_SYS_ID": (INT32, 1),
 }
 
-# parameters that set the vehicle model (sitl_stub.physics.VehicleParams field, per vehicle)
+# parameters that set the vehicle model (px4wire.physics.VehicleParams field, per vehicle)
 MODEL_FIELDS = {"MPC_XY_VEL_MAX": "v_max_m_s", "MPC_Z_VEL_MAX_UP": "v_up_max_m_s",
                 "MPC_Z_VEL_MAX_DN": "v_down_max_m_s", "MPC_XY_VEL_P_ACC": "vel_p_acc_1_s",
                 "MPC_XY_VEL_I_ACC": "vel_i_acc_1_s2", "MPC_XY_VEL_D_ACC": "vel_d_acc",

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sitl_stub import physics
+from px4wire import physics
 from sitl_stub.faults import Faults, FaultyPipe
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable
@@ -45,7 +45,7 @@ class StubConfig:
     params: dict[str, float] = field(default_factory=dict)
     flyaway: dict[int, tuple[float, float, float]] = field(default_factory=dict)   # index: (from s, vn, ve)
     mode_switch: dict[int, tuple[float, int]] = field(default_factory=dict)      # index: (at s, custom mode)
-    signing_key: bytes | None = None                # MAVLink 2 signing on every link (gcs.signing)
+    signing_key: bytes | None = None                # MAVLink 2 signing on every link (px4wire.signing)
     shared_port: bool = False                       # every vehicle's offboard link on one socket (in_ports[0], out_ports[0])
 
 

@@ -1,8 +1,8 @@
-"""One stub vehicle's PX4 behaviour (PX4-OFFBOARD.md): modes, arming, commands, offboard
+"""One stub vehicle's PX4 behaviour (docs/px4-behaviour.md): modes, arming, commands, offboard
 and its failsafe, landing, auto-disarm, parameters and telemetry.
 
 It reads and writes its row of the World's arrays and answers on its Links; time is
-simulated seconds passed in by the caller (DESIGN.md lesson 9). No sockets.
+simulated seconds passed in by the caller (docs/architecture.md rule 9). No sockets.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import px4
+from px4wire import px4
 from sitl_stub.link import Link
 from sitl_stub.params import MODEL_FIELDS, ParamTable, model_values
 from sitl_stub.world import TelemetryFrame, World

@@ -9,7 +9,7 @@ from functools import cached_property
 import numpy as np
 import pymap3d
 
-from sitl_stub import physics
+from px4wire import physics
 
 
 class World:

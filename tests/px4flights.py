@@ -1,12 +1,11 @@
-"""The real-PX4 flights of tests/test_px4_flight.py, flown at the same time: PX4 runs in real
-time only, so one after the other they were the suite's longest waits. Nothing else runs
+"""The real-PX4 flights of tests/test_px4_flight.py, two of them at the same time: PX4 runs in
+real time only, so one after the other they were the suite's longest waits. Nothing else runs
 beside them: with the stub's half of the parity tests beside them (0.2 of a core on
 average) the ground stations' control ticks came up to 0.46 s late (p99 0.39 s, against
 4-7 ms alone) and a flight aborted on a predicted obstacle violation."""
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import json
 import signal
@@ -17,7 +16,8 @@ import time
 
 from pymavlink import mavutil
 
-from gcs import mission, px4
+from gcs import mission
+from px4wire import px4
 from gcs.sitl import Px4Swarm
 from tests.conftest import PAPER, ROOT
 
@@ -33,19 +33,21 @@ KILL_FIRST_INSTANCE = 6                  # the SIGKILL flight's PX4 instances: 6
 
 
 def fly_all(tmp_path_factory, build) -> dict:
-    """Three PX4 flights at the same time, each on its own three SIH instances: the paper
-    mission (0-2), head_on (3-5; the hardest encounter of the scenario suite: a moving
-    obstacle down the route at the leader, closing at 9 m/s) and the paper mission with its
+    """Three PX4 flights, each on its own three SIH instances: the paper mission (0-2) and
+    head_on (3-5; the hardest encounter of the scenario suite: a moving obstacle down the
+    route at the leader, closing at 9 m/s) at the same time, then the paper mission with its
     ground station SIGKILLed mid-formation (6-8). PX4 runs in real time only: one after the
-    other they took 105, 105 and 51 s; together nine instances and three ground stations
-    used about 1.15 of two cores (ticks p99 about 4 ms). {name: result}; every process is gone when it returns."""
+    other they took 105, 105 and 51 s. All three at once (nine instances, each about a fifth
+    of a core, and three ground stations) overloaded two cores on a slow day: ticks up to
+    2.9 s late, commands unanswered for 10 s, every flight aborted; two at once completed
+    with every margin (ticks at most 0.45 s late). {name: result}; every process is gone
+    when it returns."""
     paper_doc = json.loads(PAPER.read_text())
     paper_mission = mission.load(PAPER)
     docs = {"paper": paper_doc, "head_on": json.loads(HEAD_ON.read_text())}
     missions = {"paper": paper_mission, "head_on": mission.load(HEAD_ON)}
     runs, procs, results = {}, {}, {}
-    with contextlib.ExitStack() as stack, concurrent.futures.ThreadPoolExecutor(1) as pool:
-        kill = pool.submit(_kill_mid_formation, tmp_path_factory.mktemp("px4_kill"), paper_doc, paper_mission, build)
+    with contextlib.ExitStack() as stack:
         for k, name in enumerate(docs):                   # LIFO: ground stations killed before their PX4s
             swarm = stack.enter_context(Px4Swarm(missions[name], build, first_instance=3 * k))
             folder = tmp_path_factory.mktemp(f"px4_{name}")
@@ -56,10 +58,10 @@ def fly_all(tmp_path_factory, build) -> dict:
         for name, proc in procs.items():
             _, stderr = proc.communicate(timeout=300)
             results[name] = (missions[name], proc.returncode, stderr, runs[name])
-        try:
-            results["kill"] = kill.result(timeout=300)
-        except Exception as e:                            # raised again in its own test
-            results["kill"] = e
+    try:
+        results["kill"] = _kill_mid_formation(tmp_path_factory.mktemp("px4_kill"), paper_doc, paper_mission, build)
+    except Exception as e:                                # raised again in its own test
+        results["kill"] = e
     return results
 
 

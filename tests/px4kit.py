@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink import mavutil
 
-from gcs import px4
+from px4wire import px4
 from gcs.stubproc import free_udp_port
 from tests.conftest import ROOT
 

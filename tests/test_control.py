@@ -195,7 +195,7 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
     """Straight at an obstacle at 10 m/s through the stub's velocity loop (tau 0.8 s,
     a_max 5): the guarded command keeps the vehicle outside the safe radius, and a
     vehicle passing tangentially keeps its speed."""
-    from sitl_stub import physics
+    from px4wire import physics
 
     centre, r_safe = np.array([[50.0, 0.0]]), np.array([7.0])
     vp = physics.VehicleParams.paper(a_max_m_s2=5.0, v_max_m_s=10.0)
@@ -380,7 +380,7 @@ def test_velocity_tracking_gets_the_px4_vehicle_to_v_out_and_slews_at_a_max(pape
     from dataclasses import replace
 
     from gcs.control.track import track
-    from sitl_stub import physics
+    from px4wire import physics
 
     g = Gains.of(paper_mission)
     speeds = {}
@@ -417,12 +417,12 @@ def test_velocity_tracking_does_not_act_on_a_stale_velocity(paper_mission):
 
 
 def _fly_px4(command, pos0, vel0, seconds: float, obstacle=None):
-    """PX4-like vehicles (sitl_stub.physics) under the tracking stage at 50 Hz, commanded
+    """PX4-like vehicles (px4wire.physics) under the tracking stage at 50 Hz, commanded
     command(t, pos (n, 2), vel (n, 2)) -> V_out (n, 2), which is rate-limited at a_max as
     control_step does; (T, n, 2) positions and the (T, 2) obstacle track (obstacle =
     (start, velocity) or None)."""
     from gcs.control.track import track
-    from sitl_stub import physics
+    from px4wire import physics
 
     g = _gains(track_kp=1.0, track_ki_1_s=1.0, track_slew_m_s2=4.0, track_max_m_s=3.0)
     vp = physics.VehicleParams()
@@ -516,7 +516,7 @@ def test_the_separation_guard_stops_two_vehicles_that_are_not_neighbours():
     ("v_of_5", "separation_guard", False, "separation_m", 0.0),
 ])
 def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenario, field, value, gain, expect):
-    """The paper's printed readings (NOTES 8) and the layers added to it are chosen in the
+    """The paper's printed readings (docs/paper-reading.md §8) and the layers added to it are chosen in the
     mission's control section; each reaches Gains, and with it the compiled simulation
     (test_the_compiled_step_equals_the_numpy_step_on_random_states covers the numpy twin)."""
     import json

@@ -43,7 +43,7 @@ def test_a_stale_follower_leaves_the_consensus_and_comes_back(paper_mission, tmp
     f._state()
     a = f._fresh_adjacency()
     assert (a[stale] == 0).all() and (a[:, stale] == 0).all()
-    assert a[leader].sum() > 0 and (f.adjacency == paper_mission.adjacency).all()   # the mission's graph kept
+    assert a[leader].sum() > 0 and (f.sup.adjacency == paper_mission.adjacency).all()   # the mission's graph kept
     assert any("out of the consensus" in e for _, e in f.record.events)
     f.links[stale].state.pos_rx_s = time.monotonic()
     f._state()

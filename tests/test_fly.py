@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs import px4  # noqa: E402
+from px4wire import px4  # noqa: E402
 from tests.conftest import PAPER, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
@@ -294,11 +294,8 @@ def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_do
     assert not hb3[-1].base_mode & 128                                                         # and landed
 
 
-def test_a_lost_vehicle_that_comes_back_is_landed_under_policy_land(tmp_path, paper_doc):
-    paper_doc["flight"]["vehicle_return"] = "land"
-    _, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
-    assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in events
-    assert "finished: landed and disarmed" in events
+# policy land for a returning vehicle: tests/test_flight_policies.py (the decision and the land
+# command without a flight); the rejoin above flies the same path up to that decision
 
 
 def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, paper_doc, paper_mission):

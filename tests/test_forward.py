@@ -11,7 +11,7 @@ import time
 
 from pymavlink import mavutil
 
-from gcs import px4
+from px4wire import px4
 from tests.conftest import PAPER, low
 
 

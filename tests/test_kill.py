@@ -15,7 +15,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from gcs import px4  # noqa: E402
+from px4wire import px4  # noqa: E402
 from tests.conftest import low  # noqa: E402
 from tests.stubkit import free_udp_port, wait_for  # noqa: E402
 

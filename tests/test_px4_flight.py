@@ -12,7 +12,8 @@ import numpy as np
 import pymap3d
 import pytest
 
-from gcs import metrics, px4
+from gcs import metrics
+from px4wire import px4
 from gcs.sim import simulate
 from tests import px4flights
 from tests.px4kit import require_px4

@@ -1,11 +1,11 @@
 """The stub's vehicle model against PX4 itself: the commands of a measured PX4 1.16 SITL
-velocity-step trace (tests/data/README.md) replayed through sitl_stub.physics.step."""
+velocity-step trace (tests/data/README.md) replayed through px4wire.physics.step."""
 
 from pathlib import Path
 
 import numpy as np
 
-from sitl_stub.physics import Command, State, VehicleParams, step
+from px4wire.physics import Command, State, VehicleParams, step
 
 TRACE = Path(__file__).parent / "data" / "px4_velocity_steps.csv"
 DT_S = 0.01                                    # the stub's physics step (sitl_stub.server.StubConfig.physics_hz)

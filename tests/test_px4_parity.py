@@ -14,7 +14,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from gcs import px4
+from px4wire import px4
 from tests.px4kit import Client, start_px4, start_stub
 
 M = mavutil.mavlink

@@ -69,11 +69,12 @@ def test_the_guards_count_the_nominal_time_up_to_the_reference_then_the_fit_with
 
 @pytest.mark.parametrize("p_acc, slow", [(1.8, False), (0.4, True)])
 def test_on_the_stubs_px4_model_only_a_slowed_velocity_loop_moves_the_guards(p_acc, slow):
-    """sitl_stub.physics with PX4's default MPC_XY_VEL_P_ACC fits under REFERENCE_S (the
+    """px4wire.physics with PX4's default MPC_XY_VEL_P_ACC fits under REFERENCE_S (the
     guards keep response_s, as gcs sim assumes); at 0.4 above REFERENCE_S, and
     the guards count more. Setpoints as the tracking stage sends them: steps, slewed at
     4 m/s2."""
-    from sitl_stub import params, physics
+    from px4wire import physics
+    from sitl_stub import params
 
     vals = params.model_values(params.ParamTable({"MPC_XY_VEL_P_ACC": p_acc}))
     vp = physics.VehicleParams(**{k: v for k, v in vals.items() if k in physics.VehicleParams.__dataclass_fields__})

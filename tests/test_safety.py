@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcs import mission, px4, safety
+from gcs import mission, safety
+from px4wire import px4
 from gcs.formation import plan_tables
 from tests.conftest import low
 from tests.test_fly import _fly_doc as _fly, _tlog

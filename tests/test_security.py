@@ -11,7 +11,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from gcs import px4, signing  # noqa: E402
+from px4wire import px4, signing  # noqa: E402
+from px4wire.errors import WireError  # noqa: E402
 from gcs.errors import GcsError  # noqa: E402
 from gcs.link.urls import Endpoint  # noqa: E402
 from gcs.link.vehicle import VehicleLink  # noqa: E402
@@ -34,9 +35,9 @@ def test_key_files_hex_or_passphrase_and_the_refusals(tmp_path):
     import hashlib
     assert signing.load_key(_key_file(tmp_path, "correct horse")) == hashlib.sha256(b"correct horse").digest()
     for text, mode, why in (("secret", 0o644, "readable by other users"), ("  \n", 0o600, "empty")):
-        with pytest.raises(GcsError, match=why):
+        with pytest.raises(WireError, match=why):
             signing.load_key(_key_file(tmp_path, text, mode))
-    with pytest.raises(GcsError, match="cannot read"):
+    with pytest.raises(WireError, match="cannot read"):
         signing.load_key(tmp_path / "missing")
 
 

@@ -32,7 +32,7 @@ def test_improved_keeps_the_safety_limits(paper_mission, improved):
 
 
 def test_improved_keeps_the_safety_limits_on_the_px4_vehicle(paper_mission, improved_px4):
-    """The PX4-like vehicle lags and undershoots (sitl_stub.physics): the controller's
+    """The PX4-like vehicle lags and undershoots (px4wire.physics): the controller's
     clearance and velocity tracking keep every safe radius and the separation anyway."""
     _safe(improved_px4, paper_mission)
 
@@ -118,7 +118,7 @@ def test_cli_sim_json_and_plots(tmp_path):
 @pytest.mark.parametrize("method, rate, vehicle", [("improved", None, "px4"), ("traditional", None, "px4"),
                                                    ("improved", 1000.0, "px4"), ("improved", None, "paper")])
 def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, vehicle):
-    """gcs._simkernel against the Python loop over sitl_stub.physics.step and the numpy
+    """gcs._simkernel against the Python loop over px4wire.physics.step and the numpy
     control step: the same noise draws, the re-plan at 20 s, every recorded series."""
     # 22 s (past the re-plan) on a 4 ms physics step, or 1 s at a 1 kHz control rate on the paper's 1 ms
     dur, dt = (22.0, 0.004) if rate is None else (1.0, None)
@@ -133,11 +133,11 @@ def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, v
 
 @pytest.mark.parametrize("model", ["px4", "paper"])
 def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
-    """gcs._simkernel.physics_step against sitl_stub.physics.step on random states: climbs,
+    """gcs._simkernel.physics_step against px4wire.physics.step on random states: climbs,
     descents, ground contact, speed, tilt and acceleration limits, the PX4 loop's state,
     a steady wind (SIH's drag on the air-relative velocity)."""
     from gcs import _simkernel
-    from sitl_stub import physics
+    from px4wire import physics
 
     rng = np.random.default_rng(1)
     vp = physics.VehicleParams() if model == "px4" else physics.VehicleParams.paper(a_max_m_s2=5.0, v_max_m_s=10.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import px4
+from px4wire import px4
 from sitl_stub.faults import Faults
 from tests.conftest import PAPER
 from tests.stubkit import Client, Streamer, free_udp_port, running_stub, wait_for

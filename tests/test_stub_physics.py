@@ -1,10 +1,10 @@
-"""sitl_stub.physics: PX4's velocity loop over the SIH quadrotor (default), and the paper's
+"""px4wire.physics: PX4's velocity loop over the SIH quadrotor (default), and the paper's
 double integrator (eq. 1-2)."""
 
 import numpy as np
 import pytest
 
-from sitl_stub.physics import G_M_S2, Command, State, VehicleParams, cruising, measure, step
+from px4wire.physics import G_M_S2, Command, State, VehicleParams, cruising, measure, step
 
 
 def run(state, cmd, seconds, dt=0.004, **kw):

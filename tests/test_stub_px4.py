@@ -1,4 +1,4 @@
-"""The stub behaves like PX4 1.16 on the wire (PX4-OFFBOARD.md), checked with pymavlink."""
+"""The stub behaves like PX4 1.16 on the wire (docs/px4-behaviour.md), checked with pymavlink."""
 
 import random
 import struct
@@ -10,7 +10,7 @@ import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import px4
+from px4wire import px4
 from sitl_stub.params import DEFAULTS
 from tests.stubkit import Client, Streamer, fuzzed_frames, running_stub, wait_for
 

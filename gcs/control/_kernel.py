@@ -1,5 +1,5 @@
 """The control step compiled (numba, cached on disk): the same laws as gcs.control.step's
-numpy expression (eq. 17-25, NOTES 7-10), in loops over vehicles, so one tick for a
+numpy expression (eq. 17-25, docs/paper-reading.md §7-10), in loops over vehicles, so one tick for a
 hundred vehicles costs microseconds instead of numpy's per-call overhead. tests check it
 against the numpy step on random states; gcs.control.step is the one to read.
 
@@ -213,7 +213,7 @@ def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m,
             vd[i, 0], vd[i, 1] = k * ex, k * ey
     formation_error(pos, leader, tangents[leader, out_idx[leader], 0], tangents[leader, out_idx[leader], 1],
                     offsets, adjacency, out_zeta)
-    # V_r: the coordinator (eq. 19) or the traditional baseline (NOTES 10)
+    # V_r: the coordinator (eq. 19) or the traditional baseline (docs/paper-reading.md §10)
     if not traditional:
         for i in range(n):
             sp = math.sqrt(vd[i, 0] ** 2 + vd[i, 1] ** 2)

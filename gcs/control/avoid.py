@@ -1,4 +1,4 @@
-"""Artificial potential field avoidance (eq. 20-24, NOTES 8), vectorised.
+"""Artificial potential field avoidance (eq. 20-24, docs/paper-reading.md §8), vectorised.
 
 Repulsion is the force -grad J of J = b / tanh((d - R_min) / c) on R_min < d < R_max
 (eq. 20): magnitude (b / c)(1 - tanh^2) / tanh^2 (eq. 21), pointing from the source to
@@ -73,22 +73,22 @@ def rotate(v: np.ndarray, deg: np.ndarray) -> np.ndarray:
 
 def moving_obstacle_rule(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_target: np.ndarray,
                          rule: str = "front", turn: str = "behind") -> np.ndarray:
-    """The 90-degree rule (eq. 23-24, NOTES 8) on the repulsion u (n, 2) from a moving
+    """The 90-degree rule (eq. 23-24, docs/paper-reading.md §8) on the repulsion u (n, 2) from a moving
     obstacle with velocity v_b (2,), for vehicles commanding v_r (n, 2); to_target (n, 2)
     is the unit vector from the obstacle centre to each vehicle's target.
 
     When it applies (`rule`):
-    - "printed": eq. 23 as NOTES reads it, c1 = v_r x u, c2 = u x v_b, c1 c2 <= 0.
+    - "printed": eq. 23 as docs/paper-reading.md §8 reads it, c1 = v_r x u, c2 = u x v_b, c1 c2 <= 0.
     - "front" (default): u has a component along v_b, i.e. the vehicle is in front of the
       obstacle and plain repulsion would push it along the obstacle's track. Why: under
       "printed" a pure head-on encounter (v_b = -v_r) gives c1 c2 = (v_r x u)^2 >= 0, so
       the rule never acts in the most dangerous case.
     Which way u turns (`turn`):
     - "behind" (default): the 90 degrees that leave no component along v_b, so the vehicle
-      slides round and passes behind the obstacle, NOTES 8's stated intent: turning u by
+      slides round and passes behind the obstacle, docs/paper-reading.md §8's stated intent: turning u by
       +90 leaves the component u x v_b = c2 along v_b, so +90 when c2 < 0, else -90.
     - "printed": eq. 24, R(90) u when the angle from to_target to v_b is in (0, 180), read
-      as a direction cosine matrix (as NOTES 5 reads eq. 13's), i.e. the vector turned -90.
+      as a direction cosine matrix (as docs/paper-reading.md §5 reads eq. 13's), i.e. the vector turned -90.
       In some crossings this pushes the vehicle along the track (tests/test_control.py).
     """
     c2 = cross(u, v_b[None])

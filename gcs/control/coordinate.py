@@ -1,4 +1,4 @@
-"""Consensus speed coordination (eq. 19, NOTES 7)."""
+"""Consensus speed coordination (eq. 19, docs/paper-reading.md §7)."""
 
 from __future__ import annotations
 

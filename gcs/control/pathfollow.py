@@ -1,4 +1,4 @@
-"""L1 path following on tabulated paths (eq. 17-18, NOTES 7), vectorised over vehicles.
+"""L1 path following on tabulated paths (eq. 17-18, docs/paper-reading.md §7), vectorised over vehicles.
 
 Each vehicle follows its own table (gcs.formation.PathTables); `idx` is its progress
 on the shared leader arc-length grid, searched in a window so that a vehicle keeps its
@@ -34,7 +34,7 @@ def l1_reference(points: np.ndarray, pos: np.ndarray, idx: np.ndarray, cross_m: 
                  l1_m: float) -> np.ndarray:
     """The L1 reference point (n, 2): where the circle of radius L1 round the vehicle meets
     its path ahead of it; the path's end when the circle reaches past it; the nearest path
-    point when the vehicle is farther than L1 from the path (NOTES 7)."""
+    point when the vehicle is farther than L1 from the path (docs/paper-reading.md §7)."""
     n, N, _ = points.shape
     cols = np.clip(idx[:, None] + np.arange(_AHEAD_SAMPLES)[None, :], 0, N - 1)
     rows = np.arange(n)[:, None]

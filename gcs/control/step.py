@@ -1,4 +1,4 @@
-"""One control tick for the whole swarm: V_out for every vehicle (eq. 17-25, NOTES 7-10).
+"""One control tick for the whole swarm: V_out for every vehicle (eq. 17-25, docs/paper-reading.md §7-10).
 
 control_step is a pure function of (time, measured state arrays, controller state, path
 tables, obstacles, gains) with no per-vehicle Python loop; gcs.sim and gcs fly both call
@@ -41,9 +41,9 @@ class Gains:
     obs_c_m: float
     mov_b: float                   # eq. 20 for moving obstacles
     mov_c_m: float
-    leak_tau_s: float              # leak of the avoidance integral (NOTES 8)
+    leak_tau_s: float              # leak of the avoidance integral (docs/paper-reading.md §8)
     mass_factor: float             # f_m of eq. 25
-    kp_traditional: float          # the baseline's position gain (NOTES 10)
+    kp_traditional: float          # the baseline's position gain (docs/paper-reading.md §10)
     predict_s: float = 2.0         # path prediction for moving obstacles (section 3.2), s; 0: none
     arrive_m: float = 10.0         # speed tapers to zero over the last arrive_m of the path
     moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
@@ -148,7 +148,7 @@ def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray, l1_m: fl
 
 
 def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
-    """After a re-plan: everybody's progress found again on the new tables (NOTES 4)."""
+    """After a re-plan: everybody's progress found again on the new tables (docs/paper-reading.md §4)."""
     d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
     return CtrlState(np.argmin(d2, axis=1), st.course_rad, st.w_avoid_m_s, st.v_out_m_s)
 
@@ -167,7 +167,7 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     remaining = tables.s_m[-1] - tables.s_m[idx]
     speed = g.v_des * g.speed_scale * np.clip(remaining / g.arrive_m, 0.0, 1.0)   # stop at the goal
     if g.speed_rule == "shared_rate":
-        # the speed that moves the shared parameter with the leader's (NOTES 5, eq. 13): an
+        # the speed that moves the shared parameter with the leader's (docs/paper-reading.md §5, eq. 13): an
         # outside follower runs faster through a turn, an inside one slower; eq. 18's band
         band = np.clip(tables.rate[np.arange(len(pos)), idx], (g.v_min + g.delta_v) / g.v_des,
                        (g.v_max - g.delta_v) / g.v_des)
@@ -190,13 +190,13 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     if method == "improved":
         v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m)   # eq. 19
     else:                                      # traditional
-        # NOTES 10: followers chase the leader's position plus the offset rotated by the
+        # docs/paper-reading.md §10: followers chase the leader's position plus the offset rotated by the
         # leader's heading (from its velocity); no shared path, no consensus
         lam = vel[leader] / max(np.linalg.norm(vel[leader]), 1e-6)
         slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
         v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
         v_r[leader] = v_d[leader]
-    # each source's force is capped at a_max before the sum (NOTES 8 caps the acceleration)
+    # each source's force is capped at a_max before the sum (docs/paper-reading.md §8 caps the acceleration)
     cap = g.a_max * g.mass_factor
     force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
     # a static obstacle's field fades with the arrival taper (not in the paper): a slot at the

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import GcsError
 from gcs.link.urls import Endpoint, parse
-from gcs.mavframes import parse_datagram
+from px4wire.frames import parse_datagram
 
 
 def endpoint(url: str) -> Endpoint:

@@ -1,4 +1,4 @@
-"""One vehicle's MAVLink link (DESIGN.md lessons 1-3): one parser/encoder, one reader (the
+"""One vehicle's MAVLink link (docs/architecture.md rules 2-3): one parser/encoder, one reader (the
 datagram callback), commands awaited through futures with timeout and retries, the mode
 confirmed from HEARTBEAT, parameters, and the vehicle's state in the mission's common
 NED frame from GLOBAL_POSITION_INT (each vehicle's LOCAL_POSITION_NED has its own origin).
@@ -17,11 +17,11 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import px4
+from px4wire import px4
 from gcs.errors import GcsError
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint
-from gcs.mavframes import parse_datagram
+from px4wire.frames import parse_datagram
 
 GCS_SYSID, GCS_COMPID = 255, mav.MAV_COMP_ID_MISSIONPLANNER
 
@@ -45,6 +45,8 @@ class VehicleState:
     rx_s: float = -math.inf                   # monotonic time of the last frame of any kind
     latency_s: float = 0.0                    # one-way transport delay, real s (half the best TIMESYNC round trip)
     texts: list = field(default_factory=list)
+    _clock_key: tuple | None = field(default=None, repr=False, compare=False)
+    _clock_best: float = field(default=0.0, repr=False, compare=False)
 
     def age_s(self, now: float, rate: float = 1.0) -> float:
         """How old the position is, real seconds: time since it arrived plus the time it
@@ -64,7 +66,13 @@ class VehicleState:
         vehicle seconds per real second (the stub's speed factor, 1 for a real vehicle)."""
         if not self.clock:
             return None
-        return max(tb + (now - rx) * rate for tb, rx in self.clock)
+        # max(tb + (now - rx) * rate) = now * rate + max(tb - rx * rate): the max is redone only
+        # when a sample arrives (50 Hz), not on every call (the flight asks each tick, often)
+        key = (len(self.clock), self.clock[-1], rate)
+        if key != self._clock_key:
+            self._clock_best = max(tb - rx * rate for tb, rx in self.clock)
+            self._clock_key = key
+        return self._clock_best + now * rate
 
 
 class _StreamTransport:
@@ -137,7 +145,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._tx = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.signed = signing_key is not None
         if self.signed:
-            from gcs import signing
+            from px4wire import signing
 
             # a telemetry radio's RADIO_STATUS is the one frame PX4 also takes unsigned
             signing.enable(self._tx, signing_key, link_id)
@@ -383,7 +391,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.send(mav.MAVLink_timesync_message(0, time.monotonic_ns()))
 
     def velocity(self, vel_ned_m_s) -> None:
-        """An offboard velocity setpoint (PX4-OFFBOARD.md: type_mask 0x0DC7, LOCAL_NED)."""
+        """An offboard velocity setpoint (docs/px4-behaviour.md: type_mask 0x0DC7, LOCAL_NED)."""
         v = vel_ned_m_s
         t_ms = int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF
         self.send(mav.MAVLink_set_position_target_local_ned_message(
@@ -419,7 +427,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         raise GcsError(f"vehicle {self.name}: no COMMAND_ACK for command {command} after {retries} tries")
 
     async def set_mode(self, custom: int, timeout_s: float) -> None:
-        """DO_SET_MODE, then trust the HEARTBEAT (PX4-OFFBOARD.md), not the ACK alone."""
+        """DO_SET_MODE, then trust the HEARTBEAT (docs/px4-behaviour.md), not the ACK alone."""
         main, sub = px4.decode_mode(custom)
         result = await self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
         end = time.monotonic() + timeout_s / self.time_scale
@@ -444,7 +452,7 @@ class VehicleLink(asyncio.DatagramProtocol):
 
     async def param_set(self, name: str, value: float, timeout_s: float = 0.5, retries: int | None = None) -> float:
         """Set a parameter and return the value the vehicle confirms; int32 parameters are
-        carried bytewise (PX4-OFFBOARD.md). Raises GcsError naming the vehicle and parameter."""
+        carried bytewise (docs/px4-behaviour.md). Raises GcsError naming the vehicle and parameter."""
         current = await self.param(name, timeout_s, retries)
         if current is None:
             raise GcsError(f"vehicle {self.name}: parameter {name} does not answer")

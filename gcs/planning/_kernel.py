@@ -4,7 +4,7 @@ f(n) = g(n) + h_weight * H(n) + h_threat * T(n)      H: octile, Manhattan or Che
 g(n') = g(n) + step_m + g_threat * T(n') * step_cells
 
 plain: h_weight 1, octile, no threat.  paper (eq. 6): h_weight m_a, Manhattan,
-h_threat 1 - m_a.  cost (NOTES 3): octile, g_threat 1 - m_a.  gcs.planning.reference
+h_threat 1 - m_a.  cost (docs/paper-reading.md §3): octile, g_threat 1 - m_a.  gcs.planning.reference
 is the same search in plain Python, short enough to read against the paper.
 
 For speed:

@@ -1,4 +1,4 @@
-"""Threat-aware A* (eq. 4-6, NOTES 3): three modes over one compiled search core.
+"""Threat-aware A* (eq. 4-6, docs/paper-reading.md §3): three modes over one compiled search core.
 
 plan(grid, start_m, goal_m, mode) is the one call, for the first plan and for every
 re-plan from the leader's current position with an updated obstacle set alike.
@@ -32,14 +32,14 @@ def weights(mode: str, m_a: float) -> SearchWeights:
         return SearchWeights(1.0, 0.0, 0.0, _kernel.OCTILE)
     if mode == "paper":    # eq. 6 as printed: m_a * Manhattan (eq. 5) + (1 - m_a) * threat, heuristic only
         return SearchWeights(m_a, 1.0 - m_a, 0.0, _kernel.MANHATTAN)
-    if mode == "cost":     # NOTES 3: threat in the step cost, admissible octile heuristic
+    if mode == "cost":     # docs/paper-reading.md §3: threat in the step cost, admissible octile heuristic
         return SearchWeights(1.0, 0.0, 1.0 - m_a, _kernel.OCTILE)
     raise ValueError(f"unknown planner mode {mode!r} (expected one of {', '.join(MODES)})")
 
 
 @dataclass(frozen=True)
 class Route:
-    """A planned grid route, scored by the one scoring function of NOTES 3."""
+    """A planned grid route, scored by the one scoring function of docs/paper-reading.md §3."""
     mode: str
     cells: np.ndarray          # (k, 2) int grid cells, start first
     path_m: np.ndarray         # (k, 2) NED metres: exact start, cell centres, exact goal
@@ -84,7 +84,7 @@ def polyline_length(path_m: np.ndarray) -> float:
 
 
 def threat_cost(path_m: np.ndarray, obs: ObstacleArrays, cell_m: float) -> float:
-    """NOTES 3: line integral of T along the polyline divided by the cell size, so that the
+    """docs/paper-reading.md §3: line integral of T along the polyline divided by the cell size, so that the
     score does not depend on the grid resolution; the one score of every mode."""
     return threat_integral(path_m, obs, cell_m / 8) / cell_m
 

@@ -1,4 +1,4 @@
-"""Planning grid over the mission area: blocked cells and the threat map (NOTES 3).
+"""Planning grid over the mission area: blocked cells and the threat map (docs/paper-reading.md §3).
 
 Cell (i, j) covers north [i c, (i+1) c) and east [j c, (j+1) c), c the cell size in
 metres; its centre is ((i + 1/2) c, (j + 1/2) c) in the mission NED frame.
@@ -33,7 +33,7 @@ class ObstacleArrays:
 
 
 def threat(points_m: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
-    """T(x, y) = sum_i omega_i max(0, r_i,max - r_i) (eq. 6, clamped as NOTES 3), for (..., 2) points."""
+    """T(x, y) = sum_i omega_i max(0, r_i,max - r_i) (eq. 6, clamped as docs/paper-reading.md §3), for (..., 2) points."""
     p = np.asarray(points_m, float)
     r = np.linalg.norm(p[..., None, :] - obs.center_m, axis=-1)          # (..., k)
     return np.sum(obs.weight * np.maximum(0.0, obs.influence_m - r), axis=-1)
@@ -59,7 +59,7 @@ def densify(path_m: np.ndarray, step_m: float) -> np.ndarray:
 
 
 def threat_integral(path_m: np.ndarray, obs: ObstacleArrays, step_m: float) -> float:
-    """Line integral of T along a (k, 2) polyline, midpoint rule on steps <= step_m (NOTES 3)."""
+    """Line integral of T along a (k, 2) polyline, midpoint rule on steps <= step_m (docs/paper-reading.md §3)."""
     if len(obs.weight) == 0 or len(path_m) < 2:
         return 0.0
     pts = densify(path_m, step_m)
@@ -94,7 +94,7 @@ def build_grid(area, obstacles) -> Grid:
 
     A cell is blocked when its centre lies within an obstacle's safe radius plus half a
     cell diagonal: then every straight step between two free neighbouring centres keeps
-    outside the safe radius, so the grid polyline itself is collision-free (NOTES 3
+    outside the safe radius, so the grid polyline itself is collision-free (docs/paper-reading.md §3
     blocks the physical radius; we inflate to the safe radius for that guarantee).
     """
     obs = ObstacleArrays.of(obstacles)

@@ -1,4 +1,4 @@
-"""The leader's route as a parametric piecewise cubic Hermite curve (eq. 7-12, NOTES 4).
+"""The leader's route as a parametric piecewise cubic Hermite curve (eq. 7-12, docs/paper-reading.md §4).
 
 P(u) = (north(u), east(u)), u the cumulative chord length between knots, built on
 scipy's CubicHermiteSpline (the paper's y = H(x) cannot turn back; the parametric form
@@ -28,7 +28,7 @@ def turning_points(path_m: np.ndarray) -> np.ndarray:
 
 def tangents_eq7(points_m: np.ndarray, rule: str = "bisector") -> np.ndarray:
     """Unit tangents at (m+1, 2) knots, eq. 7: ends along the end segments; inside,
-    perpendicular to the bisector of the turn, oriented forward (NOTES 4).
+    perpendicular to the bisector of the turn, oriented forward (docs/paper-reading.md §4).
 
     rule "bisector" (default) uses the true angle bisector, as the paper's text says
     (the tangent is the mean of the unit incoming and outgoing directions). rule
@@ -65,7 +65,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PathParams:
-    """What the leader broadcasts: knots, their parameters and derivatives (NOTES 4)."""
+    """What the leader broadcasts: knots, their parameters and derivatives (docs/paper-reading.md §4)."""
     u: np.ndarray             # (m+1,) knot parameters (metres of chord)
     points_m: np.ndarray      # (m+1, 2) NED
     derivs: np.ndarray        # (m+1, 2) dP/du at the knots
@@ -91,7 +91,7 @@ class HermitePath:
                 rule: str = "bisector") -> "HermitePath":
         """Fit through (m+1, 2) distinct knots over chord length; unit tangents by eq. 7
         (with `rule`) unless given. Unit slopes in a chord-length parameter keep each
-        segment from looping (NOTES 4)."""
+        segment from looping (docs/paper-reading.md §4)."""
         p = np.asarray(points_m, float)
         u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
         t = tangents_eq7(p, rule) if tangents is None else np.asarray(tangents, float)

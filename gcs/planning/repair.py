@@ -1,5 +1,5 @@
 """Fit the Hermite curve to a grid route and repair the segments that break the rules
-(Fig. 5, NOTES 4): where the curve enters an obstacle's safe radius or turns tighter
+(Fig. 5, docs/paper-reading.md §4): where the curve enters an obstacle's safe radius or turns tighter
 than v^2 / a_max, put back the next original grid point B and the midpoints D and E of
 the original segments either side of it, refit, and repeat until the curve is clear.
 """
@@ -35,7 +35,7 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
               max_iterations: int = 200, reduce: bool = True) -> FittedPath:
     """Hermite fit of a (k, 2) collision-free grid polyline, repaired per Fig. 5.
 
-    The knots are the polyline's turning points (NOTES 4); with `reduce`, a turning point
+    The knots are the polyline's turning points (docs/paper-reading.md §4); with `reduce`, a turning point
     is dropped where the straight chord that replaces it keeps clear of every safe radius
     and carries no more threat than the grid section (beyond the paper: the 8-connected
     staircase has 45-degree turns a cell apart, which no curve through them can fly at

@@ -1,4 +1,4 @@
-"""Re-planning in flight (section 2.2, NOTES 4): when an obstacle becomes known, the leader
+"""Re-planning in flight (section 2.2, docs/paper-reading.md §4): when an obstacle becomes known, the leader
 plans again from where it is and the formation carries on along the new path.
 
 The new route is planned from a join point a short way ahead on the current path and

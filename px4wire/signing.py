@@ -16,26 +16,26 @@ import stat
 import time
 from pathlib import Path
 
-from gcs.errors import GcsError
+from px4wire.errors import WireError
 
 _EPOCH_2015 = 1420070400          # MAVLink signing timestamps count 10 us units from 2015-01-01 UTC
 
 
 def load_key(path: str | os.PathLike) -> bytes:
-    """The 32-byte secret key from a key file; GcsError naming the file when it is missing,
+    """The 32-byte secret key from a key file; WireError naming the file when it is missing,
     empty, or readable by other users."""
     p = Path(path)
     try:
         mode = p.stat().st_mode
         raw = p.read_bytes()
     except OSError as e:
-        raise GcsError(f"signing key file {p}: cannot read it ({e.strerror or e})") from None
+        raise WireError(f"signing key file {p}: cannot read it ({e.strerror or e})") from None
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise GcsError(f"signing key file {p}: readable by other users (mode {stat.S_IMODE(mode):o}); "
+        raise WireError(f"signing key file {p}: readable by other users (mode {stat.S_IMODE(mode):o}); "
                        f"chmod 600 it")
     text = raw.strip()
     if not text:
-        raise GcsError(f"signing key file {p}: empty")
+        raise WireError(f"signing key file {p}: empty")
     try:
         if len(text) == 64:
             return bytes.fromhex(text.decode("ascii"))

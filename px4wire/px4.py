@@ -1,4 +1,4 @@
-"""PX4's conventions on the wire (PX4-OFFBOARD.md), shared by the ground station and the
+"""PX4's conventions on the wire (docs/px4-behaviour.md), shared by the ground station and the
 stub: custom_mode layout, mode names, and the offboard setpoint type masks."""
 
 from __future__ import annotations

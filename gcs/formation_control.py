@@ -1,0 +1,90 @@
+"""The formation phase's control in flight, tick by tick: the control step (eq. 13-25,
+gcs.control.step, the very one gcs.sim runs), the tracking stage that closes the loop on
+measured velocity (gcs.control.track), and the braking guard again on the setpoints, with a
+vehicle fitted slower than the model braked earlier (gcs.control.response). No I/O: the
+measured state in, the horizontal setpoints out."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from gcs.control.response import GuardResponse
+from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
+from gcs.control.track import track
+from gcs.formation import PathTables, plan_tables
+from gcs.mission import Mission
+
+ARRIVED_M = 1.0           # the leader this close to its path's end, and
+ARRIVED_M_S = 0.5         # slower than this, has reached the goal
+
+
+class FormationControl:
+    """tables: the planned paths; pos_xy, vel_xy (n, 2) NED m, m/s: the state the formation
+    starts from; response: each vehicle's fitted velocity response (kept by the flight)."""
+
+    def __init__(self, mission: Mission, gains: Gains, tables: PathTables, pos_xy: np.ndarray, vel_xy: np.ndarray,
+                 response: GuardResponse):
+        self.m, self.gains, self.tables, self.response = mission, gains, tables, response
+        self.rate = mission.control.rate_hz
+        self.leader = mission.leader_index
+        self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+        self.cst = initial_state(tables, pos_xy, vel_xy, gains.l1_m)
+        self.obs = Obstacles.of(mission.obstacles, mission.moving_obstacles, mission.control.clearance_m)
+        self.track_i = np.zeros(len(pos_xy))     # gcs.control.track's integral
+        self.sp = vel_xy.copy()                  # the last horizontal setpoint (n, 2)
+        self.speed_scale = 1.0                   # the formation's speed, ramped to zero once it has arrived
+
+    def step(self, tm_s: float, pos_xy: np.ndarray, vel_xy: np.ndarray, adjacency: np.ndarray,
+             fresh: np.ndarray, stopping: bool) -> tuple[np.ndarray, object, list[str]]:
+        """One tick at tm_s (s since the formation started): (V_out (n, 2), the control step's
+        diagnostics, the response fit's notes); the setpoint is left in self.sp. fresh (n,)
+        bool: whose velocity sample the tracking stage may act on. stopping: the formation
+        has arrived and stops on its paths with avoidance still on, its speed ramped to zero
+        at the setpoint's slew rate (a straight-line stop from a turn near an obstacle ran
+        UAV1 inside O2's safe radius)."""
+        gains, dt = self.gains, 1.0 / self.rate
+        if stopping:
+            self.speed_scale = max(0.0, self.speed_scale - gains.track_slew_m_s2 / gains.v_des / self.rate)
+            gains = replace(gains, speed_scale=self.speed_scale)
+        v_out, self.cst, diag = control_step(tm_s, pos_xy, vel_xy, self.cst, self.tables, self.obs, gains, adjacency,
+                                             self.offsets, self.leader, dt)
+        self.sp, self.track_i = track(v_out, vel_xy, self.track_i, self.sp, gains, dt, fresh)
+        # again, after tracking; a vehicle fitted slower than the model is braked earlier
+        self.sp = guard(tm_s, self.sp, pos_xy, vel_xy, self.obs, gains, response_s=self.response.response_s)
+        notes = self.response.step(self.sp, vel_xy, dt, fresh)
+        return v_out, diag, notes
+
+    def at_goal(self, vel_xy: np.ndarray) -> bool:
+        """The leader is at its path's end and has (nearly) stopped."""
+        s = self.tables.s_m
+        return s[-1] - s[self.cst.idx[self.leader]] < ARRIVED_M and np.linalg.norm(vel_xy[self.leader]) < ARRIVED_M_S
+
+    def progress_m(self) -> tuple[float, float]:
+        """(the leader's arc length so far, the path's length), m."""
+        return float(self.tables.s_m[self.cst.idx[self.leader]]), float(self.tables.s_m[-1])
+
+    def known(self, obstacles) -> None:
+        """Avoid these static obstacles from now on (a pop-up just became known)."""
+        self.obs = Obstacles.of(obstacles, self.m.moving_obstacles, self.m.control.clearance_m)
+
+    def swap(self, tables: PathTables, pos_xy: np.ndarray) -> None:
+        """Fly re-planned paths from here: every vehicle re-synchronised onto them."""
+        self.tables = tables
+        self.cst = resync(tables, pos_xy, self.cst)
+
+
+def plan_and_warm(mission: Mission, offsets: np.ndarray, gains: Gains) -> PathTables:
+    """The plan, and one control step and guard on it, so the compiled kernels are loaded
+    (or built, the first time on a machine) here, in the worker thread, not in the first
+    formation tick (a guard built there stalled the setpoints past COM_OF_LOSS_T)."""
+    tables = plan_tables(mission, offsets)
+    n = len(offsets)
+    pos = tables.points_m[:, 0]
+    st = initial_state(tables, pos, np.zeros((n, 2)))
+    obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
+    v, _, _ = control_step(0.0, pos, np.zeros((n, 2)), st, tables, obs, gains, mission.adjacency, offsets,
+                           mission.leader_index, 1.0 / mission.control.rate_hz)
+    guard(0.0, v, pos, np.zeros((n, 2)), obs, gains)
+    return tables

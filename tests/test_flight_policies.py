@@ -1,0 +1,93 @@
+"""gcs.fly.Flight carrying out the supervisor's decisions on links, without a vehicle: a
+lost vehicle heard again (landed under policy land, brought back under rejoin, left out
+when the switch fails) and the end of a flight under on_finish hold. Fake links record
+what they were told; the whole flights through the stub are in tests/test_fly.py."""
+
+import asyncio
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from gcs.errors import GcsError
+from gcs.fly import Flight
+from gcs.link.vehicle import VehicleState
+from gcs.supervisor import Phase
+from px4wire import px4
+
+
+class FakeLink:
+    def __init__(self, name: str, sysid: int, armed: bool = True, alt_m: float = 10.0, refuse_mode: bool = False):
+        self.name, self.refuse_mode = name, refuse_mode
+        self.state = VehicleState(sysid=sysid, armed=armed, landed_state=mav.MAV_LANDED_STATE_IN_AIR,
+                                  pos_ned_m=np.array([0.0, 0.0, -alt_m]), vel_ned_m_s=np.zeros(3),
+                                  custom_mode=px4.OFFBOARD_MODE)
+        self.told: list = []
+
+    async def command(self, command: int, *params, **kw) -> int:
+        self.told.append(("command", command))
+        return mav.MAV_RESULT_ACCEPTED
+
+    async def set_mode(self, custom: int, timeout_s: float) -> None:
+        self.told.append(("mode", custom))
+        if self.refuse_mode:
+            raise GcsError(f"vehicle {self.name}: did not switch to OFFBOARD")
+        self.state.custom_mode = custom
+
+
+def _flight(mission, tmp_path, **links_kw) -> Flight:
+    f = Flight(mission, tmp_path, speed_factor=100.0, quiet=True)     # 100x: the rejoin's 1.2 s stream is 12 ms
+    f.rec.open()
+    f.links = [FakeLink(v.id, i + 1, **links_kw.get(v.id, {})) for i, v in enumerate(mission.vehicles)]
+    f.sup.phase = Phase.FORMATION
+    return f
+
+
+def _lose(f: Flight, i: int) -> None:
+    silent = np.zeros(f.n)
+    silent[i] = 5.0
+    f.sup.watch_links(silent)
+    assert i in f.sup.lost
+
+
+def _events(f: Flight) -> str:
+    return "\n".join(e for _, e in f.record.events)
+
+
+def test_a_vehicle_heard_again_under_policy_land_is_told_to_land_and_stays_out(paper_mission, tmp_path):
+    from dataclasses import replace
+    m = replace(paper_mission, flight=replace(paper_mission.flight, vehicle_return="land"))
+    f = _flight(m, tmp_path)
+    _lose(f, 2)
+    asyncio.run(f._vehicle_back(2))
+    assert f.links[2].told == [("command", mav.MAV_CMD_NAV_LAND)]
+    assert "UAV3 heard again (policy land): landing it, it stays out of the formation" in _events(f)
+    assert 2 in f.sup.grounded and not f.sup.commanded(2)
+
+
+def test_a_vehicle_heard_again_under_rejoin_gets_offboard_and_its_edges_back(paper_mission, tmp_path):
+    f = _flight(paper_mission, tmp_path)
+    _lose(f, 2)
+    f.watch.at_altitude[2] = True
+    asyncio.run(f._vehicle_back(2))
+    assert f.links[2].told == [("mode", px4.OFFBOARD_MODE)]
+    assert "UAV3 back in the formation" in _events(f)
+    assert f.sup.live(2) and (f.sup.adjacency == paper_mission.adjacency).all()
+    assert not f.watch.at_altitude[2]                     # the floor holds again once it has climbed clear
+
+
+def test_a_rejoin_whose_mode_switch_fails_leaves_the_vehicle_out(paper_mission, tmp_path):
+    f = _flight(paper_mission, tmp_path, UAV3={"refuse_mode": True})
+    _lose(f, 2)
+    asyncio.run(f._vehicle_back(2))
+    assert "UAV3 could not rejoin (vehicle UAV3: did not switch to OFFBOARD); it stays out" in _events(f)
+    assert not f.sup.commanded(2) and 2 in f.sup.lost
+
+
+def test_finishing_under_hold_holds_the_live_ones_and_lands_the_lost_if_they_hear(paper_mission, tmp_path):
+    f = _flight(paper_mission, tmp_path)
+    _lose(f, 2)
+    f.sup.on_finish = "hold"
+    asyncio.run(f._finish())
+    assert f.links[0].told == f.links[1].told == [("mode", px4.HOLD_MODE)]
+    assert f.links[2].told == [("command", mav.MAV_CMD_NAV_LAND)]
+    assert "finished: holding" in _events(f) and f.sup.phase == Phase.DONE
