@@ -23,6 +23,8 @@ run: $(STAMP)
 	$(BIN)/gcs fly missions/paper.json
 
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q --durations=15
 
 bench: $(STAMP)
@@ -33,4 +35,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/fly.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis
+	rm -rf $(VENV) runs .pytest_cache .hypothesis .mypy_cache .ruff_cache

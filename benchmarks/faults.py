@@ -35,7 +35,8 @@ def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float], du
             doc["sim"]["duration_s"] = duration_s
             path = Path(tmp) / "mission.json"
             path.write_text(json.dumps(doc))
-        args = [sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--no-plots", "--speed-factor", str(k), "--out", str(out),
+        args = [sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--no-plots", "--speed-factor", str(k),
+                "--out", str(out),
                 f"--stub-arg=--loss={loss_pct / 100}", f"--stub-arg=--latency-ms={latency_ms}"]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
         row = {"loss_pct": loss_pct, "latency_ms": latency_ms, "completed": proc.returncode == 0}

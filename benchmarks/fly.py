@@ -45,7 +45,8 @@ def mission(n: int, seconds: float) -> dict:
         vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos.round(3).tolist(),
                          "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": [*off.tolist(), 0.0],
                          "connection": "stub"})
-    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": start.tolist(), "goal_m": goal.tolist()},
+    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": start.tolist(),
+                                                                         "goal_m": goal.tolist()},
                 obstacles=[], popup_obstacles=[], moving_obstacles=[], vehicles=vehicles)
     base["sim"]["duration_s"] = seconds
     base["flight"]["connect_timeout_s"] = 30
@@ -58,7 +59,8 @@ def run(n: int, seconds: float, speed_factor: float = 1.0) -> dict:
         path.write_text(json.dumps(mission(n, seconds)))
         out = Path(tmp) / "run"
         # --hold: the landing is not what is measured, and from 10-18 m it costs 15 s a run
-        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--no-plots", "--hold", "--out", str(out),
+        proc = subprocess.run([sys.executable, "-m", "gcs", "fly", str(path), "--quiet", "--no-plots", "--hold",
+                               "--out", str(out),
                                "--speed-factor", str(speed_factor)],
                               capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:

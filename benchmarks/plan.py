@@ -65,7 +65,8 @@ def speed_table(sizes: list[int]) -> None:
         res = {}
         for mode in ("plain", "paper", "cost"):
             r = plan(grid, start, goal, mode, 0.5)
-            res[mode] = (statistics.median([plan(grid, start, goal, mode, 0.5).time_ms for _ in range(repeat)]), r.expanded)
+            res[mode] = (statistics.median([plan(grid, start, goal, mode, 0.5).time_ms for _ in range(repeat)]),
+                         r.expanded)
         weights = np.where(grid.blocked, np.inf, 1.0).astype(np.float32)
         s, g = grid.cell_of(start, "start"), grid.cell_of(goal, "goal")
         pya = timed(lambda: pyastar2d.astar_path(weights, s, g, allow_diagonal=True), repeat)
@@ -107,8 +108,8 @@ def trade_table(count: int) -> None:
             ratios[m][1].append(r.length_m / base.length_m)
         done += 1
     print(f"{'mode':>6} {'threat p10':>11} {'median':>8} {'p90':>7} {'length p10':>11} {'median':>8} {'p90':>7}")
-    for m, (t, l) in ratios.items():
-        tp, lp = np.percentile(t, [10, 50, 90]), np.percentile(l, [10, 50, 90])
+    for m, (t, length) in ratios.items():
+        tp, lp = np.percentile(t, [10, 50, 90]), np.percentile(length, [10, 50, 90])
         print(f"{m:>6} {tp[0]:>11.3f} {tp[1]:>8.3f} {tp[2]:>7.3f} {lp[0]:>11.3f} {lp[1]:>8.3f} {lp[2]:>7.3f}")
     print("(ratios to plain A* on the same map: threat < 1 is safer, length > 1 is longer)\n")
 

@@ -8,9 +8,13 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
+from typing import Any, Literal, TypeAlias, overload
 
 from gcs.errors import MissionError
+
+# Obj has getters named str and int: the annotations after them use these aliases
+_Str: TypeAlias = str
+_Int: TypeAlias = int
 
 _TYPE_NAMES = {dict: "an object", list: "a list", str: "a string", bool: "true or false"}
 _recording: list | None = None     # (path pattern, key, JSON Schema of the key, required) while record() runs
@@ -22,7 +26,8 @@ class Obj:
     def __init__(self, value: Any, path: str):
         if not isinstance(value, dict):
             raise MissionError(f"{path}: expected an object, got {_describe(value)}")
-        self.value, self.path, self._seen = value, path, set()
+        self.value, self.path = value, path
+        self._seen: set[str] = set()
 
     def at(self, key: str) -> str:
         return f"{self.path}.{key}" if self.path else key
@@ -62,7 +67,7 @@ class Obj:
     # typed getters ---------------------------------------------------------------
     def num(self, key: str, default: Any = ..., *, lo: float | None = None, hi: float | None = None,
             lo_open: bool = False, hi_open: bool = False) -> float:
-        spec = {"type": "number"}
+        spec: dict[str, Any] = {"type": "number"}
         if lo is not None:
             spec["exclusiveMinimum" if lo_open else "minimum"] = lo
         if hi is not None:
@@ -98,18 +103,23 @@ class Obj:
             raise MissionError(f"{self.at(key)}: must be one of {', '.join(choices)}, got {v!r}")
         return v
 
-    def bool(self, key: str, default: Any = ...) -> bool:
+    def bool(self, key: _Str, default: Any = ...) -> bool:
         self._note(key, {"type": "boolean"}, default)
         v = self.raw(key, default)
         if not isinstance(v, bool):
             raise MissionError(f"{self.at(key)}: expected true or false, got {_describe(v)}")
         return v
 
-    def vec(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
+    @overload
+    def vec(self, key: _Str, n: Literal[2], default: Any = ...) -> tuple[float, float]: ...
+    @overload
+    def vec(self, key: _Str, n: Literal[3], default: Any = ...) -> tuple[float, float, float]: ...
+
+    def vec(self, key: _Str, n: _Int, default: Any = ...) -> tuple[float, ...]:
         self._note(key, {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}, default)
         return vector(self.raw(key, default), self.at(key), n)
 
-    def list(self, key: str, default: Any = ...) -> list:
+    def list(self, key: _Str, default: Any = ...) -> list:
         self._note(key, {"type": "array"}, default)
         v = self.raw(key, default)
         if not isinstance(v, list):

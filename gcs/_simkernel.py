@@ -12,8 +12,19 @@ import math
 import numpy as np
 from numba import njit
 
+from gcs.control._kernel import (
+    RESPONSE,
+    TRACK_KI,
+    TRACK_KP,
+    TRACK_MAX,
+    TRACK_SLEW,
+    V_MAX,
+    cap_xy,
+    control_kernel,
+    formation_error,
+    guard_kernel,
+)
 from gcs.control.track import _MIN_SPEED_M_S as MIN_TRACK_SPEED
-from gcs.control._kernel import RESPONSE, TRACK_KI, TRACK_KP, TRACK_MAX, TRACK_SLEW, V_MAX, cap_xy, control_kernel, formation_error, guard_kernel
 
 # physics parameters, in this order (px4wire.physics.VehicleParams; model: 1 px4, 0 paper)
 PHYS_FIELDS = ("model", "a_max_m_s2", "v_max_m_s", "tau_s", "a_max_z_m_s2", "v_up_max_m_s", "v_down_max_m_s",
@@ -39,7 +50,8 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, pp, wind):
         sx, sy = cap_xy(vel_sp[i, 0], vel_sp[i, 1], v_max)
         sz = min(max(k_pos * (z_sp[i] - pos[i, 2]), -v_up), v_down)
         if px4:
-            dx, dy, dz = drag * (vel[i, 0] - wind[0]), drag * (vel[i, 1] - wind[1]), drag * vel[i, 2]   # SIH: air-relative
+            # SIH: the drag is air-relative
+            dx, dy, dz = drag * (vel[i, 0] - wind[0]), drag * (vel[i, 1] - wind[1]), drag * vel[i, 2]
             ex, ey, ez = sx - vel[i, 0], sy - vel[i, 1], sz - vel[i, 2]
             vint[i, 2] = min(max(vint[i, 2], -9.80665), 9.80665)
             spx = kp * ex + vint[i, 0] - kd * (thrust[i, 0] - dx)
@@ -110,9 +122,12 @@ def track_kernel(v_out, vel, integ, gp, dt, sp):
 
 
 @njit(cache=True)
-def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, noise, sig_p, sig_v, idx, course, w, v_out, points, tangents,
-        s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard,
-        adjacency, offsets, leader, pp, wind, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving, rec_avoid,
+def run(k0, k_end, steps, every, dt, pos, vel, thrust, vint, integ, sp, z_sp, noise, sig_p, sig_v, idx, course, w,
+        v_out, points, tangents,
+        s_m, rate, shared_rate, st_c, st_rmin, st_rmax, mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional,
+        printed_rule, guard,
+        adjacency, offsets, leader, pp, wind, rec_t, rec_pos, rec_vel, rec_cmd, rec_zeta, rec_cross, rec_moving,
+        rec_avoid,
         max_acc):
     """Physics steps k0 .. k_end - 1 (control and a record row at every `every`-th; the
     last step, `steps`, only records), updating the state arrays in place. Returns the
@@ -174,18 +189,18 @@ def _drop_stale_cache() -> None:
     changed. numba checks only the file a cached function is defined in, and run inlines
     their functions and constants: after an edit to the guard there, gcs sim ran the old
     guard from the cache. A stamp of both files is kept beside the cache."""
-    from pathlib import Path
     import hashlib
+    from pathlib import Path
 
     from gcs.control import _kernel, track
 
-    stamp = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (_kernel, track))).hexdigest()
-    try:
-        mark = Path(run._cache._cache_path) / "_simkernel.deps"
+    stamp = hashlib.sha256(b"".join(Path(str(m.__file__)).read_bytes() for m in (_kernel, track))).hexdigest()
+    try:                                  # numba's private cache API: untyped, and guarded below
+        mark = Path(run._cache._cache_path) / "_simkernel.deps"  # type: ignore[attr-defined]
         if mark.exists() and mark.read_text() == stamp:
             return
         for f in (physics_step, track_kernel, run):
-            f._cache.flush()
+            f._cache.flush()  # type: ignore[union-attr]
         mark.write_text(stamp)
     except (AttributeError, OSError):     # another numba's internals, or a read-only cache: left as it is
         pass

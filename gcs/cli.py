@@ -66,7 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     sweep.set_defaults(run=_sweep)
 
     fly = sub.add_parser("fly", help="fly the formation over MAVLink (the bundled stub or real PX4 vehicles)",
-                         description="Connect, arm, take off, fly the formation in OFFBOARD, land; writes a run folder.")
+                         description="Connect, arm, take off, fly the formation in OFFBOARD, land; "
+                                     "writes a run folder.")
     fly.add_argument("mission", help="mission JSON file")
     fly.add_argument("--speed-factor", type=float, default=1.0, metavar="K",
                      help="simulated seconds per real second (stub vehicles only)")

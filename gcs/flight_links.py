@@ -44,7 +44,7 @@ def signing_key(mission: Mission) -> bytes | None:
         raise GcsError(str(e)) from None
 
 
-async def open_links(mission: Mission, speed_factor: float, tlog: TlogWriter, forward_urls: list[str],
+async def open_links(mission: Mission, speed_factor: float, tlog: TlogWriter | None, forward_urls: list[str],
                      stub_args: list[str]) -> FlightLinks:
     """Every vehicle's link open (and the stub started if any vehicle flies on it); nothing
     waited for yet. Stub vehicles: our sockets are bound first (ephemeral loopback ports)

@@ -23,7 +23,7 @@ from gcs.control.response import GuardResponse
 from gcs.control.step import Gains
 from gcs.errors import GcsError
 from gcs.flight_links import FlightLinks, open_links
-from gcs.formation import replan_tables
+from gcs.formation import PathTables, replan_tables
 from gcs.formation_control import FormationControl, plan_and_warm
 from gcs.link.vehicle import VehicleLink, to_ned
 from gcs.mission import Mission
@@ -69,7 +69,7 @@ class Flight:
         self.watch = SafetyWatch(mission)
         self.response = GuardResponse([v.id for v in mission.vehicles], self.gains.response_s, self.rate)
         self.control: FormationControl | None = None
-        self.tables = None                     # the paths flown (gcs.formation.PathTables), once planned
+        self.tables: PathTables | None = None  # the paths flown, once planned
         self.pending: list = []                # pop-up obstacles not yet known
         self._replan_job: tuple | None = None  # (the pop-up, the worker's future)
         self.t_formation = 0.0                 # mission time the formation phase began
@@ -199,17 +199,20 @@ class Flight:
     # -------------------------------------------------------------- sequence
     async def _sequence(self) -> None:
         m, links = self.m, self.links
-        await self._wait_for(lambda: all(lk.state.pos_ned_m is not None and lk.state.prearm_ok for lk in links), 20.0,
-                             "preflight: " + ", ".join(lk.name for lk in links if not lk.state.prearm_ok
-                                                       or lk.state.pos_ned_m is None) + " never reported a valid position")
+        def ready(lk: VehicleLink) -> bool:
+            return lk.state.pos_ned_m is not None and lk.state.prearm_ok
+
+        await self._wait_for(lambda: all(ready(lk) for lk in links), 20.0,
+                             "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
+                             + " never reported a valid position")
         await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
         await asyncio.gather(*(self._offboard_loss_action(lk) for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
-        self.tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets,
-                                                                       self.gains)
-        self.record.tables.append((self.now(), self.tables))
-        report = safety.check_plan(m, self.tables)
+        tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets, self.gains)
+        self.tables = tables
+        self.record.tables.append((self.now(), tables))
+        report = safety.check_plan(m, tables)
         for w in report.warnings:
             self.event(f"pre-arm warning: {w}")
         if report.errors:
@@ -227,14 +230,17 @@ class Flight:
         await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
         self.event("OFFBOARD: all")
         self.sup.phase = Phase.CLIMB
-        at_alt = lambda: [abs(lk.state.pos_ned_m[2] + a) < 0.5 for lk, a in zip(links, self.alt)]  # noqa: E731
+        def at_alt() -> list[bool]:
+            return [lk.state.pos_ned_m is not None and abs(lk.state.pos_ned_m[2] + a) < 0.5
+                    for lk, a in zip(links, self.alt)]
+
         try:
             await self._wait_for(lambda: all(at_alt()), 30.0, "")
         except GcsError:
             low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         pos, vel = self._state()
-        self.control = FormationControl(m, self.gains, self.tables, pos[:, :2], vel[:, :2], self.response)
+        self.control = FormationControl(m, self.gains, tables, pos[:, :2], vel[:, :2], self.response)
         self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
         self.t_formation = self.now()
         self.event("formation: flying")
@@ -310,7 +316,7 @@ class Flight:
             if not lk.state.armed or (i in self.sup.grounded and lk.state.custom_mode == px4.LAND_MODE):
                 return                                       # disarmed, or already landing by the safety policy
             if i in self.sup.left_offboard:
-                self.event(f"abort: {lk.name} left in {px4.mode_name(lk.state.custom_mode)}, as it was put")
+                self.event(f"abort: {lk.name} left in {px4.mode_name(self.sup.left_offboard[i])}, as it was put")
                 return
             try:
                 if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
@@ -397,7 +403,7 @@ class Flight:
             self._apply(self.sup.watch_modes([lk.state.custom_mode for lk in self.links], px4.OFFBOARD_MODE,
                                              px4.mode_name))
             self._replan_step(pos, tm)
-        c = self.control
+        c = self._control()
         fresh = self._fresh_velocity()
         v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], self._fresh_adjacency(), fresh, stopping=not flying)
         for note in notes:
@@ -436,6 +442,11 @@ class Flight:
             self.violations.append(text)
             self._apply(self.sup.violation(tuple(v.vehicles), text))
 
+    def _control(self) -> FormationControl:
+        if self.control is None:
+            raise RuntimeError("the formation's control is used before the formation began")
+        return self.control
+
     def _fresh_velocity(self) -> np.ndarray:
         """(n,) bool: whose velocity sample is young enough for the tracking stage to act
         on (three control periods, at least TRACK_FRESH_S)."""
@@ -455,7 +466,7 @@ class Flight:
         try:
             st = lk.state
             airborne = st.armed and st.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_LANDING) \
-                and -st.pos_ned_m[2] > 2.0
+                and st.pos_ned_m is not None and -st.pos_ned_m[2] > 2.0
             actions = self.sup.heard_again(i, bool(st.armed), bool(airborne))
             self._apply([a for a in actions if isinstance(a, Event)])
             if any(isinstance(a, Land) for a in actions):
@@ -476,13 +487,13 @@ class Flight:
     def _replan_step(self, pos: np.ndarray, tm: float) -> None:
         """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the
         stream must never wait on planning), and swap the paths in when it is done."""
-        job = self._replan_job
+        job, c = self._replan_job, self._control()
         if job is None and self.pending and self.pending[0].known_at_s <= tm:
             pop = self.pending.pop(0)
             known = self.m.obstacles_known_at(tm)
-            self.control.known(known)                                        # avoid it at once
+            c.known(known)                                                   # avoid it at once
             fut = asyncio.get_running_loop().run_in_executor(
-                None, replan_tables, self.m, self.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
+                None, replan_tables, self.m, c.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
             self._replan_job = (pop, fut)
         elif job is not None and job[1].done():
             pop, fut = job
@@ -493,7 +504,7 @@ class Flight:
                 self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
                 return
             self.tables = tables
-            self.control.swap(tables, pos[:, :2])
+            c.swap(tables, pos[:, :2])
             self.record.tables.append((tm, tables))
             self.event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")
 

@@ -135,7 +135,7 @@ def _chord_fits(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> bool
     """Whether a cubic Hermite bridge along chord (2,) with these unit end tangents bends
     without a loop: the chord within 60 degrees of both tangents."""
     limit = 0.5 * np.linalg.norm(chord)
-    return limit > 0 and chord @ tan_a > limit and chord @ tan_b > limit
+    return bool(limit > 0 and chord @ tan_a > limit and chord @ tan_b > limit)
 
 
 def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):

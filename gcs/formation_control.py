@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 
 from gcs.control.response import GuardResponse
-from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, resync
+from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
 from gcs.formation import PathTables, plan_tables
 from gcs.mission import Mission
@@ -37,7 +37,7 @@ class FormationControl:
         self.speed_scale = 1.0                   # the formation's speed, ramped to zero once it has arrived
 
     def step(self, tm_s: float, pos_xy: np.ndarray, vel_xy: np.ndarray, adjacency: np.ndarray,
-             fresh: np.ndarray, stopping: bool) -> tuple[np.ndarray, object, list[str]]:
+             fresh: np.ndarray, stopping: bool) -> tuple[np.ndarray, Diag, list[str]]:
         """One tick at tm_s (s since the formation started): (V_out (n, 2), the control step's
         diagnostics, the response fit's notes); the setpoint is left in self.sp. fresh (n,)
         bool: whose velocity sample the tracking stage may act on. stopping: the formation
@@ -59,7 +59,8 @@ class FormationControl:
     def at_goal(self, vel_xy: np.ndarray) -> bool:
         """The leader is at its path's end and has (nearly) stopped."""
         s = self.tables.s_m
-        return s[-1] - s[self.cst.idx[self.leader]] < ARRIVED_M and np.linalg.norm(vel_xy[self.leader]) < ARRIVED_M_S
+        return bool(s[-1] - s[self.cst.idx[self.leader]] < ARRIVED_M
+                    and np.linalg.norm(vel_xy[self.leader]) < ARRIVED_M_S)
 
     def progress_m(self) -> tuple[float, float]:
         """(the leader's arc length so far, the path's length), m."""

@@ -75,7 +75,8 @@ def tracks_geojson(mission, t_s: np.ndarray, pos_ned_m: np.ndarray, moving_s: fl
         keep = np.flatnonzero(np.diff(np.floor((t_s - t_s[0]) / TRACK_EVERY_S), prepend=-1.0) > 0)
         keep = np.unique(np.append(keep, len(t_s) - 1))
         for i, v in enumerate(mission.vehicles):
-            feats.append({"type": "Feature", "geometry": {"type": "LineString", "coordinates": _line(o, pos_ned_m[keep, i])},
+            feats.append({"type": "Feature",
+                          "geometry": {"type": "LineString", "coordinates": _line(o, pos_ned_m[keep, i])},
                           "properties": {"kind": "track", "id": v.id, "role": v.role,
                                          "t_start_s": round(float(t_s[0]), 3), "t_end_s": round(float(t_s[-1]), 3)}})
     for ob in list(mission.obstacles) + list(mission.popup_obstacles):

@@ -112,7 +112,8 @@ def violations(res, mission, clear: dict[str, np.ndarray] | None = None) -> list
     """Every safe radius entered and every pair closer than safety.min_separation_m, named;
     clear: clearances(res, mission) if already computed."""
     ids = [v.id for v in mission.vehicles]
-    out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in (clearances(res, mission) if clear is None else clear).items()
+    clear = clearances(res, mission) if clear is None else clear
+    out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in clear.items()
            for i in np.flatnonzero(c < 0)]
     sep = separations(res)
     lim = mission.safety.min_separation_m
@@ -166,7 +167,8 @@ def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
         }
     found = violations(res, mission, clear)
     return {"vehicles": out, "leader": ids[mission.leader_index], "control_rate_hz": res.control_rate_hz,
-            "seed": res.seed, "settle_s": settle_s, "violations": len(found), "violation_list": found, "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
+            "seed": res.seed, "settle_s": settle_s, "violations": len(found), "violation_list": found,
+            "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
 
 
 def _round(x: float | None, nd: int = 3) -> float | None:

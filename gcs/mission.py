@@ -133,15 +133,18 @@ class ControlParams:
     obstacle_guard: bool               # braking guard on static obstacles (gcs.control.avoid.braking_guard)
     response_s: float                  # the vehicles' velocity response time, s (for the guard)
     speed_rule: str = "shared_rate"    # |V_d|: v_des * ds_i/ds (shared_rate) or v_des (constant), gcs.control.step
-    clearance_m: float = 2.0           # the controller aims this far outside every safe radius (gcs.control.step.Obstacles)
+    # the controller aims this far outside every safe radius (gcs.control.step.Obstacles)
+    clearance_m: float = 2.0
     track_kp: float = 1.0              # velocity tracking PI around the vehicle's own loop (gcs.control.track)
     track_ki_1_s: float = 1.0
     track_max_m_s: float = 3.0         # the tracking correction's authority, m/s
-    moving_rule: str = "front"         # when eq. 23's 90-degree rule acts: "front" or "printed" (avoid.moving_obstacle_rule)
+    # when eq. 23's 90-degree rule acts: "front" or "printed" (avoid.moving_obstacle_rule)
+    moving_rule: str = "front"
     moving_turn: str = "behind"        # which way it turns: "behind" or "printed" (eq. 24)
     moving_evasion: bool = True        # predicted conflicts with moving obstacles evaded early (avoid.evade_moving)
     separation_guard: bool = True      # braking guard between every pair of vehicles, not only neighbours
-    guard_recover_1_s: float = 2.0     # outward command per m inside the guard's gap, 1/s (gcs.control.avoid.braking_guard)
+    # outward command per m inside the guard's gap, 1/s (gcs.control.avoid.braking_guard)
+    guard_recover_1_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -266,7 +269,8 @@ def parse(data) -> Mission:
     route.done()
     for key, p in (("start_m", start), ("goal_m", goal)):
         if not area.contains(p):
-            raise MissionError(f"route.{key}: {list(p)} is outside the area (0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
+            raise MissionError(f"route.{key}: {list(p)} is outside the area "
+                               f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
     obstacles = _obstacles(root.list("obstacles", []), "obstacles", popup=False)
     popups = _obstacles(root.list("popup_obstacles", []), "popup_obstacles", popup=True)
     moving = _moving(root.list("moving_obstacles", []))
@@ -295,7 +299,8 @@ def _area(o: Obj) -> Area:
     size = o.vec("size_m", 2)
     cells = o.raw("cells", required=True, spec={"type": "array", "items": {"type": "integer", "minimum": 2},
                                                 "minItems": 2, "maxItems": 2})
-    if not (isinstance(cells, list) and len(cells) == 2 and all(isinstance(c, int) and not isinstance(c, bool) for c in cells)):
+    whole = isinstance(cells, list) and all(isinstance(c, int) and not isinstance(c, bool) for c in cells)
+    if not (whole and len(cells) == 2):
         raise MissionError(f"area.cells: expected a list of 2 whole numbers, got {cells!r}")
     for i, s in enumerate(size):
         if s <= 0:
@@ -359,8 +364,9 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
     if not leaders:
         raise MissionError("vehicles: no vehicle has role \"leader\" (exactly one must)")
     if len(leaders) > 1:
-        raise MissionError(f"vehicles[{leaders[1]}].role: a second leader (vehicles[{leaders[0]}] is already the leader)")
-    slots = {}
+        raise MissionError(f"vehicles[{leaders[1]}].role: a second leader "
+                           f"(vehicles[{leaders[0]}] is already the leader)")
+    slots: dict[tuple, int] = {}
     for i, v in enumerate(out):
         key = tuple(round(x, 6) for x in v.offset_m)
         if key in slots:
@@ -423,7 +429,8 @@ def _adjacency(spec, vehicles: tuple[Vehicle, ...]) -> np.ndarray:
         a[index[edge[0]], index[edge[1]]] = 1.0
     for i, v in enumerate(vehicles):
         if n > 1 and a[i].sum() == 0:
-            raise MissionError(f"communication: vehicle {v.id!r} receives from nobody (every vehicle needs a neighbour)")
+            raise MissionError(f"communication: vehicle {v.id!r} receives from nobody "
+                               f"(every vehicle needs a neighbour)")
     return a
 
 
@@ -437,7 +444,8 @@ def _planner(o: Obj) -> PlannerParams:
 def _control(o: Obj) -> ControlParams:
     rep = o.obj("vehicle_repulsion", required=False)
     r_min = rep.pos("r_min_m", 5.0)
-    repulsion = Repulsion(rep.pos("b", 1.0), rep.pos("c_m", 5.0), r_min, rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
+    repulsion = Repulsion(rep.pos("b", 1.0), rep.pos("c_m", 5.0), r_min,
+                          rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
     rep.done()
     ob, oc = o.pos("obstacle_b", 1.0), o.pos("obstacle_c_m", 10.0)
     c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, ob, oc,
@@ -487,7 +495,8 @@ def _flight(o: Obj) -> FlightParams:
     f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
                      o.str("on_abort", "hold", choices=("land", "hold")),
                      o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5),
-                     o.str("signing_key_file") if o.raw("signing_key_file", None, spec={"type": "string"}) is not None else None,
+                     o.str("signing_key_file") if o.raw("signing_key_file", None,
+                                                        spec={"type": "string"}) is not None else None,
                      o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
                      o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
     o.done()

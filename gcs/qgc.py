@@ -66,8 +66,8 @@ def to_plan(mission, route_ned_m: np.ndarray) -> dict:
                          for ob in list(mission.obstacles) + list(mission.popup_obstacles)]}
     alt = mission.vehicles[mission.leader_index].altitude_m
     pts = ll(route_ned_m)
-    items = [_item(1, MAV_CMD_NAV_TAKEOFF, *pts[0], alt)]
-    items += [_item(k + 2, MAV_CMD_NAV_WAYPOINT, *p, alt) for k, p in enumerate(pts[1:])]
+    items = [_item(1, MAV_CMD_NAV_TAKEOFF, pts[0][0], pts[0][1], alt)]
+    items += [_item(k + 2, MAV_CMD_NAV_WAYPOINT, p[0], p[1], alt) for k, p in enumerate(pts[1:])]
     return {"fileType": "Plan", "version": 1, "groundStation": "gcs (formation-gcs)",
             "mission": {"version": 2, "firmwareType": MAV_AUTOPILOT_PX4, "vehicleType": MAV_TYPE_QUADROTOR,
                         "globalPlanAltitudeMode": 1, "cruiseSpeed": mission.limits.desired_speed_m_s,

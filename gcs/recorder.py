@@ -11,6 +11,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -70,8 +71,8 @@ class Recorder:
         self.out, self.m, self.log = Path(out), mission, log
         self.record = FlightRecord(rate_hz)
         self.tlog: TlogWriter | None = None
-        self._series = None
-        self._writer = None
+        self._series: TextIO | None = None
+        self._writer: Any = None               # a csv writer on _series
         self._rows: list[tuple] = []          # ticks not yet written (SERIES_BATCH)
 
     def open(self) -> None:
@@ -93,10 +94,10 @@ class Recorder:
 
     # ------------------------------------------------------------ timeseries.csv
     def open_series(self) -> None:
-        self._series = open(self.out / "timeseries.csv", "w", newline="")
-        self._writer = csv.writer(self._series)
+        series = self._series = open(self.out / "timeseries.csv", "w", newline="")
+        self._writer = csv.writer(series)
         self._writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in SERIES_FIELDS])
-        self._series.flush()
+        series.flush()
 
     def series_row(self, t_s: float, phase: str, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
                    cmd_ned_m_s: np.ndarray, zeta_sf_m: np.ndarray) -> None:
@@ -110,7 +111,7 @@ class Recorder:
             self._write_rows()
 
     def _write_rows(self) -> None:
-        if not self._rows or self._writer is None:
+        if not self._rows or self._series is None:
             return
         n = len(self._rows[0][2])
         lat, lon, _ = geo.ned_to_geodetic(self.m.geodetic_origin, np.concatenate([r[2] for r in self._rows]))

@@ -88,7 +88,8 @@ def sim_table(summary: dict, console: Console, mission) -> None:
                       f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}", f"{v['cross_track_rms_m']:.2f}")
         console.print(t)
         if "violations" in m:
-            console.print(f"  safety: {m['violations']} violation(s)" + "".join(f"\n    {v}" for v in m["violation_list"]),
+            listed = "".join(f"\n    {v}" for v in m["violation_list"])
+            console.print(f"  safety: {m['violations']} violation(s)" + listed,
                           style="red" if m["violations"] else "green")
         for e in m["events"]:
             console.print(f"  {e}", style="dim")
@@ -132,7 +133,8 @@ def sweep_table(summary: list[dict], console: Console) -> None:
             ("with violation", "runs_with_violation", "{}"), ("static clear. (m)", "min_clearance_static_m", "{:.1f}"),
             ("moving clear. (m)", "min_clearance_moving_m", "{:.1f}"), ("min sep. (m)", "min_separation_m", "{:.1f}"),
             ("err RMS whole (m)", "err_rms_whole_median_m", "{:.2f}"),
-            ("err RMS settled (m)", "err_rms_settled_median_m", "{:.2f}"), ("err at end max (m)", "err_final_max_m", "{:.2f}"),
+            ("err RMS settled (m)", "err_rms_settled_median_m", "{:.2f}"),
+            ("err at end max (m)", "err_final_max_m", "{:.2f}"),
             ("errors", "errors", "{}")]
     for label, _, _ in cols:
         t.add_column(label, justify="left" if label in ("mission", "method") else "right")

@@ -9,19 +9,23 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def _empty() -> np.ndarray:
+    return np.zeros(0)
+
+
 @dataclass
 class SimResult:
     method: str
     seed: int | None                       # None for a flight (its noise is real)
     control_rate_hz: float
-    t_s: np.ndarray = None                 # (T,)
-    pos_m: np.ndarray = None               # (T, n, 2) true NED positions
-    vel_m_s: np.ndarray = None             # (T, n, 2) true velocities
-    cmd_m_s: np.ndarray = None             # (T, n, 2) V_out
-    zeta_m: np.ndarray = None              # (T, n, 2) formation error (true positions, leader's SF frame)
-    cross_m: np.ndarray = None             # (T, n) distance to own path
-    moving_m: np.ndarray = None            # (T, m, 2) moving obstacle centres
-    avoid_m_s: np.ndarray = None           # (T, n) |the avoidance term| (eq. 25's w) after each tick
-    max_accel_m_s2: np.ndarray = None      # (n,) at the physics rate (sim) or from telemetry (flight)
+    t_s: np.ndarray = field(default_factory=_empty)  # (T,)
+    pos_m: np.ndarray = field(default_factory=_empty)  # (T, n, 2) true NED positions
+    vel_m_s: np.ndarray = field(default_factory=_empty)  # (T, n, 2) true velocities
+    cmd_m_s: np.ndarray = field(default_factory=_empty)  # (T, n, 2) V_out
+    zeta_m: np.ndarray = field(default_factory=_empty)  # (T, n, 2) formation error (true positions, leader's SF frame)
+    cross_m: np.ndarray = field(default_factory=_empty)  # (T, n) distance to own path
+    moving_m: np.ndarray = field(default_factory=_empty)  # (T, m, 2) moving obstacle centres
+    avoid_m_s: np.ndarray | None = None  # (T, n) |the avoidance term| (eq. 25's w) after each tick
+    max_accel_m_s2: np.ndarray = field(default_factory=_empty)  # (n,) at the physics rate (sim), from telemetry (fly)
     tables: list = field(default_factory=list)       # (t_s, PathTables) per plan, first at 0
     events: list = field(default_factory=list)       # (t_s, text)

@@ -163,7 +163,8 @@ def check_plan(mission, tables, static=None) -> PlanReport:
     multicopter slows there and the coordinator (eq. 19) lets it catch up after."""
     m, s = mission, mission.safety
     names = [v.id for v in m.vehicles]
-    errors, warnings = [], []
+    errors: list[str] = []
+    warnings: list[str] = []
     static = list(m.obstacles if static is None else static)
     pts = tables.points_m
     size_n, size_e = m.area.size_m

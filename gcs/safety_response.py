@@ -31,7 +31,8 @@ def _obstacle(lim: Limits, what: str, t_s: float | None):
         k = lim.static_ids.index(what)
         return lim.static_centre_m[k], np.zeros(2), float(lim.static_safe_m[k])
     k = lim.moving_ids.index(what)
-    return lim.moving_start_m[k] + (t_s or 0.0) * lim.moving_vel_m_s[k], lim.moving_vel_m_s[k], float(lim.moving_safe_m[k])
+    centre = lim.moving_start_m[k] + (t_s or 0.0) * lim.moving_vel_m_s[k]
+    return centre, lim.moving_vel_m_s[k], float(lim.moving_safe_m[k])
 
 
 def _closing(v: Violation, pos: np.ndarray, vel: np.ndarray, lim: Limits, t_s: float | None):

@@ -46,7 +46,8 @@ class SafetyWatch:
         return np.where(np.isfinite(best), dv / np.where(np.isfinite(best), best, 1.0), 0.0)
 
     def step(self, t_s: float, t_obstacles_s: float | None, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
-             cmd_ned_m_s: np.ndarray, active: np.ndarray, sample_t_s: np.ndarray | None = None) -> list[safety.Violation]:
+             cmd_ned_m_s: np.ndarray, active: np.ndarray,
+             sample_t_s: np.ndarray | None = None) -> list[safety.Violation]:
         """The violations to act on this tick, each reported once per REPORT_EVERY_S.
         t_s: mission time; t_obstacles_s: the moving obstacles' clock (None before they move);
         sample_t_s (n,): each state's own timestamp (default t_s for all)."""

@@ -4,17 +4,17 @@ same control step as `gcs fly`. Deterministic for a seed."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gcs.control.step import Gains, Obstacles, control_step, guard, initial_state, kernel_inputs, resync
+from gcs.control.step import CtrlState, Gains, Obstacles, control_step, guard, initial_state, kernel_inputs, resync
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
+from gcs.mission import Mission
 from gcs.result import SimResult
 from px4wire import physics
-
 
 
 def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
@@ -67,7 +67,7 @@ def simulate(mission, method: str = "improved", seed: int | None = None, control
 @dataclass
 class _Run:
     """What a simulation carries from step to step."""
-    mission: object
+    mission: Mission
     method: str
     g: Gains
     rng: np.random.Generator
@@ -79,7 +79,7 @@ class _Run:
     steps: int
     res: SimResult
     state: physics.State
-    cst: object
+    cst: CtrlState
     v_out: np.ndarray
     tables: PathTables
     obs: Obstacles
@@ -117,7 +117,7 @@ class _Run:
 
 def _loop_numpy(r: _Run) -> None:
     n, leader, m = len(r.alt), r.leader, r.mission
-    rec = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving", "avoid")}
+    rec: dict[str, list] = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving", "avoid")}
     max_acc = np.zeros(n)
     pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
     sig_p, sig_v = r.sigmas
@@ -188,13 +188,17 @@ def _loop_compiled(r: _Run) -> None:
             k_end = min(k_end, max(tick * r.every, k))
         if k_end == k:                                    # at the event's tick: re-plan, then go on
             r.state = physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy())
-            r.cst = type(r.cst)(idx, course, w, v_out)
+            r.cst = CtrlState(idx, course, w, v_out)
             r.events_until(k * r.dt)
             idx = r.cst.idx.astype(np.int64)
             continue
-        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise, sig_p, sig_v, idx, course, w,
+        # numba's Dispatcher stub does not know the kernel's 43 arguments
+        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise,  # type: ignore[call-arg]
+                           sig_p,
+                           sig_v, idx, course, w,
                            v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
-                           pp, r.wind, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
+                           pp, r.wind, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m,
+                           res.moving_m,
                            res.avoid_m_s, res.max_accel_m_s2)
     r.state = physics.State(pos, vel, thrust, vint)
 

@@ -80,8 +80,12 @@ class Px4Swarm:
     def __init__(self, mission, build: Px4Build, first_instance: int = 0, work_dir: Path | None = None,
                  params: dict[str, float] | None = None, ready_timeout_s: float = 60.0):
         self.m, self.build, self.first = mission, build, first_instance
-        self._tmp = None if work_dir is not None else tempfile.TemporaryDirectory(prefix="gcs-px4-")
-        self.work = Path(work_dir) if work_dir is not None else Path(self._tmp.name)
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        if work_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="gcs-px4-")
+            self.work = Path(self._tmp.name)
+        else:
+            self.work = Path(work_dir)
         self.params = params or {}
         self.ready_timeout_s = ready_timeout_s
         self.procs: list[subprocess.Popen] = []

@@ -82,8 +82,8 @@ class Supervisor:
     returning: set[int] = field(default_factory=set)     # lost ones heard again, being brought back
     streaming_to: set[int] = field(default_factory=set)  # returning ones that get setpoints again
     left_offboard: dict[int, int] = field(default_factory=dict)   # switched out of OFFBOARD by others: mode
-    adjacency: np.ndarray = None
-    stale: np.ndarray = None
+    adjacency: np.ndarray = field(init=False)            # the graph of the vehicles still flown
+    stale: np.ndarray = field(init=False)                # (n,) bool: out of the consensus for stale state
 
     def __post_init__(self) -> None:
         self.full = np.asarray(self.full, float)

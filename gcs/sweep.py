@@ -20,7 +20,8 @@ from gcs.errors import GcsError
 
 ROW_FIELDS = ("mission", "method", "seed", "overrides", "error", "violations", "min_clearance_static_m",
               "min_clearance_moving_m", "min_separation_m", "follower_err_rms_whole_m", "follower_err_rms_settled_m",
-              "follower_err_final_max_m", "follower_err_steady_max_m", "converged_after_s", "max_speed_m_s", "max_cmd_accel_m_s2", "violation_list")
+              "follower_err_final_max_m", "follower_err_steady_max_m", "converged_after_s", "max_speed_m_s",
+              "max_cmd_accel_m_s2", "violation_list")
 
 
 @dataclass(frozen=True)

@@ -57,8 +57,8 @@ def _ports(text: str | None, n: int, what: str) -> list[int] | None:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sitl-stub", description="PX4-like MAVLink vehicles (double integrator) for "
-                                "software-in-the-loop tests. Instance i: sysid i+1, listens on 14580+i, sends to 14540+i.")
+    p = argparse.ArgumentParser(prog="sitl-stub", description="PX4-like MAVLink vehicles for software-in-the-loop "
+                                "tests. Instance i: sysid i+1, listens on 14580+i, sends to 14540+i.")
     src = p.add_mutually_exclusive_group()
     src.add_argument("--count", type=int, help="number of vehicles, spawned 5 m apart along east (default 1)")
     src.add_argument("--mission", help="spawn the mission's vehicles where it puts them, at its geodetic origin")
@@ -68,12 +68,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--target-host", default="127.0.0.1", help="where telemetry goes (default 127.0.0.1)")
     p.add_argument("--base-in-port", type=int, default=14580, help="vehicle i listens on this + i (default 14580)")
     p.add_argument("--base-out-port", type=int, default=14540, help="vehicle i sends to this + i (default 14540)")
-    p.add_argument("--in-ports", help="comma-separated listen ports, one per vehicle (0 = ephemeral); overrides the base")
+    p.add_argument("--in-ports",
+                   help="comma-separated listen ports, one per vehicle (0 = ephemeral); overrides the base")
     p.add_argument("--out-ports", help="comma-separated target ports, one per vehicle; overrides the base")
     p.add_argument("--shared-port", action="store_true",
                    help="every vehicle on one UDP port (the first listen and target port), as one telemetry radio "
                         "carries several vehicles; each answers what is addressed to its system id")
-    p.add_argument("--gcs-port", type=int, default=14550, help="with --gcs-link: where the GCS link sends (default 14550)")
+    p.add_argument("--gcs-port", type=int, default=14550,
+                   help="with --gcs-link: where the GCS link sends (default 14550)")
     p.add_argument("--gcs-link", action="store_true", help="also open PX4's GCS link (18570+i -> 14550)")
     p.add_argument("--gcs-in-base", type=int, default=18570, help="with --gcs-link: vehicle i's GCS link listens on "
                    "this + i (0: ephemeral ports)")
@@ -180,7 +182,8 @@ def config_from_args(a) -> StubConfig:
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
         out_ports=_ports(a.out_ports, n, "--out-ports") or [a.base_out_port + i for i in range(n)],
-        gcs_link=a.gcs_link, gcs_in_base=a.gcs_in_base, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor, physics_hz=a.physics_hz,
+        gcs_link=a.gcs_link, gcs_in_base=a.gcs_in_base, gcs_out_port=a.gcs_port, speed_factor=a.speed_factor,
+        physics_hz=a.physics_hz,
         vehicle=(physics.VehicleParams() if a.vehicle == "px4" else
                  physics.VehicleParams.paper(tau_s=a.tau, v_max_m_s=10.0, wind_drag_1_s=0.3 if a.wind else 0.0)),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
@@ -240,8 +243,8 @@ async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None,
     cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
     print(f"sitl-stub: stopped: {server.now():.2f} simulated s in {wall:.2f} real s, CPU {cpu:.2f} s "
           f"({100 * cpu / max(wall, 1e-9):.0f} % of one core)", flush=True)
-    for e in server.errors[:5]:
-        print(f"sitl-stub: {e}", file=sys.stderr)
+    for err in server.errors[:5]:
+        print(f"sitl-stub: {err}", file=sys.stderr)
     return 0
 
 

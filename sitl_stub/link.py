@@ -18,7 +18,7 @@ from px4wire.frames import parse_datagram
 try:                                               # the C CRC pymavlink itself uses when present
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
 except ImportError:                                # pragma: no cover
-    _mcrf4xx = None
+    _mcrf4xx = None  # type: ignore[assignment]  # pure-Python CRC then
 
 M = mav
 # PX4 1.16's default rates on the offboard link (docs/px4-behaviour.md), Hz

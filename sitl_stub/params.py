@@ -15,7 +15,8 @@ INT32, REAL32 = mav.MAV_PARAM_TYPE_INT32, mav.MAV_PARAM_TYPE_REAL32
 # name: (type, default)
 DEFAULTS: dict[str, tuple[int, float]] = {
     "COM_OF_LOSS_T": (REAL32, 1.0),      # offboard loss timeout, s
-    "COM_OBL_RC_ACT": (INT32, 0),        # offboard loss action: 0 position, 1 altitude, 2 manual, 3 RTL, 4 land, 5 hold, 6 terminate, 7 disarm
+    "COM_OBL_RC_ACT": (INT32, 0),
+    # offboard loss action: 0 position, 1 altitude, 2 manual, 3 RTL, 4 land, 5 hold, 6 terminate, 7 disarm
     "COM_DISARM_PRFLT": (REAL32, 10.0),  # auto-disarm if armed on the ground without take-off, s (after the spool-up)
     "COM_SPOOLUP_TIME": (REAL32, 1.0),   # motor spool-up after arming, s; the pre-flight disarm counts from its end
     "COM_DISARM_LAND": (REAL32, 2.0),    # auto-disarm after landing, s

@@ -20,7 +20,7 @@ from sitl_stub.world import TelemetryFrame, World, homes_from_spawns
 @dataclass
 class StubConfig:
     spawns_ned_m: np.ndarray                       # (n, 2 or 3) spawn points in one common NED frame
-    origin_lla: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    origin_lla: tuple[float, ...] = (47.397742, 8.545594, 488.0)      # lat deg, lon deg, alt m
     bind: str = "127.0.0.1"
     target_host: str = "127.0.0.1"
     in_ports: list[int] | None = None               # default 14580 + i (0: ephemeral)
@@ -35,7 +35,7 @@ class StubConfig:
     vehicle: physics.VehicleParams = field(default_factory=physics.VehicleParams)
     pos_sigma_m: float = 0.0
     vel_sigma_m_s: float = 0.0
-    wind_ned_m_s: tuple[float, float, float] | None = None
+    wind_ned_m_s: tuple[float, ...] | None = None                      # (3,) NED m/s
     seed: int = 0
     faults: Faults = field(default_factory=Faults)
     muted: tuple[int, ...] = ()                     # vehicle indices that never answer
@@ -46,7 +46,7 @@ class StubConfig:
     flyaway: dict[int, tuple[float, float, float]] = field(default_factory=dict)   # index: (from s, vn, ve)
     mode_switch: dict[int, tuple[float, int]] = field(default_factory=dict)      # index: (at s, custom mode)
     signing_key: bytes | None = None                # MAVLink 2 signing on every link (px4wire.signing)
-    shared_port: bool = False                       # every vehicle's offboard link on one socket (in_ports[0], out_ports[0])
+    shared_port: bool = False                       # every offboard link on one socket (in_ports[0], out_ports[0])
 
 
 class _Endpoint(asyncio.DatagramProtocol):
@@ -149,7 +149,7 @@ class StubServer:
                 links.append((cfg.gcs_in_base + i if cfg.gcs_in_base else 0, (cfg.target_host, cfg.gcs_out_port),
                               "gcs"))
             entry = {"sysid": v.sysid}
-            if shared:
+            if shared is not None and shared.transport is not None:
                 entry["offboard_listen"] = shared.transport.get_extra_info("sockname")[1]
                 entry["offboard_target"] = shared.peer[1]
             faults = cfg.faults
@@ -157,7 +157,8 @@ class StubServer:
                 faults = replace(faults, dead_at_s=None, back_at_s=None)
             for port, peer, name in links:
                 tr, ep = await loop.create_datagram_endpoint(
-                    lambda v=v, peer=peer, f=faults: _Endpoint(self, [v], peer, f, rng), local_addr=(cfg.bind, port))
+                    lambda v=v, peer=peer, f=faults: _Endpoint(self, [v], peer, f, rng),  # type: ignore[misc]
+                    local_addr=(cfg.bind, port))
                 ep.links[0].name = name
                 if cfg.signing_key is not None:
                     ep.links[0].enable_signing(cfg.signing_key, len(self.endpoints))

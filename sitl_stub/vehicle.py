@@ -50,7 +50,8 @@ class Px4Vehicle:
         self.deny_arm = False                      # fault: a preflight check that fails
         self.flyaway: tuple[float, float, float] | None = None   # fault: (from s, vn, ve): in OFFBOARD
         self.mode_switch: tuple[float, int] | None = None        # fault: (at s, custom mode): out of OFFBOARD
-        self.brake: tuple[float, np.ndarray] | None = None       # braking into a hold: (since s, velocity at the switch)
+        self.brake: tuple[float,
+                          np.ndarray] | None = None       # braking into a hold: (since s, velocity at the switch)
         # it flies (vn, ve) m/s whatever it is sent (a bad estimate, a frame bug); modes still work
         self.now = 0.0
 
@@ -123,6 +124,8 @@ class Px4Vehicle:
         there; the stub so: at most 3 m/s2, 7.6 m (docs/px4-behaviour.md). Its velocity
         step to zero had braked at up to 8 m/s2, which the ground station's monitor read
         as an acceleration violation before the mode switch's heartbeat came."""
+        if self.brake is None:
+            return
         t0, v0 = self.brake
         a = self.params["MPC_ACC_HOR"]
         left = 1.0 - a * (self.now - t0) / np.hypot(*v0)
@@ -348,21 +351,24 @@ class Px4Vehicle:
             rtl_z = -max(-z, self.params["RTL_RETURN_ALT"])
             horiz = np.hypot(*self.pos[:2])
             if horiz > 1.0:
-                self.world.pos_sp[self.i] = (0.0, 0.0, rtl_z) if abs(z - rtl_z) < 1.0 else (self.pos[0], self.pos[1], rtl_z)
+                self.world.pos_sp[self.i] = (0.0, 0.0, rtl_z) if abs(z - rtl_z) < 1.0 else (self.pos[0], self.pos[1],
+                                                                                            rtl_z)
             else:
                 descending = True
         if descending and armed and self.in_air:
             self.world.pos_sp[self.i, 2] = np.nan
             self.world.vel_sp[self.i] = (0.0, 0.0, self.params["MPC_LAND_SPEED"])
             self.landed_state = mav.MAV_LANDED_STATE_LANDING
-        if armed and self.took_off and z >= -0.05 and abs(vz) < 0.2 and self.landed_state != mav.MAV_LANDED_STATE_ON_GROUND:
+        on_ground = self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
+        if armed and self.took_off and z >= -0.05 and abs(vz) < 0.2 and not on_ground:
             self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
             self.touchdown_time = now
             self.world.pos_sp[self.i] = (self.pos[0], self.pos[1], 0.0)
             self.world.vel_sp[self.i] = 0.0
             self.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
         if armed and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
-            if self.took_off and self.touchdown_time is not None and now - self.touchdown_time >= self.params["COM_DISARM_LAND"]:
+            down_s = None if self.touchdown_time is None else now - self.touchdown_time
+            if self.took_off and down_s is not None and down_s >= self.params["COM_DISARM_LAND"]:
                 self._disarm("Disarmed by landing")
             # commander's handleAutoDisarm: the hysteresis is COM_SPOOLUP_TIME + COM_DISARM_PRFLT
             elif (not self.took_off and self.params["COM_DISARM_PRFLT"] > 0
@@ -376,7 +382,7 @@ class Px4Vehicle:
         if self.mode_switch is not None and now >= self.mode_switch[0] and self.mode == px4.OFFBOARD_MODE:
             self._set_mode(self.mode_switch[1])       # someone else's switch: once
             self.mode_switch = None
-        if self._flying_away() and not self.failsafe:
+        if self.flyaway is not None and self._flying_away() and not self.failsafe:
             self.world.pos_sp[self.i] = (np.nan, np.nan, self.pos[2])
             self.world.vel_sp[self.i] = (self.flyaway[1], self.flyaway[2], 0.0)
 
@@ -403,7 +409,8 @@ class Px4Vehicle:
     def heartbeat(self):
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         main, _ = px4.decode_mode(self.mode)
-        base |= {px4.AUTO: 4 | 8 | 16, px4.OFFBOARD: 4 | 8 | 16, px4.POSCTL: 16 | 64 | 8, px4.ALTCTL: 16 | 64}.get(main, 64 | 16)
+        base |= {px4.AUTO: 4 | 8 | 16, px4.OFFBOARD: 4 | 8 | 16, px4.POSCTL: 16 | 64 | 8,
+                 px4.ALTCTL: 16 | 64}.get(main, 64 | 16)
         if self.armed:
             base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
         status = (mav.MAV_STATE_CRITICAL if self.failsafe else
@@ -447,7 +454,8 @@ class Px4Vehicle:
             return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
         if mid == mav.MAVLINK_MSG_ID_HOME_POSITION:
             h = w.homes_lla[i]
-            return mav.MAVLink_home_position_message(int(round(h[0] * 1e7)), int(round(h[1] * 1e7)), int(round(h[2] * 1e3)),
+            return mav.MAVLink_home_position_message(int(round(h[0] * 1e7)), int(round(h[1] * 1e7)),
+                                                     int(round(h[2] * 1e3)),
                                                      0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(now * 1e6))
         if mid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()

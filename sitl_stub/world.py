@@ -43,7 +43,7 @@ class World:
                 cur[i] = value
                 changes[name] = float(cur[0]) if np.all(cur == cur[0]) else cur
         if changes:
-            self.params = replace(self.params, **changes)
+            self.params = replace(self.params, **changes)  # type: ignore[arg-type]  # names checked above
 
     def step(self, dt_s: float) -> None:
         before = self.state.vel_ned_m_s

@@ -32,7 +32,8 @@ def paper_mission():
 
 # computation in this process (or a short `gcs plan`/`gcs sim`): no stub flight in them
 COMPUTE_MODULES = {"test_cli", "test_control", "test_fuzz", "test_hermite", "test_metrics", "test_mission",
-                   "test_planner", "test_planner_properties", "test_px4_model_fit", "test_response", "test_scenarios", "test_sim",
+                   "test_planner", "test_planner_properties", "test_px4_model_fit", "test_response", "test_scenarios",
+                   "test_sim",
                    "test_stub_physics"}
 
 

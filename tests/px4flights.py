@@ -17,8 +17,8 @@ import time
 from pymavlink import mavutil
 
 from gcs import mission
-from px4wire import px4
 from gcs.sitl import Px4Swarm
+from px4wire import px4
 from tests.conftest import PAPER, ROOT
 
 

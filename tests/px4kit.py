@@ -16,8 +16,8 @@ from types import SimpleNamespace
 import pytest
 from pymavlink import mavutil
 
-from px4wire import px4
 from gcs.stubproc import free_udp_port
+from px4wire import px4
 from tests.conftest import ROOT
 
 SHARED_LAUNCHER = ROOT.parent / "shared" / "px4-sitl" / "px4-sitl"

@@ -132,7 +132,8 @@ class Client:
         return [m for _, m in self.seen[k:] if m.get_type() == "COMMAND_ACK" and m.command == command]
 
     def velocity(self, vn: float, ve: float, vd: float, frame: int = mavutil.mavlink.MAV_FRAME_LOCAL_NED) -> None:
-        self.mav.set_position_target_local_ned_send(0, self.target, 1, frame, 0x0DC7, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0, 0)
+        self.mav.set_position_target_local_ned_send(0, self.target, 1, frame, 0x0DC7, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0,
+                                                    0)
 
     def close(self) -> None:
         self.conn.close()

@@ -64,7 +64,8 @@ def test_repulsion_is_the_negative_gradient_of_eq20():
             continue
         f = avoid.repulsion(delta, 5.0, 15.0, 1.5, 4.0)
         h = 1e-6
-        grad = np.array([(avoid.potential(delta + e, 5.0, 15.0, 1.5, 4.0) - avoid.potential(delta - e, 5.0, 15.0, 1.5, 4.0))
+        grad = np.array([(avoid.potential(delta + e, 5.0, 15.0, 1.5, 4.0) - avoid.potential(delta - e, 5.0, 15.0, 1.5,
+                                                                                            4.0))
                          / (2 * h) for e in (np.array([h, 0]), np.array([0, h]))])
         np.testing.assert_allclose(f, -grad, rtol=1e-5, atol=1e-9)
     assert np.all(avoid.repulsion(np.array([16.0, 0.0]), 5.0, 15.0, 1.0, 4.0) == 0)
@@ -112,7 +113,9 @@ def test_sf_frame_and_formation_error_match_a_per_vehicle_reference():
     a[np.arange(n), (np.arange(n) + 1) % n] = 1.0                           # everybody hears somebody
     zeta = formation_error(pos, pos[0], t, offsets, a)
     for i in range(n):                                                     # eq. 15, one vehicle at a time
-        D = lambda k: np.array([(pos[k] - pos[0]) @ t, (pos[k] - pos[0]) @ np.array([-t[1], t[0]])])
+        def D(k):
+            return np.array([(pos[k] - pos[0]) @ t, (pos[k] - pos[0]) @ np.array([-t[1], t[0]])])
+
         s = sum(a[i, j] * (D(j) - (offsets[j] - offsets[i])) for j in range(n))
         np.testing.assert_allclose(zeta[i], D(i) - s / a[i].sum(), atol=1e-9)
     np.testing.assert_allclose(from_sf(to_sf(pos, t), t), pos, atol=1e-9)

@@ -6,12 +6,13 @@ what they were told; the whole flights through the stub are in tests/test_fly.py
 import asyncio
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import GcsError
 from gcs.fly import Flight
 from gcs.link.vehicle import VehicleState
-from gcs.supervisor import Phase
+from gcs.supervisor import Abort, Phase
 from px4wire import px4
 
 
@@ -91,3 +92,48 @@ def test_finishing_under_hold_holds_the_live_ones_and_lands_the_lost_if_they_hea
     assert f.links[0].told == f.links[1].told == [("mode", px4.HOLD_MODE)]
     assert f.links[2].told == [("command", mav.MAV_CMD_NAV_LAND)]
     assert "finished: holding" in _events(f) and f.sup.phase == Phase.DONE
+
+
+class ConfirmingLink(FakeLink):
+    """A fake link whose vehicle does what it is told (the mode in its next heartbeat)."""
+
+    async def command(self, command: int, *params, **kw) -> int:
+        self.told.append(("command", command))
+        if command == mav.MAV_CMD_NAV_LAND:
+            self.state.custom_mode = px4.LAND_MODE
+        elif command == mav.MAV_CMD_DO_SET_MODE:
+            self.state.custom_mode = px4.custom_mode(int(params[1]), int(params[2]))
+        elif command == mav.MAV_CMD_COMPONENT_ARM_DISARM and params[0] == 0:
+            self.state.armed = False
+        return mav.MAV_RESULT_ACCEPTED
+
+
+def _aborting(mission, tmp_path, policy: str) -> Flight:
+    f = _flight(mission, tmp_path)
+    f.links = [ConfirmingLink(v.id, i + 1) for i, v in enumerate(mission.vehicles)]
+    f.links[2].state.landed_state = mav.MAV_LANDED_STATE_ON_GROUND          # UAV3 armed on the ground
+    f.sup.safety_policy = policy
+    f._apply([a for a in f.sup.violation((0,), "UAV1 inside O1") if not isinstance(a, Abort)])
+    return f
+
+
+@pytest.mark.parametrize("policy, doing, command", [("land_all", "landing", mav.MAV_CMD_NAV_LAND),
+                                                     ("hold_all", "holding", mav.MAV_CMD_DO_SET_MODE)])
+def test_an_abort_lands_or_holds_the_airborne_and_disarms_the_grounded(paper_mission, tmp_path, policy, doing,
+                                                                        command):
+    f = _aborting(paper_mission, tmp_path, policy)
+    asyncio.run(f._abort(GcsError("UAV1 inside O1")))
+    assert f.links[0].told == f.links[1].told == [("command", command)]
+    assert f.links[2].told == [("command", mav.MAV_CMD_COMPONENT_ARM_DISARM)]
+    ev = _events(f)
+    assert f"abort: UAV1 {doing}" in ev and f"abort: UAV2 {doing}" in ev and "abort: UAV3 disarmed" in ev
+    assert "NOT confirmed" not in ev
+
+
+def test_an_abort_leaves_a_vehicle_someone_else_switched_in_its_mode(paper_mission, tmp_path):
+    f = _aborting(paper_mission, tmp_path, "hold_all")
+    f.links[1].state.custom_mode = px4.HOLD_MODE
+    f._apply([a for a in f.sup.watch_modes([lk.state.custom_mode for lk in f.links], px4.OFFBOARD_MODE,
+                                           px4.mode_name) if not isinstance(a, Abort)])
+    asyncio.run(f._abort(GcsError("UAV2 left OFFBOARD")))
+    assert f.links[1].told == [] and "abort: UAV2 left in" in _events(f)

@@ -16,7 +16,8 @@ def _flight(paper_mission, tmp_path, ages_s, latency_s=0.0, k=1.0):
     now = time.monotonic()
     f.links = []
     for i, age in enumerate(ages_s):
-        st = VehicleState(sysid=i + 1, pos_ned_m=np.array([10.0 * i, 0.0, -10.0]), vel_ned_m_s=np.array([2.0, 1.0, 0.0]),
+        st = VehicleState(sysid=i + 1, pos_ned_m=np.array([10.0 * i, 0.0, -10.0]), vel_ned_m_s=np.array([2.0, 1.0,
+                                                                                                         0.0]),
                           pos_rx_s=now - age, latency_s=latency_s)
         f.links.append(SimpleNamespace(name=f"V{i}", state=st))
     return f

@@ -77,7 +77,8 @@ def test_fly_completes_and_writes_the_run_folder(flown):
     proc, out = flown
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert f"run folder: {out}" in proc.stdout
-    for name in ("flight.tlog", "timeseries.csv", "metrics.json", "events.log", "fig9_flight.png", "fig10_comparison.png"):
+    for name in ("flight.tlog", "timeseries.csv", "metrics.json", "events.log", "fig9_flight.png",
+                 "fig10_comparison.png"):
         assert (out / name).stat().st_size > 0, name
     events = (out / "events.log").read_text()
     for step in ("connected", "armed: all", "OFFBOARD: all", "formation: flying", "re-planned",
@@ -183,7 +184,8 @@ def test_a_vehicle_that_never_answers_is_named_and_nothing_is_armed(tmp_path, pa
 
 def test_ctrl_c_mid_flight_leaves_vehicles_holding(tmp_path):
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet", "--no-plots",
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", str(K), "--quiet",
+                             "--no-plots",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         end = time.monotonic() + 120
@@ -222,38 +224,19 @@ def test_a_vehicle_that_refuses_to_arm_is_named_and_the_others_are_disarmed(tmp_
     assert "abort" in (out / "events.log").read_text()
 
 
-def test_a_vehicle_that_drops_out_mid_flight_the_rest_carry_on(tmp_path, paper_doc):
-    """UAV3's link dies 25 s into the stub's time: it is declared lost, the log says so and
-    which fly on (policy continue), and the others land and disarm."""
-    out, events = _flown_ok(tmp_path, _short(paper_doc), *LOSE_UAV3)
-    assert "UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on" in events
-    assert "finished: landed and disarmed (lost: UAV3)" in events
-    assert json.loads((out / "summary.json").read_text())["lost"] == ["UAV3"]
-    msgs = _tlog(out / "flight.tlog")
-    t_lost_cmds = [m for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3]
-    t_last_hb = max(m._timestamp for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3)
-    assert max(m._timestamp for m in t_lost_cmds) < t_last_hb + 1.5       # no longer commanded once lost
-    # the mission time ran out mid-route: the two fly on to a stop on their paths first, and
-    # are told to land only once slow (handed over at speed, PX4's LAND brakes past a_max)
-    assert "mission time 26 s over: stopping" in events
-    for sysid in (1, 2):
-        land = min(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid
-                   and m.command == mavutil.mavlink.MAV_CMD_NAV_LAND)
-        last = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == sysid
-                and m._timestamp < land][-1]
-        assert np.hypot(last.vx, last.vy) / 100.0 < 1.0, (sysid, last)
-
-
 def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
     """gcs fly killed with SIGKILL: the sitl-stub it started stops by itself."""
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet", "--no-plots",
+    proc = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(PAPER), "--speed-factor", "4", "--quiet",
+                             "--no-plots",
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         end = time.monotonic() + 60
-        while time.monotonic() < end and not ((out / "events.log").exists() and "armed" in (out / "events.log").read_text()):
+        log = out / "events.log"
+        while time.monotonic() < end and not (log.exists() and "armed" in log.read_text()):
             time.sleep(0.1)
-        children = subprocess.run(["pgrep", "-f", "sitl_stub.*--exit-with-parent"], capture_output=True, text=True).stdout.split()
+        children = subprocess.run(["pgrep", "-f", "sitl_stub.*--exit-with-parent"], capture_output=True,
+                                  text=True).stdout.split()
         mine = [int(p) for p in children if os.path.exists(f"/proc/{p}") and
                 open(f"/proc/{p}/stat").read().split()[3] == str(proc.pid)]
         assert mine, "no stub child found"
@@ -281,17 +264,36 @@ def test_a_vehicle_that_drops_out_with_policy_hold_makes_all_hold(tmp_path, pape
 BLINK_UAV3 = LOSE_UAV3 + ("--stub-arg=--back-at=31",)           # ... and comes back at 31 s
 
 
-def test_a_lost_vehicle_that_comes_back_rejoins_the_formation(tmp_path, paper_doc):
+def test_a_lost_vehicle_the_rest_fly_on_then_it_comes_back_and_rejoins(tmp_path, paper_doc):
+    """UAV3's link dies 25 s into the stub's time and comes back at 31 s: it is declared lost
+    (policy continue: the others fly on) and no longer commanded, then heard again, streamed
+    setpoints, switched to OFFBOARD and flown to the end; the mission time runs out mid-route
+    and every vehicle stops on its path before it is told to land."""
     out, events = _flown_ok(tmp_path, _short(paper_doc), *BLINK_UAV3)
-    for step in ("UAV3 lost: nothing heard for 3 s", "UAV3 heard again: policy rejoin", "UAV3 back in the formation",
-                 "finished: landed and disarmed\n"):
+    for step in ("UAV3 lost: nothing heard for 3 s; policy continue: UAV1, UAV2 fly on",
+                 "UAV3 heard again: policy rejoin", "UAV3 back in the formation", "finished: landed and disarmed\n"):
         assert step in events, (step, events)
     assert json.loads((out / "summary.json").read_text())["lost"] == []
     msgs = _tlog(out / "flight.tlog")
-    back = max(m._timestamp for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3)
+    sp3 = [m._timestamp for m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and m.target_system == 3]
     hb3 = [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 3]
-    assert any(m.custom_mode == px4.OFFBOARD_MODE for m in hb3 if m._timestamp > back - 20)   # flown again
+    rx3 = np.array([m._timestamp for m in msgs if m.get_srcSystem() == 3])          # every frame it sent
+    k = int(np.argmax(np.diff(rx3)))
+    silent_from, silent_to = rx3[k], rx3[k + 1]                                      # its link dead
+    # once lost (3 s of mission time, under a second at 4x) it is not commanded until heard again
+    quiet = [t for t in sp3 if silent_from + 1.5 < t < silent_to]
+    assert not quiet, (silent_from, silent_to, quiet[:3])
+    assert any(m.custom_mode == px4.OFFBOARD_MODE for m in hb3 if m._timestamp > silent_to)   # flown again
     assert not hb3[-1].base_mode & 128                                                         # and landed
+    # the mission time ran out mid-route: each stops on its path first, and is told to land
+    # only once slow (handed over at speed, PX4's LAND brakes past a_max)
+    assert "mission time 26 s over: stopping" in events
+    for sysid in (1, 2, 3):
+        land = min(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid
+                   and m.command == mavutil.mavlink.MAV_CMD_NAV_LAND)
+        last = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == sysid
+                and m._timestamp < land][-1]
+        assert np.hypot(last.vx, last.vy) / 100.0 < 1.0, (sysid, last)
 
 
 # policy land for a returning vehicle: tests/test_flight_policies.py (the decision and the land
@@ -329,7 +331,8 @@ def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tm
     assert json.loads((out / "mission.json").read_text())["name"] == json.loads(PAPER.read_text())["name"]
     ts = np.genfromtxt(out / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
     for v in m.vehicles:
-        n, e, _ = pymap3d.geodetic2ned(ts[f"{v.id}_lat_deg"], ts[f"{v.id}_lon_deg"], o.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
+        n, e, _ = pymap3d.geodetic2ned(ts[f"{v.id}_lat_deg"], ts[f"{v.id}_lon_deg"], o.alt_m, o.lat_deg, o.lon_deg,
+                                       o.alt_m)
         np.testing.assert_allclose(n, ts[f"{v.id}_n_m"], atol=0.01)
         np.testing.assert_allclose(e, ts[f"{v.id}_e_m"], atol=0.01)
     gj = json.loads((out / "tracks.geojson").read_text())
@@ -337,7 +340,8 @@ def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tm
     tracks = {f["properties"]["id"]: f for f in gj["features"] if f["properties"]["kind"] == "track"}
     assert set(tracks) == {v.id for v in m.vehicles}
     last = tracks["UAV1"]["geometry"]["coordinates"][-1]                 # [lon, lat, alt]
-    assert last[1] == pytest.approx(ts["UAV1_lat_deg"][-1], abs=1e-7) and last[0] == pytest.approx(ts["UAV1_lon_deg"][-1], abs=1e-7)
+    assert last[1] == pytest.approx(ts["UAV1_lat_deg"][-1],
+                                    abs=1e-7) and last[0] == pytest.approx(ts["UAV1_lon_deg"][-1], abs=1e-7)
     circles = {f["properties"]["id"]: f for f in gj["features"] if f["properties"]["kind"] == "obstacle"}
     assert set(circles) == {ob.id for ob in list(m.obstacles) + list(m.popup_obstacles)}
     for ob in m.obstacles:

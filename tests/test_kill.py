@@ -41,7 +41,8 @@ def test_sigkill_mid_flight_every_vehicle_leaves_offboard_and_lands_apart(tmp_pa
     try:
         assert wait_for(ready.exists, 15.0)
         out = tmp_path / "run"
-        gcs = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(mission), "--quiet", "--no-plots", "--out", str(out)],
+        gcs = subprocess.Popen([sys.executable, "-m", "gcs", "fly", str(mission), "--quiet", "--no-plots", "--out",
+                                str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         events = out / "events.log"
         assert wait_for(lambda: events.exists() and "formation: flying" in events.read_text(), 60.0), \

@@ -60,21 +60,28 @@ def _mutations():
         ("goal outside area", setp(["route", "goal_m"], [-5, 10]), "route.goal_m"),
         ("start outside area", setp(["route", "start_m"], [201, 10]), "route.start_m"),
         ("duplicate vehicle id", setp(["vehicles", 2, "id"], "UAV1"), "vehicles: duplicate vehicle id 'UAV1'"),
-        ("duplicate obstacle id", setp(["popup_obstacles", 0, "id"], "O3"), "obstacles / popup_obstacles / moving_obstacles: duplicate"),
+        ("duplicate obstacle id", setp(["popup_obstacles", 0, "id"], "O3"),
+         "obstacles / popup_obstacles / moving_obstacles: duplicate"),
         ("no leader", setp(["vehicles", 1, "role"], "follower"), "vehicles: no vehicle has role"),
-        ("two leaders", lambda d: d["vehicles"][0].update(role="leader", offset_m=[0, 0, 0]), "vehicles[1].role: a second leader"),
+        ("two leaders", lambda d: d["vehicles"][0].update(role="leader", offset_m=[0, 0, 0]),
+         "vehicles[1].role: a second leader"),
         ("bad role", setp(["vehicles", 0, "role"], "boss"), "vehicles[0].role: must be one of leader, follower"),
-        ("shared slot", setp(["vehicles", 2, "offset_m"], [0, -20, 0]), "vehicles[2].offset_m: [0.0, -20.0, 0.0] is the same formation slot"),
+        ("shared slot", setp(["vehicles", 2, "offset_m"], [0, -20, 0]),
+         "vehicles[2].offset_m: [0.0, -20.0, 0.0] is the same formation slot"),
         ("leader offset", setp(["vehicles", 1, "offset_m"], [0, 5, 0]), "vehicles[1].offset_m: the leader's offset"),
         ("bad connection", setp(["vehicles", 0, "connection"], "carrier pigeon"), "vehicles[0].connection"),
-        ("short vector", setp(["vehicles", 0, "position_m"], [1]), "vehicles[0].position_m: expected a list of 2 numbers"),
-        ("safe radius below radius", setp(["obstacles", 0, "safe_radius_m"], 1), "obstacles[0].safe_radius_m: must be >= 5"),
+        ("short vector", setp(["vehicles", 0, "position_m"], [1]),
+         "vehicles[0].position_m: expected a list of 2 numbers"),
+        ("safe radius below radius", setp(["obstacles", 0, "safe_radius_m"], 1),
+         "obstacles[0].safe_radius_m: must be >= 5"),
         ("m_a out of range", setp(["planner", "m_a"], 1.5), "planner.m_a: must be <= 1"),
         ("bad planner mode", setp(["planner", "mode"], "dijkstra"), "planner.mode: must be one of plain, paper, cost"),
         ("bad comm edge", setp(["communication"], [["UAV1", "UAV9"]]), "communication[0]: unknown vehicle id 'UAV9'"),
-        ("isolated vehicle", setp(["communication"], [["UAV1", "UAV2"], ["UAV2", "UAV1"]]), "communication: vehicle 'UAV3' receives from nobody"),
+        ("isolated vehicle", setp(["communication"], [["UAV1", "UAV2"], ["UAV2", "UAV1"]]),
+         "communication: vehicle 'UAV3' receives from nobody"),
         ("physics step above control period", setp(["sim", "dt_s"], 0.1), "sim.dt_s"),
-        ("pop-up known at 0", setp(["popup_obstacles", 0, "known_at_s"], 0), "popup_obstacles[0].known_at_s: must be > 0"),
+        ("pop-up known at 0", setp(["popup_obstacles", 0, "known_at_s"], 0),
+         "popup_obstacles[0].known_at_s: must be > 0"),
         ("obstacles not a list", setp(["obstacles"], {"id": "x"}), "obstacles: expected a list"),
         ("vehicle not an object", setp(["vehicles", 0], 7), "vehicles[0]: expected an object"),
         ("non-finite", setp(["limits", "v_max_m_s"], float("inf")), "limits.v_max_m_s: expected a finite number"),
@@ -113,7 +120,8 @@ def test_custom_graph_loads(paper_doc):
     np.testing.assert_array_equal(m.adjacency, [[0, 1, 0], [1, 0, 0], [0, 1, 0]])
 
 
-@pytest.mark.parametrize("url", ["udpin:0.0.0.0:14540", "udp://:14541", "serial:///dev/ttyUSB0:57600", "tcp:127.0.0.1:5760"])
+@pytest.mark.parametrize("url", ["udpin:0.0.0.0:14540", "udp://:14541", "serial:///dev/ttyUSB0:57600",
+                                 "tcp:127.0.0.1:5760"])
 def test_connection_urls_accepted(paper_doc, url):
     paper_doc["vehicles"][0]["connection"] = url
     assert mission.parse(paper_doc).vehicles[0].connection == url

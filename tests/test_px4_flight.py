@@ -13,8 +13,8 @@ import pymap3d
 import pytest
 
 from gcs import metrics
-from px4wire import px4
 from gcs.sim import simulate
+from px4wire import px4
 from tests import px4flights
 from tests.px4kit import require_px4
 

@@ -153,7 +153,8 @@ def _param(c: Client, name: str, tries: int = 3):
 def test_parameters_read_and_set_bytewise(client):
     c = client
     loss_t = _param(c, "COM_OF_LOSS_T")
-    assert loss_t is not None and loss_t.param_type == M.MAV_PARAM_TYPE_REAL32 and loss_t.param_value == pytest.approx(1.0)
+    assert loss_t is not None and loss_t.param_type == M.MAV_PARAM_TYPE_REAL32
+    assert loss_t.param_value == pytest.approx(1.0)
     vel_p = _param(c, "MPC_XY_VEL_P_ACC")
     assert vel_p is not None and vel_p.param_value == pytest.approx(1.8)       # the model's own parameters too
     act = _param(c, "COM_OBL_RC_ACT")
@@ -163,13 +164,15 @@ def test_parameters_read_and_set_bytewise(client):
     t0 = time.monotonic()
     c.c.mav.param_set_send(c.t.sysid, 1, b"COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", want))[0],
                            M.MAV_PARAM_TYPE_INT32)
-    assert c.wait(lambda s: any(p.param_id == "COM_OBL_RC_ACT" and struct.unpack("<i", struct.pack("<f", p.param_value))[0]
+    assert c.wait(lambda s: any(p.param_id == "COM_OBL_RC_ACT" and struct.unpack("<i", struct.pack("<f",
+                                                                                                   p.param_value))[0]
                                 == want for p in s.since(t0, "PARAM_VALUE")), 3)
 
 
 def test_set_message_interval_sets_the_rate(client):
     c = client
-    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000) == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                     100_000) == M.MAV_RESULT_ACCEPTED
     time.sleep(0.5)
     t0 = time.monotonic()
     time.sleep(3.0)

@@ -32,7 +32,8 @@ def test_a_mission_round_trips_through_a_qgc_plan(tmp_path, paper_mission):
     plan = json.loads(plan_f.read_text())
     assert plan["fileType"] == "Plan" and plan["version"] == 1 and plan["mission"]["version"] == 2
     items = plan["mission"]["items"]
-    assert items[0]["command"] == qgc.MAV_CMD_NAV_TAKEOFF and {i["command"] for i in items[1:]} == {qgc.MAV_CMD_NAV_WAYPOINT}
+    assert items[0]["command"] == qgc.MAV_CMD_NAV_TAKEOFF
+    assert {i["command"] for i in items[1:]} == {qgc.MAV_CMD_NAV_WAYPOINT}
     leader = paper_mission.vehicles[paper_mission.leader_index]
     assert {i["Altitude"] for i in items} == {leader.altitude_m}
     assert plan["geoFence"]["polygons"][0]["inclusion"] is True

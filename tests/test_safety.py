@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from gcs import mission, safety
-from px4wire import px4
 from gcs.formation import plan_tables
+from px4wire import px4
 from tests.conftest import low
-from tests.test_fly import _fly_doc as _fly, _tlog
+from tests.test_fly import _fly_doc as _fly
+from tests.test_fly import _tlog
 
 pytestmark = pytest.mark.timeout(200)
 
@@ -118,10 +119,12 @@ def test_pre_arm_refusal_in_gcs_fly_arms_nothing(tmp_path, paper_doc):
     assert arms == []
 
 
-@pytest.mark.parametrize("policy, doing", [("hold_all", "holding"), ("land_all", "landing")])
+# land_all: the same path to the supervisor's Abort; what _abort then sends (land, not hold)
+# is tests/test_flight_policies.py's, without a flight
+@pytest.mark.parametrize("policy, doing", [("hold_all", "holding")])
 def test_a_vehicle_flying_away_stops_the_flight_under_hold_all_or_land_all(tmp_path, paper_doc, policy, doing):
     """UAV1 flies west at 8 m/s from 22 s whatever it is sent: the monitor predicts it
-    crossing the fence, and the policy holds or lands everybody, confirmed from HEARTBEAT."""
+    crossing the fence, and the policy holds everybody, confirmed from HEARTBEAT."""
     low(paper_doc)
     paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = policy

@@ -42,7 +42,8 @@ def test_no_run_of_the_suite_enters_a_safe_radius_or_breaks_the_separation(rows)
            if r["error"] or r["violations"]]
     assert bad == []
     for r in rows:
-        m = mission.load(SCENARIOS / f"{r['mission']}.json" if r["mission"] != "paper" else ROOT / "missions/paper.json")
+        path = SCENARIOS / f"{r['mission']}.json" if r["mission"] != "paper" else ROOT / "missions/paper.json"
+        m = mission.load(path)
         assert r["min_separation_m"] >= m.safety.min_separation_m, r
         for key in ("min_clearance_static_m", "min_clearance_moving_m"):
             assert r[key] is None or r[key] >= 0.0, r

@@ -11,11 +11,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from px4wire import px4, signing  # noqa: E402
-from px4wire.errors import WireError  # noqa: E402
 from gcs.errors import GcsError  # noqa: E402
 from gcs.link.urls import Endpoint  # noqa: E402
 from gcs.link.vehicle import VehicleLink  # noqa: E402
+from px4wire import px4, signing  # noqa: E402
+from px4wire.errors import WireError  # noqa: E402
 from sitl_stub.link import Link  # noqa: E402
 from tests.stubkit import ORIGIN, Client, running_stub, wait_for  # noqa: E402
 
@@ -202,7 +202,8 @@ def test_a_signed_flight_end_to_end(tmp_path, paper_doc):
     _key_file(tmp_path, "formation passphrase")
     from tests.conftest import low
 
-    doc = dict(low(paper_doc), sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"], signing_key_file="key"))
+    doc = dict(low(paper_doc), sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"],
+                                                                                     signing_key_file="key"))
     proc, out = _fly_doc(tmp_path, doc)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     events = (out / "events.log").read_text()

@@ -107,7 +107,8 @@ def test_cli_sim_json_and_plots(tmp_path):
     for m in data["methods"].values():
         assert m["leader"] == "UAV2"
         for v in m["vehicles"].values():
-            assert {"formation_error_rms_m", "formation_error_max_m", "min_vehicle_distance_m", "min_obstacle_distance_m",
+            assert {"formation_error_rms_m", "formation_error_max_m", "min_vehicle_distance_m",
+                    "min_obstacle_distance_m",
                     "max_speed_m_s", "max_accel_m_s2", "cross_track_rms_m"} <= set(v)
             assert {"O1", "M1", "P1"} <= set(v["min_obstacle_distance_m"])
     assert set(data["ratio_improved_to_traditional"]) == {"UAV1", "UAV2", "UAV3"}

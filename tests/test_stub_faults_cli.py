@@ -115,7 +115,8 @@ def test_gcs_link_streams_to_its_own_port_and_answers_there():
                 seen |= {m.get_type() for m in parser.parse_buffer(sock.recv(4096)) or []}
             assert "HEARTBEAT" in seen
             enc = mav.MAVLink(None, 255, 190)
-            sock.sendto(mav.MAVLink_param_request_read_message(1, 1, b"MAV_SYS_ID", -1).pack(enc), ("127.0.0.1", gcs_in))
+            sock.sendto(mav.MAVLink_param_request_read_message(1, 1, b"MAV_SYS_ID", -1).pack(enc), ("127.0.0.1",
+                                                                                                    gcs_in))
             end = time.monotonic() + 3
             while "PARAM_VALUE" not in seen and time.monotonic() < end:
                 seen |= {m.get_type() for m in parser.parse_buffer(sock.recv(4096)) or []}

@@ -89,7 +89,8 @@ def test_wind_pushes_the_px4_vehicle_until_its_integrator_holds():
 
 def test_wind_pushes_the_paper_vehicle_when_enabled():
     p = VehicleParams.paper(wind_drag_1_s=0.3)
-    s, _, _ = run(airborne(1, p=p), Command.velocity(np.zeros((1, 3))), 5.0, p=p, wind_ned_m_s=np.array([0.0, 5.0, 0.0]))
+    s, _, _ = run(airborne(1, p=p), Command.velocity(np.zeros((1, 3))), 5.0, p=p, wind_ned_m_s=np.array([0.0, 5.0,
+                                                                                                         0.0]))
     assert s.pos_ned_m[0, 1] > 0.5
 
 

@@ -15,10 +15,12 @@ from numba import njit
 
 GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
                "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
-               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s",
+               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2",
+               "track_max_m_s",
                "speed_scale", "evade", "turn_printed", "separation_m", "guard_recover_1_s")
 (V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE, TURN_PRINTED, SEPARATION,
+ LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE,
+ TURN_PRINTED, SEPARATION,
  RECOVER) = range(len(GAIN_FIELDS))
 EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
 RECOVER_MAX = 2.0                 # avoid.RECOVER_MAX_M_S
@@ -113,7 +115,7 @@ def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
     half = math.asin(min(r / dist, 1.0))
     bn = max(math.sqrt(bx * bx + by * by), _EPS)
     ex0, ey0, px0, sc0, rt0 = 0.0, 0.0, 0.0, 0.0, False
-    ex1, ey1, px1, sc1, rt1 = 0.0, 0.0, 0.0, 0.0, False
+    ex1, ey1, px1, sc1 = 0.0, 0.0, 0.0, 0.0
     for e in range(2):                                        # the two edges of the cone
         sign = 1.0 if e == 0 else -1.0
         c, s = math.cos(sign * half), math.sin(sign * half)
@@ -126,7 +128,7 @@ def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
         if e == 0:
             ex0, ey0, px0, sc0, rt0 = ex, ey, p, sc, rt
         else:
-            ex1, ey1, px1, sc1, rt1 = ex, ey, p, sc, rt
+            ex1, ey1, px1, sc1 = ex, ey, p, sc              # the second edge's side is not needed
     first = rt0 if abs(sc0 - sc1) < EVADE_TIE else sc0 <= sc1
     if first:
         return px0 * ex0 + bx, px0 * ey0 + by

@@ -112,7 +112,7 @@ RECOVER_MAX_M_S = 2.0   # the recovery's outward speed at most (braking_guard)
 
 
 def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.ndarray, r_safe: np.ndarray,
-                  a_brake: float, response_s: float, margin_m: float = 0.5,
+                  a_brake: float, response_s: float | np.ndarray, margin_m: float = 0.5,
                   obs_vel: np.ndarray | None = None, recover_1_s: float = 0.0) -> np.ndarray:
     """Commands v (n, 2) with each static obstacle's approach speed limited so the vehicle
     can still stop before its safe radius: from where it will be once the command takes

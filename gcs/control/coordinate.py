@@ -10,7 +10,8 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
     return 2.0 / (1.0 + np.exp(-x)) - 1.0
 
 
-def coordinate(v_d: np.ndarray, along_error_m: np.ndarray, delta_v: float, gain_1_m: float = 1.0) -> np.ndarray:
+def coordinate(v_d: np.ndarray, along_error_m: np.ndarray, delta_v: float | np.ndarray,
+               gain_1_m: float = 1.0) -> np.ndarray:
     """V_r = V_d - dv f(e) along V_d (eq. 19): e > 0 is ahead of the slot, so it slows.
     v_d (n, 2), along_error_m (n,) -> (n, 2)."""
     speed = np.linalg.norm(v_d, axis=1, keepdims=True)

@@ -12,18 +12,19 @@ c by least squares over every window so far, weighted by exp(-age / FORGET_S); t
 given only once the fit has seen MIN_SEEN_S of samples and an RMS setpoint-to-velocity
 gap of MIN_GAP_M_S (a vehicle in steady flight says nothing about its lag).
 
-That fit is not the guard's response_s: PX4's loop undershoots and creeps, and a
-first-order lag fitted to it is longer than the 63 % step time. Measured on the paper
-mission, the fit at the flight's end came to 1.08-1.38 s on PX4 1.16 SIH and at most
-1.75 s at any time of 9 flights (3 vehicles each), 2.22 s on head_on (whose leader
-brakes hard); 1.01-1.49 s on the stub's PX4-like model. So a vehicle's guards count response_s until its fit exceeds REFERENCE_S, above
-that range, and response_s x tau / TYPICAL_S (the fit's middle there) from RAMP_S above
-it on; a vehicle like those keeps response_s, and gcs sim, which flies the model,
-predicts the flight. The stub with MPC_XY_VEL_P_ACC at 0.4 (PX4's default 1.8) fits at
-2.8 s, 6 s into the formation; with response_s its UAV1 entered O1's safe radius, with
-the fit's 1.7-1.8 s it kept 2.5 m outside (tests/test_fly.py). At a third of the default
-it fits at 2.3-2.4 s, as close to PX4's top as the fit can tell apart. Velocity noise biases the fit
-a little short (v(t) is in both sides): the side that leaves response_s as it is.
+That fit is not the guard's response_s: PX4's loop undershoots and creeps, and a first-
+order lag fitted to it is longer than the 63 % step time. Measured on the paper mission,
+the fit at the flight's end came to 1.08-1.38 s on PX4 1.16 SIH and at most 1.75 s at any
+time of 9 flights (3 vehicles each), 2.22 s on head_on (whose leader brakes hard);
+1.01-1.49 s on the stub's PX4-like model. So a vehicle's guards count response_s until its
+fit exceeds REFERENCE_S, above that range, and response_s x tau / TYPICAL_S (the fit's
+middle there) from RAMP_S above it on; a vehicle like those keeps response_s, and gcs sim,
+which flies the model, predicts the flight. The stub with MPC_XY_VEL_P_ACC at 0.4 (PX4's
+default 1.8) fits at 2.8 s, 6 s into the formation; with response_s its UAV1 entered O1's
+safe radius, with the fit's 1.7-1.8 s it kept 2.5 m outside (tests/test_fly.py). At a
+third of the default it fits at 2.3-2.4 s, as close to PX4's top as the fit can tell
+apart. Velocity noise biases the fit a little short (v(t) is in both sides): the side that
+leaves response_s as it is.
 """
 
 from __future__ import annotations

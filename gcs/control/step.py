@@ -79,7 +79,8 @@ class Gains:
         return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
                    1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
                    c.moving_obstacle_c_m, c.leak_tau_s,
-                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s, speed_rule=c.speed_rule,
+                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s,
+                   speed_rule=c.speed_rule,
                    track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s, track_max_m_s=c.track_max_m_s,
                    track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2, moving_rule=c.moving_rule,
                    moving_turn=c.moving_turn, evade=c.moving_evasion,
@@ -155,7 +156,8 @@ def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
 
 def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: PathTables,
                  obs: Obstacles, g: Gains, adjacency: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
-                 dt_s: float, method: str = "improved", backend: str = "compiled") -> tuple[np.ndarray, CtrlState, Diag]:
+                 dt_s: float, method: str = "improved",
+                 backend: str = "compiled") -> tuple[np.ndarray, CtrlState, Diag]:
     """V_out (n, 2) for every vehicle, the next controller state and diagnostics.
     backend "compiled" runs gcs.control._kernel (the same laws, compiled); "numpy" runs
     the expression below, which is the one to read against the paper."""

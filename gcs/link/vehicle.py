@@ -12,15 +12,16 @@ import struct
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mav
 
-from px4wire import px4
 from gcs.errors import GcsError
 from gcs.link.tlog import TlogWriter
 from gcs.link.urls import Endpoint
+from px4wire import px4
 from px4wire.frames import parse_datagram
 
 GCS_SYSID, GCS_COMPID = 255, mav.MAV_COMP_ID_MISSIONPLANNER
@@ -144,7 +145,7 @@ class VehicleLink(asyncio.DatagramProtocol):
         self._rx.robust_parsing = True
         self._tx = mav.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.signed = signing_key is not None
-        if self.signed:
+        if signing_key is not None:
             from px4wire import signing
 
             # a telemetry radio's RADIO_STATUS is the one frame PX4 also takes unsigned
@@ -154,8 +155,8 @@ class VehicleLink(asyncio.DatagramProtocol):
         self.forwards: list = []                            # gcs.link.forward.Forwarder: frames out as they came
         self.siblings: set = set()                          # system ids of the links sharing this one's connection
         self.notices: list[str] = []                        # for the flight's event log
-        self._transport = None
-        self._peer = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
+        self._transport: Any = None                      # asyncio's datagram transport, or _StreamTransport
+        self._peer: tuple[str, int] | str | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
         self._acks: dict[int, list] = {}
         self._params: dict[str, list] = {}
         self._chunks: dict[int, dict] = {}
@@ -195,7 +196,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 lk._transport, lk._peer = tr, "stream"
             self._reader_task = asyncio.create_task(self._read_stream(reader, links))
         elif ep.kind == "serial":
-            import serial                            # pyserial; only needed for serial links
+            import serial  # pyserial; only needed for serial links
 
             try:
                 port = serial.Serial(ep.device, ep.port, timeout=0.05)

@@ -74,8 +74,8 @@ def plan(grid: Grid, start_m, goal_m, mode: str = "paper", m_a: float = 0.5) -> 
     path = grid.centres_m(cells if len(cells) > 1 else np.repeat(cells, 2, axis=0))
     path[0], path[-1] = start_m, goal_m
     return Route(mode, cells, path, int(expanded), polyline_length(path),
-                 threat_cost(path, grid.obstacles, grid.cell_m), float(np.min(clearance(densify(path, grid.cell_m / 4),
-                                                                                         grid.obstacles), initial=np.inf)),
+                 threat_cost(path, grid.obstacles, grid.cell_m),
+                 float(np.min(clearance(densify(path, grid.cell_m / 4), grid.obstacles), initial=np.inf)),
                  elapsed_ms)
 
 

@@ -33,7 +33,8 @@ class ObstacleArrays:
 
 
 def threat(points_m: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
-    """T(x, y) = sum_i omega_i max(0, r_i,max - r_i) (eq. 6, clamped as docs/paper-reading.md §3), for (..., 2) points."""
+    """T(x, y) = sum_i omega_i max(0, r_i,max - r_i) (eq. 6, clamped as docs/paper-reading.md §3),
+    for (..., 2) points."""
     p = np.asarray(points_m, float)
     r = np.linalg.norm(p[..., None, :] - obs.center_m, axis=-1)          # (..., k)
     return np.sum(obs.weight * np.maximum(0.0, obs.influence_m - r), axis=-1)

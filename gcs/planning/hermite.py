@@ -81,7 +81,8 @@ class HermitePath:
         self._d2 = self._p.derivative(2)
         u = params.u
         n = np.maximum(2, np.ceil(np.diff(u) / _TABLE_STEP_M).astype(int))
-        self._u_tab = np.concatenate([np.linspace(a, b, k, endpoint=False) for a, b, k in zip(u[:-1], u[1:], n)] + [u[-1:]])
+        self._u_tab = np.concatenate([np.linspace(a, b, k, endpoint=False)
+                                      for a, b, k in zip(u[:-1], u[1:], n)] + [u[-1:]])
         self._p_tab = self._p(self._u_tab)
         speed = np.linalg.norm(self._d1(self._u_tab), axis=1)
         self._s_tab = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(self._u_tab))])

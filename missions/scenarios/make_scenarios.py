@@ -11,7 +11,6 @@ starts where, at 4 m/s on its heading, it reaches the leader's nominal position
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from pathlib import Path
