@@ -10,8 +10,9 @@ STAMP  := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	# uv installs the same packages in seconds (pip took a minute); pip if uv cannot be had
+	($(BIN)/pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python --quiet -e '.[test]') \
+		|| $(BIN)/pip install --quiet -e '.[test]'
 	# compile the numba kernels once now (cached on disk): compiling holds the GIL for
 	# seconds, which a first sped-up flight would feel as a stalled link
 	$(BIN)/gcs sim missions/paper.json --method improved --json --control-rate 50 > /dev/null

@@ -19,7 +19,7 @@ from pymavlink import mavutil
 from gcs import mission
 from gcs.sitl import Px4Swarm
 from px4wire import px4
-from tests.conftest import PAPER, ROOT
+from tests.conftest import PAPER, ROOT, low
 
 
 def _fly(path, out) -> subprocess.Popen:
@@ -59,7 +59,10 @@ def fly_all(tmp_path_factory, build) -> dict:
             _, stderr = proc.communicate(timeout=300)
             results[name] = (missions[name], proc.returncode, stderr, runs[name])
     try:
-        results["kill"] = _kill_mid_formation(tmp_path_factory.mktemp("px4_kill"), paper_doc, paper_mission, build)
+        # low (4-6 m, not 10-14): about 14 s less climb and landing in PX4's real time; the
+        # test is about what PX4 does when the setpoints stop, not about altitude
+        results["kill"] = _kill_mid_formation(tmp_path_factory.mktemp("px4_kill"), low(json.loads(PAPER.read_text())),
+                                              paper_mission, build)
     except Exception as e:                                # raised again in its own test
         results["kill"] = e
     return results
