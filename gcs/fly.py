@@ -23,7 +23,7 @@ from gcs.control.response import GuardResponse
 from gcs.control.step import Gains
 from gcs.errors import GcsError
 from gcs.flight_links import FlightLinks, open_links
-from gcs.formation import PathTables, replan_tables
+from gcs.formation import replan_tables
 from gcs.formation_control import FormationControl, plan_and_warm
 from gcs.link.vehicle import VehicleLink, to_ned
 from gcs.mission import Mission
@@ -69,7 +69,6 @@ class Flight:
         self.watch = SafetyWatch(mission)
         self.response = GuardResponse([v.id for v in mission.vehicles], self.gains.response_s, self.rate)
         self.control: FormationControl | None = None
-        self.tables: PathTables | None = None  # the paths flown, once planned
         self.pending: list = []                # pop-up obstacles not yet known
         self._replan_job: tuple | None = None  # (the pop-up, the worker's future)
         self.t_formation = 0.0                 # mission time the formation phase began
@@ -210,7 +209,6 @@ class Flight:
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
         tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets, self.gains)
-        self.tables = tables
         self.record.tables.append((self.now(), tables))
         report = safety.check_plan(m, tables)
         for w in report.warnings:
@@ -503,7 +501,6 @@ class Flight:
             except GcsError as e:
                 self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
                 return
-            self.tables = tables
             c.swap(tables, pos[:, :2])
             self.record.tables.append((tm, tables))
             self.event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")
