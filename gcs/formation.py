@@ -20,6 +20,7 @@ TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
 _END_BLEND = 8                # samples over which obstacle smoothing fades out at a path's ends
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
+DEGREE_FLOOR = 1e-12          # a vehicle with no neighbours: its consensus term is zero, not 0 / 0
 
 
 def normal_of(tangent: np.ndarray) -> np.ndarray:
@@ -210,5 +211,5 @@ def formation_error(pos_ne_m: np.ndarray, leader_pos_ne_m: np.ndarray, leader_ta
     """
     D = to_sf(pos_ne_m - leader_pos_ne_m, leader_tangent)
     E = D - offsets_sf_m[:, :2]
-    deg = np.maximum(adjacency.sum(axis=1, keepdims=True), 1e-12)
+    deg = np.maximum(adjacency.sum(axis=1, keepdims=True), DEGREE_FLOOR)
     return E - (adjacency @ E) / deg

@@ -8,7 +8,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from gcs.control.step import CtrlState, Gains, Obstacles, control_step, guard, initial_state, kernel_inputs, resync
+from gcs.control.step import (
+    CtrlState,
+    Diag,
+    Gains,
+    Obstacles,
+    control_step,
+    guard,
+    initial_state,
+    kernel_inputs,
+    resync,
+)
 from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.formation import PathTables, formation_error, plan_tables, replan_tables
@@ -164,21 +174,24 @@ def _loop_compiled(r: _Run) -> None:
 
     n, m = len(r.alt), r.mission
     ticks = r.steps // r.every + 1
-    noise = r.rng.standard_normal((ticks, 2, n, 2))      # the numpy loop's draws, in its order
-    n_mov = len(m.moving_obstacles)
+    noise = _simkernel.Noise(r.rng.standard_normal((ticks, 2, n, 2)), *r.sigmas)   # the numpy loop's draws, in order
     res = r.res
     res.t_s, res.cross_m, res.avoid_m_s = np.empty(ticks), np.empty((ticks, n)), np.empty((ticks, n))
     res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m = (np.empty((ticks, n, 2)) for _ in range(4))
-    res.moving_m = np.empty((ticks, n_mov, 2))
+    res.moving_m = np.empty((ticks, len(m.moving_obstacles), 2))
     res.max_accel_m_s2 = np.zeros(n)
-    pos, vel = r.state.pos_ned_m.copy(), r.state.vel_ned_m_s.copy()
-    idx, course = r.cst.idx.astype(np.int64), r.cst.course_rad.astype(float)
-    w, v_out = r.cst.w_avoid_m_s.astype(float), r.v_out.astype(float)
-    pp = _simkernel.phys_params(r.vp)
-    thrust = np.zeros((n, 3)) if r.state.acc_ned_m_s2 is None else r.state.acc_ned_m_s2.copy()
-    vint = np.zeros((n, 3)) if r.state.vel_int_m_s2 is None else r.state.vel_int_m_s2.copy()
-    integ, sp = np.zeros(n), r.v_out.astype(float).copy()
-    sig_p, sig_v = r.sigmas
+    trace = _simkernel.Trace(res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m, res.moving_m,
+                             res.avoid_m_s, res.max_accel_m_s2)
+    s = r.state
+    body = _simkernel.Bodies(s.pos_ned_m.copy(), s.vel_ned_m_s.copy(),
+                             np.zeros((n, 3)) if s.acc_ned_m_s2 is None else s.acc_ned_m_s2.copy(),
+                             np.zeros((n, 3)) if s.vel_int_m_s2 is None else s.vel_int_m_s2.copy(),
+                             np.zeros(n), r.v_out.astype(float).copy(), (-r.alt).astype(float))
+    ctrl = _ctrl_arrays(r.cst, r.v_out)
+    scratch = CtrlState(np.empty(n, np.int64), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+    diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
+    phys = _simkernel.phys_record(r.vp)
+    adjacency, offsets = np.ascontiguousarray(m.adjacency, float), np.ascontiguousarray(r.offsets, float)
     k = 0
     while k <= r.steps:
         t_event = r.next_event_s()
@@ -187,20 +200,22 @@ def _loop_compiled(r: _Run) -> None:
             tick = int(np.ceil(t_event / (r.every * r.dt) - 1e-9))
             k_end = min(k_end, max(tick * r.every, k))
         if k_end == k:                                    # at the event's tick: re-plan, then go on
-            r.state = physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy())
-            r.cst = CtrlState(idx, course, w, v_out)
+            r.state = physics.State(body.pos_ned_m.copy(), body.vel_ned_m_s.copy(), body.thrust_m_s2.copy(),
+                                    body.vel_int_m_s2.copy())
+            r.cst = ctrl
             r.events_until(k * r.dt)
-            idx = r.cst.idx.astype(np.int64)
+            ctrl = _ctrl_arrays(r.cst, ctrl.v_out_m_s)
             continue
-        # numba's Dispatcher stub does not know the kernel's 43 arguments
-        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, pos, vel, thrust, vint, integ, sp, -r.alt, noise,  # type: ignore[call-arg]
-                           sig_p,
-                           sig_v, idx, course, w,
-                           v_out, *kernel_inputs(r.tables, r.obs, r.g, r.method), m.adjacency, r.offsets, r.leader,
-                           pp, r.wind, res.t_s, res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m, res.cross_m,
-                           res.moving_m,
-                           res.avoid_m_s, res.max_accel_m_s2)
-    r.state = physics.State(pos, vel, thrust, vint)
+        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, body, noise, ctrl, scratch, diag,  # type: ignore[call-arg]
+                           *kernel_inputs(r.tables, r.obs, r.g), r.method == "traditional", adjacency, offsets,
+                           r.leader, phys, r.wind, trace)
+    r.state = physics.State(body.pos_ned_m, body.vel_ned_m_s, body.thrust_m_s2, body.vel_int_m_s2)
+
+
+def _ctrl_arrays(cst: CtrlState, v_out: np.ndarray) -> CtrlState:
+    """The controller state as the compiled loop updates it in place (its own arrays, typed)."""
+    return CtrlState(cst.idx.astype(np.int64), cst.course_rad.astype(float), cst.w_avoid_m_s.astype(float),
+                     v_out.astype(float))
 
 
 def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult,

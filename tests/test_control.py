@@ -221,52 +221,6 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
     assert np.linalg.norm(graze) > 5.0 and graze[0, 1] < 0.0     # slides round, not stopped
 
 
-@pytest.mark.parametrize("seed", range(8))
-def test_the_compiled_step_equals_the_numpy_step_on_random_states(seed):
-    """gcs.control._kernel against the numpy expression: random swarms near static and
-    moving obstacles and each other, both methods, both 90-degree-rule readings, guard on
-    and off, both eq. 24 turns, evasion and the separation guard on and off; V_out,
-    progress, course, the avoidance integral and every diagnostic."""
-    from dataclasses import replace
-
-    rng = np.random.default_rng(seed)
-    leader = HermitePath.through(np.array([[0.0, 0.0], [60.0, 40.0], [150.0, 60.0], [220.0, 160.0]]))
-    n = int(rng.integers(2, 9))
-    offsets = np.column_stack([rng.uniform(-30, 0, n), rng.uniform(-30, 30, n)])
-    offsets[0] = 0.0
-    tables = follower_tables(leader, offsets)
-    N = tables.points_m.shape[1]
-    at = int(rng.integers(0, 200)) if seed < 6 else N - 4           # seeds 6, 7: arriving at the paths' ends
-    pos = tables.points_m[:, at] + rng.normal(0, 6 if seed < 6 else 2, (n, 2))
-    vel = rng.normal(0, 3, (n, 2))
-    centre = pos.mean(axis=0)
-    obs = Obstacles(centre + rng.normal(0, 15, (3, 2)), rng.uniform(3, 8, 3), rng.uniform(20, 40, 3),
-                    centre + rng.normal(0, 20, (2, 2)) - 5.0 * rng.normal(0, 1, (2, 2)), rng.normal(0, 3, (2, 2)),
-                    np.array([25.0, 10.0]), np.array([40.0, 30.0]))
-    adj = (rng.random((n, n)) < 0.7).astype(float)
-    np.fill_diagonal(adj, 0.0)
-    st = CtrlState(rng.integers(0, 150, n) if seed < 6 else np.full(n, N - 8), rng.uniform(-np.pi, np.pi, n),
-                   rng.normal(0, 1, (n, 2)),
-                   rng.normal(0, 4, (n, 2)))
-    leader_i = int(rng.integers(0, n))
-    for method in ("improved", "traditional"):
-        for rule in ("front", "printed"):
-            for guard, speed, turn, evade, sep in ((True, "shared_rate", "behind", True, 6.0),
-                                                   (False, "shared_rate", "printed", False, 0.0),
-                                                   (True, "constant", "printed", True, 0.0),
-                                                   (True, "shared_rate", "behind", False, 9.0)):
-                g = replace(_gains(), moving_rule=rule, guard=guard, speed_rule=speed, moving_turn=turn, evade=evade,
-                            separation_m=sep)
-                a = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "numpy")
-                b = control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, leader_i, 0.02, method, "compiled")
-                np.testing.assert_allclose(b[0], a[0], atol=1e-9, err_msg=f"{method} {rule} {guard}")
-                np.testing.assert_array_equal(b[1].idx, a[1].idx)
-                for x, y in ((b[1].course_rad, a[1].course_rad), (b[1].w_avoid_m_s, a[1].w_avoid_m_s),
-                             (b[2].zeta_sf_m, a[2].zeta_sf_m), (b[2].cross_track_m, a[2].cross_track_m),
-                             (b[2].ref_m, a[2].ref_m)):
-                    np.testing.assert_allclose(x, y, atol=1e-9)
-
-
 def test_the_shared_rate_is_each_paths_arc_length_per_leader_metre():
     """On a circle of radius 60 m turning right, an offset path 20 m to the right (inside)
     runs at 40/60 of the leader's arc length per metre, one 20 m to the left at 80/60:

@@ -142,7 +142,7 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
 
     rng = np.random.default_rng(1)
     vp = physics.VehicleParams() if model == "px4" else physics.VehicleParams.paper(a_max_m_s2=5.0, v_max_m_s=10.0)
-    pp = _simkernel.phys_params(vp)
+    phys = _simkernel.phys_record(vp)
     for _ in range(50):
         n = 6
         pos = np.column_stack([rng.normal(0, 50, (n, 2)), -np.abs(rng.normal(0, 5, n)) * (rng.random(n) < 0.8)])
@@ -153,7 +153,7 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
         want = physics.step(physics.State(pos.copy(), vel.copy(), thrust.copy(), vint.copy()),
                             physics.Command(np.column_stack([np.full((n, 2), np.nan), z_sp]),
                                             np.column_stack([v_sp, np.zeros(n)])), 0.01, vp, wind_ned_m_s=wind)
-        _simkernel.physics_step(pos, vel, thrust, vint, z_sp, v_sp, 0.01, pp, wind)
+        _simkernel.physics_step(pos, vel, thrust, vint, z_sp, v_sp, 0.01, phys, wind)
         np.testing.assert_allclose(pos, want.pos_ned_m, atol=1e-12)
         np.testing.assert_allclose(vel, want.vel_ned_m_s, atol=1e-12)
         if model == "px4":
@@ -161,23 +161,31 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
             np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)
 
 
-def test_an_edit_to_the_control_kernels_empties_the_sim_kernels_cache(monkeypatch):
-    """numba's disk cache checks only a function's own file, and gcs._simkernel.run inlines
-    gcs.control._kernel (a guard edit there once left gcs sim on the old guard): the
-    module keeps a stamp of those files and empties its own cache when it differs."""
+@pytest.mark.parametrize("module", ["gcs._simkernel", "gcs.control._kernel"])
+def test_an_edit_to_a_module_a_kernel_depends_on_empties_its_cache(monkeypatch, module):
+    """numba's disk cache checks only a function's own file, and the kernels take constants
+    and functions from other modules (a guard edit in gcs.control._kernel once left gcs
+    sim on the old guard): each kernel module keeps a stamp of those files (gcs._jitcache)
+    and empties its own cache, every function of it, when the stamp differs."""
+    import importlib
     from pathlib import Path
 
-    from gcs import _simkernel
+    from numba.core.registry import CPUDispatcher
 
+    from gcs import _jitcache
+
+    mod = importlib.import_module(module)
+    funcs = [f for f in vars(mod).values() if isinstance(f, CPUDispatcher) and f.py_func.__module__ == module]
     flushed = []
-    monkeypatch.setattr(type(_simkernel.run._cache), "flush", lambda self: flushed.append(self))
-    mark = Path(_simkernel.run._cache._cache_path) / "_simkernel.deps"
-    _simkernel._drop_stale_cache()                       # stamp up to date (written at import)
+    monkeypatch.setattr(type(funcs[0]._cache), "flush", lambda self: flushed.append(self))
+    mark = Path(funcs[0]._cache._cache_path) / f"{module.rsplit('.', 1)[-1]}.deps"
+    assert not _jitcache.drop_stale_cache(module, mod.DEPENDS_ON)   # stamp up to date (written at import)
     assert flushed == [] and mark.exists()
     stamp = mark.read_text()
-    mark.write_text("an older gcs.control._kernel")
-    _simkernel._drop_stale_cache()
-    assert len(flushed) == 3 and mark.read_text() == stamp
+    mark.write_text("an older gcs.control.avoid")
+    assert _jitcache.drop_stale_cache(module, mod.DEPENDS_ON)
+    assert len(flushed) == len(funcs) > 3 and mark.read_text() == stamp
+    assert {"gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step"} <= set(mod.DEPENDS_ON)
 
 
 def test_start_hover_starts_at_rest_like_gcs_fly(paper_mission):

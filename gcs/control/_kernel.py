@@ -1,9 +1,16 @@
-"""The control step compiled (numba, cached on disk): the same laws as gcs.control.step's
-numpy expression (eq. 17-25, docs/paper-reading.md §7-10), in loops over vehicles, so one tick for a
-hundred vehicles costs microseconds instead of numpy's per-call overhead. tests check it
-against the numpy step on random states; gcs.control.step is the one to read.
+"""gcs.control.step compiled (numba, cached on disk), function for function.
 
-Every function takes plain arrays; `gp` holds the gains in the order of GAIN_FIELDS.
+Each function here has the name of the numpy function it mirrors (gcs.control.step,
+.pathfollow, .avoid, .coordinate, gcs.formation) and works on one vehicle (scalars) where
+the numpy one works on all of them (arrays); every constant is the numpy module's, imported,
+never written twice. The kernels take typed records: the gains as a (1,) record of
+step.GAINS_DTYPE (fields by name), the paths as step.KernelPaths, the obstacles as
+step.Obstacles, the controller state and diagnostics as step.CtrlState and step.Diag.
+gcs.control.step is the one to read against the paper; tests/test_kernel_equivalence.py
+holds the two together, and shows that it catches a change to one side.
+
+A per-tick call from Python costs about as much as numpy's dispatch on one array, so
+gcs fly runs the compiled step too; gcs._simkernel calls it from compiled code.
 """
 
 from __future__ import annotations
@@ -13,107 +20,135 @@ import math
 import numpy as np
 from numba import njit
 
-GAIN_FIELDS = ("v_des", "v_min", "v_max", "a_max", "delta_v", "l1_m", "coord_gain_1_m", "rep_b", "rep_c_m",
-               "rep_r_min_m", "rep_r_max_m", "obs_b", "obs_c_m", "mov_b", "mov_c_m", "leak_tau_s", "mass_factor",
-               "kp_traditional", "predict_s", "arrive_m", "response_s", "track_kp", "track_ki_1_s", "track_slew_m_s2",
-               "track_max_m_s",
-               "speed_scale", "evade", "turn_printed", "separation_m", "guard_recover_1_s")
-(V_DES, V_MIN, V_MAX, A_MAX, DELTA_V, L1, COORD_GAIN, REP_B, REP_C, REP_RMIN, REP_RMAX, OBS_B, OBS_C, MOV_B, MOV_C,
- LEAK_TAU, MASS, KP_TRAD, PREDICT, ARRIVE, RESPONSE, TRACK_KP, TRACK_KI, TRACK_SLEW, TRACK_MAX, SPEED_SCALE, EVADE,
- TURN_PRINTED, SEPARATION,
- RECOVER) = range(len(GAIN_FIELDS))
-EVADE_LAG, EVADE_TIE = 0.5, 0.2   # gcs.control.avoid's
-RECOVER_MAX = 2.0                 # avoid.RECOVER_MAX_M_S
-TURN_FLOOR = 1.0                  # gcs.control.pathfollow.TURN_SPEED_FLOOR_M_S
-BACK, AHEAD = 20, 240         # the progress search window (gcs.control.pathfollow)
-_EPS = 1e-9
+from gcs._jitcache import drop_stale_cache
+from gcs.control.avoid import (
+    EPS,
+    EVADE_LAG,
+    EVADE_MIN_CLOSING_M_S,
+    EVADE_STILL_M2_S2,
+    EVADE_TIE,
+    GUARD_MARGIN_M,
+    RECOVER_MAX_M_S,
+    REPULSION_X_FLOOR,
+)
+from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, TURN_SPEED_FLOOR_M_S
+from gcs.control.step import OBSTACLE_BRAKE_FRACTION, SEPARATION_BRAKE_FRACTION, TRADITIONAL_HEADING_MIN_M_S
+from gcs.formation import DEGREE_FLOOR
+
+# --- gcs.control.avoid ---------------------------------------------------------------
 
 
 @njit(cache=True, inline="always")
-def _repulsion(dx, dy, r_min, r_max, b, c):
-    """eq. 21 force on a vehicle at offset (dx, dy) from a source (avoid.repulsion)."""
-    d = math.sqrt(dx * dx + dy * dy)
-    if d >= r_max:
-        return 0.0, 0.0
-    th = math.tanh(max((d - r_min) / c, 1e-3))
-    mag = (b / c) * (1.0 - th * th) / (th * th) / max(d, _EPS)
-    return mag * dx, mag * dy
-
-
-@njit(cache=True, inline="always")
-def cap_xy(x, y, limit):
-    """(x, y) scaled down to a norm of at most limit (avoid.cap_norm, physics._limit_xy)."""
+def cap_norm(x, y, limit):
+    """(x, y) scaled down to a norm of at most limit (avoid.cap_norm)."""
     n = math.sqrt(x * x + y * y)
-    s = min(1.0, limit / max(n, _EPS))
+    s = min(1.0, limit / max(n, EPS))
     return x * s, y * s
 
 
 @njit(cache=True, inline="always")
-def _guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
+def repulsion(dx, dy, r_min, r_max, b, c):
+    """eq. 21's force on a vehicle at offset (dx, dy) from a source (avoid.repulsion)."""
+    d = math.sqrt(dx * dx + dy * dy)
+    if d >= r_max:
+        return 0.0, 0.0
+    th = math.tanh(max((d - r_min) / c, REPULSION_X_FLOOR))
+    mag = (b / c) * (1.0 - th * th) / (th * th) / max(d, EPS)
+    return mag * dx, mag * dy
+
+
+@njit(cache=True)
+def vehicle_repulsion(i, pos, adjacency, g, cap):
+    """eq. 22 on vehicle i: its neighbours' forces, each capped (avoid.vehicle_repulsion)."""
+    fx, fy = 0.0, 0.0
+    for j in range(pos.shape[0]):
+        if adjacency[i, j] != 0.0:
+            ux, uy = repulsion(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], g.rep_r_min_m, g.rep_r_max_m, g.rep_b,
+                               g.rep_c_m)
+            ux, uy = cap_norm(ux, uy, cap)
+            fx += adjacency[i, j] * ux
+            fy += adjacency[i, j] * uy
+    return fx, fy
+
+
+@njit(cache=True)
+def obstacle_repulsion(px, py, obs, g, cap):
+    """The static obstacles' forces on a vehicle at (px, py), each capped (avoid.obstacle_repulsion)."""
+    fx, fy = 0.0, 0.0
+    for k in range(obs.static_centre_m.shape[0]):
+        ux, uy = repulsion(px - obs.static_centre_m[k, 0], py - obs.static_centre_m[k, 1], obs.static_r_min_m[k],
+                           obs.static_r_max_m[k], g.obs_b, g.obs_c_m)
+        ux, uy = cap_norm(ux, uy, cap)
+        fx += ux
+        fy += uy
+    return fx, fy
+
+
+@njit(cache=True, inline="always")
+def predicted_offset(dx, dy, wx, wy, horizon_s):
+    """The offset (dx, dy) at closest approach within horizon_s, relative velocity (wx, wy)
+    (avoid.predicted_offset)."""
+    if horizon_s <= 0:
+        return dx, dy
+    tc = min(max(-(dx * wx + dy * wy) / max(wx * wx + wy * wy, EPS), 0.0), horizon_s)
+    return dx + tc * wx, dy + tc * wy
+
+
+@njit(cache=True)
+def moving_obstacle_rule(ux, uy, vrx, vry, bx, by, tx, ty, g):
+    """eq. 23-24 on the repulsion (ux, uy) of an obstacle moving at (bx, by), for a vehicle
+    commanding (vrx, vry) whose target lies along (tx, ty) from the obstacle (avoid.moving_obstacle_rule)."""
+    c2 = ux * by - uy * bx
+    if g.printed_rule:
+        apply = (vrx * uy - vry * ux) * c2 <= 0.0
+    else:
+        apply = ux * bx + uy * by > 0.0
+    if not (apply and math.sqrt(ux * ux + uy * uy) > 0.0):
+        return ux, uy
+    if g.turn_printed:
+        r = math.radians(-90.0 if tx * by - ty * bx > 0.0 else 90.0)
+    else:
+        r = math.radians(90.0 if c2 < 0.0 else -90.0)
+    cr, sr = math.cos(r), math.sin(r)
+    return cr * ux - sr * uy, sr * ux + cr * uy
+
+
+@njit(cache=True, inline="always")
+def braking_guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
     """avoid.braking_guard for one vehicle commanding (vx, vy), flying (vlx, vly), at
-    offset (dx, dy) from a source moving at (ox, oy) with safe radius r."""
-    d = max(math.sqrt(dx * dx + dy * dy), _EPS)
+    offset (dx, dy) from one source moving at (ox, oy) with safe radius r."""
+    d = max(math.sqrt(dx * dx + dy * dy), EPS)
     nx, ny = dx / d, dy / d
     hx, hy = dx + response * (vlx - ox), dy + response * (vly - oy)
-    gap = min(math.sqrt(hx * hx + hy * hy), d) - r - 0.5
-    allowed = math.sqrt(2.0 * a_b * gap) if gap > 0.0 else max(recover * gap, -RECOVER_MAX)
+    gap = min(math.sqrt(hx * hx + hy * hy), d) - r - GUARD_MARGIN_M
+    allowed = math.sqrt(2.0 * a_b * gap) if gap > 0.0 else max(recover * gap, -RECOVER_MAX_M_S)
     ex = max(-((vx - ox) * nx + (vy - oy) * ny) - allowed, 0.0)
     return vx + ex * nx, vy + ex * ny
 
 
-@njit(cache=True, inline="always")
-def _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, response):
-    """gcs.control.step.guard for vehicle i commanding (vx, vy), whose velocity response
-    time is response: every static obstacle, every moving one relative to its velocity,
-    every other vehicle (separation_m > 0)."""
-    a_b = 0.5 * gp[A_MAX]
-    for k in range(st_c.shape[0]):
-        vx, vy = _guard(vx, vy, pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], 0.0, 0.0, vel[i, 0], vel[i, 1],
-                        st_rmin[k], a_b, response, gp[RECOVER])
-    for k in range(mv_start.shape[0]):
-        bx, by = mv_vel[k, 0], mv_vel[k, 1]
-        vx, vy = _guard(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
-                        bx, by, vel[i, 0], vel[i, 1], mv_rmin[k], a_b, response, gp[RECOVER])
-    if gp[SEPARATION] > 0.0:
-        for j in range(pos.shape[0]):
-            if j != i:
-                vx, vy = _guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                vel[i, 0], vel[i, 1], gp[SEPARATION], 0.25 * gp[A_MAX], response, gp[RECOVER])
-    return vx, vy
-
-
 @njit(cache=True)
-def guard_kernel(t, pos, vel, v, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, response):
-    """gcs.control.step.guard on v (n, 2) in place, response (n,) each vehicle's response
-    time (the caller checks the guard switch)."""
-    for i in range(v.shape[0]):
-        v[i, 0], v[i, 1] = _guards(i, v[i, 0], v[i, 1], t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp,
-                                   response[i])
-
-
-@njit(cache=True, inline="always")
-def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
+def evade_moving(vx, vy, dx, dy, bx, by, r_m, a_max, response):
     """avoid.evade_moving for one vehicle commanding (vx, vy) at offset (dx, dy) from a
     moving obstacle with velocity (bx, by) and safe radius r_m."""
     wx, wy = vx - bx, vy - by
     ww = wx * wx + wy * wy
-    if ww <= 1e-6:
+    if ww <= EVADE_STILL_M2_S2:
         return vx, vy
     wn = math.sqrt(ww)
     r = r_m + EVADE_LAG * response * wn
-    t = max(-(dx * wx + dy * wy) / max(ww, 1e-9), 0.0)
+    t = max(-(dx * wx + dy * wy) / max(ww, EPS), 0.0)
     mx, my = dx + t * wx, dy + t * wy
-    wc = max(wn, 1.0)
-    if math.sqrt(mx * mx + my * my) >= r or t > response + 2.0 * wc / a_max + r / wc:
+    wc = max(wn, EVADE_MIN_CLOSING_M_S)
+    if math.sqrt(mx * mx + my * my) >= r or t > response + 2.0 * wc / a_max + r / wc:   # avoid.evasion_horizon_s
         return vx, vy
-    dist = max(math.sqrt(dx * dx + dy * dy), _EPS)
+    dist = max(math.sqrt(dx * dx + dy * dy), EPS)
     if dist <= r:                                             # inside: the approach taken out
         ox, oy = dx / dist, dy / dist
         a = min(wx * ox + wy * oy, 0.0)
         return wx - a * ox + bx, wy - a * oy + by
     ax, ay = -dx / dist, -dy / dist
     half = math.asin(min(r / dist, 1.0))
-    bn = max(math.sqrt(bx * bx + by * by), _EPS)
+    bn = max(math.sqrt(bx * bx + by * by), EPS)
     ex0, ey0, px0, sc0, rt0 = 0.0, 0.0, 0.0, 0.0, False
     ex1, ey1, px1, sc1 = 0.0, 0.0, 0.0, 0.0
     for e in range(2):                                        # the two edges of the cone
@@ -122,7 +157,7 @@ def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
         ex, ey = c * ax - s * ay, s * ax + c * ay
         de = dx * ex + dy * ey
         ox, oy = dx - de * ex, dy - de * ey                   # where the edge passes the centre
-        sc = (ox * bx + oy * by) / bn / max(math.sqrt(ox * ox + oy * oy), _EPS)
+        sc = (ox * bx + oy * by) / bn / max(math.sqrt(ox * ox + oy * oy), EPS)
         rt = wx * ey - wy * ex > 0.0
         p = max(wx * ex + wy * ey, 0.0)
         if e == 0:
@@ -133,6 +168,57 @@ def _evade(vx, vy, dx, dy, bx, by, r_m, a_max, response):
     if first:
         return px0 * ex0 + bx, px0 * ey0 + by
     return px1 * ex1 + bx, px1 * ey1 + by
+
+
+# --- gcs.control.pathfollow -------------------------------------------------------------
+
+
+@njit(cache=True)
+def nearest(points, i, px, py, idx0):
+    """(sample, distance m) of vehicle i's path nearest (px, py), searched from idx0
+    BACK_SAMPLES back to AHEAD_SAMPLES ahead (pathfollow.nearest)."""
+    n_s = points.shape[1]
+    best, bk = np.inf, 0
+    for j in range(-BACK_SAMPLES, AHEAD_SAMPLES):
+        k = min(max(idx0 + j, 0), n_s - 1)
+        dx, dy = points[i, k, 0] - px, points[i, k, 1] - py
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best, bk = d2, k
+    return bk, math.sqrt(best)
+
+
+@njit(cache=True)
+def l1_reference(points, i, px, py, k0, cross, l1_m):
+    """Vehicle i's L1 reference point (pathfollow.l1_reference)."""
+    n_s = points.shape[1]
+    kref = min(k0 + AHEAD_SAMPLES - 1, n_s - 1)
+    for j in range(AHEAD_SAMPLES):
+        k = min(k0 + j, n_s - 1)
+        dx, dy = points[i, k, 0] - px, points[i, k, 1] - py
+        if math.sqrt(dx * dx + dy * dy) >= l1_m:
+            kref = k
+            break
+    if cross >= l1_m:
+        kref = k0
+    return points[i, kref, 0], points[i, kref, 1]
+
+
+@njit(cache=True)
+def l1_course_rate(course, speed, px, py, rx, ry, a_max):
+    """d(course)/dt from the L1 law (eq. 17, pathfollow.l1_course_rate)."""
+    lx, ly = rx - px, ry - py
+    l1_len = max(math.sqrt(lx * lx + ly * ly), L1_MIN_M)
+    x = math.atan2(ly, lx) - course
+    eta = math.atan2(math.sin(x), math.cos(x))
+    v = max(speed, TURN_SPEED_FLOOR_M_S)
+    a = min(max(2.0 * v * v * math.sin(eta) / l1_len, -a_max), a_max)     # eq. 17
+    if abs(eta) > math.pi / 2:                                # past 90 degrees: turn at the limit
+        a = a_max if eta > 0 else -a_max
+    return a / v
+
+
+# --- gcs.formation and gcs.control.coordinate --------------------------------------------
 
 
 @njit(cache=True)
@@ -151,143 +237,178 @@ def formation_error(pos, leader, tx, ty, offsets, adjacency, out_zeta):
             deg += adjacency[i, j]
             sx += adjacency[i, j] * e[j, 0]
             sy += adjacency[i, j] * e[j, 1]
-        deg = max(deg, 1e-12)
+        deg = max(deg, DEGREE_FLOOR)
         out_zeta[i, 0], out_zeta[i, 1] = e[i, 0] - sx / deg, e[i, 1] - sy / deg
 
 
+@njit(cache=True, inline="always")
+def coordinate(vdx, vdy, along_error_m, delta_v, gain_1_m):
+    """V_r = V_d - dv f(e) along V_d (eq. 19, coordinate.coordinate)."""
+    sp = math.sqrt(vdx * vdx + vdy * vdy)
+    f = 2.0 / (1.0 + math.exp(-gain_1_m * along_error_m)) - 1.0   # coordinate.sigmoid
+    k = delta_v * f / max(sp, EPS)
+    return vdx - k * vdx, vdy - k * vdy
+
+
+# --- gcs.control.step ---------------------------------------------------------------------
+
+
 @njit(cache=True)
-def control_kernel(t, pos, vel, idx0, course0, w0, vout0, points, tangents, s_m, rate, shared_rate, st_c, st_rmin,
-                   st_rmax,
-                   mv_start, mv_vel, mv_rmin, mv_rmax, gp, traditional, printed_rule, guard, adjacency, offsets,
-                   leader, dt, out_v, out_idx, out_course, out_w, out_zeta, out_cross, out_ref):
-    """One control tick for n vehicles; writes V_out (n, 2) and the next state and
-    diagnostics into the out_ arrays (same meaning as control_step's)."""
+def desired_speed(paths, i, k, g):
+    """(|V_d| m/s, path remaining m) of vehicle i at sample k (step.desired_speed)."""
+    n_s = paths.s_m.shape[0]
+    remaining = paths.s_m[n_s - 1] - paths.s_m[k]
+    speed = g.v_des * g.speed_scale * min(max(remaining / g.arrive_m, 0.0), 1.0)
+    if g.shared_rate:
+        lo, hi = (g.v_min + g.delta_v) / g.v_des, (g.v_max - g.delta_v) / g.v_des
+        speed *= min(max(paths.rate[i, k], lo), hi)
+    return speed, remaining
+
+
+@njit(cache=True)
+def arrival(paths, i, px, py, remaining, vdx, vdy, g):
+    """(V_d north, east, taper) of vehicle i (step.arrival)."""
+    if remaining >= g.arrive_m:
+        return vdx, vdy, 1.0
+    n_s = paths.points_m.shape[1]
+    ex, ey = paths.points_m[i, n_s - 1, 0] - px, paths.points_m[i, n_s - 1, 1] - py
+    de = math.sqrt(ex * ex + ey * ey)
+    taper = min(max(de / g.arrive_m, 0.0), 1.0)
+    k = g.v_des * g.speed_scale * taper / max(de, EPS)
+    return k * ex, k * ey, taper
+
+
+@njit(cache=True)
+def reference_velocity(vd, zeta, pos, vel, offsets, leader, taper, g, traditional, out_vr):
+    """V_r (n, 2) into out_vr: eq. 19's coordinator or the traditional baseline (step.reference_velocity)."""
     n = pos.shape[0]
-    n_s = points.shape[1]
-    speed, taper = np.empty(n), np.empty(n)
-    vd = np.empty((n, 2))
-    vr = np.empty((n, 2))
-    # progress, cross-track, L1 reference and course (pathfollow.nearest, l1_reference, eq. 17-18)
-    for i in range(n):
-        best, bk = np.inf, 0
-        for j in range(-BACK, AHEAD):
-            k = min(max(idx0[i] + j, 0), n_s - 1)
-            dx, dy = points[i, k, 0] - pos[i, 0], points[i, k, 1] - pos[i, 1]
-            d2 = dx * dx + dy * dy
-            if d2 < best:
-                best, bk = d2, k
-        out_idx[i] = bk
-        cross = math.sqrt(best)
-        out_cross[i] = cross
-        remaining = s_m[n_s - 1] - s_m[bk]
-        speed[i] = gp[V_DES] * gp[SPEED_SCALE] * min(max(remaining / gp[ARRIVE], 0.0), 1.0)
-        if shared_rate:                                       # the shared parameter's rate (step.py)
-            lo, hi = (gp[V_MIN] + gp[DELTA_V]) / gp[V_DES], (gp[V_MAX] - gp[DELTA_V]) / gp[V_DES]
-            speed[i] *= min(max(rate[i, bk], lo), hi)
-        kref = min(bk + AHEAD - 1, n_s - 1)
-        for j in range(AHEAD):
-            k = min(bk + j, n_s - 1)
-            dx, dy = points[i, k, 0] - pos[i, 0], points[i, k, 1] - pos[i, 1]
-            if math.sqrt(dx * dx + dy * dy) >= gp[L1]:
-                kref = k
-                break
-        if cross >= gp[L1]:
-            kref = bk
-        rx, ry = points[i, kref, 0], points[i, kref, 1]
-        out_ref[i, 0], out_ref[i, 1] = rx, ry
-        lx, ly = rx - pos[i, 0], ry - pos[i, 1]
-        l1_len = max(math.sqrt(lx * lx + ly * ly), 1e-6)
-        x = math.atan2(ly, lx) - course0[i]
-        eta = math.atan2(math.sin(x), math.cos(x))
-        v = max(speed[i], TURN_FLOOR)
-        a = min(max(2.0 * v * v * math.sin(eta) / l1_len, -gp[A_MAX]), gp[A_MAX])     # eq. 17
-        if abs(eta) > math.pi / 2:                            # past 90 degrees: turn at the limit
-            a = gp[A_MAX] if eta > 0 else -gp[A_MAX]
-        c = course0[i] + a / v * dt
-        out_course[i] = c
-        vd[i, 0], vd[i, 1] = speed[i] * math.cos(c), speed[i] * math.sin(c)
-        taper[i] = 1.0
-        if remaining < gp[ARRIVE]:                             # arrival (step.py): straight at the end
-            ex, ey = points[i, n_s - 1, 0] - pos[i, 0], points[i, n_s - 1, 1] - pos[i, 1]
-            de = math.sqrt(ex * ex + ey * ey)
-            taper[i] = min(max(de / gp[ARRIVE], 0.0), 1.0)
-            k = gp[V_DES] * gp[SPEED_SCALE] * taper[i] / max(de, 1e-9)
-            vd[i, 0], vd[i, 1] = k * ex, k * ey
-    formation_error(pos, leader, tangents[leader, out_idx[leader], 0], tangents[leader, out_idx[leader], 1],
-                    offsets, adjacency, out_zeta)
-    # V_r: the coordinator (eq. 19) or the traditional baseline (docs/paper-reading.md §10)
     if not traditional:
         for i in range(n):
-            sp = math.sqrt(vd[i, 0] ** 2 + vd[i, 1] ** 2)
-            f = 2.0 / (1.0 + math.exp(-gp[COORD_GAIN] * out_zeta[i, 0])) - 1.0
-            k = gp[DELTA_V] * gp[SPEED_SCALE] * taper[i] * f / max(sp, _EPS)
-            vr[i, 0], vr[i, 1] = vd[i, 0] - k * vd[i, 0], vd[i, 1] - k * vd[i, 1]
-    else:
-        vlx, vly = vel[leader, 0], vel[leader, 1]
-        nl = max(math.sqrt(vlx * vlx + vly * vly), 1e-6)
-        lx, ly = vlx / nl, vly / nl
-        for i in range(n):
-            sx = pos[leader, 0] + offsets[i, 0] * lx + offsets[i, 1] * -ly
-            sy = pos[leader, 1] + offsets[i, 0] * ly + offsets[i, 1] * lx
-            vr[i, 0] = vlx + gp[KP_TRAD] * (sx - pos[i, 0])
-            vr[i, 1] = vly + gp[KP_TRAD] * (sy - pos[i, 1])
-        vr[leader, 0], vr[leader, 1] = vd[leader, 0], vd[leader, 1]
-    cap = gp[A_MAX] * gp[MASS]
+            dv = g.delta_v * g.speed_scale * taper[i]
+            out_vr[i, 0], out_vr[i, 1] = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g.coord_gain_1_m)
+        return
+    vlx, vly = vel[leader, 0], vel[leader, 1]
+    nl = max(math.sqrt(vlx * vlx + vly * vly), TRADITIONAL_HEADING_MIN_M_S)
+    lx, ly = vlx / nl, vly / nl
     for i in range(n):
-        fx, fy = 0.0, 0.0
-        for j in range(n):                                   # eq. 22, each pair capped
-            if adjacency[i, j] != 0.0:
-                ux, uy = _repulsion(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], gp[REP_RMIN], gp[REP_RMAX],
-                                    gp[REP_B], gp[REP_C])
-                ux, uy = cap_xy(ux, uy, cap)
-                fx += adjacency[i, j] * ux
-                fy += adjacency[i, j] * uy
-        for k in range(st_c.shape[0]):                       # static obstacles, each capped
-            ux, uy = _repulsion(pos[i, 0] - st_c[k, 0], pos[i, 1] - st_c[k, 1], st_rmin[k], st_rmax[k],
-                                gp[OBS_B], gp[OBS_C])
-            ux, uy = cap_xy(ux, uy, cap)
-            fx += taper[i] * ux                               # faded on arrival, as the numpy step's
-            fy += taper[i] * uy
-        for k in range(mv_start.shape[0]):                  # moving obstacles: prediction and eq. 23-24
-            cx, cy = mv_start[k, 0] + t * mv_vel[k, 0], mv_start[k, 1] + t * mv_vel[k, 1]
-            bx, by = mv_vel[k, 0], mv_vel[k, 1]
-            dx, dy = pos[i, 0] - cx, pos[i, 1] - cy
-            if gp[PREDICT] > 0:
-                wx, wy = vr[i, 0] - bx, vr[i, 1] - by
-                tc = min(max(-(dx * wx + dy * wy) / max(wx * wx + wy * wy, 1e-9), 0.0), gp[PREDICT])
-                dx, dy = dx + tc * wx, dy + tc * wy
-            ux, uy = _repulsion(dx, dy, mv_rmin[k], mv_rmax[k], gp[MOV_B], gp[MOV_C])
-            c2 = ux * by - uy * bx
-            if printed_rule:
-                apply = (vr[i, 0] * uy - vr[i, 1] * ux) * c2 <= 0.0
-            else:
-                apply = ux * bx + uy * by > 0.0
-            if apply and math.sqrt(ux * ux + uy * uy) > 0.0:
-                r = math.radians(90.0 if c2 < 0.0 else -90.0)
-                if gp[TURN_PRINTED] > 0.5:                    # eq. 24 as printed (avoid.moving_obstacle_rule)
-                    tx, ty = out_ref[i, 0] - cx, out_ref[i, 1] - cy
-                    r = math.radians(-90.0 if tx * by - ty * bx > 0.0 else 90.0)
-                cr, sr = math.cos(r), math.sin(r)
-                ux, uy = cr * ux - sr * uy, sr * ux + cr * uy
-            ux, uy = cap_xy(ux, uy, cap)
-            fx += ux
-            fy += uy
-        ax, ay = cap_xy(fx / gp[MASS], fy / gp[MASS], gp[A_MAX])
-        wx = w0[i, 0] + (ax - w0[i, 0] / gp[LEAK_TAU]) * dt    # eq. 25's integral, with a leak
-        wy = w0[i, 1] + (ay - w0[i, 1] / gp[LEAK_TAU]) * dt
-        out_w[i, 0], out_w[i, 1] = wx, wy
-        vx, vy = vr[i, 0] + wx, vr[i, 1] + wy                 # eq. 25
-        if gp[EVADE] > 0.5:                                   # avoid.evade_moving, obstacle by obstacle
-            for k in range(mv_start.shape[0]):
-                bx, by = mv_vel[k, 0], mv_vel[k, 1]
-                vx, vy = _evade(vx, vy, pos[i, 0] - (mv_start[k, 0] + t * bx), pos[i, 1] - (mv_start[k, 1] + t * by),
-                                bx, by, mv_rmin[k], gp[A_MAX], gp[RESPONSE])
-        s = math.sqrt(vx * vx + vy * vy)                      # eq. 25's speed band
-        scale = gp[V_MAX] / max(s, _EPS) if s > gp[V_MAX] else 1.0
-        if s < gp[V_MIN] and s > _EPS:
-            scale = gp[V_MIN] / max(s, _EPS)
-        vx, vy = vx * scale, vy * scale
-        if guard:
-            vx, vy = _guards(i, vx, vy, t, pos, vel, st_c, st_rmin, mv_start, mv_vel, mv_rmin, gp, gp[RESPONSE])
-        dvx, dvy = cap_xy(vx - vout0[i, 0], vy - vout0[i, 1], gp[A_MAX] * dt)   # |dV_out/dt| <= a_max
-        out_v[i, 0], out_v[i, 1] = vout0[i, 0] + dvx, vout0[i, 1] + dvy
+        sx = pos[leader, 0] + offsets[i, 0] * lx + offsets[i, 1] * -ly       # formation.from_sf
+        sy = pos[leader, 1] + offsets[i, 0] * ly + offsets[i, 1] * lx
+        out_vr[i, 0] = vlx + g.kp_traditional * (sx - pos[i, 0])
+        out_vr[i, 1] = vly + g.kp_traditional * (sy - pos[i, 1])
+    out_vr[leader, 0], out_vr[leader, 1] = vd[leader, 0], vd[leader, 1]
+
+
+@njit(cache=True)
+def avoidance_acc(i, t, pos, vr, ref, taper, obs, g, adjacency):
+    """Vehicle i's avoidance acceleration (eq. 20-25, step.avoidance_acc)."""
+    cap = g.a_max * g.mass_factor
+    fx, fy = vehicle_repulsion(i, pos, adjacency, g, cap)                 # eq. 22
+    ox, oy = obstacle_repulsion(pos[i, 0], pos[i, 1], obs, g, cap)
+    fx += taper * ox                                                       # faded on arrival
+    fy += taper * oy
+    for k in range(obs.moving_start_m.shape[0]):                          # eq. 23-24
+        bx, by = obs.moving_vel_m_s[k, 0], obs.moving_vel_m_s[k, 1]
+        cx, cy = obs.moving_start_m[k, 0] + t * bx, obs.moving_start_m[k, 1] + t * by
+        dx, dy = predicted_offset(pos[i, 0] - cx, pos[i, 1] - cy, vr[i, 0] - bx, vr[i, 1] - by, g.predict_s)
+        ux, uy = repulsion(dx, dy, obs.moving_r_min_m[k], obs.moving_r_max_m[k], g.mov_b, g.mov_c_m)
+        ux, uy = moving_obstacle_rule(ux, uy, vr[i, 0], vr[i, 1], bx, by, ref[i, 0] - cx, ref[i, 1] - cy, g)
+        ux, uy = cap_norm(ux, uy, cap)
+        fx += ux
+        fy += uy
+    return cap_norm(fx / g.mass_factor, fy / g.mass_factor, g.a_max)
+
+
+@njit(cache=True, inline="always")
+def speed_band(vx, vy, v_min, v_max):
+    """(vx, vy) scaled into v_min <= |v| <= v_max (eq. 25, step.speed_band)."""
+    s = math.sqrt(vx * vx + vy * vy)
+    scale = v_max / max(s, EPS) if s > v_max else 1.0
+    if s < v_min and s > EPS:
+        scale = v_min / max(s, EPS)
+    return vx * scale, vy * scale
+
+
+@njit(cache=True)
+def guard(i, vx, vy, t, pos, vel, obs, g, response):
+    """step.guard for vehicle i commanding (vx, vy), whose velocity response time is
+    response: every static obstacle, every moving one relative to its velocity, every
+    other vehicle (separation_m > 0)."""
+    a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
+    for k in range(obs.static_centre_m.shape[0]):
+        vx, vy = braking_guard(vx, vy, pos[i, 0] - obs.static_centre_m[k, 0], pos[i, 1] - obs.static_centre_m[k, 1],
+                               0.0, 0.0, vel[i, 0], vel[i, 1], obs.static_r_min_m[k], a_obs, response,
+                               g.guard_recover_1_s)
+    for k in range(obs.moving_start_m.shape[0]):
+        bx, by = obs.moving_vel_m_s[k, 0], obs.moving_vel_m_s[k, 1]
+        vx, vy = braking_guard(vx, vy, pos[i, 0] - (obs.moving_start_m[k, 0] + t * bx),
+                               pos[i, 1] - (obs.moving_start_m[k, 1] + t * by), bx, by, vel[i, 0], vel[i, 1],
+                               obs.moving_r_min_m[k], a_obs, response, g.guard_recover_1_s)
+    if g.separation_m > 0.0:
+        for j in range(pos.shape[0]):
+            if j != i:
+                vx, vy = braking_guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                       vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
+    return vx, vy
+
+
+@njit(cache=True)
+def guard_kernel(t, pos, vel, v, obs, gains, response):
+    """step.guard on v (n, 2) in place, response (n,) each vehicle's response time (the
+    caller checks the guard switch)."""
+    g = gains[0]
+    for i in range(v.shape[0]):
+        v[i, 0], v[i, 1] = guard(i, v[i, 0], v[i, 1], t, pos, vel, obs, g, response[i])
+
+
+@njit(cache=True, inline="always")
+def rate_limit(vx, vy, px, py, dv_max):
+    """(vx, vy) moved from the last command (px, py) by at most dv_max (step.rate_limit)."""
+    dx, dy = cap_norm(vx - px, vy - py, dv_max)
+    return px + dx, py + dy
+
+
+@njit(cache=True)
+def control_kernel(t, pos, vel, state, paths, obs, gains, traditional, adjacency, offsets, leader, dt, out, diag):
+    """step.control_step for n vehicles: V_out (n, 2) and the next state into out
+    (a CtrlState of arrays), the diagnostics into diag (a Diag)."""
+    g = gains[0]
+    n = pos.shape[0]
+    taper = np.empty(n)
+    vd, vr = np.empty((n, 2)), np.empty((n, 2))
+    for i in range(n):
+        px, py = pos[i, 0], pos[i, 1]
+        k, cross = nearest(paths.points_m, i, px, py, state.idx[i])
+        out.idx[i], diag.cross_track_m[i] = k, cross
+        speed, remaining = desired_speed(paths, i, k, g)
+        rx, ry = l1_reference(paths.points_m, i, px, py, k, cross, g.l1_m)
+        diag.ref_m[i, 0], diag.ref_m[i, 1] = rx, ry
+        c = state.course_rad[i] + l1_course_rate(state.course_rad[i], speed, px, py, rx, ry, g.a_max) * dt  # eq. 18
+        out.course_rad[i] = c
+        vd[i, 0], vd[i, 1], taper[i] = arrival(paths, i, px, py, remaining, speed * math.cos(c), speed * math.sin(c), g)
+    kl = out.idx[leader]
+    formation_error(pos, leader, paths.tangents[leader, kl, 0], paths.tangents[leader, kl, 1], offsets, adjacency,
+                    diag.zeta_sf_m)                                           # eq. 15-16
+    reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, vr)
+    for i in range(n):
+        ax, ay = avoidance_acc(i, t, pos, vr, diag.ref_m, taper[i], obs, g, adjacency)
+        wx = state.w_avoid_m_s[i, 0] + (ax - state.w_avoid_m_s[i, 0] / g.leak_tau_s) * dt   # eq. 25's integral
+        wy = state.w_avoid_m_s[i, 1] + (ay - state.w_avoid_m_s[i, 1] / g.leak_tau_s) * dt
+        out.w_avoid_m_s[i, 0], out.w_avoid_m_s[i, 1] = wx, wy
+        vx, vy = vr[i, 0] + wx, vr[i, 1] + wy                                 # eq. 25
+        if g.evade:
+            for k in range(obs.moving_start_m.shape[0]):
+                bx, by = obs.moving_vel_m_s[k, 0], obs.moving_vel_m_s[k, 1]
+                vx, vy = evade_moving(vx, vy, pos[i, 0] - (obs.moving_start_m[k, 0] + t * bx),
+                                      pos[i, 1] - (obs.moving_start_m[k, 1] + t * by), bx, by, obs.moving_r_min_m[k],
+                                      g.a_max, g.response_s)
+        vx, vy = speed_band(vx, vy, g.v_min, g.v_max)
+        if g.guard:
+            vx, vy = guard(i, vx, vy, t, pos, vel, obs, g, g.response_s)
+        out.v_out_m_s[i, 0], out.v_out_m_s[i, 1] = rate_limit(vx, vy, state.v_out_m_s[i, 0], state.v_out_m_s[i, 1],
+                                                              g.a_max * dt)
+
+
+# the modules whose constants and functions these kernels take (gcs._jitcache)
+DEPENDS_ON = ("gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step", "gcs.formation",
+              "gcs.control.coordinate")
+drop_stale_cache(__name__, DEPENDS_ON)

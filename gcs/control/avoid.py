@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-_EPS = 1e-9
+EPS = 1e-9                 # the floor under every norm the laws divide by
+REPULSION_X_FLOOR = 1e-3   # (d - R_min) / c floored: at or inside R_min the force of a point just outside
+GUARD_MARGIN_M = 0.5       # the braking guard stops this far outside the safe radius
 
 
 def repulsion(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
@@ -17,11 +19,11 @@ def repulsion(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
     r_min, r_max, b, c broadcast against delta[..., 0]. Zero outside (R_min, R_max); at or
     inside R_min the force is that of a point just outside it (the cap comes later)."""
     d = np.linalg.norm(delta, axis=-1)
-    x = np.maximum((d - r_min) / c, 1e-3)
+    x = np.maximum((d - r_min) / c, REPULSION_X_FLOOR)
     th = np.tanh(x)
     mag = (b / c) * (1.0 - th * th) / (th * th)                      # eq. 21
     mag = np.where(d < r_max, mag, 0.0)
-    return (mag / np.maximum(d, _EPS))[..., None] * delta
+    return (mag / np.maximum(d, EPS))[..., None] * delta
 
 
 def potential(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
@@ -55,7 +57,7 @@ def predicted_offset(delta: np.ndarray, v_rel: np.ndarray, horizon_s: float) -> 
     if horizon_s <= 0:
         return delta
     vv = np.sum(v_rel * v_rel, axis=1)
-    t_cpa = np.clip(-np.sum(delta * v_rel, axis=1) / np.maximum(vv, 1e-9), 0.0, horizon_s)
+    t_cpa = np.clip(-np.sum(delta * v_rel, axis=1) / np.maximum(vv, EPS), 0.0, horizon_s)
     return delta + t_cpa[:, None] * v_rel
 
 
@@ -112,12 +114,13 @@ RECOVER_MAX_M_S = 2.0   # the recovery's outward speed at most (braking_guard)
 
 
 def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.ndarray, r_safe: np.ndarray,
-                  a_brake: float, response_s: float | np.ndarray, margin_m: float = 0.5,
+                  a_brake: float, response_s: float | np.ndarray, margin_m: float | None = None,
                   obs_vel: np.ndarray | None = None, recover_1_s: float = 0.0) -> np.ndarray:
     """Commands v (n, 2) with each static obstacle's approach speed limited so the vehicle
     can still stop before its safe radius: from where it will be once the command takes
     hold (pos + vel * response_s, the velocity loop's lag), braking at a_brake, the
-    approach speed is at most sqrt(2 a_brake gap), gap = distance - safe radius - margin_m.
+    approach speed is at most sqrt(2 a_brake gap), gap = distance - safe radius - margin_m
+    (default GUARD_MARGIN_M).
 
     Not in the paper: eq. 21's field reaches a_max only within about 1.5 m of R_min (b = 1,
     c = 10), so a vehicle at v_max overshoots into the obstacle before it bites (UAV1 cut
@@ -131,10 +134,11 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
         return v
     ov = np.zeros_like(centres) if obs_vel is None else obs_vel
     delta = pos[:, None, :] - centres[None]                          # (n, k, 2): obstacle to vehicle
-    n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), _EPS)[..., None]
+    n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), EPS)[..., None]
     lag = np.reshape(response_s, (-1, 1, 1)) if np.ndim(response_s) else response_s   # (n,): one per vehicle
     ahead = np.linalg.norm(delta + lag * (vel[:, None, :] - ov[None]), axis=-1)
-    gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe[None] - margin_m
+    margin = GUARD_MARGIN_M if margin_m is None else margin_m
+    gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe[None] - margin
     allowed = np.where(gap > 0.0, np.sqrt(2.0 * a_brake * np.maximum(gap, 0.0)),
                        np.maximum(recover_1_s * gap, -RECOVER_MAX_M_S))
     for k in range(len(centres)):                    # in turn: each fix sees the previous ones
@@ -143,15 +147,19 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     return v
 
 
+EVADE_MIN_CLOSING_M_S = 1.0   # the horizon's closing speed at least (a slow approach is still seen)
+
+
 def evasion_horizon_s(closing_m_s: np.ndarray, r_m: np.ndarray, a_max: float, response_s: float) -> np.ndarray:
     """How far ahead a conflict must be seen to be cleared (s): the velocity loop's lag,
     the time to turn the relative velocity round at half a_max (2 |w| / a_max), and the
     time the relative track spends inside the safe circle (r / |w|). Not in the paper."""
-    w = np.maximum(closing_m_s, 1.0)
+    w = np.maximum(closing_m_s, EVADE_MIN_CLOSING_M_S)
     return response_s + 2.0 * w / a_max + r_m / w
 
 
 EVADE_LAG = 0.5      # the cone's radius grows by this x response_s x |w|: a lagging vehicle cuts inside its edge
+EVADE_STILL_M2_S2 = 1e-6   # |w|^2 under this: no relative motion, no conflict
 
 
 def predicted_conflict(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.ndarray, r_m: float,
@@ -163,10 +171,10 @@ def predicted_conflict(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: 
     w = v - v_b
     ww = np.sum(w * w, axis=1)
     r = r_m + EVADE_LAG * response_s * np.sqrt(ww)
-    t_cpa = np.maximum(-np.sum(d * w, axis=1) / np.maximum(ww, 1e-9), 0.0)
+    t_cpa = np.maximum(-np.sum(d * w, axis=1) / np.maximum(ww, EPS), 0.0)
     miss = np.linalg.norm(d + t_cpa[:, None] * w, axis=1)
     horizon = evasion_horizon_s(np.sqrt(ww), r, a_max, response_s)
-    return (miss < r) & (t_cpa <= horizon) & (ww > 1e-6), r
+    return (miss < r) & (t_cpa <= horizon) & (ww > EVADE_STILL_M2_S2), r
 
 
 def evade_moving(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.ndarray, r_m: float,
@@ -190,14 +198,14 @@ def evade_moving(v: np.ndarray, pos: np.ndarray, centre: np.ndarray, v_b: np.nda
     d = pos - centre[None]
     w = v - v_b[None]
     dist = np.linalg.norm(d, axis=1)
-    axis = -d / np.maximum(dist, _EPS)[:, None]                      # towards the obstacle
-    half = np.arcsin(np.clip(r / np.maximum(dist, _EPS), 0.0, 1.0))
-    b_hat = v_b / max(float(np.linalg.norm(v_b)), _EPS)
+    axis = -d / np.maximum(dist, EPS)[:, None]                      # towards the obstacle
+    half = np.arcsin(np.clip(r / np.maximum(dist, EPS), 0.0, 1.0))
+    b_hat = v_b / max(float(np.linalg.norm(v_b)), EPS)
     edges, scores, right = [], [], []
     for sign in (1.0, -1.0):                                         # the two edges of the cone
         e = rotate(axis, np.degrees(sign * half))
         off = d - np.sum(d * e, axis=1)[:, None] * e                 # where the edge passes the centre
-        scores.append(off @ b_hat / np.maximum(np.linalg.norm(off, axis=1), _EPS))
+        scores.append(off @ b_hat / np.maximum(np.linalg.norm(off, axis=1), EPS))
         right.append(cross(w, e) > 0.0)
         edges.append(np.maximum(np.sum(w * e, axis=1), 0.0)[:, None] * e)
     tie = np.abs(scores[0] - scores[1]) < EVADE_TIE
@@ -215,4 +223,4 @@ EVADE_TIE = 0.2      # edges whose behind-scores differ by less than this are a 
 
 def cap_norm(v: np.ndarray, limit: float) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v * np.minimum(1.0, limit / np.maximum(n, _EPS))
+    return v * np.minimum(1.0, limit / np.maximum(n, EPS))

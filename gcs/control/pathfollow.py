@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import numpy as np
 
-_BACK_SAMPLES = 20            # how far behind its last place a vehicle may be found (samples)
-_AHEAD_SAMPLES = 240          # and how far ahead
+BACK_SAMPLES = 20            # how far behind its last place a vehicle may be found (samples)
+AHEAD_SAMPLES = 240          # and how far ahead
 TURN_SPEED_FLOOR_M_S = 1.0    # the course turns at most a_max / this (rad/s): no spin at low speed
+L1_MIN_M = 1e-6              # the L1 vector's length at least (a vehicle on its reference point)
 
 
 def _window(idx: np.ndarray, n_samples: int) -> np.ndarray:
     """(n, W) table indices around each vehicle's progress."""
-    return np.clip(idx[:, None] + np.arange(-_BACK_SAMPLES, _AHEAD_SAMPLES)[None, :], 0, n_samples - 1)
+    return np.clip(idx[:, None] + np.arange(-BACK_SAMPLES, AHEAD_SAMPLES)[None, :], 0, n_samples - 1)
 
 
 def nearest(points: np.ndarray, pos: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -36,11 +37,11 @@ def l1_reference(points: np.ndarray, pos: np.ndarray, idx: np.ndarray, cross_m: 
     its path ahead of it; the path's end when the circle reaches past it; the nearest path
     point when the vehicle is farther than L1 from the path (docs/paper-reading.md §7)."""
     n, N, _ = points.shape
-    cols = np.clip(idx[:, None] + np.arange(_AHEAD_SAMPLES)[None, :], 0, N - 1)
+    cols = np.clip(idx[:, None] + np.arange(AHEAD_SAMPLES)[None, :], 0, N - 1)
     rows = np.arange(n)[:, None]
     d = np.linalg.norm(points[rows, cols] - pos[:, None, :], axis=-1)
     outside = d >= l1_m
-    first = np.where(outside.any(axis=1), np.argmax(outside, axis=1), _AHEAD_SAMPLES - 1)
+    first = np.where(outside.any(axis=1), np.argmax(outside, axis=1), AHEAD_SAMPLES - 1)
     ref = points[np.arange(n), cols[np.arange(n), first]]
     far = cross_m >= l1_m
     ref[far] = points[np.arange(n)[far], idx[far]]
@@ -54,7 +55,7 @@ def l1_course_rate(course_rad: np.ndarray, speed_m_s: np.ndarray, pos: np.ndarra
     (eq. 2), with |a| <= a_max; below TURN_SPEED_FLOOR_M_S the rate is that speed's (as
     V -> 0, a / V grew without bound and the course spun near the goal)."""
     l1 = ref - pos
-    l1_len = np.maximum(np.linalg.norm(l1, axis=1), 1e-6)
+    l1_len = np.maximum(np.linalg.norm(l1, axis=1), L1_MIN_M)
     eta = np.angle(np.exp(1j * (np.arctan2(l1[:, 1], l1[:, 0]) - course_rad)))
     v = np.maximum(speed_m_s, TURN_SPEED_FLOOR_M_S)
     a_cmd = np.clip(2.0 * v * v * np.sin(eta) / l1_len, -a_max, a_max)      # eq. 17

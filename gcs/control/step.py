@@ -7,8 +7,9 @@ it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED fra
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,9 +23,11 @@ METHODS = ("improved", "traditional")
 # (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
 TRACK_SLEW_FRACTION = 0.8
 SEPARATION_MARGIN_M = 1.0      # the separation guard stops this far outside safety.min_separation_m
+OBSTACLE_BRAKE_FRACTION = 0.5  # the guard brakes for an obstacle at this fraction of a_max (avoid.braking_guard)
+SEPARATION_BRAKE_FRACTION = 0.25  # and for another vehicle at this: both brake, each half of it
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Gains:
     v_des: float                   # desired speed, m/s
     v_min: float
@@ -32,7 +35,7 @@ class Gains:
     a_max: float
     delta_v: float                 # coordinator authority (eq. 18-19)
     l1_m: float
-    coord_gain_1_m: float          # scale of the along-track error inside f (eq. 19); 1 as printed
+    coord_gain_1_m: float = 1.0    # scale of the along-track error inside f (eq. 19); 1 as printed
     rep_b: float                   # eq. 20 between vehicles
     rep_c_m: float
     rep_r_min_m: float
@@ -61,36 +64,47 @@ class Gains:
     speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
                                    # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
 
+    def __post_init__(self) -> None:
+        if self.moving_rule not in ("front", "printed"):
+            raise ValueError(f"unknown moving-obstacle rule {self.moving_rule!r} (front or printed)")
+        if self.moving_turn not in ("behind", "printed"):
+            raise ValueError(f"unknown moving-obstacle turn {self.moving_turn!r} (behind or printed)")
+
     @cached_property
-    def array(self) -> np.ndarray:
-        """The gains as the compiled kernel takes them (gcs.control._kernel.GAIN_FIELDS)."""
-        from gcs.control._kernel import GAIN_FIELDS
-
-        return np.array([float(getattr(self, f)) for f in GAIN_FIELDS])
-
-    @property
-    def turn_printed(self) -> bool:
-        return self.moving_turn == "printed"
+    def record(self) -> np.ndarray:
+        """The gains as the compiled kernels take them: a (1,) record of GAINS_DTYPE, every
+        number by its name and the string settings as flags."""
+        rec = np.zeros(1, GAINS_DTYPE)
+        for name in GAINS_DTYPE.names or ():
+            rec[0][name] = _FLAGS[name](self) if name in _FLAGS else getattr(self, name)
+        return rec
 
     @classmethod
     def of(cls, mission) -> "Gains":
         lim, c = mission.limits, mission.control
         r = c.vehicle_repulsion
-        return cls(lim.desired_speed_m_s, lim.v_min_m_s, lim.v_max_m_s, lim.a_max_m_s2, lim.delta_v_m_s, c.l1_m,
-                   1.0, r.b, r.c_m, r.r_min_m, r.r_max_m, c.obstacle_b, c.obstacle_c_m, c.moving_obstacle_b,
-                   c.moving_obstacle_c_m, c.leak_tau_s,
-                   c.mass_factor, c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s,
-                   speed_rule=c.speed_rule,
-                   track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s, track_max_m_s=c.track_max_m_s,
-                   track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2, moving_rule=c.moving_rule,
-                   moving_turn=c.moving_turn, evade=c.moving_evasion,
+        return cls(v_des=lim.desired_speed_m_s, v_min=lim.v_min_m_s, v_max=lim.v_max_m_s, a_max=lim.a_max_m_s2,
+                   delta_v=lim.delta_v_m_s, l1_m=c.l1_m, rep_b=r.b, rep_c_m=r.c_m, rep_r_min_m=r.r_min_m,
+                   rep_r_max_m=r.r_max_m, obs_b=c.obstacle_b, obs_c_m=c.obstacle_c_m, mov_b=c.moving_obstacle_b,
+                   mov_c_m=c.moving_obstacle_c_m, leak_tau_s=c.leak_tau_s, mass_factor=c.mass_factor,
+                   kp_traditional=c.traditional_kp, guard=c.obstacle_guard, response_s=c.response_s,
+                   speed_rule=c.speed_rule, track_kp=c.track_kp, track_ki_1_s=c.track_ki_1_s,
+                   track_max_m_s=c.track_max_m_s, track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2,
+                   moving_rule=c.moving_rule, moving_turn=c.moving_turn, evade=c.moving_evasion,
                    separation_m=mission.safety.min_separation_m + SEPARATION_MARGIN_M if c.separation_guard else 0.0,
                    guard_recover_1_s=c.guard_recover_1_s)
 
 
-@dataclass(frozen=True)
-class Obstacles:
-    """What the controller avoids: static circles (k,) and constant-velocity movers (m,)."""
+# the compiled kernels' view of Gains: the string settings become flags
+_FLAGS = {"shared_rate": lambda g: g.speed_rule == "shared_rate", "printed_rule": lambda g: g.moving_rule == "printed",
+          "turn_printed": lambda g: g.moving_turn == "printed"}
+GAINS_DTYPE = np.dtype([(f.name, np.bool_ if f.type in (bool, "bool") else np.float64) for f in fields(Gains)
+                        if f.type not in (str, "str")] + [(name, np.bool_) for name in _FLAGS])
+
+
+class Obstacles(NamedTuple):
+    """What the controller avoids: static circles (k,) and constant-velocity movers (m,).
+    A named tuple, so that the compiled kernels take it as it is."""
     static_centre_m: np.ndarray    # (k, 2)
     static_r_min_m: np.ndarray     # (k,) safe radius
     static_r_max_m: np.ndarray     # (k,) influence radius
@@ -116,20 +130,37 @@ class Obstacles:
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
         return self.moving_start_m + t_s * self.moving_vel_m_s
 
+    def contiguous(self) -> "Obstacles":
+        """Every array C-contiguous float64, as the compiled kernels were compiled for
+        (itself when they are, as Obstacles.of makes them)."""
+        if all(a.dtype == np.float64 and a.flags.c_contiguous for a in self):
+            return self
+        return Obstacles(*(np.ascontiguousarray(a, np.float64) for a in self))
 
-@dataclass(frozen=True)
-class CtrlState:
+
+class CtrlState(NamedTuple):
     idx: np.ndarray                # (n,) progress on the shared leader arc-length grid
     course_rad: np.ndarray         # (n,) course of V_d (the L1 integral, eq. 18)
     w_avoid_m_s: np.ndarray        # (n, 2) the avoidance integral of eq. 25
     v_out_m_s: np.ndarray          # (n, 2) last command (for the acceleration limit)
 
 
-@dataclass(frozen=True)
-class Diag:
+class Diag(NamedTuple):
     zeta_sf_m: np.ndarray          # (n, 2) formation error in the leader's SF frame
     cross_track_m: np.ndarray      # (n,) distance to own path
     ref_m: np.ndarray              # (n, 2) L1 reference points
+
+
+class KernelPaths(NamedTuple):
+    """PathTables as the compiled kernels take them (gcs.formation.PathTables's arrays)."""
+    points_m: np.ndarray           # (n, N, 2)
+    tangents: np.ndarray           # (n, N, 2)
+    s_m: np.ndarray                # (N,)
+    rate: np.ndarray               # (n, N)
+
+    @classmethod
+    def of(cls, tables: PathTables) -> "KernelPaths":
+        return cls(tables.points_m, tables.tangents, tables.s_m, tables.rate)
 
 
 MOVING_START_M_S = 1.0         # slower than this at the start, V_d starts towards the L1 reference
@@ -159,46 +190,85 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
                  dt_s: float, method: str = "improved",
                  backend: str = "compiled") -> tuple[np.ndarray, CtrlState, Diag]:
     """V_out (n, 2) for every vehicle, the next controller state and diagnostics.
-    backend "compiled" runs gcs.control._kernel (the same laws, compiled); "numpy" runs
-    the expression below, which is the one to read against the paper."""
+    backend "compiled" runs gcs.control._kernel (the same laws, compiled, function for
+    function); "numpy" runs the expression below, which is the one to read against the paper."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
     if backend == "compiled":
         return _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method)
     idx, cross_m = nearest(tables.points_m, pos, st.idx)
-    remaining = tables.s_m[-1] - tables.s_m[idx]
-    speed = g.v_des * g.speed_scale * np.clip(remaining / g.arrive_m, 0.0, 1.0)   # stop at the goal
-    if g.speed_rule == "shared_rate":
-        # the speed that moves the shared parameter with the leader's (docs/paper-reading.md §5, eq. 13): an
-        # outside follower runs faster through a turn, an inside one slower; eq. 18's band
-        band = np.clip(tables.rate[np.arange(len(pos)), idx], (g.v_min + g.delta_v) / g.v_des,
-                       (g.v_max - g.delta_v) / g.v_des)
-        speed = speed * band
+    speed, remaining = desired_speed(tables, idx, g)
     ref = l1_reference(tables.points_m, pos, idx, cross_m, g.l1_m)
     course = st.course_rad + l1_course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s   # eq. 17-18
     v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
-    # arrival (not in the paper): within arrive_m of its path's end each vehicle flies
-    # straight at the end point, speed in proportion to the distance, so an overshoot
-    # (PX4's lag stopped the leader 9 m past the goal) is flown back; the coordinator
-    # fades with it, since every path's end is that vehicle's slot at the goal
+    v_d, taper = arrival(tables, pos, remaining, v_d, g)
+    t_lead = tables.tangents[leader, idx[leader]]
+    zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
+    v_r = reference_velocity(v_d, zeta, pos, vel, offsets_sf_m, leader, taper, g, method == "traditional")
+    acc = avoidance_acc(t_s, pos, v_r, ref, taper, obs, g, adjacency)
+    w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
+    v_out = v_r + w                                                         # eq. 25
+    if g.evade:                 # predicted conflicts with moving obstacles, each in turn (not in the paper)
+        centres = obs.moving_at(t_s)
+        for j in range(len(centres)):
+            v_out = avoid.evade_moving(v_out, pos, centres[j], obs.moving_vel_m_s[j], obs.moving_r_min_m[j],
+                                       g.a_max, g.response_s)
+    v_out = speed_band(v_out, g.v_min, g.v_max)                             # eq. 25: |V_out| in (v_min, v_max)
+    v_out = guard(t_s, v_out, pos, vel, obs, g, backend="numpy")
+    v_out = rate_limit(v_out, st.v_out_m_s, g.a_max * dt_s)                 # |dV_out/dt| <= a_max
+    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+
+
+def desired_speed(tables: PathTables, idx: np.ndarray, g: Gains) -> tuple[np.ndarray, np.ndarray]:
+    """(|V_d| (n,) m/s, path remaining (n,) m) at progress idx (n,): v_des, tapered to zero
+    over the last arrive_m; under speed_rule "shared_rate" times each path's rate, the
+    speed that moves the shared parameter with the leader's (docs/paper-reading.md §5,
+    eq. 13: an outside follower runs faster through a turn, an inside one slower), in eq. 18's band."""
+    remaining = tables.s_m[-1] - tables.s_m[idx]
+    speed = g.v_des * g.speed_scale * np.clip(remaining / g.arrive_m, 0.0, 1.0)   # stop at the goal
+    if g.speed_rule == "shared_rate":
+        band = np.clip(tables.rate[np.arange(len(idx)), idx], (g.v_min + g.delta_v) / g.v_des,
+                       (g.v_max - g.delta_v) / g.v_des)
+        speed = speed * band
+    return speed, remaining
+
+
+def arrival(tables: PathTables, pos: np.ndarray, remaining: np.ndarray, v_d: np.ndarray,
+            g: Gains) -> tuple[np.ndarray, np.ndarray]:
+    """(V_d (n, 2), taper (n,) in [0, 1]). Not in the paper: within arrive_m of its path's
+    end each vehicle flies straight at the end point, speed in proportion to the distance,
+    so an overshoot (PX4's lag stopped the leader 9 m past the goal) is flown back; the
+    taper fades the coordinator and the static fields with it, since every path's end is
+    that vehicle's slot at the goal."""
     to_end = tables.points_m[:, -1] - pos
     d_end = np.linalg.norm(to_end, axis=1)
     arriving = remaining < g.arrive_m
     taper = np.where(arriving, np.clip(d_end / g.arrive_m, 0.0, 1.0), 1.0)
-    home = (g.v_des * g.speed_scale * taper / np.maximum(d_end, 1e-9))[:, None] * to_end
-    v_d = np.where(arriving[:, None], home, v_d)
-    t_lead = tables.tangents[leader, idx[leader]]
-    zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
-    if method == "improved":
-        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m)   # eq. 19
-    else:                                      # traditional
-        # docs/paper-reading.md §10: followers chase the leader's position plus the offset rotated by the
-        # leader's heading (from its velocity); no shared path, no consensus
-        lam = vel[leader] / max(np.linalg.norm(vel[leader]), 1e-6)
-        slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
-        v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
-        v_r[leader] = v_d[leader]
-    # each source's force is capped at a_max before the sum (docs/paper-reading.md §8 caps the acceleration)
+    home = (g.v_des * g.speed_scale * taper / np.maximum(d_end, avoid.EPS))[:, None] * to_end
+    return np.where(arriving[:, None], home, v_d), taper
+
+
+TRADITIONAL_HEADING_MIN_M_S = 1e-6   # the leader's speed floor when its heading is read from its velocity
+
+
+def reference_velocity(v_d: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets_sf_m: np.ndarray,
+                       leader: int, taper: np.ndarray, g: Gains, traditional: bool) -> np.ndarray:
+    """V_r (n, 2): the coordinator on the along-track formation error (eq. 19), or the
+    traditional baseline (docs/paper-reading.md §10): followers chase the leader's position
+    plus the offset rotated by the leader's heading (from its velocity); no shared path, no consensus."""
+    if not traditional:
+        return coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m)   # eq. 19
+    lam = vel[leader] / max(np.linalg.norm(vel[leader]), TRADITIONAL_HEADING_MIN_M_S)
+    slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
+    v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
+    v_r[leader] = v_d[leader]
+    return v_r
+
+
+def avoidance_acc(t_s: float, pos: np.ndarray, v_r: np.ndarray, ref: np.ndarray, taper: np.ndarray, obs: Obstacles,
+                  g: Gains, adjacency: np.ndarray) -> np.ndarray:
+    """The avoidance acceleration (n, 2) of eq. 20-25: each source's force capped at a_max
+    f_m before the sum (docs/paper-reading.md §8), the sum over f_m capped at a_max."""
     cap = g.a_max * g.mass_factor
     force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
     # a static obstacle's field fades with the arrival taper (not in the paper): a slot at the
@@ -211,20 +281,15 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
         rel = avoid.predicted_offset(pos - centres[j], v_r - obs.moving_vel_m_s[j], g.predict_s)
         u = avoid.repulsion(rel, obs.moving_r_min_m[j], obs.moving_r_max_m[j], g.mov_b, g.mov_c_m)
         to_target = ref - centres[j]
-        to_target /= np.maximum(np.linalg.norm(to_target, axis=1, keepdims=True), 1e-9)
+        to_target /= np.maximum(np.linalg.norm(to_target, axis=1, keepdims=True), avoid.EPS)
         force += avoid.cap_norm(avoid.moving_obstacle_rule(u, v_r, obs.moving_vel_m_s[j], to_target,
                                                            g.moving_rule, g.moving_turn), cap)  # eq. 23-24
-    acc = avoid.cap_norm(force / g.mass_factor, g.a_max)
-    w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
-    v_out = v_r + w                                                         # eq. 25
-    if g.evade:                 # predicted conflicts with moving obstacles, each in turn (not in the paper)
-        for j in range(len(centres)):
-            v_out = avoid.evade_moving(v_out, pos, centres[j], obs.moving_vel_m_s[j], obs.moving_r_min_m[j],
-                                       g.a_max, g.response_s)
-    v_out = _speed_band(v_out, g.v_min, g.v_max)                            # eq. 25: |V_out| in (v_min, v_max)
-    v_out = guard(t_s, v_out, pos, vel, obs, g, backend="numpy")
-    v_out = st.v_out_m_s + avoid.cap_norm(v_out - st.v_out_m_s, g.a_max * dt_s)   # |dV_out/dt| <= a_max
-    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+    return avoid.cap_norm(force / g.mass_factor, g.a_max)
+
+
+def rate_limit(v: np.ndarray, v_prev: np.ndarray, dv_max: float) -> np.ndarray:
+    """v (n, 2) moved from v_prev by at most dv_max (m/s): |dV_out/dt| <= a_max."""
+    return v_prev + avoid.cap_norm(v - v_prev, dv_max)
 
 
 def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Gains,
@@ -246,49 +311,42 @@ def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obst
 
         out = np.array(v, float, order="C")
         guard_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), out,
-                     obs.static_centre_m, obs.static_r_min_m, obs.moving_start_m, obs.moving_vel_m_s,
-                     obs.moving_r_min_m, g.array, resp)
+                     obs.contiguous(), g.record, resp)
         return out
     centres = obs.moving_at(t_s)
     k = g.guard_recover_1_s
-    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, 0.5 * g.a_max, resp,
+    a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
+    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, a_obs, resp, recover_1_s=k)
+    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, a_obs, resp, obs_vel=obs.moving_vel_m_s,
                             recover_1_s=k)
-    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, 0.5 * g.a_max, resp,
-                            obs_vel=obs.moving_vel_m_s, recover_1_s=k)
     if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
-        v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), 0.25 * g.a_max,
-                                resp, obs_vel=vel, recover_1_s=k)
+        v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), a_sep, resp, obs_vel=vel,
+                                recover_1_s=k)
     return v
 
 
-def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains, method: str) -> tuple:
-    """The paths, obstacles, gains and switches as the compiled kernels take them, in the
-    order of gcs.control._kernel.control_kernel (points .. guard); gcs._simkernel.run too."""
-    if g.moving_rule not in ("front", "printed"):
-        raise ValueError(f"unknown moving-obstacle rule {g.moving_rule!r} (front or printed)")
-    shared = g.speed_rule == "shared_rate"
-    return (tables.points_m, tables.tangents, tables.s_m, tables.rate if shared else np.ones((1, 1)), shared,
-            obs.static_centre_m, obs.static_r_min_m, obs.static_r_max_m, obs.moving_start_m, obs.moving_vel_m_s,
-            obs.moving_r_min_m, obs.moving_r_max_m, g.array, method == "traditional", g.moving_rule == "printed",
-            g.guard)
+def speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
+    """v (n, 2) scaled into v_min <= |v| <= v_max (eq. 25); a zero vector stays zero."""
+    s = np.linalg.norm(v, axis=1, keepdims=True)
+    scale = np.where(s > v_max, v_max / np.maximum(s, avoid.EPS), 1.0)
+    scale = np.where((s < v_min) & (s > avoid.EPS), v_min / np.maximum(s, avoid.EPS), scale)
+    return v * scale
+
+
+def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains) -> tuple[KernelPaths, Obstacles, np.ndarray]:
+    """The paths, obstacles and gains as the compiled kernels take them (typed records)."""
+    return KernelPaths.of(tables), obs.contiguous(), g.record
 
 
 def _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
     from gcs.control._kernel import control_kernel
 
     n = len(pos)
-    v_out, w, zeta, ref = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
-    idx, course, cross = np.empty(n, np.int64), np.empty(n), np.empty(n)
-    control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float),
-                   st.idx.astype(np.int64), st.course_rad, st.w_avoid_m_s, st.v_out_m_s,
-                   *kernel_inputs(tables, obs, g, method), adjacency,
-                   np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s),
-                   v_out, idx, course, w, zeta, cross, ref)
-    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross, ref)
-
-
-def _speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
-    s = np.linalg.norm(v, axis=1, keepdims=True)
-    scale = np.where(s > v_max, v_max / np.maximum(s, 1e-9), 1.0)
-    scale = np.where((s < v_min) & (s > 1e-9), v_min / np.maximum(s, 1e-9), scale)
-    return v * scale
+    out = CtrlState(np.empty(n, np.int64), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+    diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
+    state = CtrlState(st.idx.astype(np.int64), np.asarray(st.course_rad, float),
+                      np.ascontiguousarray(st.w_avoid_m_s, float), np.ascontiguousarray(st.v_out_m_s, float))
+    control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), state,
+                   *kernel_inputs(tables, obs, g), method == "traditional", np.ascontiguousarray(adjacency, float),
+                   np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s), out, diag)
+    return out.v_out_m_s, out, diag

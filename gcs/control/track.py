@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.control.avoid import cap_norm
+from gcs.control.avoid import EPS, cap_norm
 
-_MIN_SPEED_M_S = 0.1          # below this V_out has no direction to track along
+MIN_SPEED_M_S = 0.1          # below this V_out has no direction to track along
 
 
 def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.ndarray, g,
@@ -34,7 +34,7 @@ def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.nda
     g.track_max_m_s and g.v_max, slew g.track_slew_m_s2 (gcs.control.step.Gains); fresh
     (n,) bool: whose velocity sample is fresh (default all). Gains of zero send V_out, slewed."""
     speed = np.linalg.norm(v_out, axis=1)
-    moving = speed > _MIN_SPEED_M_S
+    moving = speed > MIN_SPEED_M_S
     u = np.where(moving[:, None], v_out / np.where(moving, speed, 1.0)[:, None], 0.0)
     err = np.where(moving, speed - np.sum(vel * u, axis=1), 0.0)
     raw = g.track_kp * err + integ
@@ -51,11 +51,11 @@ def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.nda
     sp = np.where(still[:, None], v_out + stop, sp)
     s = np.linalg.norm(sp, axis=1)
     over = s > g.v_max
-    sp = np.where(over[:, None], sp * (g.v_max / np.maximum(s, 1e-9))[:, None], sp)
+    sp = np.where(over[:, None], sp * (g.v_max / np.maximum(s, EPS))[:, None], sp)
     step = sp - sp_prev
     n = np.linalg.norm(step, axis=1)
     slewed = n > g.track_slew_m_s2 * dt_s
-    sp = sp_prev + step * np.minimum(1.0, g.track_slew_m_s2 * dt_s / np.maximum(n, 1e-12))[:, None]
+    sp = sp_prev + step * np.minimum(1.0, g.track_slew_m_s2 * dt_s / np.maximum(n, EPS))[:, None]
     integ = np.where(held | over | slewed, integ, integ + g.track_ki_1_s * err * dt_s)
     return sp, integ
 

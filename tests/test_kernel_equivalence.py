@@ -1,0 +1,254 @@
+"""The compiled control step (gcs.control._kernel) against the numpy one (gcs.control.step),
+and proof that the comparison catches a change to either side.
+
+The states are random swarms plus cases aimed at every branch: the progress search's
+window edges, the path's end, far off the path, each obstacle kind near and inside its
+radii, two vehicles closing, every cap binding. Then each constant the laws use is
+changed on the numpy side only, and each gain and switch on the compiled side only, and
+the comparison must fail for every one of them (a mutation test of the equivalence test).
+"""
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+
+from gcs.control import avoid, pathfollow, step
+from gcs.control.step import CtrlState, Gains, Obstacles, control_step
+from gcs.formation import follower_tables
+from gcs.planning.hermite import HermitePath
+
+ATOL = 1e-9
+LEADER = HermitePath.through(np.array([[0.0, 0.0], [60.0, 40.0], [150.0, 60.0], [220.0, 160.0]]))
+OFFSETS = np.array([[0.0, 0.0], [-10.0, -15.0], [-10.0, 15.0]])
+TABLES = follower_tables(LEADER, OFFSETS)
+N_S = TABLES.points_m.shape[1]
+BASE = dict(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, coord_gain_1_m=1.0, rep_b=1.0,
+            rep_c_m=5.0, rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=50.0, mov_c_m=10.0,
+            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5)
+# the settings each case runs under: (method, rule, turn, guard, evade, speed rule, separation)
+CONFIGS = (("improved", "front", "behind", True, True, "shared_rate", 6.0),
+           ("improved", "printed", "printed", False, False, "shared_rate", 0.0),
+           ("traditional", "front", "printed", False, True, "constant", 0.0),
+           ("traditional", "printed", "behind", True, False, "shared_rate", 9.0))
+NO_OBSTACLES = Obstacles(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                         np.zeros(0))
+
+
+def _obstacles(static=(), moving=()):
+    """static: (centre, r_min, r_max); moving: (start, velocity, r_min, r_max)."""
+    st, mv = list(static), list(moving)
+    return Obstacles(np.array([s[0] for s in st], float).reshape(-1, 2), np.array([s[1] for s in st], float),
+                     np.array([s[2] for s in st], float), np.array([m[0] for m in mv], float).reshape(-1, 2),
+                     np.array([m[1] for m in mv], float).reshape(-1, 2), np.array([m[2] for m in mv], float),
+                     np.array([m[3] for m in mv], float))
+
+
+def _on_paths(k, rng, spread_m=1.0):
+    """Every vehicle near sample k of its path, flying along it at about 5 m/s."""
+    pos = TABLES.points_m[:, k] + rng.normal(0, spread_m, (3, 2))
+    vel = 5.0 * TABLES.tangents[:, k] + rng.normal(0, 0.5, (3, 2))
+    return pos, vel
+
+
+def _state(idx, vel, rng):
+    course = np.arctan2(vel[:, 1], vel[:, 0]) + rng.normal(0, 0.2, len(vel))
+    return CtrlState(np.asarray(idx, np.int64), course, rng.normal(0, 0.5, (len(vel), 2)), vel.copy())
+
+
+def _case(name, pos, vel, st, obs=NO_OBSTACLES, tables=TABLES, offsets=OFFSETS, t_s=5.0, gains=None, leader=0):
+    adj = np.ones((len(pos), len(pos))) - np.eye(len(pos))
+    return dict(name=name, t_s=t_s, pos=pos, vel=vel, st=st, tables=tables, obs=obs, offsets=offsets, adj=adj,
+                leader=leader, gains=gains or {})
+
+
+def _aimed_cases():
+    rng = np.random.default_rng(7)
+    cases = []
+    k = 330
+    pos, vel = _on_paths(k, rng)
+    cases.append(_case("window ahead: found 220 samples on", pos, vel, _state([k - 220, k, k], vel, rng)))
+    pos, vel = _on_paths(100, rng, 0.1)
+    cases.append(_case("window behind: found 15 samples back", pos, vel, _state([115, 100, 100], vel, rng)))
+    pos, vel = _on_paths(N_S - 12, rng, 1.5)
+    pos[1] = TABLES.points_m[1, -1] + 4.0 * TABLES.tangents[1, -1]          # past its path's end
+    cases.append(_case("arriving at the end", pos, vel, _state([N_S - 14] * 3, vel, rng)))
+    cases.append(_case("arriving, v_min above the taper", pos, vel, _state([N_S - 14] * 3, vel, rng),
+                       gains=dict(v_min=1.0)))
+    pos, vel = _on_paths(200, rng)
+    pos[0] += 20.0 * np.array([-TABLES.tangents[0, 200, 1], TABLES.tangents[0, 200, 0]])
+    st = _state([200, 200, 200], vel, rng)
+    st = st._replace(course_rad=st.course_rad + np.array([3.0, 0.0, -2.0]))  # facing away: past 90 degrees
+    cases.append(_case("far off the path, facing away", pos, vel, st))
+    pos, vel = _on_paths(260, rng)
+    t260 = TABLES.tangents[0, 260]
+    c = pos[0] + 5.0 * t260 + 12.0 * np.array([-t260[1], t260[0]])
+    far = pos[2] + 14.0 * TABLES.tangents[2, 260]
+    obs = _obstacles(static=[(c, 7.0, 30.0), (far, 6.0, 25.0)])
+    vel[2] = 8.0 * TABLES.tangents[2, 260]                                  # at speed for the second one
+    cases.append(_case("static obstacles: mid-field, braking", pos, vel, _state([260] * 3, vel, rng), obs))
+    pos[1] = c + np.array([7.2, 0.1])                                       # inside the guard's gap
+    cases.append(_case("static obstacle: inside the gap", pos, vel, _state([260] * 3, vel, rng), obs))
+    pos, vel = _on_paths(150, rng, 0.2)
+    t0 = TABLES.tangents[0, 150]
+    head_on = (pos[0] + 40.0 * t0 - 5.0 * 4.0 * -t0 + 0.3 * np.array([-t0[1], t0[0]]), -4.0 * t0, 8.0, 35.0)
+    cases.append(_case("moving: head-on", pos, vel, _state([150] * 3, vel, rng), _obstacles(moving=[head_on])))
+    side = np.array([-t0[1], t0[0]])
+    crossing = (pos[0] + 25.0 * t0 - 25.0 * side - 5.0 * 4.0 * side, 4.0 * side, 8.0, 35.0)
+    cases.append(_case("moving: crossing", pos, vel, _state([150] * 3, vel, rng), _obstacles(moving=[crossing])))
+    behind = (pos[0] - 20.0 * t0 - 5.0 * 6.0 * t0, 6.0 * t0, 8.0, 35.0)
+    cases.append(_case("moving: overtaking from behind", pos, vel, _state([150] * 3, vel, rng),
+                       _obstacles(moving=[behind])))
+    inside = (pos[2] + 3.0 * side - 5.0 * 2.0 * side, 2.0 * side, 8.0, 35.0)
+    cases.append(_case("moving: a vehicle inside its radius", pos, vel, _state([150] * 3, vel, rng),
+                       _obstacles(moving=[inside])))
+    slower = (pos[0] + 8.0 * t0 - 5.0 * 4.0 * t0 + 1.0 * side, 4.0 * t0, 8.0, 35.0)
+    cases.append(_case("moving: closing slowly, far ahead in time", pos, 5.2 * TABLES.tangents[:, 150],
+                       _state([150] * 3, 5.2 * TABLES.tangents[:, 150], rng)._replace(
+                           w_avoid_m_s=np.zeros((3, 2)), v_out_m_s=5.2 * TABLES.tangents[:, 150]),
+                       _obstacles(moving=[slower])))
+    end = TABLES.points_m[:, -1] + 0.2
+    cases.append(_case("stopped at the slots, v_min above the taper", end, np.zeros((3, 2)),
+                       CtrlState(np.full(3, N_S - 1), np.zeros(3), np.zeros((3, 2)), np.full((3, 2), -0.74)),
+                       gains=dict(v_min=1.0)))
+    pos, vel = _on_paths(300, rng, 0.2)
+    pos[1] = pos[0] + np.array([4.0, 6.0])
+    vel[1] = vel[0] - 3.0 * np.array([4.0, 6.0]) / np.hypot(4.0, 6.0)       # closing on the leader
+    cases.append(_case("two vehicles closing", pos, vel, _state([300] * 3, vel, rng)))
+    pos, vel = _on_paths(120, rng)
+    st = _state([120] * 3, vel, rng)
+    st = st._replace(w_avoid_m_s=np.array([[9.0, 2.0], [-1.0, 0.5], [0.2, 0.1]]),
+                     v_out_m_s=np.array([[0.0, 0.0], [-6.0, 2.0], [5.0, 5.0]]))
+    cases.append(_case("caps: over v_max, the rate limit", pos, vel, st))
+    return cases
+
+
+def _random_cases():
+    """Random swarms near static and moving obstacles and each other (8 seeds; 6 and 7 arriving)."""
+    cases = []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(2, 9))
+        offsets = np.column_stack([rng.uniform(-30, 0, n), rng.uniform(-30, 30, n)])
+        offsets[0] = 0.0
+        tables = follower_tables(LEADER, offsets)
+        n_s = tables.points_m.shape[1]
+        at = int(rng.integers(0, 200)) if seed < 6 else n_s - 4
+        pos = tables.points_m[:, at] + rng.normal(0, 6 if seed < 6 else 2, (n, 2))
+        vel = rng.normal(0, 3, (n, 2))
+        centre = pos.mean(axis=0)
+        obs = Obstacles(centre + rng.normal(0, 15, (3, 2)), rng.uniform(3, 8, 3), rng.uniform(20, 40, 3),
+                        centre + rng.normal(0, 20, (2, 2)) - 5.0 * rng.normal(0, 1, (2, 2)), rng.normal(0, 3, (2, 2)),
+                        np.array([25.0, 10.0]), np.array([40.0, 30.0]))
+        st = CtrlState(rng.integers(0, 150, n) if seed < 6 else np.full(n, n_s - 8), rng.uniform(-np.pi, np.pi, n),
+                       rng.normal(0, 1, (n, 2)), rng.normal(0, 4, (n, 2)))
+        case = _case(f"random swarm {seed}", pos, vel, st, obs, tables, offsets, leader=int(rng.integers(0, n)))
+        case["adj"] = (rng.random((n, n)) < 0.7).astype(float) * (1.0 - np.eye(n))
+        cases.append(case)
+    return cases
+
+
+CASES = _aimed_cases() + _random_cases()
+
+
+def _gains(config, extra):
+    method, rule, turn, guard, evade, speed, sep = config
+    return method, Gains(**{**BASE, **extra, "moving_rule": rule, "moving_turn": turn, "guard": guard, "evade": evade,
+                            "speed_rule": speed, "separation_m": sep})
+
+
+def _differs(a, b) -> bool:
+    pairs = [(a[0], b[0]), (a[1].course_rad, b[1].course_rad), (a[1].w_avoid_m_s, b[1].w_avoid_m_s),
+             (a[2].zeta_sf_m, b[2].zeta_sf_m), (a[2].cross_track_m, b[2].cross_track_m), (a[2].ref_m, b[2].ref_m)]
+    return not np.array_equal(a[1].idx, b[1].idx) or any(not np.allclose(x, y, atol=ATOL, rtol=0) for x, y in pairs)
+
+
+def first_mismatch(kernel_gains=lambda g: g, cases=CASES):
+    """The first (case, config) where the compiled step differs from the numpy one, or
+    None. kernel_gains maps the numpy step's gains to the compiled step's."""
+    for case in cases:
+        for config in CONFIGS:
+            method, g = _gains(config, case["gains"])
+            args = (case["t_s"], case["pos"], case["vel"], case["st"], case["tables"], case["obs"])
+            rest = (case["adj"], case["offsets"], case["leader"], 0.02, method)
+            want = control_step(*args, g, *rest, backend="numpy")
+            got = control_step(*args, kernel_gains(g), *rest, backend="compiled")
+            if _differs(got, want):
+                return case["name"], config
+    return None
+
+
+def test_the_compiled_step_equals_the_numpy_step_on_every_case():
+    assert first_mismatch() is None
+
+
+def test_the_aimed_cases_reach_their_branches():
+    """Each aimed case puts the state where its name says (else a mutation test could pass by luck)."""
+    by = {c["name"]: c for c in CASES}
+    c = by["window ahead: found 220 samples on"]
+    idx, _ = pathfollow.nearest(TABLES.points_m, c["pos"], c["st"].idx)
+    assert 200 < idx[0] - c["st"].idx[0] < pathfollow.AHEAD_SAMPLES
+    c = by["static obstacle: inside the gap"]
+    gap = np.linalg.norm(c["pos"][1] - c["obs"].static_centre_m[0]) - c["obs"].static_r_min_m[0]
+    assert 0.0 < gap < avoid.GUARD_MARGIN_M
+    c = by["moving: a vehicle inside its radius"]
+    assert np.linalg.norm(c["pos"][2] - c["obs"].moving_at(c["t_s"])[0]) < c["obs"].moving_r_min_m[0]
+    c = by["arriving at the end"]
+    assert (TABLES.s_m[-1] - TABLES.s_m[c["st"].idx] < 10.0).all()
+
+
+# each constant of the numpy laws, changed on the numpy side only: the comparison must fail
+CONSTANTS = [(pathfollow, "AHEAD_SAMPLES", 200), (pathfollow, "BACK_SAMPLES", 10),
+             (pathfollow, "TURN_SPEED_FLOOR_M_S", 1.5), (avoid, "EVADE_LAG", 0.6), (avoid, "EVADE_TIE", 0.05),
+             (avoid, "RECOVER_MAX_M_S", 0.5), (avoid, "GUARD_MARGIN_M", 0.7), (avoid, "EVADE_MIN_CLOSING_M_S", 4.5),
+             (step, "OBSTACLE_BRAKE_FRACTION", 0.6), (step, "SEPARATION_BRAKE_FRACTION", 0.3)]
+
+
+@pytest.mark.parametrize("module, name, value", CONSTANTS, ids=[c[1] for c in CONSTANTS])
+def test_a_constant_changed_on_one_side_is_caught(monkeypatch, module, name, value):
+    monkeypatch.setattr(module, name, value)
+    assert first_mismatch() is not None, f"{module.__name__}.{name} = {value} went unnoticed"
+
+
+# branches of the numpy step, changed: the arrival taper scaled, a cap dropped, a rule's turn reversed
+def _scaled_taper(tables, pos, remaining, v_d, g, f=step.arrival):
+    v, taper = f(tables, pos, remaining, v_d, g)
+    return v, np.minimum(1.5 * taper, 1.0)
+
+
+BRANCHES = {"the arrival taper x 1.5": (step, "arrival", _scaled_taper),
+            "no speed band": (step, "speed_band", lambda v, lo, hi: v),
+            "no rate limit": (step, "rate_limit", lambda v, prev, dv: v),
+            "the 90-degree turn reversed": (avoid, "rotate", lambda v, deg, f=avoid.rotate: f(v, -deg)),
+            "no evasion": (avoid, "evade_moving", lambda v, *a: v),
+            "traditional: the slot 1 % farther": (step, "from_sf", lambda d, t, f=step.from_sf: f(d, t) * 1.01)}
+
+
+@pytest.mark.parametrize("what", BRANCHES)
+def test_a_branch_changed_on_one_side_is_caught(monkeypatch, what):
+    module, name, value = BRANCHES[what]
+    monkeypatch.setattr(module, name, value)
+    assert first_mismatch() is not None, f"{what} went unnoticed"
+
+
+# every gain and switch the step reads, changed for the compiled side only
+TRACKING_ONLY = {"track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s"}   # gcs.control.track's (test_sim)
+SWAPS = {"moving_rule": {"front": "printed", "printed": "front"},
+         "moving_turn": {"behind": "printed", "printed": "behind"},
+         "speed_rule": {"shared_rate": "constant", "constant": "shared_rate"}}
+
+
+def _mutated(name):
+    def change(g):
+        v = getattr(g, name)
+        if name in SWAPS:
+            return replace(g, **{name: SWAPS[name][v]})
+        if isinstance(v, bool):
+            return replace(g, **{name: not v})
+        return replace(g, **{name: v * 1.1 if v else 0.3})
+    return change
+
+
+@pytest.mark.parametrize("name", [f.name for f in fields(Gains) if f.name not in TRACKING_ONLY])
+def test_a_gain_changed_on_one_side_is_caught(name):
+    assert first_mismatch(_mutated(name)) is not None, f"{name} changed in the kernel only went unnoticed"
