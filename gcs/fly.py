@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import safety, safety_response
+from gcs import safety, safety_response, vehicle_actions
 from gcs.control.response import GuardResponse
 from gcs.control.step import Gains
-from gcs.errors import GcsError
+from gcs.errors import CommandRejected, GcsError
 from gcs.flight_links import FlightLinks, open_links
 from gcs.formation import replan_tables
 from gcs.formation_control import FormationControl, plan_and_warm
@@ -107,7 +107,7 @@ class Flight:
             if isinstance(a, Event):
                 self.event(a.text)
             elif isinstance(a, Land):
-                self._side_tasks.append(asyncio.ensure_future(self.links[a.vehicle].command(mav.MAV_CMD_NAV_LAND)))
+                self._side_tasks.append(asyncio.ensure_future(vehicle_actions.land(self.links[a.vehicle], self.event)))
             elif isinstance(a, Rejoin):
                 self._side_tasks.append(asyncio.ensure_future(self._vehicle_back(a.vehicle)))
             elif isinstance(a, Abort):
@@ -205,7 +205,8 @@ class Flight:
                              "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
                              + " never reported a valid position")
         await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
-        await asyncio.gather(*(self._offboard_loss_action(lk) for lk in links))
+        await asyncio.gather(*(vehicle_actions.offboard_loss_action(lk, m.flight.offboard_loss, self.event)
+                               for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
         tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets, self.gains)
@@ -220,10 +221,13 @@ class Flight:
         await self._sleep_mission(1.2)
         # all at once: one after the other, the first would sit armed on the ground past
         # COM_DISARM_PRFLT in a large swarm and PX4 would disarm them again
-        results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links))
+        results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links),
+                                       return_exceptions=True)
         for lk, result in zip(links, results):
-            if result != mav.MAV_RESULT_ACCEPTED:
-                raise GcsError(f"vehicle {lk.name} refused to arm: {lk.last_text() or f'result {result}'}")
+            if isinstance(result, CommandRejected):
+                raise GcsError(f"vehicle {lk.name} refused to arm: {result.reason}")
+            if isinstance(result, BaseException):
+                raise result
         self.event("armed: all")
         await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
         self.event("OFFBOARD: all")
@@ -261,34 +265,12 @@ class Flight:
         except GcsError:
             self.event(f"warning: {', '.join(moving())} still moving {within_s:.0f} s after the formation ended")
 
-    async def _try_land(self, lk: VehicleLink) -> None:
-        try:
-            await lk.command(mav.MAV_CMD_NAV_LAND, retries=2)
-            self.event(f"{lk.name} (lost) told to land")
-        except GcsError:
-            self.event(f"{lk.name} (lost) does not answer: left to its failsafe "
-                       f"(COM_OBL_RC_ACT: {self.m.flight.offboard_loss}, then PX4's data link loss action)")
-
-    async def _offboard_loss_action(self, lk: VehicleLink) -> None:
-        """What the vehicle does when our setpoints stop (this process killed, the link cut):
-        COM_OBL_RC_ACT set to the mission's flight.offboard_loss (hold or land), or, with
-        "vehicle", left as it is with a warning unless it already holds or lands."""
-        want = {"hold": px4.OBL_HOLD, "land": px4.OBL_LAND}.get(self.m.flight.offboard_loss)
-        loss_t, act = await lk.param("COM_OF_LOSS_T"), await lk.param("COM_OBL_RC_ACT")
-        if want is not None and (act is None or int(act) != want):
-            await lk.param_set("COM_OBL_RC_ACT", want)
-            self.event(f"{lk.name}: COM_OBL_RC_ACT set to {want} ({self.m.flight.offboard_loss} on offboard loss)")
-        elif want is None and act is not None and int(act) not in (px4.OBL_LAND, px4.OBL_HOLD):
-            self.event(f"warning: {lk.name} COM_OBL_RC_ACT = {int(act)}: on offboard loss it will not hold "
-                       f"or land (4 land, 5 hold are safe for a formation)")
-        if loss_t is not None and loss_t > 2.0:
-            self.event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
-
     async def _finish(self) -> None:
         sup = self.sup
         live = [lk for i, lk in enumerate(self.links) if sup.live(i)]
         if sup.lost:                               # if one can still hear us, it lands; else its own failsafe
-            await asyncio.gather(*(self._try_land(self.links[i]) for i in sorted(sup.lost)))
+            await asyncio.gather(*(vehicle_actions.try_land_lost(self.links[i], self.m.flight.offboard_loss, self.event)
+                                   for i in sorted(sup.lost)))
         if sup.on_finish == "hold":
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 5.0) for lk in live))
             self.event("finished: holding")
@@ -308,39 +290,7 @@ class Flight:
         """Leave every vehicle safe: airborne ones hold or land, armed ones on the ground disarm."""
         self.done.set()
         self.event(f"abort: {type(_unwrap(why)).__name__}: {_unwrap(why)}")
-        wanted: dict = {}
-
-        async def make_safe(i: int, lk: VehicleLink) -> None:
-            if not lk.state.armed or (i in self.sup.grounded and lk.state.custom_mode == px4.LAND_MODE):
-                return                                       # disarmed, or already landing by the safety policy
-            if i in self.sup.left_offboard:
-                self.event(f"abort: {lk.name} left in {px4.mode_name(self.sup.left_offboard[i])}, as it was put")
-                return
-            try:
-                if lk.state.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
-                    wanted[lk.name] = (lk, lambda st: not st.armed, "disarmed")
-                    await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, timeout_s=0.5)
-                elif self.sup.abort_action() == "land":
-                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.LAND_MODE, "landing")
-                    await lk.command(mav.MAV_CMD_NAV_LAND, timeout_s=0.5)
-                else:
-                    wanted[lk.name] = (lk, lambda st: st.custom_mode == px4.HOLD_MODE, "holding")
-                    await lk.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.AUTO,
-                                     px4.AUTO_LOITER, timeout_s=0.5)
-            except GcsError as e:
-                self.event(f"abort: {lk.name}: {e}")
-
-        # all at once: on lossy links each command may take several tries
-        await asyncio.gather(*(make_safe(i, lk) for i, lk in enumerate(self.links)))
-        end = time.monotonic() + 3.0                # confirm from HEARTBEAT, not the ACK alone
-        while wanted and time.monotonic() < end:
-            for name, (lk, ok, what) in list(wanted.items()):
-                if ok(lk.state):
-                    self.event(f"abort: {name} {what}")
-                    del wanted[name]
-            await asyncio.sleep(0.02)
-        for name, (_, _, what) in wanted.items():
-            self.event(f"abort: {name} NOT confirmed {what}")
+        await vehicle_actions.make_safe(self.links, self.sup, self.event)
 
     # -------------------------------------------------------------- control
     def _state(self) -> tuple[np.ndarray, np.ndarray]:

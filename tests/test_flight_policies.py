@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from gcs.errors import GcsError
+from gcs import vehicle_actions
+from gcs.errors import CommandRejected, GcsError, LinkTimeout
 from gcs.fly import Flight
 from gcs.link.vehicle import VehicleState
 from gcs.supervisor import Abort, Phase
@@ -31,7 +32,8 @@ class FakeLink:
     async def set_mode(self, custom: int, timeout_s: float) -> None:
         self.told.append(("mode", custom))
         if self.refuse_mode:
-            raise GcsError(f"vehicle {self.name}: did not switch to OFFBOARD")
+            raise CommandRejected(self.name, "switch to OFFBOARD", mav.MAV_RESULT_TEMPORARILY_REJECTED,
+                                  "Switching to Offboard is currently not available (TEMPORARILY_REJECTED)")
         self.state.custom_mode = custom
 
 
@@ -80,7 +82,8 @@ def test_a_rejoin_whose_mode_switch_fails_leaves_the_vehicle_out(paper_mission, 
     f = _flight(paper_mission, tmp_path, UAV3={"refuse_mode": True})
     _lose(f, 2)
     asyncio.run(f._vehicle_back(2))
-    assert "UAV3 could not rejoin (vehicle UAV3: did not switch to OFFBOARD); it stays out" in _events(f)
+    assert ("UAV3 could not rejoin (vehicle UAV3: switch to OFFBOARD rejected (Switching to Offboard is currently "
+            "not available (TEMPORARILY_REJECTED))); it stays out") in _events(f)
     assert not f.sup.commanded(2) and 2 in f.sup.lost
 
 
@@ -137,3 +140,61 @@ def test_an_abort_leaves_a_vehicle_someone_else_switched_in_its_mode(paper_missi
                                            px4.mode_name) if not isinstance(a, Abort)])
     asyncio.run(f._abort(GcsError("UAV2 left OFFBOARD")))
     assert f.links[1].told == [] and "abort: UAV2 left in" in _events(f)
+
+
+class ParamLink(FakeLink):
+    """Answers parameters from a dict (none at all when params is None), commands with `answer`."""
+    def __init__(self, params=None, answer=None):
+        super().__init__("UAV1", 1)
+        self.params, self.answer = params, answer
+
+    async def param(self, name, **kw):
+        if self.params is None:
+            raise LinkTimeout(self.name, f"PARAM_REQUEST_READ {name}", 12, 0.5)
+        return self.params[name]
+
+    async def param_set(self, name, value, **kw):
+        self.told.append(("param_set", name, value))
+        self.params[name] = value
+        return value
+
+    async def command(self, command, *params, **kw):
+        self.told.append(("command", command))
+        if self.answer is not None:
+            raise self.answer
+        return mav.MAV_RESULT_ACCEPTED
+
+
+def test_offboard_loss_set_when_asked_and_warned_of_when_left_to_the_vehicle():
+    said = []
+    lk = ParamLink({"COM_OBL_RC_ACT": 0.0, "COM_OF_LOSS_T": 5.0})
+    asyncio.run(vehicle_actions.offboard_loss_action(lk, "land", said.append))
+    assert ("param_set", "COM_OBL_RC_ACT", px4.OBL_LAND) in lk.told
+    assert "UAV1: COM_OBL_RC_ACT set to 4 (land on offboard loss)" in said
+    assert any("COM_OF_LOSS_T = 5 s is long" in t for t in said)
+    said.clear()
+    asyncio.run(vehicle_actions.offboard_loss_action(ParamLink({"COM_OBL_RC_ACT": 0.0, "COM_OF_LOSS_T": 1.0}),
+                                                     "vehicle", said.append))
+    assert said == ["warning: UAV1 COM_OBL_RC_ACT = 0: on offboard loss it will not hold or land "
+                    "(4 land, 5 hold are safe for a formation)"]
+    said.clear()
+    asyncio.run(vehicle_actions.offboard_loss_action(ParamLink(None), "vehicle", said.append))   # unreadable: left
+    assert said == []
+
+
+@pytest.mark.parametrize("answer, heard", [
+    (LinkTimeout("UAV1", "NAV_LAND", 2, 0.5), "UAV1 (lost) does not answer: left to its failsafe"),
+    (CommandRejected("UAV1", "NAV_LAND", mav.MAV_RESULT_DENIED, "DENIED"),
+     "UAV1 (lost) vehicle UAV1: NAV_LAND rejected (DENIED): left to its failsafe"),
+    (None, "UAV1 (lost) told to land")])
+def test_a_lost_vehicle_at_the_end_is_told_to_land_or_left_to_its_failsafe_saying_why(answer, heard):
+    said = []
+    asyncio.run(vehicle_actions.try_land_lost(ParamLink(answer=answer), "hold", said.append))
+    assert len(said) == 1 and said[0].startswith(heard), said
+
+
+def test_the_safety_policys_land_logs_a_refusal_instead_of_raising():
+    said = []
+    answer = CommandRejected("UAV1", "NAV_LAND", mav.MAV_RESULT_TEMPORARILY_REJECTED, "TEMPORARILY_REJECTED")
+    asyncio.run(vehicle_actions.land(ParamLink(answer=answer), said.append))
+    assert said == ["UAV1 could not be told to land: vehicle UAV1: NAV_LAND rejected (TEMPORARILY_REJECTED)"]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from gcs.errors import GcsError
+from gcs.errors import GcsError, LinkTimeout
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink
 from tests.stubkit import ORIGIN, free_udp_port, running_stub
@@ -29,8 +29,10 @@ def test_param_set_int_bytewise_and_float_against_the_stub():
         await link.wait_heartbeat(5)
         assert await link.param_set("COM_OBL_RC_ACT", 5) == 5.0
         assert await link.param_set("COM_OF_LOSS_T", 1.5) == 1.5
-        with pytest.raises(GcsError, match="parameter NOPE does not answer"):
-            await link.param_set("NOPE", 1, timeout_s=0.2, retries=1)
+        with pytest.raises(LinkTimeout, match="UAV1: no answer to PARAM_REQUEST_READ NOPE after 1 try of 0.2 s"):
+            await link.param_set("NOPE", 1, timeout_s=0.2, tries=1)
+        with pytest.raises(ValueError, match="tries must be at least 1"):
+            await link.param("COM_OBL_RC_ACT", tries=0)
         link.close()
     with running_stub(1, speed_factor=2.0) as srv:
         asyncio.run(go(srv))

@@ -1,0 +1,215 @@
+"""The request side of a vehicle link: commands, mode switches, parameters and a generic
+waiter, each awaited through a future with timeout and retries (never a polling loop).
+
+The contract: each request returns its result or raises one of gcs.errors' LinkTimeout
+(nothing answered), CommandRejected (answered no, with the code and what the vehicle
+said) or LinkLost (the transport failed, with its cause), each naming the vehicle.
+Mixed into gcs.link.vehicle.VehicleLink, whose reader calls `_deliver` with every
+message of its vehicle and `failed` when its transport fails.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import struct
+from collections.abc import Callable
+from contextlib import contextmanager
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from gcs.errors import CommandRejected, LinkLost, LinkTimeout
+from px4wire import px4
+
+ACCEPTED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)   # what command() returns; else it raises
+
+
+def enum_name(enum: str, value: int, prefix: str) -> str:
+    """A MAVLink enum value's name without its prefix (the number if unknown)."""
+    entry = mav.enums[enum].get(value)
+    return entry.name.removeprefix(prefix) if entry is not None else str(value)
+
+
+class Requests:
+    """Needs from the link: name, state (gcs.link.state.VehicleState), send(msg),
+    time_scale (vehicle seconds per real second), tries (the default), notices."""
+    name: str
+    state: Any
+    time_scale: float
+    tries: int
+    notices: list[str]
+    send: Callable[[Any], None]
+
+    def _init_requests(self) -> None:
+        self._listeners: dict[str, list[Callable]] = {}     # message type -> callbacks of requests awaiting it
+        self._pending: set[asyncio.Future] = set()          # replies awaited: failed with LinkLost if the link is
+        self._param_types: dict[str, int] = {}
+        self.failure: str | None = None                     # why the transport failed, once it has
+
+    def _deliver(self, msg_type: str, m) -> None:
+        """Every message of the vehicle, after the link's own handler."""
+        for fn in self._listeners.get(msg_type, ()):
+            fn(m)
+
+    def failed(self, cause: str) -> None:
+        """The transport failed (gcs.link.transport): say why, and fail every awaited reply."""
+        if self.failure is None:
+            self.failure = cause
+            self.notices.append(f"{self.name}: link lost: {cause}")
+        for fut in list(self._pending):
+            if not fut.done():
+                fut.set_exception(LinkLost(self.name, cause))
+
+    # ----------------------------------------------------------------- requests
+    @contextmanager
+    def _listening(self, msg_type: str, fn: Callable):
+        """fn(m) on every msg_type message while the block runs."""
+        listeners = self._listeners.setdefault(msg_type, [])
+        listeners.append(fn)
+        try:
+            yield
+        finally:
+            listeners.remove(fn)
+
+    def _tries(self, tries: int | None) -> int:
+        if tries is None:
+            return self.tries
+        if tries < 1:
+            raise ValueError(f"tries must be at least 1, got {tries}")
+        return tries
+
+    async def _wait(self, fut: asyncio.Future, timeout_s: float, what: str, tries: int):
+        """fut's result within timeout_s vehicle seconds; LinkTimeout, or LinkLost if the transport fails."""
+        if self.failure is not None:
+            raise LinkLost(self.name, self.failure)
+        self._pending.add(fut)
+        try:
+            return await asyncio.wait_for(fut, timeout_s / self.time_scale)
+        except asyncio.TimeoutError:
+            raise LinkTimeout(self.name, what, tries, timeout_s) from None
+        finally:
+            self._pending.discard(fut)
+
+    async def expect(self, msg_type: str, match: Callable | None = None, timeout_s: float = 1.0):
+        """The next msg_type message from the vehicle for which match(m) is true (any
+        without match), within timeout_s vehicle seconds; LinkTimeout or LinkLost else."""
+        fut = asyncio.get_running_loop().create_future()
+
+        def on(m) -> None:
+            if not fut.done() and (match is None or match(m)):
+                fut.set_result(m)
+        with self._listening(msg_type, on):
+            return await self._wait(fut, timeout_s, msg_type, 1)
+
+    async def _request(self, make: Callable[[int], Any], reply: str, match: Callable, what: str, timeout_s: float,
+                       tries: int | None):
+        """Send make(attempt) until a `reply` message matching arrives, each try waiting
+        timeout_s; the reply, or LinkTimeout naming `what` after the last try."""
+        n = self._tries(tries)
+        for attempt in range(n):
+            try:
+                fut = asyncio.get_running_loop().create_future()
+
+                def on(m, fut=fut) -> None:
+                    if not fut.done() and match(m):
+                        fut.set_result(m)
+                with self._listening(reply, on):
+                    self.send(make(attempt))
+                    return await self._wait(fut, timeout_s, what, n)
+            except LinkTimeout:
+                continue
+        raise LinkTimeout(self.name, what, n, timeout_s)
+
+    def _reason(self, result: int | None, since: int) -> str:
+        """A rejection in words: the MAV_RESULT's name and the newest warning the vehicle
+        sent since text number `since` (PX4 says why there: "Arming denied: ...")."""
+        said = self.last_text(since)
+        name = None if result is None else enum_name("MAV_RESULT", result, "MAV_RESULT_")
+        if said and name:
+            return f"{said} ({name})"
+        return said or name or "no reason given"
+
+    async def command(self, command: int, *params: float, timeout_s: float = 0.5, tries: int | None = None,
+                      settle_s: float = 0.25, accept: tuple[int, ...] | None = ACCEPTED) -> int:
+        """COMMAND_LONG until acknowledged; the result is the last ACK within settle_s of
+        the first (PX4 may answer twice: accepted, then temporarily rejected). Returns it
+        when in `accept` (None: any), else raises CommandRejected; LinkTimeout when nothing answers."""
+        p = list(params) + [0.0] * (7 - len(params))
+        name = enum_name("MAV_CMD", command, "MAV_CMD_")
+        since, acks = len(self.state.texts), []
+
+        def on(m) -> None:
+            if m.command == command:
+                acks.append(m.result)
+        with self._listening("COMMAND_ACK", on):
+            await self._request(lambda attempt: mav.MAVLink_command_long_message(self.state.sysid or 1, 1, command,
+                                                                                 attempt, *p),
+                                "COMMAND_ACK", lambda m: m.command == command, name, timeout_s, tries)
+            await asyncio.sleep(settle_s / self.time_scale)
+        result = acks[-1]
+        if accept is not None and result not in accept:
+            raise CommandRejected(self.name, name, result, self._reason(result, since))
+        return result
+
+    async def set_mode(self, custom: int, timeout_s: float) -> None:
+        """DO_SET_MODE, then trust the HEARTBEAT (docs/px4-behaviour.md), not the ACK alone:
+        CommandRejected unless a HEARTBEAT shows the mode within timeout_s."""
+        main, sub = px4.decode_mode(custom)
+        since = len(self.state.texts)
+        result = await self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
+                                    accept=None)
+        if self.state.custom_mode == custom:
+            return
+        try:
+            await self.expect("HEARTBEAT", lambda m: m.custom_mode == custom, timeout_s)
+        except LinkTimeout:
+            raise CommandRejected(self.name, f"switch to {px4.mode_name(custom)}", result,
+                                  self._reason(result, since)) from None
+
+    async def param(self, name: str, timeout_s: float = 0.5, tries: int | None = None) -> float:
+        """A parameter's value (int32 ones reinterpreted bytewise); LinkTimeout when it never answers."""
+        m = await self._request(lambda attempt: mav.MAVLink_param_request_read_message(self.state.sysid or 1, 1,
+                                                                                       name.encode(), -1),
+                                "PARAM_VALUE", lambda m: m.param_id == name, f"PARAM_REQUEST_READ {name}",
+                                timeout_s, tries)
+        self._param_types[name] = m.param_type
+        if m.param_type == mav.MAV_PARAM_TYPE_INT32:
+            return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+        return float(m.param_value)
+
+    async def param_set(self, name: str, value: float, timeout_s: float = 0.5, tries: int | None = None) -> float:
+        """Set a parameter and return the value the vehicle confirms; int32 parameters are
+        carried bytewise (docs/px4-behaviour.md). LinkTimeout when it does not answer,
+        CommandRejected (result None) when it keeps another value."""
+        got = await self.param(name, timeout_s, tries)
+        ptype = self._param_types[name]
+        carried = (struct.unpack("<f", struct.pack("<i", int(value)))[0] if ptype == mav.MAV_PARAM_TYPE_INT32
+                   else float(value))
+        for _ in range(self._tries(tries)):
+            try:
+                await self._request(lambda attempt: mav.MAVLink_param_set_message(self.state.sysid or 1, 1,
+                                                                                  name.encode(), carried, ptype),
+                                    "PARAM_VALUE", lambda m: m.param_id == name, f"PARAM_SET {name}", timeout_s, 1)
+            except LinkTimeout:
+                continue
+            got = await self.param(name, timeout_s, tries)
+            if abs(got - float(value)) < 1e-6 * max(1.0, abs(value)):
+                return got
+        raise CommandRejected(self.name, f"PARAM_SET {name} = {value:g}", None, f"it keeps {got:g}")
+
+    async def request_streams(self, rates_hz: dict[int, float]) -> None:
+        """SET_MESSAGE_INTERVAL for each message id (rate <= 0 stops it): the ground station
+        asks for what it uses, so a hundred vehicles do not flood it. A rate the vehicle
+        refuses goes into the event log; the flight goes on with its default rate."""
+        for msg_id, hz in rates_hz.items():
+            try:
+                await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1, settle_s=0.0)
+            except CommandRejected as e:
+                self.notices.append(f"{self.name}: rate for message {msg_id} refused ({e.reason})")
+
+    def last_text(self, since: int = 0) -> str | None:
+        """The newest warning or worse from the vehicle (why a command failed), of the texts
+        from number `since` on: PX4 also sends info texts such as "Armed by external
+        command", which explain nothing."""
+        bad = [text for _, severity, text in self.state.texts[since:] if severity <= mav.MAV_SEVERITY_WARNING]
+        return bad[-1] if bad else None

@@ -1,0 +1,130 @@
+"""The transports under the vehicle links: UDP (in or out), TCP and serial, one per
+connection, shared by every link on it (several vehicles on one radio or UDP port, told
+apart by system id). Whatever fails below a link is reported to it with its cause
+(VehicleLink.failed), never swallowed: a vehicle that later shows as lost says why.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+from gcs.errors import GcsError
+
+
+class StreamTransport:
+    """The part of a transport the link uses, over a byte stream (TCP, serial)."""
+
+    def __init__(self, write, close):
+        self.write, self._close, self._closed = write, close, False
+
+    def is_closing(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            try:
+                self._close()
+            except OSError:                   # closing a port already gone: nothing left to do
+                pass
+
+
+class Demux(asyncio.DatagramProtocol):
+    """One UDP socket under several VehicleLinks: every datagram to each link, which keeps
+    its own system's frames (VehicleLink._on_bytes)."""
+
+    def __init__(self, links):
+        self.links = links
+
+    def connection_made(self, transport) -> None:
+        for lk in self.links:
+            lk.connection_made(transport)
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        for lk in self.links:
+            lk.datagram_received(data, addr)
+
+    def error_received(self, exc) -> None:
+        for lk in self.links:
+            lk.error_received(exc)
+
+
+async def open_transport(links: list) -> asyncio.Task | None:
+    """Open the connection of links[0].endpoint for every link in `links` (they share
+    it); the stream reader's task for TCP, else None. GcsError naming the first vehicle
+    when it cannot be opened."""
+    loop = asyncio.get_running_loop()
+    lead, ep = links[0], links[0].endpoint
+    proto = lead if len(links) == 1 else Demux(links)
+    if ep.kind == "udpin":
+        await loop.create_datagram_endpoint(lambda: proto, local_addr=(ep.host, ep.port))
+        return None
+    if ep.kind == "udpout":
+        await loop.create_datagram_endpoint(lambda: proto, remote_addr=(ep.host, ep.port))
+        return None
+    if ep.kind == "tcp":
+        try:
+            reader, writer = await asyncio.open_connection(ep.host, ep.port)
+        except OSError as e:
+            raise GcsError(f"vehicle {lead.name}: cannot connect to tcp:{ep.host}:{ep.port} "
+                           f"({e.strerror or e})") from None
+        _attach(links, StreamTransport(writer.write, writer.close))
+        return asyncio.create_task(_read_stream(reader, links))
+    if ep.kind == "serial":
+        import serial  # pyserial; only needed for serial links
+
+        try:
+            port = serial.Serial(ep.device, ep.port, timeout=0.05)
+        except (serial.SerialException, OSError) as e:
+            raise GcsError(f"vehicle {lead.name}: cannot open serial port {ep.device} ({e})") from None
+        tr = StreamTransport(port.write, port.close)
+        _attach(links, tr)
+        _serial_thread(port, tr, loop, links, f"serial-{lead.name}")
+        return None
+    raise GcsError(f"vehicle {lead.name}: unsupported link {ep.kind}")
+
+
+def _attach(links, transport: StreamTransport) -> None:
+    for lk in links:
+        lk._transport, lk._peer = transport, "stream"
+
+
+def _failed(links, cause: str) -> None:
+    for lk in links:
+        lk.failed(cause)
+
+
+async def _read_stream(reader, links) -> None:
+    ep = links[0].endpoint
+    while True:
+        try:
+            data = await reader.read(4096)
+        except OSError as e:
+            _failed(links, f"tcp:{ep.host}:{ep.port} read failed: {e.strerror or e}")
+            return
+        if not data:
+            _failed(links, f"tcp:{ep.host}:{ep.port} closed by the other side")
+            return
+        for lk in links:                       # each parses the stream, keeps its own system's frames
+            lk._on_bytes(data, stream=True)
+
+
+def _serial_thread(port, transport: StreamTransport, loop, links, name: str) -> None:
+    """Read the port in a thread (pyserial blocks) and hand the bytes to the event loop;
+    a failed read (a radio unplugged) is reported to every link with its cause."""
+    def feed(data):
+        for lk in links:
+            lk._on_bytes(data, True)
+
+    def run():
+        while not transport.is_closing():
+            try:
+                data = port.read(4096)
+            except Exception as e:             # pyserial raises SerialException, OSError, TypeError on close
+                if not transport.is_closing():
+                    loop.call_soon_threadsafe(_failed, links, f"serial {port.port} read failed: {e}")
+                return
+            if data:
+                loop.call_soon_threadsafe(feed, data)
+    threading.Thread(target=run, name=name, daemon=True).start()
