@@ -15,7 +15,20 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gcs", description="Leader-follower formation ground station (PX4 over MAVLink).")
     p.add_argument("--version", action="version", version=f"gcs {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    _add_plan(sub)
+    _add_sim(sub)
+    _add_sweep(sub)
+    _add_fly(sub)
+    _add_sitl(sub)
+    _add_export(sub)
+    _add_import(sub)
+    _add_schema(sub)
+    _add_check(sub)
+    return p
 
+
+def _add_plan(sub) -> None:
+    """`gcs plan`'s arguments."""
     plan = sub.add_parser("plan", help="plan the leader's route (threat-aware A* + Hermite curve)",
                           description="Plan the leader's global route and print Table 1 for each planner mode.")
     plan.add_argument("mission", help="mission JSON file")
@@ -25,6 +38,9 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--plot", metavar="FILE.png", help="save a picture like the paper's Fig. 8")
     plan.set_defaults(run=_plan)
 
+
+def _add_sim(sub) -> None:
+    """`gcs sim`'s arguments."""
     sim = sub.add_parser("sim", help="fly the mission in process (the paper's simulation) and print metrics",
                          description="Simulate the formation flight with the improved method, the traditional "
                                      "leader-follower baseline, or both, and print per-vehicle metrics.")
@@ -46,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
     sim.set_defaults(run=_sim)
 
+
+def _add_sweep(sub) -> None:
+    """`gcs sweep`'s arguments."""
     sweep = sub.add_parser("sweep", help="simulate missions x seeds x methods in parallel; CSV, table, picture",
                            description="Simulate every mission (files, or every *.json in a folder) for each seed "
                                        "and method in parallel processes; write one CSV row per run, a summary "
@@ -65,6 +84,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     sweep.set_defaults(run=_sweep)
 
+
+def _add_fly(sub) -> None:
+    """`gcs fly`'s arguments."""
     fly = sub.add_parser("fly", help="fly the formation over MAVLink (the bundled stub or real PX4 vehicles)",
                          description="Connect, arm, take off, fly the formation in OFFBOARD, land; "
                                      "writes a run folder.")
@@ -85,6 +107,9 @@ def _parser() -> argparse.ArgumentParser:
                      "passphrase, mode 600); overrides the mission's flight.signing_key_file")
     fly.set_defaults(run=_fly)
 
+
+def _add_sitl(sub) -> None:
+    """`gcs sitl`'s arguments."""
     sitl = sub.add_parser("sitl", help="start real PX4 SITL (SIH) for a mission's vehicles",
                           description="Start one PX4 SIH instance per vehicle, each at its mission position, write "
                                       "the mission with every connection filled in, and stop them all on Ctrl-C.")
@@ -98,6 +123,9 @@ def _parser() -> argparse.ArgumentParser:
     sitl.set_defaults(run=lambda a: __import__("gcs.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
                                                                                   a.first_instance))
 
+
+def _add_export(sub) -> None:
+    """`gcs export`'s arguments."""
     export = sub.add_parser("export", help="a run for map tools (KML), or a mission for QGroundControl (.plan)",
                             description="RUN --kml: a gcs fly run folder's tracks and the mission's obstacles as "
                                         "KML (Google Earth), from its tracks.geojson, or rebuilt from its "
@@ -109,6 +137,9 @@ def _parser() -> argparse.ArgumentParser:
     what.add_argument("--qgc", metavar="FILE.plan", help="write the mission as a QGroundControl plan")
     export.set_defaults(run=_export)
 
+
+def _add_import(sub) -> None:
+    """`gcs import`'s arguments."""
     imp = sub.add_parser("import", help="a mission from a QGroundControl plan",
                          description="Make a mission from a QGroundControl plan: the area from its inclusion "
                                      "polygon, obstacles from its exclusion circles, the route from its first "
@@ -119,6 +150,9 @@ def _parser() -> argparse.ArgumentParser:
                                                           "(default: a leader with a follower 20 m either side)")
     imp.set_defaults(run=_import)
 
+
+def _add_schema(sub) -> None:
+    """`gcs schema`'s arguments."""
     schema = sub.add_parser("schema", help="print the mission format's JSON Schema",
                             description="Print the JSON Schema of mission files (draft 2020-12), for an editor "
                                         "(a mission may name it in \"$schema\"). --from: the schema the given "
@@ -127,11 +161,13 @@ def _parser() -> argparse.ArgumentParser:
                         help="mission files or folders to make it from")
     schema.set_defaults(run=_schema)
 
+
+def _add_check(sub) -> None:
+    """`gcs check`'s arguments."""
     check = sub.add_parser("check", help="validate a mission file and say what is wrong",
                            description="Load and validate a mission file; exit 0 if it is valid.")
     check.add_argument("mission", help="mission JSON file")
     check.set_defaults(run=_check)
-    return p
 
 
 def _emit(summary, as_json: bool, table) -> None:

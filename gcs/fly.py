@@ -5,7 +5,9 @@ loop (which streams setpoints to every vehicle at the control rate, whatever els
 awaited), and the status display; the flight sequence awaits commands beside them. Any
 failure, or Ctrl-C, leaves every airborne vehicle in hold or landing before exit.
 Flight keeps the tasks, the links and the clock; the policies are gcs.supervisor's (pure),
-the run folder gcs.recorder's, the formation's control gcs.formation_control's.
+the run folder gcs.recorder's, each control period's work gcs.flight_tick's, the
+formation's control gcs.formation_control's, single vehicles' safety actions
+gcs.vehicle_actions'.
 """
 
 from __future__ import annotations
@@ -18,22 +20,19 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import safety, safety_response, vehicle_actions
-from gcs.control.response import GuardResponse
+from gcs import safety, vehicle_actions
 from gcs.control.step import Gains
 from gcs.errors import CommandRejected, GcsError
 from gcs.flight_links import FlightLinks, open_links
-from gcs.formation import replan_tables
+from gcs.flight_tick import FlightTick
 from gcs.formation_control import FormationControl, plan_and_warm
-from gcs.link.vehicle import VehicleLink, to_ned
+from gcs.link.vehicle import VehicleLink
 from gcs.mission import Mission
 from gcs.recorder import Recorder
 from gcs.safety_watch import SafetyWatch
 from gcs.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
 from px4wire import px4
 
-_CLIMB_GAIN_1_S, _CLIMB_MAX_UP, _CLIMB_MAX_DOWN = 1.0, 2.0, 1.0
-TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tracking correction
 STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as stopped before it is told to land or hold
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
@@ -58,23 +57,15 @@ class Flight:
         self.sup = Supervisor.of(mission, on_finish)
         self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))
         self.record = self.rec.record
-        self.v_cmd = np.zeros((self.n, 3))
+        self.gains = Gains.of(mission)
+        self.tick = FlightTick(mission, self.gains, self.sup, self.rec, [], self.now, self.event, self._apply,
+                               speed_factor)
         self.links: list[VehicleLink] = []
         self.fl: FlightLinks | None = None
         self.stub_args = stub_args or []
         self.t_start = time.monotonic()
         self.done = asyncio.Event()
         self._vt0: float | None = None
-        self.gains = Gains.of(mission)
-        self.watch = SafetyWatch(mission)
-        self.response = GuardResponse([v.id for v in mission.vehicles], self.gains.response_s, self.rate)
-        self.control: FormationControl | None = None
-        self.pending: list = []                # pop-up obstacles not yet known
-        self._replan_job: tuple | None = None  # (the pop-up, the worker's future)
-        self.t_formation = 0.0                 # mission time the formation phase began
-        self.violations: list[str] = []
-        self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
-        self.ages_s = np.zeros(self.n)
         self.lateness_s: list[float] = []
         self.summary: dict = {}
         self._side_tasks: list[asyncio.Task] = []
@@ -82,6 +73,23 @@ class Flight:
     @property
     def phase(self) -> Phase:
         return self.sup.phase
+
+    @property
+    def links(self) -> list[VehicleLink]:
+        return self._links
+
+    @links.setter
+    def links(self, links: list[VehicleLink]) -> None:
+        self._links = self.tick.links = links
+
+    @property
+    def control(self) -> FormationControl | None:
+        """The formation's control once the formation phase has begun (gcs.flight_tick)."""
+        return self.tick.control
+
+    @property
+    def watch(self) -> SafetyWatch:
+        return self.tick.watch
 
     # -------------------------------------------------------------- clock
     def now(self) -> float:
@@ -241,10 +249,7 @@ class Flight:
         except GcsError:
             low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
-        pos, vel = self._state()
-        self.control = FormationControl(m, self.gains, tables, pos[:, :2], vel[:, :2], self.response)
-        self.pending = sorted(m.popup_obstacles, key=lambda o: o.known_at_s)
-        self.t_formation = self.now()
+        self.tick.start_formation(tables)
         self.event("formation: flying")
         self.sup.phase = Phase.FORMATION
         await self._wait_for(lambda: self.sup.phase == Phase.ARRIVED, m.sim.duration_s + 5.0,
@@ -293,18 +298,6 @@ class Flight:
         await vehicle_actions.make_safe(self.links, self.sup, self.event)
 
     # -------------------------------------------------------------- control
-    def _state(self) -> tuple[np.ndarray, np.ndarray]:
-        """(n, 3) positions and velocities now: each vehicle's last fix moved on by its
-        velocity over the fix's age (VehicleState.age_s: since arrival plus the link's
-        latency, or by the vehicle's clock), so a late or lost sample does not read as the
-        vehicle standing still. Sets self.ages_s (mission s)."""
-        to_ned(self.links)
-        now = time.monotonic()
-        self.ages_s = np.array([lk.state.age_s(now, self.k) for lk in self.links]) * self.k
-        pos = np.array([lk.state.pos_ned_m for lk in self.links])
-        vel = np.array([lk.state.vel_ned_m_s for lk in self.links])
-        return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None], vel
-
     async def _control_loop(self) -> None:
         """Stream a setpoint to every vehicle every control period (never paused)."""
         period = 1.0 / (self.rate * self.k)
@@ -313,8 +306,9 @@ class Flight:
         while not self.done.is_set():
             if self.sup.phase.streaming:
                 self.lateness_s.append(time.monotonic() - next_t)
-                self._tick()
-                for i, (lk, v) in enumerate(zip(self.links, self.v_cmd)):
+                self._drain_notices()
+                self.tick.tick()
+                for i, (lk, v) in enumerate(zip(self.links, self.tick.v_cmd)):
                     if self.sup.commanded(i):
                         lk.velocity(v)
             next_t += period
@@ -325,86 +319,6 @@ class Flight:
         for lk in self.links:
             while lk.notices:
                 self.event(lk.notices.pop(0))
-
-    def _tick(self) -> None:
-        t, phase = self.now(), self.sup.phase
-        self._drain_notices()
-        pos, vel = self._state()
-        vz = np.clip(_CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -_CLIMB_MAX_UP, _CLIMB_MAX_DOWN)
-        zeta = np.zeros((self.n, 2))
-        if phase == Phase.STREAM:
-            self.v_cmd = np.zeros((self.n, 3))
-        elif phase == Phase.CLIMB:
-            self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
-        elif phase in (Phase.FORMATION, Phase.ARRIVED):
-            zeta = self._formation_tick(t - self.t_formation, pos, vel, vz)
-        if self.sup.phase in (Phase.CLIMB, Phase.FORMATION, Phase.ARRIVED):
-            self._monitor(t, pos, vel)
-        self.rec.series_row(t, self.sup.phase.value, pos, vel, self.v_cmd, zeta)
-
-    def _formation_tick(self, tm: float, pos: np.ndarray, vel: np.ndarray, vz: np.ndarray) -> np.ndarray:
-        """The formation's setpoints for this tick (self.v_cmd); its formation error (n, 2)."""
-        flying = self.sup.phase == Phase.FORMATION
-        if flying:
-            now = time.monotonic()
-            self._apply(self.sup.watch_links(np.array([(now - lk.state.rx_s) * self.k for lk in self.links])))
-            self._apply(self.sup.watch_modes([lk.state.custom_mode for lk in self.links], px4.OFFBOARD_MODE,
-                                             px4.mode_name))
-            self._replan_step(pos, tm)
-        c = self._control()
-        fresh = self._fresh_velocity()
-        v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], self._fresh_adjacency(), fresh, stopping=not flying)
-        for note in notes:
-            self.event(note)
-        self.v_cmd = np.column_stack([c.sp, vz])
-        if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
-            self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, diag.zeta_sf_m, diag.cross_track_m,
-                            c.obs.moving_at(tm), np.linalg.norm(c.cst.w_avoid_m_s, axis=1))
-            done = c.at_goal(vel[:, :2])
-            if done or tm > self.m.sim.duration_s:
-                self.sup.phase = Phase.ARRIVED
-                self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
-        return diag.zeta_sf_m
-
-    def _monitor(self, t: float, pos: np.ndarray, vel: np.ndarray) -> None:
-        """The safety monitor on this tick's state and commands (gcs.safety_response): a
-        predicted violation the vehicle can still avoid is a warning and a correction of
-        this tick's setpoints; an actual one, or a predicted one inside the stopping
-        distance, goes to the supervisor's safety policy (docs/safety.md)."""
-        active = np.array([self.sup.live(i) for i in range(self.n)])
-        tob = t - self.t_formation if self.sup.phase != Phase.CLIMB else None
-        names = [lk.name for lk in self.links]
-        stamps = np.array([lk.state.pos_time_s for lk in self.links])
-        reported = self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps)
-        lim, a_brake = self.watch.limits, self.m.limits.a_max_m_s2
-        avoidable = [v for v in self.watch.found if not safety_response.unavoidable(v, pos, vel, lim, tob, a_brake)]
-        if avoidable:
-            self.v_cmd = safety_response.correct(self.v_cmd, avoidable, pos, vel, lim, tob)
-        for v in reported:
-            text = f"{v.text(names)} (t = {t:.2f} s)"
-            if v in avoidable:
-                self.warnings.append(text)
-                self.event(f"warning: {text}; corrected: {'braking' if v.kind != 'speed' else 'speed capped'}"
-                           f" ({', '.join(names[i] for i in v.vehicles)})")
-                continue
-            self.violations.append(text)
-            self._apply(self.sup.violation(tuple(v.vehicles), text))
-
-    def _control(self) -> FormationControl:
-        if self.control is None:
-            raise RuntimeError("the formation's control is used before the formation began")
-        return self.control
-
-    def _fresh_velocity(self) -> np.ndarray:
-        """(n,) bool: whose velocity sample is young enough for the tracking stage to act
-        on (three control periods, at least TRACK_FRESH_S)."""
-        return self.ages_s <= max(TRACK_FRESH_S, 3.0 / self.rate)
-
-    def _fresh_adjacency(self) -> np.ndarray:
-        """The graph for this tick (gcs.supervisor.Supervisor.consensus): stale followers out."""
-        a, actions = self.sup.consensus(self.ages_s)
-        self._apply(actions)
-        return a
 
     async def _vehicle_back(self, i: int) -> None:
         """Vehicle i is heard again after being lost (gcs.supervisor.Supervisor.heard_again
@@ -432,29 +346,6 @@ class Flight:
         finally:
             self._apply(self.sup.rejoin_over(i, error))
 
-    def _replan_step(self, pos: np.ndarray, tm: float) -> None:
-        """Start a re-plan in a worker thread when a pop-up obstacle becomes known (the
-        stream must never wait on planning), and swap the paths in when it is done."""
-        job, c = self._replan_job, self._control()
-        if job is None and self.pending and self.pending[0].known_at_s <= tm:
-            pop = self.pending.pop(0)
-            known = self.m.obstacles_known_at(tm)
-            c.known(known)                                                   # avoid it at once
-            fut = asyncio.get_running_loop().run_in_executor(
-                None, replan_tables, self.m, c.tables.leader, pos[self.leader, :2].copy(), known, self.offsets)
-            self._replan_job = (pop, fut)
-        elif job is not None and job[1].done():
-            pop, fut = job
-            self._replan_job = None
-            try:
-                tables = fut.result()
-            except GcsError as e:
-                self.event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
-                return
-            c.swap(tables, pos[:, :2])
-            self.record.tables.append((tm, tables))
-            self.event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")
-
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         self._drain_notices()                      # what the vehicles said after the last tick
@@ -464,14 +355,14 @@ class Flight:
         self.summary = {"completed": sup.phase == Phase.DONE, "run_dir": str(self.out),
                         "lost": [names[i] for i in sorted(sup.lost)],
                         "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
-                        "safety_violations": self.violations, "safety_warnings": self.warnings,
+                        "safety_violations": self.tick.violations, "safety_warnings": self.tick.warnings,
                         "tick_lateness_ms": {"p50": round(float(np.percentile(late, 50)), 3),
                                              "p99": round(float(np.percentile(late, 99)), 3),
                                              "max": round(float(late.max()), 3), "ticks": int(len(late))},
                         "gcs_cpu_s": round(time.process_time() - self._cpu0, 3),   # this process only
                         "wall_s": round(time.monotonic() - self._wall0, 3),
-                        "velocity_response_s": self.response.summary()}
-        self.summary = self.rec.finish(self.summary, self.t_formation, self.plots)
+                        "velocity_response_s": self.tick.response.summary()}
+        self.summary = self.rec.finish(self.summary, self.tick.t_formation, self.plots)
 
 
 def _unwrap(e: BaseException) -> BaseException:

@@ -56,72 +56,80 @@ def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
     and the formation at a few instants; formation error over time) for each method, and
     Fig. 10 (per vehicle, the formation error of every method that ran: traditional
     against improved when both did)."""
-    import numpy as np
-
     from gcs.planning.grid import build_grid
 
-    plt = _plt()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grid = build_grid(mission.area, mission.obstacles)
+    paths = [_fig9(mission, grid, method, r, out / f"fig9_{method}.png") for method, r in results.items()]
+    if results:
+        paths.append(_fig10(mission, results, out / "fig10_comparison.png"))
+    return paths
+
+
+def _fig9(mission, grid, method: str, r, path: Path) -> Path:
+    """One method's trajectories over the threat map, and its formation error over time."""
+    import numpy as np
+
+    plt = _plt()
     n_, e_ = mission.area.size_m
     ids = [v.id for v in mission.vehicles]
-    paths = []
-    for method, r in results.items():
-        fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6.2), gridspec_kw={"width_ratios": [1.1, 1]})
-        ax.imshow(grid.threat, origin="lower", extent=(0, e_, 0, n_), cmap="YlOrRd", alpha=0.6)
-        for o in mission.obstacles_known_at(np.inf):
-            ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
-            ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
-            ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
-        for t0, tables in r.tables:
-            ax.plot(tables.points_m[:, :, 1].T, tables.points_m[:, :, 0].T, ":", color="gray", lw=0.8)
-        for i, vid in enumerate(ids):
-            ax.plot(r.pos_m[:, i, 1], r.pos_m[:, i, 0], lw=1.6, label=vid)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6.2), gridspec_kw={"width_ratios": [1.1, 1]})
+    ax.imshow(grid.threat, origin="lower", extent=(0, e_, 0, n_), cmap="YlOrRd", alpha=0.6)
+    for o in mission.obstacles_known_at(np.inf):
+        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
+        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
+        ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
+    for _, tables in r.tables:
+        ax.plot(tables.points_m[:, :, 1].T, tables.points_m[:, :, 0].T, ":", color="gray", lw=0.8)
+    for i, vid in enumerate(ids):
+        ax.plot(r.pos_m[:, i, 1], r.pos_m[:, i, 0], lw=1.6, label=vid)
+    for j, o in enumerate(mission.moving_obstacles):
+        ax.plot(r.moving_m[:, j, 1], r.moving_m[:, j, 0], "k--", lw=1, label=f"{o.id} track")
+    for t in np.linspace(r.t_s[0], r.t_s[-1], 6):
+        k = min(int(np.searchsorted(r.t_s, t)), len(r.t_s) - 1)
+        p = r.pos_m[k]
+        ax.plot(np.append(p[:, 1], p[0, 1]), np.append(p[:, 0], p[0, 0]), "b-", lw=0.6, alpha=0.6)
         for j, o in enumerate(mission.moving_obstacles):
-            ax.plot(r.moving_m[:, j, 1], r.moving_m[:, j, 0], "k--", lw=1, label=f"{o.id} track")
-        for t in np.linspace(r.t_s[0], r.t_s[-1], 6):
-            k = int(np.searchsorted(r.t_s, t))
-            k = min(k, len(r.t_s) - 1)
-            p = r.pos_m[k]
-            ax.plot(np.append(p[:, 1], p[0, 1]), np.append(p[:, 0], p[0, 0]), "b-", lw=0.6, alpha=0.6)
-            for j, o in enumerate(mission.moving_obstacles):
-                c = r.moving_m[k, j]
-                ax.add_patch(plt.Circle((c[1], c[0]), o.safe_radius_m, fill=False, color="m", alpha=0.5))
-        ax.set(xlim=(0, e_), ylim=(0, n_), xlabel="east (m)", ylabel="north (m)", title=f"{method}: trajectories")
-        ax.set_aspect("equal")
-        ax.legend(fontsize=7, loc="lower right")
-        err = np.linalg.norm(r.zeta_m, axis=2)
-        for i, vid in enumerate(ids):
-            bx.plot(r.t_s, np.maximum(err[:, i], 0.05), label=vid)
-        for t, _ in r.events:
-            bx.axvline(t, color="gray", ls=":", lw=1)
-        bx.set(xlabel="time (s)", ylabel="|formation error| (m)", title="formation error (eq. 15)")
-        bx.set_yscale("log")
-        bx.legend(fontsize=8)
-        path = out / f"fig9_{method}.png"
-        fig.savefig(path, dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        paths.append(path)
-    if results:                                   # Fig. 10: per vehicle, every method that ran
-        fig, axes = plt.subplots(1, len(ids), figsize=(5 * len(ids), 3.6), sharey=True, squeeze=False)
-        axes = axes[0]
-        styles = {"traditional": "r-", "improved": "b-"}
-        for i, vid in enumerate(ids):
-            for method, r in results.items():
-                style = styles.get(method, "g-")
-                axes[i].plot(r.t_s, np.maximum(np.linalg.norm(r.zeta_m[:, i], axis=1), 0.05), style, lw=1,
-                             label=method)
-            lead = " (leader)" if i == mission.leader_index else ""
-            axes[i].set(title=f"{vid}{lead}", xlabel="time (s)")
-            axes[i].set_yscale("log")
-        axes[0].set_ylabel("|formation error| (m)")
-        axes[0].legend(fontsize=8)
-        path = out / "fig10_comparison.png"
-        fig.savefig(path, dpi=110, bbox_inches="tight")
-        plt.close(fig)
-        paths.append(path)
-    return paths
+            c = r.moving_m[k, j]
+            ax.add_patch(plt.Circle((c[1], c[0]), o.safe_radius_m, fill=False, color="m", alpha=0.5))
+    ax.set(xlim=(0, e_), ylim=(0, n_), xlabel="east (m)", ylabel="north (m)", title=f"{method}: trajectories")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="lower right")
+    err = np.linalg.norm(r.zeta_m, axis=2)
+    for i, vid in enumerate(ids):
+        bx.plot(r.t_s, np.maximum(err[:, i], 0.05), label=vid)
+    for t, _ in r.events:
+        bx.axvline(t, color="gray", ls=":", lw=1)
+    bx.set(xlabel="time (s)", ylabel="|formation error| (m)", title="formation error (eq. 15)")
+    bx.set_yscale("log")
+    bx.legend(fontsize=8)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _fig10(mission, results: dict, path: Path) -> Path:
+    """Per vehicle, the formation error of every method that ran."""
+    import numpy as np
+
+    plt = _plt()
+    ids = [v.id for v in mission.vehicles]
+    fig, axes = plt.subplots(1, len(ids), figsize=(5 * len(ids), 3.6), sharey=True, squeeze=False)
+    axes = axes[0]
+    styles = {"traditional": "r-", "improved": "b-"}
+    for i, vid in enumerate(ids):
+        for method, r in results.items():
+            axes[i].plot(r.t_s, np.maximum(np.linalg.norm(r.zeta_m[:, i], axis=1), 0.05), styles.get(method, "g-"),
+                         lw=1, label=method)
+        lead = " (leader)" if i == mission.leader_index else ""
+        axes[i].set(title=f"{vid}{lead}", xlabel="time (s)")
+        axes[i].set_yscale("log")
+    axes[0].set_ylabel("|formation error| (m)")
+    axes[0].legend(fontsize=8)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
 
 
 def sweep_figure(summary: list[dict], out: str | Path) -> Path:

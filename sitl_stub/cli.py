@@ -138,17 +138,7 @@ def _mission_spawns(path: str) -> tuple[np.ndarray, tuple[float, float, float]]:
 
 
 def config_from_args(a) -> StubConfig:
-    home = _floats(a.home, 3, "--home") if a.home else None
-    if a.mission:
-        spawns, mission_home = _mission_spawns(a.mission)
-        home = home or mission_home
-    elif a.spawn:
-        spawns = np.array([_floats(s, 2, "--spawn") for s in a.spawn.split(";")])
-    else:
-        n = a.count or 1
-        if n < 1:
-            raise SystemExit("sitl-stub: error: --count: must be at least 1")
-        spawns = np.stack([np.zeros(n), 5.0 * np.arange(n)], axis=1)
+    spawns, home = _spawns_and_home(a)
     n = len(spawns)
     params = {}
     for item in a.param:
@@ -164,20 +154,7 @@ def config_from_args(a) -> StubConfig:
     muted = tuple(int(x) for x in a.mute.split(",")) if a.mute else ()
     deny = tuple(int(x) for x in a.deny_arm.split(",")) if a.deny_arm else ()
     dead = tuple(int(x) for x in a.dead_vehicles.split(",")) if a.dead_vehicles else None
-    flyaway = {}
-    for spec in a.flyaway:
-        i, t, vel = _vehicle_at(spec, "--flyaway", "I@T:VN,VE, e.g. 0@20:0,-8", n)
-        try:
-            vn, ve = (float(x) for x in vel.split(","))
-        except ValueError:
-            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
-        flyaway[i] = (t, vn, ve)
-    switch = {}
-    for spec in a.mode_switch:
-        i, t, mode = _vehicle_at(spec, "--mode-switch", "I@T:MODE, e.g. 2@20:hold", n)
-        if mode not in SWITCH_MODES:
-            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: MODE is one of {', '.join(SWITCH_MODES)}")
-        switch[i] = (t, SWITCH_MODES[mode])
+    flyaway, switch = _injected_faults(a, n)
     cfg = StubConfig(
         spawns_ned_m=spawns, bind=a.bind, target_host=a.target_host,
         in_ports=_ports(a.in_ports, n, "--in-ports") or [a.base_in_port + i for i in range(n)],
@@ -246,6 +223,39 @@ async def _main(cfg: StubConfig, duration: float | None, ready_file: str | None,
     for err in server.errors[:5]:
         print(f"sitl-stub: {err}", file=sys.stderr)
     return 0
+
+
+def _spawns_and_home(a) -> tuple[np.ndarray, tuple | None]:
+    """(spawn positions (n, 2) NED m, home (lat, lon, alt) or None) from --mission, --spawn or --count."""
+    home = _floats(a.home, 3, "--home") if a.home else None
+    if a.mission:
+        spawns, mission_home = _mission_spawns(a.mission)
+        return spawns, home or mission_home
+    if a.spawn:
+        return np.array([_floats(s, 2, "--spawn") for s in a.spawn.split(";")]), home
+    n = a.count or 1
+    if n < 1:
+        raise SystemExit("sitl-stub: error: --count: must be at least 1")
+    return np.stack([np.zeros(n), 5.0 * np.arange(n)], axis=1), home
+
+
+def _injected_faults(a, n: int) -> tuple[dict, dict]:
+    """--flyaway and --mode-switch: {vehicle index: (from s, vn, ve)}, {vehicle index: (at s, custom mode)}."""
+    flyaway = {}
+    for spec in a.flyaway:
+        i, t, vel = _vehicle_at(spec, "--flyaway", "I@T:VN,VE, e.g. 0@20:0,-8", n)
+        try:
+            vn, ve = (float(x) for x in vel.split(","))
+        except ValueError:
+            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
+        flyaway[i] = (t, vn, ve)
+    switch = {}
+    for spec in a.mode_switch:
+        i, t, mode = _vehicle_at(spec, "--mode-switch", "I@T:MODE, e.g. 2@20:hold", n)
+        if mode not in SWITCH_MODES:
+            raise SystemExit(f"sitl-stub: error: --mode-switch {spec!r}: MODE is one of {', '.join(SWITCH_MODES)}")
+        switch[i] = (t, SWITCH_MODES[mode])
+    return flyaway, switch
 
 
 def main(argv: list[str] | None = None) -> int:

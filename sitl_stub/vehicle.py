@@ -13,20 +13,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from px4wire import px4
+from sitl_stub import commands, telemetry
 from sitl_stub.link import Link
-from sitl_stub.params import MODEL_FIELDS, ParamTable, model_values
-from sitl_stub.world import TelemetryFrame, World
+from sitl_stub.params import ParamTable, model_values
+from sitl_stub.world import World
 
-ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_TEMPORARILY_REJECTED,
-                                                         mav.MAV_RESULT_DENIED, mav.MAV_RESULT_UNSUPPORTED,
-                                                         mav.MAV_RESULT_FAILED)
-FORCE_MAGIC = 21196
 BRAKE_FROM_M_S = 0.5          # faster than this at a switch to a position mode, the vehicle brakes first
-_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-            | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS)
-_CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                 | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 
 class Px4Vehicle:
@@ -169,90 +161,11 @@ class Px4Vehicle:
 
     def _on_command_long(self, msg, link: Link, now: float) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(msg.command, p, link, now)
+        commands.command(self, msg.command, p, link, now)
 
     def _on_command_int(self, msg, link: Link, now: float) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
-        self._command(msg.command, p, link, now)
-
-    def _command(self, cmd: int, p: tuple, link: Link, now: float) -> None:
-        C = mav
-        if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._cmd_arm(p, link, now)
-        elif cmd == C.MAV_CMD_DO_SET_MODE:
-            self._cmd_set_mode(p, link, now)
-        elif cmd == C.MAV_CMD_NAV_TAKEOFF:
-            home_alt = self.world.homes_lla[self.i, 2]
-            alt = self.params["MIS_TAKEOFF_ALT"] if math.isnan(p[6]) else max(0.5, p[6] - home_alt)
-            self.takeoff_alt_m = alt
-            self._ack(link, cmd, ACCEPTED)
-            self._set_mode(px4.TAKEOFF_MODE)
-        elif cmd == C.MAV_CMD_NAV_LAND:
-            self._ack(link, cmd, ACCEPTED)
-            self._set_mode(px4.LAND_MODE)
-        elif cmd == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(link, cmd, ACCEPTED)
-            self._set_mode(px4.RTL_MODE)
-        elif cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = not math.isnan(p[1]) and link.set_interval(_int(p[0]), p[1], now)
-            self._ack(link, cmd, ACCEPTED if ok else DENIED)
-        elif cmd == C.MAV_CMD_REQUEST_MESSAGE:
-            msg = self._message(_int(p[0]), now)
-            self._ack(link, cmd, ACCEPTED if msg is not None else DENIED)
-            if msg is not None:
-                link.send(msg)
-        elif cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._ack(link, cmd, ACCEPTED)
-            link.send(self._autopilot_version())
-        else:
-            self._ack(link, cmd, UNSUPPORTED)      # never ignored
-
-    def _cmd_arm(self, p: tuple, link: Link, now: float) -> None:
-        cmd = mav.MAV_CMD_COMPONENT_ARM_DISARM
-        force = _int(p[1]) == FORCE_MAGIC
-        if p[0] >= 0.5:
-            if self.armed:
-                return self._ack(link, cmd, ACCEPTED)
-            if not force and self.deny_arm:
-                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: Preflight Fail: accel sensor 0 missing")
-                return self._ack(link, cmd, DENIED)
-            if not force and not self.ekf_ready(now):
-                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
-                return self._ack(link, cmd, TEMP_REJECTED)
-            if not force and self.mode == px4.OFFBOARD_MODE and not self.stream_ok(now):
-                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Arming denied: offboard signal not available")
-                return self._ack(link, cmd, TEMP_REJECTED)
-            self._arm(now)
-            if self.mode == px4.OFFBOARD_MODE:
-                self._apply_setpoint_now()
-            return self._ack(link, cmd, ACCEPTED)
-        if not self.armed:
-            return self._ack(link, cmd, ACCEPTED)
-        if self.in_air and not force:
-            self.statustext(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return self._ack(link, cmd, DENIED)
-        self._disarm("Disarmed by external command")
-        self._ack(link, cmd, ACCEPTED)
-
-    def _cmd_set_mode(self, p: tuple, link: Link, now: float) -> None:
-        cmd = mav.MAV_CMD_DO_SET_MODE
-        main, sub = _int(p[1]), _int(p[2])
-        self._ack(link, cmd, ACCEPTED)             # PX4's MAVLink receiver answers first ...
-        if main == px4.OFFBOARD:
-            if self.armed and not self.stream_ok(now):
-                self.statustext(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
-                return self._ack(link, cmd, TEMP_REJECTED)   # ... then the commander's real result
-            self._set_mode(px4.OFFBOARD_MODE)
-            self._apply_setpoint_now()
-        elif main == px4.AUTO and sub in (px4.AUTO_LOITER, px4.AUTO_LAND, px4.AUTO_RTL, px4.AUTO_TAKEOFF):
-            if sub == px4.AUTO_TAKEOFF and self.takeoff_alt_m <= 0:
-                self.takeoff_alt_m = self.params["MIS_TAKEOFF_ALT"]
-            self._set_mode(px4.custom_mode(main, sub))
-        elif main in (px4.POSCTL, px4.ALTCTL, px4.MANUAL, px4.STABILIZED):
-            self._set_mode(px4.custom_mode(main))
-        else:
-            return self._ack(link, cmd, UNSUPPORTED)
-        self._ack(link, cmd, ACCEPTED)
+        commands.command(self, msg.command, p, link, now)
 
     def _on_set_position_target_local_ned(self, msg, link: Link, now: float) -> None:
         if msg.coordinate_frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED):
@@ -289,30 +202,6 @@ class Px4Vehicle:
         self.world.pos_sp[self.i] = pos
         self.world.vel_sp[self.i] = vel
 
-    def _on_param_request_list(self, msg, link: Link, now: float) -> None:
-        for name in self.params.names:
-            link.send(self.params.message(name))
-
-    def _on_param_request_read(self, msg, link: Link, now: float) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        name = name.rstrip("\x00")
-        if msg.param_index >= 0 and not name:
-            if msg.param_index < len(self.params.names):
-                link.send(self.params.message(self.params.names[msg.param_index]))
-            return
-        if name in self.params.values:
-            link.send(self.params.message(name))
-
-    def _on_param_set(self, msg, link: Link, now: float) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        name = name.rstrip("\x00")
-        if self.params.set(name, msg.param_value, msg.param_type):
-            if self.world.params.model == "px4" and (name in MODEL_FIELDS or name.startswith("SIH_")):
-                self.world.set_vehicle_params(self.i, model_values(self.params))
-            msg_out = self.params.message(name)
-            for lk in self.links:                   # PX4 broadcasts the new value
-                lk.send(msg_out)
-
     def _on_ping(self, msg, link: Link, now: float) -> None:
         if msg.target_system == 0:                 # a ping request: answer it to its sender
             link.send(mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
@@ -320,6 +209,10 @@ class Px4Vehicle:
     def _on_timesync(self, msg, link: Link, now: float) -> None:
         if msg.tc1 == 0:
             link.send(mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1))
+
+    def telemetry(self, now: float, frame) -> None:
+        """Every stream that is due, on every link (sitl_stub.telemetry)."""
+        telemetry.send_due(self, now, frame)
 
     # ------------------------------------------------------------------ time
     def update(self, now: float) -> None:
@@ -333,6 +226,12 @@ class Px4Vehicle:
                 self.took_off = True
             if self.landed_state != mav.MAV_LANDED_STATE_LANDING:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
+        self._update_modes(z, armed)
+        self._update_ground(now, z, vz, armed)
+        self._update_failsafes(now)
+
+    def _update_modes(self, z: float, armed: bool) -> None:
+        """The auto modes' setpoints: brake, take-off, RTL, land (and a descent in a failsafe)."""
         main, sub = px4.decode_mode(self.mode)
         if self.brake is not None:
             if armed and self.in_air and (self.mode == px4.HOLD_MODE or main in (px4.POSCTL, px4.ALTCTL)):
@@ -359,6 +258,9 @@ class Px4Vehicle:
             self.world.pos_sp[self.i, 2] = np.nan
             self.world.vel_sp[self.i] = (0.0, 0.0, self.params["MPC_LAND_SPEED"])
             self.landed_state = mav.MAV_LANDED_STATE_LANDING
+
+    def _update_ground(self, now: float, z: float, vz: float, armed: bool) -> None:
+        """Landing detection and the auto-disarms (commander's handleAutoDisarm)."""
         on_ground = self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
         if armed and self.took_off and z >= -0.05 and abs(vz) < 0.2 and not on_ground:
             self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
@@ -370,12 +272,15 @@ class Px4Vehicle:
             down_s = None if self.touchdown_time is None else now - self.touchdown_time
             if self.took_off and down_s is not None and down_s >= self.params["COM_DISARM_LAND"]:
                 self._disarm("Disarmed by landing")
-            # commander's handleAutoDisarm: the hysteresis is COM_SPOOLUP_TIME + COM_DISARM_PRFLT
+            # the pre-flight hysteresis is COM_SPOOLUP_TIME + COM_DISARM_PRFLT
             elif (not self.took_off and self.params["COM_DISARM_PRFLT"] > 0
                   and now - self.arm_time >= self.params["COM_SPOOLUP_TIME"] + self.params["COM_DISARM_PRFLT"]):
                 self._disarm("Disarmed by auto preflight disarming")
         if not self.armed and self.took_off and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
             self.took_off = False
+
+    def _update_failsafes(self, now: float) -> None:
+        """Offboard loss, and the injected faults: someone else's mode switch, a fly-away."""
         if (self.mode == px4.OFFBOARD_MODE and self.armed and not self.failsafe
                 and now - self.last_sp_time > self.params["COM_OF_LOSS_T"]):
             self._offboard_lost()
@@ -395,92 +300,13 @@ class Px4Vehicle:
         self._set_mode(target)
         self.failsafe = True                       # after _set_mode, which clears it
 
-    # ------------------------------------------------------------------ output
-    def telemetry(self, now: float, frame) -> None:
-        """Send every stream that is due on every link; frame: this tick's TelemetryFrame."""
-        if self.muted:
-            return
-        for link in self.links:
-            for mid in link.due(now):
-                msg = self._message(mid, now, frame)
-                if msg is not None:
-                    link.send(msg)
-
-    def heartbeat(self):
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        main, _ = px4.decode_mode(self.mode)
-        base |= {px4.AUTO: 4 | 8 | 16, px4.OFFBOARD: 4 | 8 | 16, px4.POSCTL: 16 | 64 | 8,
-                 px4.ALTCTL: 16 | 64}.get(main, 64 | 16)
-        if self.armed:
-            base |= mav.MAV_MODE_FLAG_SAFETY_ARMED
-        status = (mav.MAV_STATE_CRITICAL if self.failsafe else
-                  mav.MAV_STATE_ACTIVE if self.armed and self.in_air else mav.MAV_STATE_STANDBY)
-        return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, self.mode, status, 3)
-
-    def _message(self, mid: int, now: float, frame=None):
-        """The message `mid` as this vehicle would send it now (None if it has no such message)."""
-        i = self.i
-        w = self.world
-        if frame is None:
-            frame = TelemetryFrame(w, w.state)
-        t_ms = int(now * 1e3) & 0xFFFFFFFF
-        if mid == mav.MAVLINK_MSG_ID_HEARTBEAT:
-            return self.heartbeat()
-        if mid == mav.MAVLINK_MSG_ID_ATTITUDE:
-            roll, pitch = frame.roll_pitch[i]
-            return mav.MAVLink_attitude_message(t_ms, float(roll), float(pitch), float(w.yaw_rad[i]), 0.0, 0.0, 0.0)
-        if mid == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            p, v = frame.est.pos_ned_m[i], frame.est.vel_ned_m_s[i]
-            return mav.MAVLink_local_position_ned_message(t_ms, float(p[0]), float(p[1]), float(p[2]),
-                                                          float(v[0]), float(v[1]), float(v[2]))
-        if mid == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            ll, v = frame.lat_lon_e7[i], frame.vel_cm_s[i]
-            return mav.MAVLink_global_position_int_message(t_ms, int(ll[0]), int(ll[1]), int(frame.alt_mm[i]),
-                                                           int(frame.rel_alt_mm[i]), int(v[0]), int(v[1]), int(v[2]),
-                                                           int(frame.heading_cdeg[i]))
-        if mid == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
-            ready = self.ekf_ready(now)
-            ll = frame.lat_lon_e7[i]
-            return mav.MAVLink_gps_raw_int_message(int(now * 1e6), 3 if ready else 0, int(ll[0]), int(ll[1]),
-                                                   int(frame.alt_mm[i]), 70, 90, int(frame.ground_speed_cm_s[i]),
-                                                   65535, 12 if ready else 0)
-        if mid == mav.MAVLINK_MSG_ID_SYS_STATUS:
-            healthy = _SENSORS | (mav.MAV_SYS_STATUS_PREARM_CHECK if self.ekf_ready(now) else 0)
-            if not self.ekf_ready(now):
-                healthy &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
-            present = _SENSORS | mav.MAV_SYS_STATUS_PREARM_CHECK
-            return mav.MAVLink_sys_status_message(present, present, healthy, 250, 16200, -1, 100, 0, 0, 0, 0, 0, 0)
-        if mid == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, self.landed_state)
-        if mid == mav.MAVLINK_MSG_ID_HOME_POSITION:
-            h = w.homes_lla[i]
-            return mav.MAVLink_home_position_message(int(round(h[0] * 1e7)), int(round(h[1] * 1e7)),
-                                                     int(round(h[2] * 1e3)),
-                                                     0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(now * 1e6))
-        if mid == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return self._autopilot_version()
-        if mid == mav.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            return mav.MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8))
-        return None
-
-    def _autopilot_version(self):
-        # flight_sw_version 1.16.0 release (0xFF): PX4's encoding major<<24 | minor<<16 | patch<<8 | type
-        return mav.MAVLink_autopilot_version_message(_CAPABILITIES, (1 << 24) | (16 << 16) | 0xFF, 0, 0, 0,
-                                                     bytes(8), bytes(8), bytes(8), 0, 0, 1000 + self.sysid, bytes(18))
-
-
 _HANDLERS = {
     "COMMAND_LONG": Px4Vehicle._on_command_long,
     "COMMAND_INT": Px4Vehicle._on_command_int,
     "SET_POSITION_TARGET_LOCAL_NED": Px4Vehicle._on_set_position_target_local_ned,
-    "PARAM_REQUEST_LIST": Px4Vehicle._on_param_request_list,
-    "PARAM_REQUEST_READ": Px4Vehicle._on_param_request_read,
-    "PARAM_SET": Px4Vehicle._on_param_set,
+    "PARAM_REQUEST_LIST": commands.on_param_request_list,
+    "PARAM_REQUEST_READ": commands.on_param_request_read,
+    "PARAM_SET": commands.on_param_set,
     "TIMESYNC": Px4Vehicle._on_timesync,
     "PING": Px4Vehicle._on_ping,
 }
-
-
-def _int(x: float, default: int = -1) -> int:
-    """A command parameter as an integer; NaN (unused) becomes `default`."""
-    return default if math.isnan(x) else int(round(x))

@@ -1,4 +1,4 @@
-"""How gcs fly turns link state into the control step's input: each position moved on by
+"""How gcs fly turns link state into the control step's input (gcs.flight_tick.FlightTick): each position moved on by
 its age (arrival time plus the link's latency), and stale followers out of the consensus."""
 
 import time
@@ -25,10 +25,10 @@ def _flight(paper_mission, tmp_path, ages_s, latency_s=0.0, k=1.0):
 
 def test_positions_are_moved_on_by_their_age_and_latency(paper_mission, tmp_path):
     f = _flight(paper_mission, tmp_path, [0.0, 0.2, 5.0], latency_s=0.05, k=2.0)
-    pos, vel = f._state()
+    pos, vel = f.tick.state()
     # mission-time ages: (age + latency) * k; extrapolation capped at flight.stale_state_s
     age = np.array([0.05, 0.25, 5.05]) * 2.0
-    assert np.allclose(f.ages_s, age, atol=0.02)
+    assert np.allclose(f.tick.ages_s, age, atol=0.02)
     moved = np.minimum(age, paper_mission.flight.stale_state_s)
     assert np.allclose(pos[:, :2] - [[0, 0], [10, 0], [20, 0]], moved[:, None] * [2.0, 1.0], atol=0.05)
     assert np.allclose(vel[:, :2], [2.0, 1.0])                     # velocities as last reported
@@ -41,12 +41,12 @@ def test_a_stale_follower_leaves_the_consensus_and_comes_back(paper_mission, tmp
     ages[stale] = 2.0
     ages[leader] = 2.0                                    # the leader is never dropped
     f = _flight(paper_mission, tmp_path, ages)
-    f._state()
-    a = f._fresh_adjacency()
+    f.tick.state()
+    a = f.tick.adjacency()
     assert (a[stale] == 0).all() and (a[:, stale] == 0).all()
     assert a[leader].sum() > 0 and (f.sup.adjacency == paper_mission.adjacency).all()   # the mission's graph kept
     assert any("out of the consensus" in e for _, e in f.record.events)
     f.links[stale].state.pos_rx_s = time.monotonic()
-    f._state()
-    assert (f._fresh_adjacency() == paper_mission.adjacency).all()
+    f.tick.state()
+    assert (f.tick.adjacency() == paper_mission.adjacency).all()
     assert any("back in the consensus" in e for _, e in f.record.events)
