@@ -31,7 +31,8 @@ def random_obstacles(rng, size_m: float, count: int, scale: float) -> list[Obsta
     for k in range(count):
         r = rng.uniform(4, 8) * scale
         c = tuple(rng.uniform(0.15, 0.85, 2) * size_m)
-        out.append(Obstacle(f"O{k}", c, r, r * 1.2, r * 1.2 + rng.uniform(20, 35) * scale, rng.uniform(0.5, 1.5)))
+        out.append(Obstacle(id=f"O{k}", center_m=c, radius_m=r, safe_radius_m=r * 1.2,
+                            influence_m=r * 1.2 + rng.uniform(20, 35) * scale, threat_weight=rng.uniform(0.5, 1.5)))
     return out
 
 
@@ -58,7 +59,7 @@ def speed_table(sizes: list[int]) -> None:
         size = n * cell
         scale = n / 80
         obs = random_obstacles(rng, size, 5 + n // 40, max(1.0, scale / 3))
-        grid = build_grid(Area((size, size), (n, n)), obs)
+        grid = build_grid(Area(size_m=(size, size), cells=(n, n)), obs)
         start, goal = (cell * 1.5, cell * 1.5), (size - cell * 1.5, size - cell * 1.5)
         grid.blocked[:3, :3] = grid.blocked[-3:, -3:] = False
         repeat = 15 if n <= 400 else 5
@@ -90,7 +91,7 @@ def trade_table(count: int) -> None:
     print(f"## Trade over {count} random maps of the paper's size (200 m, 80x80, 5 obstacles)")
     rng = np.random.default_rng(2021)
     ratios = {"paper": ([], []), "cost": ([], [])}
-    area = Area((200.0, 200.0), (80, 80))
+    area = Area(size_m=(200.0, 200.0), cells=(80, 80))
     done = 0
     while done < count:
         obs = random_obstacles(rng, 200.0, 5, 1.0)

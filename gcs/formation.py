@@ -11,10 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gcs.planning.hermite import HermitePath
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
@@ -92,7 +96,7 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     return PathTables(pts, tan, s, leader, curves, folded)
 
 
-def plan_tables(mission, offsets_sf_m: np.ndarray) -> PathTables:
+def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
     from gcs.planning import plan_leader_path
 
@@ -100,7 +104,8 @@ def plan_tables(mission, offsets_sf_m: np.ndarray) -> PathTables:
     return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 
-def replan_tables(mission, current: HermitePath, leader_pos_m, obstacles, offsets_sf_m: np.ndarray) -> PathTables:
+def replan_tables(mission: Mission, current: HermitePath, leader_pos_m, obstacles,
+                  offsets_sf_m: np.ndarray) -> PathTables:
     """Re-plan from the leader's position around `obstacles` (spliced onto the current
     path, gcs.planning.replan) and rebuild every vehicle's path table."""
     from gcs.planning.replan import replan_from

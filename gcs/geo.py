@@ -12,12 +12,16 @@ import csv
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 from xml.sax.saxutils import escape
 
 import numpy as np
 import pymap3d
 
 from gcs.errors import GcsError
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 CIRCLE_VERTICES = 48          # an obstacle's circle as a polygon
 TRACK_EVERY_S = 0.2           # a track keeps one point per this much time (the series has 50 per s)
@@ -31,7 +35,7 @@ def ned_to_geodetic(origin, ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
     return np.asarray(lat), np.asarray(lon), np.asarray(alt)
 
 
-def read_tracks(run_dir: Path, mission) -> tuple[np.ndarray, list[str], np.ndarray]:
+def read_tracks(run_dir: Path, mission: Mission) -> tuple[np.ndarray, list[str], np.ndarray]:
     """The run's timeseries.csv: time (T,) s, phase per row, NED positions (T, n, 3) of the
     mission's vehicles, in mission order."""
     path = Path(run_dir) / "timeseries.csv"
@@ -64,7 +68,7 @@ def _line(origin, ned_m: np.ndarray) -> list:
     return [[round(float(x), 8), round(float(y), 8), round(float(z), 2)] for x, y, z in zip(lon, lat, alt)]
 
 
-def tracks_geojson(mission, t_s: np.ndarray, pos_ned_m: np.ndarray, moving_s: float) -> dict:
+def tracks_geojson(mission: Mission, t_s: np.ndarray, pos_ned_m: np.ndarray, moving_s: float) -> dict:
     """A FeatureCollection: each vehicle's track, t_s (T,) and pos_ned_m (T, n, 3), as a
     LineString thinned to TRACK_EVERY_S; every static and pop-up obstacle's safe radius as
     a Polygon at the origin's altitude (its radius and influence radius in the properties); each moving obstacle's
@@ -96,7 +100,7 @@ def tracks_geojson(mission, t_s: np.ndarray, pos_ned_m: np.ndarray, moving_s: fl
     return {"type": "FeatureCollection", "name": mission.name, "features": feats}
 
 
-def write_tracks(run_dir: Path, mission) -> Path:
+def write_tracks(run_dir: Path, mission: Mission) -> Path:
     """run_dir/tracks.geojson from its timeseries.csv."""
     t, phase, pos = read_tracks(run_dir, mission)
     formation = t[[p == "formation" for p in phase]] if len(t) else t

@@ -3,7 +3,13 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
+    from gcs.result import SimResult
 
 CONVERGED_M = 2.0             # |zeta| below this, and staying below for HOLD_S, counts as converged
 HOLD_S = 2.0
@@ -34,7 +40,7 @@ STRAIGHT_RATE_RAD_S = 0.02    # the leader's course changes slower than this on 
 AVOID_QUIET_M_S = 0.1         # eq. 25's avoidance term under this for every vehicle on a steady leg
 
 
-def steady(res, mission) -> np.ndarray:
+def steady(res: SimResult, mission: Mission) -> np.ndarray:
     """(T,) bool: the samples of a steady straight leg, where #12 asks for under 1 m of
     formation error: the leader under way (over 1 m/s) on a straight course (its course
     rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S), every vehicle outside every
@@ -60,8 +66,8 @@ def steady(res, mission) -> np.ndarray:
     ok = (np.linalg.norm(lead, axis=1) > 1.0) & (rate < STRAIGHT_RATE_RAD_S)
     for o in mission.obstacles_known_at(np.inf):
         ok &= (np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2) > o.influence_m).all(axis=1)
-    for j, o in enumerate(mission.moving_obstacles):
-        ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > o.influence_m).all(axis=1)
+    for j, mv in enumerate(mission.moving_obstacles):
+        ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > mv.influence_m).all(axis=1)
     ok &= ~_in_conflict(res, mission)
     if res.avoid_m_s is not None:
         ok &= (res.avoid_m_s < AVOID_QUIET_M_S).all(axis=1)
@@ -70,7 +76,7 @@ def steady(res, mission) -> np.ndarray:
     return ok & (t - last_bad >= STEADY_AFTER_S)
 
 
-def _in_conflict(res, mission) -> np.ndarray:
+def _in_conflict(res: SimResult, mission: Mission) -> np.ndarray:
     """(T,) bool: some vehicle, flying its measured velocity, is on a conflict the
     controller's prediction would evade (gcs.control.avoid.predicted_conflict)."""
     from gcs.control import avoid
@@ -87,7 +93,7 @@ def _in_conflict(res, mission) -> np.ndarray:
     return out
 
 
-def clearances(res, mission) -> dict[str, np.ndarray]:
+def clearances(res: SimResult, mission: Mission) -> dict[str, np.ndarray]:
     """{obstacle id: (n,) smallest distance of each vehicle to that obstacle's safe radius
     over the whole run} (m; negative = inside it). Static and pop-up obstacles are judged
     over the whole run (they are there before they are known), moving ones along their track."""
@@ -95,20 +101,20 @@ def clearances(res, mission) -> dict[str, np.ndarray]:
     for o in mission.obstacles_known_at(np.inf):
         d = np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2).min(axis=0)
         out[o.id] = d - o.safe_radius_m
-    for j, o in enumerate(mission.moving_obstacles):
+    for j, mv in enumerate(mission.moving_obstacles):
         d = np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2).min(axis=0)
-        out[o.id] = d - o.safe_radius_m
+        out[mv.id] = d - mv.safe_radius_m
     return out
 
 
-def separations(res) -> np.ndarray:
+def separations(res: SimResult) -> np.ndarray:
     """(n, n) smallest distance between every pair of vehicles over the run (m; inf on the diagonal)."""
     d = np.linalg.norm(res.pos_m[:, :, None, :] - res.pos_m[:, None, :, :], axis=3).min(axis=0)
     np.fill_diagonal(d, np.inf)
     return d
 
 
-def violations(res, mission, clear: dict[str, np.ndarray] | None = None) -> list[str]:
+def violations(res: SimResult, mission: Mission, clear: dict[str, np.ndarray] | None = None) -> list[str]:
     """Every safe radius entered and every pair closer than safety.min_separation_m, named;
     clear: clearances(res, mission) if already computed."""
     ids = [v.id for v in mission.vehicles]
@@ -122,7 +128,7 @@ def violations(res, mission, clear: dict[str, np.ndarray] | None = None) -> list
     return out
 
 
-def method_metrics(res, mission, settle_s: float = 10.0) -> dict:
+def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> dict:
     """Per-vehicle figures for one SimResult (see README for each key)."""
     ids = [v.id for v in mission.vehicles]
     err = np.linalg.norm(res.zeta_m, axis=2)                     # (T, n)

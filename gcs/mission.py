@@ -23,7 +23,7 @@ PLANNER_MODES = ("plain", "paper", "cost")
 _URL = re.compile(r"^(udpin:|udpout:|udp:|tcp:|tcpin:|serial:|udp://|udpin://|udpout://|tcp://|tcpin://|serial://)\S+$")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Area:
     size_m: tuple[float, float]        # (north, east) extent from the origin corner
     cells: tuple[int, int]             # grid cells along (north, east)
@@ -36,14 +36,14 @@ class Area:
         return 0.0 <= p_m[0] <= self.size_m[0] and 0.0 <= p_m[1] <= self.size_m[1]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class GeodeticOrigin:
     lat_deg: float
     lon_deg: float
     alt_m: float                       # ellipsoid height of the NED origin (WGS-84)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Obstacle:
     """A static circular obstacle; a pop-up one is the same with known_at_s > 0."""
     id: str
@@ -55,7 +55,7 @@ class Obstacle:
     known_at_s: float = 0.0            # when the ground station learns of it
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class MovingObstacle:
     id: str
     start_m: tuple[float, float]
@@ -75,7 +75,7 @@ class MovingObstacle:
         return np.asarray(self.start_m) + t[..., None] * self.velocity_ne_m_s
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Vehicle:
     id: str
     role: str                          # "leader" or "follower"
@@ -87,7 +87,7 @@ class Vehicle:
     sysid: int | None = None           # the MAVLink system id to fly (None: the first autopilot heard)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Limits:
     desired_speed_m_s: float
     v_min_m_s: float
@@ -101,7 +101,7 @@ class Limits:
         return self.desired_speed_m_s ** 2 / self.a_max_m_s2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PlannerParams:
     mode: str                          # plain | paper | cost
     m_a: float                         # weight of eq. 6
@@ -109,7 +109,7 @@ class PlannerParams:
     check_turn_radius: bool
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Repulsion:
     """Eq. 20 constants for one kind of neighbour."""
     b: float
@@ -118,7 +118,7 @@ class Repulsion:
     r_max_m: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ControlParams:
     rate_hz: float
     l1_m: float
@@ -147,21 +147,21 @@ class ControlParams:
     guard_recover_1_s: float = 2.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Noise:
     position_sigma_m: float
     velocity_sigma_m_s: float
     seed: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimParams:
     dt_s: float
     duration_s: float
     wind_m_s: tuple[float, float] = (0.0, 0.0)   # steady wind [north, east]: gcs sim's vehicles and the bundled stub's
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Safety:
     min_separation_m: float
     altitude_band_m: tuple[float, float]
@@ -171,7 +171,7 @@ class Safety:
     tolerance: float = 0.1             # speed and acceleration may exceed v_max, a_max by this fraction
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FlightParams:
     connect_timeout_s: float
     on_finish: str                     # land | hold
@@ -183,7 +183,7 @@ class FlightParams:
     vehicle_return: str = "rejoin"     # a lost vehicle heard again: rejoin | land
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Mission:
     name: str
     geodetic_origin: GeodeticOrigin
@@ -284,13 +284,14 @@ def parse(data) -> Mission:
     safety = _safety(root.obj("safety", required=False), control)
     flight = _flight(root.obj("flight", required=False))
     root.done()
-    return Mission(name, geo, area, start, goal, obstacles, popups, moving, vehicles, adjacency,
-                   limits, planner, control, noise, sim, safety, flight)
+    return Mission(name=name, geodetic_origin=geo, area=area, start_m=start, goal_m=goal, obstacles=obstacles,
+                   popup_obstacles=popups, moving_obstacles=moving, vehicles=vehicles, adjacency=adjacency,
+                   limits=limits, planner=planner, control=control, noise=noise, sim=sim, safety=safety, flight=flight)
 
 
 def _geodetic(o: Obj) -> GeodeticOrigin:
-    g = GeodeticOrigin(o.num("lat_deg", lo=-90, hi=90), o.num("lon_deg", lo=-180, hi=180),
-                       o.num("alt_m", 0.0, lo=-500, hi=9000))
+    g = GeodeticOrigin(lat_deg=o.num("lat_deg", lo=-90, hi=90), lon_deg=o.num("lon_deg", lo=-180, hi=180),
+                       alt_m=o.num("alt_m", 0.0, lo=-500, hi=9000))
     o.done()
     return g
 
@@ -311,12 +312,12 @@ def _area(o: Obj) -> Area:
     if not math.isclose(size[0] / cells[0], size[1] / cells[1], rel_tol=1e-9):
         raise MissionError(f"area.cells: cells must be square, got {size[0] / cells[0]:g} m x {size[1] / cells[1]:g} m")
     o.done()
-    return Area((size[0], size[1]), (cells[0], cells[1]))
+    return Area(size_m=(size[0], size[1]), cells=(cells[0], cells[1]))
 
 
 def _limits(o: Obj) -> Limits:
-    lim = Limits(o.pos("desired_speed_m_s"), o.nonneg("v_min_m_s", 0.0), o.pos("v_max_m_s"),
-                 o.pos("a_max_m_s2"), o.pos("delta_v_m_s", 2.0))
+    lim = Limits(desired_speed_m_s=o.pos("desired_speed_m_s"), v_min_m_s=o.nonneg("v_min_m_s", 0.0),
+                 v_max_m_s=o.pos("v_max_m_s"), a_max_m_s2=o.pos("a_max_m_s2"), delta_v_m_s=o.pos("delta_v_m_s", 2.0))
     o.done()
     if lim.v_min_m_s > lim.v_max_m_s:
         raise MissionError(f"limits.v_min_m_s: {lim.v_min_m_s:g} is above limits.v_max_m_s {lim.v_max_m_s:g}")
@@ -334,8 +335,10 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
     for i, item in enumerate(items):
         o = Obj(item, f"vehicles[{i}]")
         role = o.str("role", "follower", choices=("leader", "follower"))
-        v = Vehicle(o.str("id"), role, o.vec("position_m", 2), o.vec("velocity_m_s", 2, [0.0, 0.0]),
-                    o.pos("altitude_m", 10.0), o.vec("offset_m", 3, [0.0, 0.0, 0.0]), o.str("connection", "stub"))
+        v = Vehicle(id=o.str("id"), role=role, position_m=o.vec("position_m", 2),
+                    velocity_m_s=o.vec("velocity_m_s", 2, [0.0, 0.0]),
+                    altitude_m=o.pos("altitude_m", 10.0), offset_m=o.vec("offset_m", 3, [0.0, 0.0, 0.0]),
+                    connection=o.str("connection", "stub"))
         if o.raw("sysid", None, spec={"type": "integer", "minimum": 1, "maximum": 255}) is not None:
             v = replace(v, sysid=o.int("sysid", lo=1, hi=255))
         o.done()
@@ -386,7 +389,8 @@ def _obstacles(items: list, where: str, popup: bool) -> tuple[Obstacle, ...]:
         w = o.nonneg("threat_weight", 1.0)
         known = o.num("known_at_s", lo=0.0, lo_open=True) if popup else 0.0
         o.done()
-        out.append(Obstacle(oid, c, r, safe, infl, w, known))
+        out.append(Obstacle(id=oid, center_m=c, radius_m=r, safe_radius_m=safe, influence_m=infl, threat_weight=w,
+                            known_at_s=known))
     return tuple(out)
 
 
@@ -399,7 +403,8 @@ def _moving(items: list) -> tuple[MovingObstacle, ...]:
         safe = o.pos("safe_radius_m")
         infl = o.num("influence_m", lo=safe, lo_open=True)
         o.done()
-        out.append(MovingObstacle(oid, start, speed, heading, infl, safe))
+        out.append(MovingObstacle(id=oid, start_m=start, speed_m_s=speed, heading_deg=heading, influence_m=infl,
+                                  safe_radius_m=safe))
     return tuple(out)
 
 
@@ -435,8 +440,9 @@ def _adjacency(spec, vehicles: tuple[Vehicle, ...]) -> np.ndarray:
 
 
 def _planner(o: Obj) -> PlannerParams:
-    p = PlannerParams(o.str("mode", "paper", choices=PLANNER_MODES), o.num("m_a", 0.5, lo=0.0, hi=1.0),
-                      o.int("max_repair_iterations", 200), o.bool("check_turn_radius", True))
+    p = PlannerParams(mode=o.str("mode", "paper", choices=PLANNER_MODES), m_a=o.num("m_a", 0.5, lo=0.0, hi=1.0),
+                      max_repair_iterations=o.int("max_repair_iterations", 200),
+                      check_turn_radius=o.bool("check_turn_radius", True))
     o.done()
     return p
 
@@ -444,33 +450,39 @@ def _planner(o: Obj) -> PlannerParams:
 def _control(o: Obj) -> ControlParams:
     rep = o.obj("vehicle_repulsion", required=False)
     r_min = rep.pos("r_min_m", 5.0)
-    repulsion = Repulsion(rep.pos("b", 1.0), rep.pos("c_m", 5.0), r_min,
-                          rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
+    repulsion = Repulsion(b=rep.pos("b", 1.0), c_m=rep.pos("c_m", 5.0), r_min_m=r_min,
+                          r_max_m=rep.num("r_max_m", 15.0, lo=r_min, lo_open=True))
     rep.done()
     ob, oc = o.pos("obstacle_b", 1.0), o.pos("obstacle_c_m", 10.0)
-    c = ControlParams(o.pos("rate_hz", 50.0), o.pos("l1_m", 15.0), repulsion, ob, oc,
-                      o.pos("moving_obstacle_b", ob), o.pos("moving_obstacle_c_m", oc),
-                      o.pos("leak_tau_s", 1.0), o.pos("mass_factor", 1.0), o.pos("traditional_kp", 0.5),
-                      o.bool("obstacle_guard", True), o.pos("response_s", 0.8),
-                      o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")),
-                      o.nonneg("clearance_m", 2.0), o.nonneg("track_kp", 1.0), o.nonneg("track_ki_1_s", 1.0),
-                      o.nonneg("track_max_m_s", 3.0),
-                      o.str("moving_rule", "front", choices=("front", "printed")),
-                      o.str("moving_turn", "behind", choices=("behind", "printed")),
-                      o.bool("moving_evasion", True), o.bool("separation_guard", True),
-                      o.nonneg("guard_recover_1_s", 2.0))
+    c = ControlParams(rate_hz=o.pos("rate_hz", 50.0), l1_m=o.pos("l1_m", 15.0), vehicle_repulsion=repulsion,
+                      obstacle_b=ob, obstacle_c_m=oc,
+                      moving_obstacle_b=o.pos("moving_obstacle_b", ob),
+                      moving_obstacle_c_m=o.pos("moving_obstacle_c_m", oc),
+                      leak_tau_s=o.pos("leak_tau_s", 1.0), mass_factor=o.pos("mass_factor", 1.0),
+                      traditional_kp=o.pos("traditional_kp", 0.5),
+                      obstacle_guard=o.bool("obstacle_guard", True), response_s=o.pos("response_s", 0.8),
+                      speed_rule=o.str("speed_rule", "shared_rate", choices=("shared_rate", "constant")),
+                      clearance_m=o.nonneg("clearance_m", 2.0), track_kp=o.nonneg("track_kp", 1.0),
+                      track_ki_1_s=o.nonneg("track_ki_1_s", 1.0),
+                      track_max_m_s=o.nonneg("track_max_m_s", 3.0),
+                      moving_rule=o.str("moving_rule", "front", choices=("front", "printed")),
+                      moving_turn=o.str("moving_turn", "behind", choices=("behind", "printed")),
+                      moving_evasion=o.bool("moving_evasion", True), separation_guard=o.bool("separation_guard", True),
+                      guard_recover_1_s=o.nonneg("guard_recover_1_s", 2.0))
     o.done()
     return c
 
 
 def _noise(o: Obj) -> Noise:
-    n = Noise(o.nonneg("position_sigma_m", 0.0), o.nonneg("velocity_sigma_m_s", 0.0), o.int("seed", 0, lo=0))
+    n = Noise(position_sigma_m=o.nonneg("position_sigma_m", 0.0),
+              velocity_sigma_m_s=o.nonneg("velocity_sigma_m_s", 0.0), seed=o.int("seed", 0, lo=0))
     o.done()
     return n
 
 
 def _sim(o: Obj, control: ControlParams) -> SimParams:
-    s = SimParams(o.pos("dt_s", 0.001), o.pos("duration_s", 50.0), o.vec("wind_m_s", 2, [0.0, 0.0]))
+    s = SimParams(dt_s=o.pos("dt_s", 0.001), duration_s=o.pos("duration_s", 50.0),
+                  wind_m_s=o.vec("wind_m_s", 2, [0.0, 0.0]))
     o.done()
     if s.dt_s > 1.0 / control.rate_hz:
         raise MissionError(f"sim.dt_s: the physics step {s.dt_s:g} s must not exceed the control period "
@@ -482,9 +494,10 @@ def _sim(o: Obj, control: ControlParams) -> SimParams:
 
 def _safety(o: Obj, control: ControlParams) -> Safety:
     band = o.vec("altitude_band_m", 2, [1.0, 120.0])
-    s = Safety(o.pos("min_separation_m", control.vehicle_repulsion.r_min_m), band,
-               o.pos("horizon_s", 1.0), o.str("policy", "hold_all", choices=("hold_all", "land_all", "land_offender")),
-               o.nonneg("geofence_margin_m", 5.0), o.nonneg("tolerance", 0.1))
+    s = Safety(min_separation_m=o.pos("min_separation_m", control.vehicle_repulsion.r_min_m), altitude_band_m=band,
+               horizon_s=o.pos("horizon_s", 1.0),
+               policy=o.str("policy", "hold_all", choices=("hold_all", "land_all", "land_offender")),
+               geofence_margin_m=o.nonneg("geofence_margin_m", 5.0), tolerance=o.nonneg("tolerance", 0.1))
     o.done()
     if not 0 <= band[0] < band[1]:
         raise MissionError(f"safety.altitude_band_m: expected [low, high] with 0 <= low < high, got {list(band)}")
@@ -492,13 +505,15 @@ def _safety(o: Obj, control: ControlParams) -> Safety:
 
 
 def _flight(o: Obj) -> FlightParams:
-    f = FlightParams(o.pos("connect_timeout_s", 10.0), o.str("on_finish", "land", choices=("land", "hold")),
-                     o.str("on_abort", "hold", choices=("land", "hold")),
-                     o.str("vehicle_loss", "continue", choices=("continue", "hold")), o.pos("stale_state_s", 0.5),
-                     o.str("signing_key_file") if o.raw("signing_key_file", None,
+    f = FlightParams(connect_timeout_s=o.pos("connect_timeout_s", 10.0),
+                     on_finish=o.str("on_finish", "land", choices=("land", "hold")),
+                     on_abort=o.str("on_abort", "hold", choices=("land", "hold")),
+                     vehicle_loss=o.str("vehicle_loss", "continue", choices=("continue", "hold")),
+                     stale_state_s=o.pos("stale_state_s", 0.5),
+                     signing_key_file=o.str("signing_key_file") if o.raw("signing_key_file", None,
                                                         spec={"type": "string"}) is not None else None,
-                     o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
-                     o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
+                     offboard_loss=o.str("offboard_loss", "land", choices=("land", "hold", "vehicle")),
+                     vehicle_return=o.str("vehicle_return", "rejoin", choices=("rejoin", "land")))
     o.done()
     return f
 

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 
 def _plt():
@@ -14,7 +18,7 @@ def _plt():
     return plt
 
 
-def plan_figure(mission, plans: dict, out: str | Path) -> Path:
+def plan_figure(mission: Mission, plans: dict, out: str | Path) -> Path:
     """Fig. 8: threat map as a colour field, obstacles, grid routes and Hermite curves."""
     plt = _plt()
     grid = next(iter(plans.values())).grid
@@ -51,7 +55,7 @@ def plan_figure(mission, plans: dict, out: str | Path) -> Path:
 
 
 
-def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
+def sim_figures(mission: Mission, results: dict, out_dir: str | Path) -> list[Path]:
     """Fig. 9 (trajectories over the threat map with obstacles, the moving obstacle's track
     and the formation at a few instants; formation error over time) for each method, and
     Fig. 10 (per vehicle, the formation error of every method that ran: traditional
@@ -67,7 +71,7 @@ def sim_figures(mission, results: dict, out_dir: str | Path) -> list[Path]:
     return paths
 
 
-def _fig9(mission, grid, method: str, r, path: Path) -> Path:
+def _fig9(mission: Mission, grid, method: str, r, path: Path) -> Path:
     """One method's trajectories over the threat map, and its formation error over time."""
     import numpy as np
 
@@ -84,15 +88,15 @@ def _fig9(mission, grid, method: str, r, path: Path) -> Path:
         ax.plot(tables.points_m[:, :, 1].T, tables.points_m[:, :, 0].T, ":", color="gray", lw=0.8)
     for i, vid in enumerate(ids):
         ax.plot(r.pos_m[:, i, 1], r.pos_m[:, i, 0], lw=1.6, label=vid)
-    for j, o in enumerate(mission.moving_obstacles):
-        ax.plot(r.moving_m[:, j, 1], r.moving_m[:, j, 0], "k--", lw=1, label=f"{o.id} track")
+    for j, mv in enumerate(mission.moving_obstacles):
+        ax.plot(r.moving_m[:, j, 1], r.moving_m[:, j, 0], "k--", lw=1, label=f"{mv.id} track")
     for t in np.linspace(r.t_s[0], r.t_s[-1], 6):
         k = min(int(np.searchsorted(r.t_s, t)), len(r.t_s) - 1)
         p = r.pos_m[k]
         ax.plot(np.append(p[:, 1], p[0, 1]), np.append(p[:, 0], p[0, 0]), "b-", lw=0.6, alpha=0.6)
-        for j, o in enumerate(mission.moving_obstacles):
+        for j, mv in enumerate(mission.moving_obstacles):
             c = r.moving_m[k, j]
-            ax.add_patch(plt.Circle((c[1], c[0]), o.safe_radius_m, fill=False, color="m", alpha=0.5))
+            ax.add_patch(plt.Circle((c[1], c[0]), mv.safe_radius_m, fill=False, color="m", alpha=0.5))
     ax.set(xlim=(0, e_), ylim=(0, n_), xlabel="east (m)", ylabel="north (m)", title=f"{method}: trajectories")
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="lower right")
@@ -109,7 +113,7 @@ def _fig9(mission, grid, method: str, r, path: Path) -> Path:
     return path
 
 
-def _fig10(mission, results: dict, path: Path) -> Path:
+def _fig10(mission: Mission, results: dict, path: Path) -> Path:
     """Per vehicle, the formation error of every method that ran."""
     import numpy as np
 

@@ -17,6 +17,7 @@ side), placed in formation at the route's start.
 from __future__ import annotations
 
 import copy
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pymap3d
@@ -25,6 +26,9 @@ from gcs import geo
 from gcs._schema import number
 from gcs.errors import MissionError
 from gcs.formation import from_sf
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 MAV_AUTOPILOT_PX4, MAV_TYPE_QUADROTOR = 12, 2
 MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF = 16, 22
@@ -48,7 +52,7 @@ def _item(seq: int, command: int, lat: float, lon: float, alt_m: float) -> dict:
             "Altitude": alt_m, "AltitudeMode": 1, "AMSLAltAboveTerrain": None}
 
 
-def to_plan(mission, route_ned_m: np.ndarray) -> dict:
+def to_plan(mission: Mission, route_ned_m: np.ndarray) -> dict:
     """The QGC plan of `mission` whose leader flies through route_ned_m (k, 2) (NED north,
     east), start first."""
     o = mission.geodetic_origin

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 PIPED_WIDTH = 400          # columns a table may take when stdout is not a terminal
 
@@ -68,7 +72,7 @@ def _ratio(v: float, base: float) -> str:
     return f"{100.0 * (v / base - 1.0):+.1f} %"
 
 
-def sim_table(summary: dict, console: Console, mission) -> None:
+def sim_table(summary: dict, console: Console, mission: Mission) -> None:
     """One table per method and vehicle, then the improved/traditional ratio."""
     for method, m in summary["methods"].items():
         t = Table(title=f"{method} (seed {m['seed']}, control {m['control_rate_hz']:g} Hz; error RMS after "

@@ -7,8 +7,13 @@ the mission's NED frame; gcs fly acts on what it returns (policy) and logs it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from gcs.formation import PathTables
+    from gcs.mission import Mission
 
 KINDS = ("separation", "obstacle", "geofence", "altitude", "speed", "accel")
 
@@ -33,7 +38,7 @@ class Limits:
     moving_ids: tuple[str, ...]
 
     @classmethod
-    def of(cls, mission, static=None) -> "Limits":
+    def of(cls, mission: Mission, static=None) -> "Limits":
         """From a mission; `static`: the static obstacles known now (default: the fixed ones)."""
         s, m = mission.safety, mission
         st = list(m.obstacles if static is None else static)
@@ -154,7 +159,7 @@ class PlanReport:
     warnings: list[str]
 
 
-def check_plan(mission, tables, static=None) -> PlanReport:
+def check_plan(mission: Mission, tables: PathTables, static=None) -> PlanReport:
     """The pre-arm check of the whole plan: the leader's path and every follower's
     (tables.points_m, (n, N, 2)) against the geofence, the known static obstacles' safe
     radii and the turn-radius limit v_des^2 / a_max (docs/paper-reading.md §4); the mission's altitudes

@@ -5,9 +5,14 @@ gcs.safety does the checking."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from gcs import safety
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 ACCEL_WINDOW_S = 0.5          # acceleration from velocity differences over this span (telemetry is 50 Hz, cm/s)
 FLOOR_MARGIN_M = 1.0          # the altitude floor holds once a vehicle has been this far above it
@@ -16,7 +21,7 @@ REPORT_EVERY_S = 5.0          # the same violation is logged again at most this 
 
 
 class SafetyWatch:
-    def __init__(self, mission):
+    def __init__(self, mission: Mission):
         self.m = mission
         self.limits = safety.Limits.of(mission)
         self.n = len(mission.vehicles)

@@ -27,7 +27,7 @@ from gcs.result import SimResult
 from px4wire import physics
 
 
-def simulate(mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
+def simulate(mission: Mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
              dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
              vehicle: str = "px4", start: str = "mission") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
@@ -218,8 +218,8 @@ def _ctrl_arrays(cst: CtrlState, v_out: np.ndarray) -> CtrlState:
                      v_out.astype(float))
 
 
-def _replan(mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop, res: SimResult,
-            clearance_m: float):
+def _replan(mission: Mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop,
+            res: SimResult, clearance_m: float):
     """The pop-up obstacle is known: the leader plans again from where it is (docs/paper-reading.md §4)."""
     known = mission.obstacles_known_at(t)
     obs = Obstacles.of(known, mission.moving_obstacles, clearance_m)

@@ -19,10 +19,14 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pymap3d
 
 from gcs.errors import GcsError
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 READY_TEXT = "Ready for takeoff"
 AIRFRAME_SIH_QUADX = "10040"
@@ -63,7 +67,7 @@ def find_px4(path: str | None = None) -> Px4Build:
     return Px4Build(binary, etc)
 
 
-def homes_lla(mission) -> list[tuple[float, float, float]]:
+def homes_lla(mission: Mission) -> list[tuple[float, float, float]]:
     """Each vehicle's home: the mission's geodetic origin plus its position_m (on the ground)."""
     o = mission.geodetic_origin
     out = []
@@ -77,7 +81,7 @@ class Px4Swarm:
     """PX4 SIH instances first_instance .. first_instance + n - 1 for a mission's vehicles,
     in a context: started and waited for on enter, stopped (SIGTERM, then SIGKILL) on exit."""
 
-    def __init__(self, mission, build: Px4Build, first_instance: int = 0, work_dir: Path | None = None,
+    def __init__(self, mission: Mission, build: Px4Build, first_instance: int = 0, work_dir: Path | None = None,
                  params: dict[str, float] | None = None, ready_timeout_s: float = 60.0):
         self.m, self.build, self.first = mission, build, first_instance
         self._tmp: tempfile.TemporaryDirectory | None = None

@@ -43,8 +43,9 @@ def test_paths_are_collision_free_and_curves_clear(paper_mission, paper_plans, m
 
 def test_fig4_small_map_same_qualitative_result():
     """Fig. 4: cell 10, m_a 0.5, omega 1, r_max 70: near-equal length, more cells, less threat."""
-    area = Area((70.0, 100.0), (7, 10))
-    obs = [Obstacle(f"B{k}", ((i + 0.5) * 10, (j + 0.5) * 10), 1.0, 1.0, 70.0, 1.0)
+    area = Area(size_m=(70.0, 100.0), cells=(7, 10))
+    obs = [Obstacle(id=f"B{k}", center_m=((i + 0.5) * 10, (j + 0.5) * 10), radius_m=1.0, safe_radius_m=1.0,
+                    influence_m=70.0, threat_weight=1.0)
            for k, (i, j) in enumerate([(2, 5), (1, 7), (0, 3)])]
     grid = build_grid(area, obs)
     assert grid.blocked.sum() == 3                      # exactly the three obstacle cells
@@ -68,15 +69,17 @@ def test_replan_from_current_position_with_popup(paper_mission):
 
 
 def test_start_blocked_goal_blocked_and_unreachable():
-    area = Area((50.0, 50.0), (10, 10))
-    grid = build_grid(area, [Obstacle("O", (25.0, 25.0), 5.0, 5.0, 10.0, 1.0)])
+    area = Area(size_m=(50.0, 50.0), cells=(10, 10))
+    grid = build_grid(area, [Obstacle(id="O", center_m=(25.0, 25.0), radius_m=5.0, safe_radius_m=5.0, influence_m=10.0,
+                                      threat_weight=1.0)])
     with pytest.raises(PlanningError, match=r"^start \(25.0, 25.0\) m is inside"):
         plan(grid, (25.0, 25.0), (2.0, 2.0))
     with pytest.raises(PlanningError, match=r"^goal \(24.0, 26.0\) m is inside"):
         plan(grid, (2.0, 2.0), (24.0, 26.0))
     with pytest.raises(PlanningError, match="outside the planning area"):
         plan(grid, (2.0, 2.0), (60.0, 2.0))
-    wall = [Obstacle(f"W{k}", (25.0, 2.5 + 5 * k), 1.0, 1.0, 5.0, 1.0) for k in range(10)]
+    wall = [Obstacle(id=f"W{k}", center_m=(25.0, 2.5 + 5 * k), radius_m=1.0, safe_radius_m=1.0, influence_m=5.0,
+                     threat_weight=1.0) for k in range(10)]
     with pytest.raises(PlanningError, match="unreachable"):
         plan(build_grid(area, wall), (2.0, 2.0), (48.0, 48.0))
 

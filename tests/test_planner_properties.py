@@ -26,8 +26,9 @@ def maps(draw):
     for i in range(k):
         c = (draw(st.floats(0, h * cell)), draw(st.floats(0, w * cell)))
         r = draw(st.floats(0.2, 3.0)) * cell
-        obs.append(Obstacle(f"O{i}", c, r, r, r + draw(st.floats(0, 8)) * cell, draw(st.floats(0, 3))))
-    grid = build_grid(Area((h * cell, w * cell), (h, w)), obs)
+        obs.append(Obstacle(id=f"O{i}", center_m=c, radius_m=r, safe_radius_m=r,
+                            influence_m=r + draw(st.floats(0, 8)) * cell, threat_weight=draw(st.floats(0, 3))))
+    grid = build_grid(Area(size_m=(h * cell, w * cell), cells=(h, w)), obs)
     free = np.argwhere(~grid.blocked)
     if len(free) < 2:
         return grid, None, None
@@ -155,8 +156,9 @@ def test_compiled_core_matches_python_reference(m, mode, setting):
 @pytest.mark.parametrize("mode", ["plain", "paper", "cost"])
 def test_core_that_outgrows_its_room_searches_again_with_more(mode):
     rng = np.random.default_rng(7)
-    obs = [Obstacle(f"O{k}", tuple(rng.uniform(20, 180, 2)), 8.0, 9.0, 40.0, 1.0) for k in range(6)]
-    grid = build_grid(Area((200.0, 200.0), (80, 80)), obs)
+    obs = [Obstacle(id=f"O{k}", center_m=tuple(rng.uniform(20, 180, 2)), radius_m=8.0, safe_radius_m=9.0,
+                    influence_m=40.0, threat_weight=1.0) for k in range(6)]
+    grid = build_grid(Area(size_m=(200.0, 200.0), cells=(80, 80)), obs)
     start, goal = grid.centres_m(np.array([[1, 1], [78, 78]]))
     want = plan(grid, start, goal, mode, 0.5)
     with core_settings(MIN_ROWS=1, ROWS_PER_CELL=0):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -17,6 +17,9 @@ from gcs.control import avoid
 from gcs.control.coordinate import coordinate
 from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.formation import PathTables, formation_error, from_sf
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 METHODS = ("improved", "traditional")
 # the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
@@ -80,7 +83,7 @@ class Gains:
         return rec
 
     @classmethod
-    def of(cls, mission) -> "Gains":
+    def of(cls, mission: Mission) -> "Gains":
         lim, c = mission.limits, mission.control
         r = c.vehicle_repulsion
         return cls(v_des=lim.desired_speed_m_s, v_min=lim.v_min_m_s, v_max=lim.v_max_m_s, a_max=lim.a_max_m_s2,
@@ -338,7 +341,7 @@ def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains) -> tuple[KernelP
     return KernelPaths.of(tables), obs.contiguous(), g.record
 
 
-def _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
+def _compiled_step(t_s, pos, vel, st, tables: PathTables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
     from gcs.control._kernel import control_kernel
 
     n = len(pos)

@@ -8,10 +8,14 @@ now (gcs.mission.Mission.obstacles_known_at(t)); nothing else changes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from gcs.planning.astar import Route, plan
 from gcs.planning.grid import Grid, build_grid
 from gcs.planning.repair import FittedPath, fit_route
+
+if TYPE_CHECKING:
+    from gcs.mission import Mission
 
 
 @dataclass(frozen=True)
@@ -25,7 +29,7 @@ class LeaderPlan:
         return self.route.collision_free and self.fitted.collision_free
 
 
-def plan_leader_path(mission, start_m=None, obstacles=None, mode: str | None = None) -> LeaderPlan:
+def plan_leader_path(mission: Mission, start_m=None, obstacles=None, mode: str | None = None) -> LeaderPlan:
     """Plan the leader's path for `mission` from start_m (default: the mission's start)
     around `obstacles` (default: the static ones), in `mode` (default: the mission's)."""
     obstacles = mission.obstacles if obstacles is None else obstacles

@@ -8,6 +8,8 @@ smoothly instead of jumping to the new route's first grid direction.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from gcs.errors import PlanningError
@@ -15,12 +17,15 @@ from gcs.planning.grid import clearance
 from gcs.planning.hermite import HermitePath, PathParams
 from gcs.planning.leader import plan_leader_path
 
+if TYPE_CHECKING:
+    from gcs.mission import Mission
+
 JOIN_AHEAD_M = 10.0
 KEEP_BEHIND_M = 30.0
 JOIN_SETTLE_CELLS = 2.9       # the new route's knots this near the join (x the grid cell) are dropped first
 
 
-def replan_from(mission, current: HermitePath, leader_pos_m, obstacles, join_ahead_m: float = JOIN_AHEAD_M,
+def replan_from(mission: Mission, current: HermitePath, leader_pos_m, obstacles, join_ahead_m: float = JOIN_AHEAD_M,
                 keep_behind_m: float = KEEP_BEHIND_M):
     """(LeaderPlan, spliced HermitePath): the current path from keep_behind_m behind the
     leader (so followers that lag their slots still have a path under them) to
