@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,7 @@ from gcs.formation_control import FormationControl, plan_and_warm
 from gcs.link.vehicle import VehicleLink
 from gcs.mission import Mission
 from gcs.recorder import Recorder
+from gcs.report import live_status
 from gcs.safety_watch import SafetyWatch
 from gcs.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
 from px4wire import px4
@@ -146,7 +148,7 @@ class Flight:
                 tg.create_task(self._control_loop())
                 tg.create_task(self._sequence())
                 if not self.quiet:
-                    tg.create_task(self._status())
+                    tg.create_task(live_status(self))
         except BaseException as e:
             await self._abort(e)
             raise _unwrap(e) from None
@@ -166,22 +168,6 @@ class Flight:
         self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links)
                    + (" (MAVLink 2 signed)" if self.fl.signed else ""))
 
-    async def _status(self) -> None:
-        """The live view (rich): per vehicle mode, armed, position, speed, formation error
-        and link age, and the flight's phase and progress."""
-        from rich.live import Live
-
-        from gcs.report import flight_status
-
-        with Live(flight_status(self), refresh_per_second=4, transient=True) as live:
-            self.log = live.console.print
-            while not self.done.is_set():
-                live.update(flight_status(self))
-                try:
-                    await asyncio.wait_for(self.done.wait(), 0.25)
-                except asyncio.TimeoutError:
-                    pass
-
     async def _heartbeats(self) -> None:
         """1 Hz GCS heartbeat and TIMESYNC (the round trip gives each link's latency)."""
         while not self.done.is_set():
@@ -196,11 +182,12 @@ class Flight:
         except asyncio.TimeoutError:
             pass
 
-    async def _wait_for(self, pred, mission_s: float, what: str) -> None:
+    async def _wait_for(self, pred: Callable[[], bool], mission_s: float, what: str | Callable[[], str]) -> None:
+        """Until pred() holds, at most mission_s; then GcsError(what), what said at that moment."""
         end = self.now() + mission_s
         while not pred():
             if self.now() > end:
-                raise GcsError(what)
+                raise GcsError(what() if callable(what) else what)
             await asyncio.sleep(0.01 / self.k)
 
     # -------------------------------------------------------------- sequence
@@ -210,7 +197,7 @@ class Flight:
             return lk.state.pos_ned_m is not None and lk.state.prearm_ok
 
         await self._wait_for(lambda: all(ready(lk) for lk in links), 20.0,
-                             "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
+                             lambda: "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
                              + " never reported a valid position")
         await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
         await asyncio.gather(*(vehicle_actions.offboard_loss_action(lk, m.flight.offboard_loss, self.event)
@@ -321,48 +308,29 @@ class Flight:
                 self.event(lk.notices.pop(0))
 
     async def _vehicle_back(self, i: int) -> None:
-        """Vehicle i is heard again after being lost (gcs.supervisor.Supervisor.heard_again
-        decides): landed and left out, or streamed setpoints, switched to OFFBOARD and given
-        back its edges."""
-        lk, error = self.links[i], None
-        try:
-            st = lk.state
-            airborne = st.armed and st.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_LANDING) \
-                and st.pos_ned_m is not None and -st.pos_ned_m[2] > 2.0
-            actions = self.sup.heard_again(i, bool(st.armed), bool(airborne))
-            self._apply([a for a in actions if isinstance(a, Event)])
-            if any(isinstance(a, Land) for a in actions):
-                await lk.command(mav.MAV_CMD_NAV_LAND)
-            if i not in self.sup.streaming_to:
-                return
-            await self._sleep_mission(1.2)                    # PX4 wants the stream first
-            await lk.set_mode(px4.OFFBOARD_MODE, 5.0)
-            # it may have come back low (PX4's land failsafe): the floor holds again once it
-            # has climbed clear of it, as at the start (UAV3 rejoined at 1.9 m, floor 2 m)
-            self.watch.at_altitude[i] = False
-            self._apply(self.sup.rejoined(i))
-        except GcsError as e:
-            error = str(e)
-        finally:
-            self._apply(self.sup.rejoin_over(i, error))
+        """Vehicle i is heard again after being lost (gcs.vehicle_actions.rejoin)."""
+        await vehicle_actions.rejoin(i, self.links[i], self.sup, self.watch, self._sleep_mission, self._apply)
 
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         self._drain_notices()                      # what the vehicles said after the last tick
-        sup = self.sup
-        names = [v.id for v in self.m.vehicles]
-        late = np.array(self.lateness_s or [0.0]) * 1e3
-        self.summary = {"completed": sup.phase == Phase.DONE, "run_dir": str(self.out),
-                        "lost": [names[i] for i in sorted(sup.lost)],
-                        "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
-                        "safety_violations": self.tick.violations, "safety_warnings": self.tick.warnings,
-                        "tick_lateness_ms": {"p50": round(float(np.percentile(late, 50)), 3),
-                                             "p99": round(float(np.percentile(late, 99)), 3),
-                                             "max": round(float(late.max()), 3), "ticks": int(len(late))},
-                        "gcs_cpu_s": round(time.process_time() - self._cpu0, 3),   # this process only
-                        "wall_s": round(time.monotonic() - self._wall0, 3),
-                        "velocity_response_s": self.tick.response.summary()}
-        self.summary = self.rec.finish(self.summary, self.tick.t_formation, self.plots)
+        sup, names = self.sup, [v.id for v in self.m.vehicles]
+        summary = {"completed": sup.phase == Phase.DONE, "run_dir": str(self.out),
+                   "lost": [names[i] for i in sorted(sup.lost)],
+                   "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
+                   "safety_violations": self.tick.violations, "safety_warnings": self.tick.warnings,
+                   "tick_lateness_ms": lateness_summary_ms(self.lateness_s),
+                   "gcs_cpu_s": round(time.process_time() - self._cpu0, 3),   # this process only
+                   "wall_s": round(time.monotonic() - self._wall0, 3),
+                   "velocity_response_s": self.tick.response.summary()}
+        self.summary = self.rec.finish(summary, self.tick.t_formation, self.plots)
+
+
+def lateness_summary_ms(lateness_s: list[float]) -> dict:
+    """p50, p99 and max of the control ticks' lateness, ms, and how many ticks there were."""
+    late = np.array(lateness_s or [0.0]) * 1e3
+    return {"p50": round(float(np.percentile(late, 50)), 3), "p99": round(float(np.percentile(late, 99)), 3),
+            "max": round(float(late.max()), 3), "ticks": int(len(late))}
 
 
 def _unwrap(e: BaseException) -> BaseException:

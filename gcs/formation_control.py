@@ -6,7 +6,9 @@ measured state in, the horizontal setpoints out."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +17,9 @@ from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initia
 from gcs.control.track import track
 from gcs.formation import PathTables, plan_tables
 from gcs.mission import Mission
+
+if TYPE_CHECKING:
+    from gcs.mission import Obstacle
 
 ARRIVED_M = 1.0           # the leader this close to its path's end, and
 ARRIVED_M_S = 0.5         # slower than this, has reached the goal
@@ -66,7 +71,7 @@ class FormationControl:
         """(the leader's arc length so far, the path's length), m."""
         return float(self.tables.s_m[self.cst.idx[self.leader]]), float(self.tables.s_m[-1])
 
-    def known(self, obstacles) -> None:
+    def known(self, obstacles: Iterable[Obstacle]) -> None:
         """Avoid these static obstacles from now on (a pop-up just became known)."""
         self.obs = Obstacles.of(obstacles, self.m.moving_obstacles, self.m.control.clearance_m)
 

@@ -21,13 +21,13 @@ import pymap3d
 from gcs.errors import GcsError
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission
+    from gcs.mission import GeodeticOrigin, Mission
 
 CIRCLE_VERTICES = 48          # an obstacle's circle as a polygon
 TRACK_EVERY_S = 0.2           # a track keeps one point per this much time (the series has 50 per s)
 
 
-def ned_to_geodetic(origin, ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ned_to_geodetic(origin: GeodeticOrigin, ned_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(lat_deg, lon_deg, alt_m) of NED points (..., 3) about origin (gcs.mission.GeodeticOrigin)."""
     ned_m = np.asarray(ned_m, float)
     lat, lon, alt = pymap3d.ned2geodetic(ned_m[..., 0], ned_m[..., 1], ned_m[..., 2], origin.lat_deg,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -32,7 +33,7 @@ class Area:
     def cell_m(self) -> float:
         return self.size_m[0] / self.cells[0]
 
-    def contains(self, p_m) -> bool:
+    def contains(self, p_m: Sequence[float] | np.ndarray) -> bool:
         return 0.0 <= p_m[0] <= self.size_m[0] and 0.0 <= p_m[1] <= self.size_m[1]
 
 
@@ -69,7 +70,7 @@ class MovingObstacle:
         h = math.radians(self.heading_deg)
         return self.speed_m_s * np.array([math.cos(h), math.sin(h)])
 
-    def position_ne_m(self, t_s) -> np.ndarray:
+    def position_ne_m(self, t_s: float | np.ndarray) -> np.ndarray:
         """Position at time(s) t_s (scalar or shape (k,)) -> (2,) or (k, 2): constant velocity."""
         t = np.asarray(t_s, dtype=float)
         return np.asarray(self.start_m) + t[..., None] * self.velocity_ne_m_s
@@ -238,7 +239,7 @@ def load(path: str | Path) -> Mission:
 SCHEMA_FILE = Path(__file__).with_name("mission.schema.json")     # `gcs schema`; tests keep it current
 
 
-def json_schema(documents=None) -> dict:
+def json_schema(documents: list | None = None) -> dict:
     """The mission format's JSON Schema: the published one (SCHEMA_FILE), or, given mission
     documents, the one their parse records (gcs._schema.record)."""
     if documents is None:
@@ -250,7 +251,7 @@ def json_schema(documents=None) -> dict:
     return schema
 
 
-def parse(data) -> Mission:
+def parse(data: object) -> Mission:
     """Validate a decoded JSON document into a Mission."""
     root = Obj(data, "")
     name = root.str("name", "mission")

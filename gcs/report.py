@@ -9,6 +9,7 @@ from rich.console import Console
 from rich.table import Table
 
 if TYPE_CHECKING:
+    from gcs.fly import Flight
     from gcs.mission import Mission
 
 PIPED_WIDTH = 400          # columns a table may take when stdout is not a terminal
@@ -102,7 +103,25 @@ def sim_table(summary: dict, console: Console, mission: Mission) -> None:
             f"{k} {v:.2f}" for k, v in summary["ratio_improved_to_traditional"].items()))
 
 
-def flight_status(flight) -> Table:
+async def live_status(flight: Flight) -> None:
+    """The live view of `gcs fly` (rich) until the flight is done: per vehicle mode,
+    armed, position, speed, formation error and link age, and the phase and progress; the
+    flight's log goes through it meanwhile."""
+    import asyncio
+
+    from rich.live import Live
+
+    with Live(flight_status(flight), refresh_per_second=4, transient=True) as live:
+        flight.log = live.console.print
+        while not flight.done.is_set():
+            live.update(flight_status(flight))
+            try:
+                await asyncio.wait_for(flight.done.wait(), 0.25)
+            except asyncio.TimeoutError:
+                pass
+
+
+def flight_status(flight: Flight) -> Table:
     """The live table of `gcs fly` (reads the flight's state; computes nothing)."""
     import time
 

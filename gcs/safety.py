@@ -6,6 +6,7 @@ the mission's NED frame; gcs fly acts on what it returns (policy) and logs it.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -13,7 +14,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from gcs.formation import PathTables
-    from gcs.mission import Mission
+    from gcs.mission import Mission, Obstacle
 
 KINDS = ("separation", "obstacle", "geofence", "altitude", "speed", "accel")
 
@@ -38,7 +39,7 @@ class Limits:
     moving_ids: tuple[str, ...]
 
     @classmethod
-    def of(cls, mission: Mission, static=None) -> "Limits":
+    def of(cls, mission: Mission, static: Iterable[Obstacle] | None = None) -> "Limits":
         """From a mission; `static`: the static obstacles known now (default: the fixed ones)."""
         s, m = mission.safety, mission
         st = list(m.obstacles if static is None else static)
@@ -159,7 +160,7 @@ class PlanReport:
     warnings: list[str]
 
 
-def check_plan(mission: Mission, tables: PathTables, static=None) -> PlanReport:
+def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] | None = None) -> PlanReport:
     """The pre-arm check of the whole plan: the leader's path and every follower's
     (tables.points_m, (n, N, 2)) against the geofence, the known static obstacles' safe
     radii and the turn-radius limit v_des^2 / a_max (docs/paper-reading.md §4); the mission's altitudes

@@ -1,5 +1,6 @@
 """What the flight tells single vehicles outside the formation's tick: leave them safe on an
-abort, set what they do when our setpoints stop, land a lost or an offending one. Each takes
+abort, set what they do when our setpoints stop, land a lost or an offending one, bring a
+lost one back. Each takes
 the links and the flight's event log (a callable taking one line of text); one vehicle's
 refusal or silence goes into that log and never stops the others."""
 
@@ -7,13 +8,14 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from gcs.errors import LinkError, LinkTimeout
+from gcs.errors import GcsError, LinkError, LinkTimeout
 from gcs.link.vehicle import VehicleLink
-from gcs.supervisor import Supervisor
+from gcs.safety_watch import SafetyWatch
+from gcs.supervisor import Action, Event, Land, Supervisor
 from px4wire import px4
 
 Log = Callable[[str], None]
@@ -56,6 +58,35 @@ async def make_safe(links: list[VehicleLink], sup: Supervisor, event: Log, confi
         await asyncio.sleep(0.02)
     for name, (_, _, what) in wanted.items():
         event(f"abort: {name} NOT confirmed {what}")
+
+
+async def rejoin(i: int, lk: VehicleLink, sup: Supervisor, watch: SafetyWatch,
+                 sleep: Callable[[float], Awaitable[None]], apply: Callable[[list[Action]], None]) -> None:
+    """Vehicle i, lost, is heard again (gcs.supervisor.Supervisor.heard_again decides):
+    landed and left out, or streamed setpoints (the flight streams to it again), switched
+    to OFFBOARD and given back its edges; apply carries out the supervisor's actions,
+    sleep(s) waits mission seconds."""
+    error = None
+    try:
+        st = lk.state
+        airborne = st.armed and st.landed_state in (mav.MAV_LANDED_STATE_IN_AIR, mav.MAV_LANDED_STATE_LANDING) \
+            and st.pos_ned_m is not None and -st.pos_ned_m[2] > 2.0
+        actions = sup.heard_again(i, bool(st.armed), bool(airborne))
+        apply([a for a in actions if isinstance(a, Event)])
+        if any(isinstance(a, Land) for a in actions):
+            await lk.command(mav.MAV_CMD_NAV_LAND)
+        if i not in sup.streaming_to:
+            return
+        await sleep(1.2)                                  # PX4 wants the stream first
+        await lk.set_mode(px4.OFFBOARD_MODE, 5.0)
+        # it may have come back low (PX4's land failsafe): the floor holds again once it
+        # has climbed clear of it, as at the start (UAV3 rejoined at 1.9 m, floor 2 m)
+        watch.at_altitude[i] = False
+        apply(sup.rejoined(i))
+    except GcsError as e:
+        error = str(e)
+    finally:
+        apply(sup.rejoin_over(i, error))
 
 
 async def offboard_loss_action(lk: VehicleLink, policy: str, event: Log) -> None:

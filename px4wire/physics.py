@@ -56,7 +56,7 @@ class VehicleParams:
         return cls(model="paper", a_max_m_s2=a_max_m_s2, v_max_m_s=v_max_m_s, a_max_z_m_s2=3.0, **kw)
 
     @property
-    def a_tilt_m_s2(self):
+    def a_tilt_m_s2(self) -> float | np.ndarray:
         """Horizontal acceleration the tilt limit allows (PositionControl's limitTilt)."""
         return G_M_S2 * np.tan(np.radians(self.tilt_max_deg))
 

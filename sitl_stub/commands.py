@@ -106,12 +106,12 @@ def _set_mode_cmd(v: Px4Vehicle, p: tuple, link: Link, now: float) -> None:
     v._ack(link, cmd, ACCEPTED)
 
 
-def on_param_request_list(v: Px4Vehicle, msg, link: Link, now: float) -> None:
+def on_param_request_list(v: Px4Vehicle, msg: mav.MAVLink_message, link: Link, now: float) -> None:
     for name in v.params.names:
         link.send(v.params.message(name))
 
 
-def on_param_request_read(v: Px4Vehicle, msg, link: Link, now: float) -> None:
+def on_param_request_read(v: Px4Vehicle, msg: mav.MAVLink_message, link: Link, now: float) -> None:
     name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
     name = name.rstrip("\x00")
     if msg.param_index >= 0 and not name:
@@ -122,7 +122,7 @@ def on_param_request_read(v: Px4Vehicle, msg, link: Link, now: float) -> None:
         link.send(v.params.message(name))
 
 
-def on_param_set(v: Px4Vehicle, msg, link: Link, now: float) -> None:
+def on_param_set(v: Px4Vehicle, msg: mav.MAVLink_message, link: Link, now: float) -> None:
     name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
     name = name.rstrip("\x00")
     if v.params.set(name, msg.param_value, msg.param_type):

@@ -94,7 +94,7 @@ class Link:
         self.rx_ok += len(good)
         return good
 
-    def send(self, msg) -> None:
+    def send(self, msg: mav.MAVLink_message) -> None:
         """Queue msg; it leaves at the next flush() (or when the datagram is full)."""
         try:
             if type(msg).id in _FAST_IDS and _mcrf4xx is not None:

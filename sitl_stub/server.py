@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import time
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 
@@ -69,14 +70,14 @@ class _Endpoint(asyncio.DatagramProtocol):
         for v, link in zip(vehicles, self.links):
             v.links.append(link)
 
-    def connection_made(self, transport) -> None:
-        self.transport = transport
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)   # a datagram endpoint's
 
     def _sendto(self, data: bytes) -> None:
         if self.transport is not None and not self.transport.is_closing():
             self.transport.sendto(data, self.peer)
 
-    def datagram_received(self, data: bytes, addr) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if not self.partner_latched:
             self.peer, self.partner_latched = addr, True
         self.recv_pipe(data)
@@ -91,7 +92,7 @@ class _Endpoint(asyncio.DatagramProtocol):
                     self.server.errors.append(f"vehicle {vehicle.sysid}: {type(e).__name__}: {e}")
         self.server.flush()
 
-    def error_received(self, exc) -> None:
+    def error_received(self, exc: Exception) -> None:
         pass                                        # ICMP port unreachable while nobody listens
 
 

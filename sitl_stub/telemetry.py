@@ -20,7 +20,7 @@ _CAPABILITIES = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABIL
                  | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
 
 
-def send_due(v: Px4Vehicle, now: float, frame) -> None:
+def send_due(v: Px4Vehicle, now: float, frame: TelemetryFrame) -> None:
     """Send every stream that is due on every link; frame: this tick's TelemetryFrame."""
     if v.muted:
         return
@@ -30,7 +30,7 @@ def send_due(v: Px4Vehicle, now: float, frame) -> None:
             if msg is not None:
                 link.send(msg)
 
-def heartbeat(v: Px4Vehicle):
+def heartbeat(v: Px4Vehicle) -> mav.MAVLink_heartbeat_message:
     base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     main, _ = px4.decode_mode(v.mode)
     base |= {px4.AUTO: 4 | 8 | 16, px4.OFFBOARD: 4 | 8 | 16, px4.POSCTL: 16 | 64 | 8,
@@ -41,7 +41,7 @@ def heartbeat(v: Px4Vehicle):
               mav.MAV_STATE_ACTIVE if v.armed and v.in_air else mav.MAV_STATE_STANDBY)
     return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, v.mode, status, 3)
 
-def message(v: Px4Vehicle, mid: int, now: float, frame=None):
+def message(v: Px4Vehicle, mid: int, now: float, frame: TelemetryFrame | None = None) -> mav.MAVLink_message | None:
     """The message `mid` as this vehicle would send it now (None if it has no such message)."""
     i = v.i
     w = v.world
@@ -87,7 +87,7 @@ def message(v: Px4Vehicle, mid: int, now: float, frame=None):
         return mav.MAVLink_protocol_version_message(200, 100, 200, bytes(8), bytes(8))
     return None
 
-def autopilot_version(v: Px4Vehicle):
+def autopilot_version(v: Px4Vehicle) -> mav.MAVLink_autopilot_version_message:
     # flight_sw_version 1.16.0 release (0xFF): PX4's encoding major<<24 | minor<<16 | patch<<8 | type
     return mav.MAVLink_autopilot_version_message(_CAPABILITIES, (1 << 24) | (16 << 16) | 0xFF, 0, 0, 0,
                                                  bytes(8), bytes(8), bytes(8), 0, 0, 1000 + v.sysid, bytes(18))

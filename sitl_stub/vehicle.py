@@ -16,7 +16,7 @@ from px4wire import px4
 from sitl_stub import commands, telemetry
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable, model_values
-from sitl_stub.world import World
+from sitl_stub.world import TelemetryFrame, World
 
 BRAKE_FROM_M_S = 0.5          # faster than this at a switch to a position mode, the vehicle brakes first
 
@@ -143,7 +143,7 @@ class Px4Vehicle:
             self.statustext(mav.MAV_SEVERITY_INFO, reason)
 
     # ------------------------------------------------------------------ input
-    def on_message(self, msg, link: Link, now: float) -> None:
+    def on_message(self, msg: mav.MAVLink_message, link: Link, now: float) -> None:
         """Handle one parsed message that arrived on `link`."""
         if self.muted:
             return
@@ -210,7 +210,7 @@ class Px4Vehicle:
         if msg.tc1 == 0:
             link.send(mav.MAVLink_timesync_message(int(now * 1e9), msg.ts1))
 
-    def telemetry(self, now: float, frame) -> None:
+    def telemetry(self, now: float, frame: TelemetryFrame) -> None:
         """Every stream that is due, on every link (sitl_stub.telemetry)."""
         telemetry.send_due(self, now, frame)
 

@@ -198,3 +198,14 @@ def test_the_safety_policys_land_logs_a_refusal_instead_of_raising():
     answer = CommandRejected("UAV1", "NAV_LAND", mav.MAV_RESULT_TEMPORARILY_REJECTED, "TEMPORARILY_REJECTED")
     asyncio.run(vehicle_actions.land(ParamLink(answer=answer), said.append))
     assert said == ["UAV1 could not be told to land: vehicle UAV1: NAV_LAND rejected (TEMPORARILY_REJECTED)"]
+
+
+def test_preflight_names_the_vehicles_still_not_ready_when_it_gives_up(paper_mission, tmp_path):
+    """The message is made at the timeout, not at the start (it once named every vehicle)."""
+    f = _flight(paper_mission, tmp_path)
+    for lk in f.links:
+        lk.state.prearm_ok = True
+    late = f.links[1]
+    late.state.prearm_ok = False
+    with pytest.raises(GcsError, match=f"^preflight: {late.name} never reported a valid position$"):
+        asyncio.run(f._sequence())

@@ -14,7 +14,8 @@ REPULSION_X_FLOOR = 1e-3   # (d - R_min) / c floored: at or inside R_min the for
 GUARD_MARGIN_M = 0.5       # the braking guard stops this far outside the safe radius
 
 
-def repulsion(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
+def repulsion(delta: np.ndarray, r_min: float | np.ndarray, r_max: float | np.ndarray, b: float,
+              c: float) -> np.ndarray:
     """Force on a vehicle from sources at offsets delta = p_vehicle - p_source (..., 2);
     r_min, r_max, b, c broadcast against delta[..., 0]. Zero outside (R_min, R_max); at or
     inside R_min the force is that of a point just outside it (the cap comes later)."""
@@ -26,13 +27,15 @@ def repulsion(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
     return (mag / np.maximum(d, EPS))[..., None] * delta
 
 
-def potential(delta: np.ndarray, r_min, r_max, b, c) -> np.ndarray:
+def potential(delta: np.ndarray, r_min: float | np.ndarray, r_max: float | np.ndarray, b: float,
+              c: float) -> np.ndarray:
     """J of eq. 20 (for tests: repulsion is its negative gradient)."""
     d = np.linalg.norm(delta, axis=-1)
     return np.where((d > r_min) & (d < r_max), b / np.tanh(np.maximum(d - r_min, 1e-12) / c), 0.0)
 
 
-def vehicle_repulsion(pos: np.ndarray, adjacency: np.ndarray, r_min, r_max, b, c, cap: float = np.inf) -> np.ndarray:
+def vehicle_repulsion(pos: np.ndarray, adjacency: np.ndarray, r_min: float, r_max: float, b: float, c: float,
+                      cap: float = np.inf) -> np.ndarray:
     """F_i = sum_j a_ij F_ij (eq. 22), pos (n, 2) -> (n, 2), by broadcasting; each pair's
     force capped at `cap`."""
     delta = pos[:, None, :] - pos[None, :, :]                        # (n, n, 2): p_i - p_j

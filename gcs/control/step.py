@@ -7,6 +7,7 @@ it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED fra
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import TYPE_CHECKING, NamedTuple
@@ -19,7 +20,7 @@ from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.formation import PathTables, formation_error, from_sf
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission
+    from gcs.mission import Mission, MovingObstacle, Obstacle
 
 METHODS = ("improved", "traditional")
 # the setpoint slews at this fraction of a_max: PX4's tracking transient and SIH's drag
@@ -117,7 +118,7 @@ class Obstacles(NamedTuple):
     moving_r_max_m: np.ndarray     # (m,)
 
     @classmethod
-    def of(cls, static, moving, clearance_m: float = 0.0) -> "Obstacles":
+    def of(cls, static: Iterable[Obstacle], moving: Iterable[MovingObstacle], clearance_m: float = 0.0) -> "Obstacles":
         """clearance_m: how far outside every safe radius the controller aims (its R_min is
         the safe radius plus this), so that a lagging vehicle's overshoot stays outside."""
         st, mv = list(static), list(moving)

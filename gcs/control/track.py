@@ -20,14 +20,19 @@ held (conditional anti-windup) while any limit binds. Arrays (n, 2) NED m/s; I (
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from gcs.control.avoid import EPS, cap_norm
 
+if TYPE_CHECKING:
+    from gcs.control.step import Gains
+
 MIN_SPEED_M_S = 0.1          # below this V_out has no direction to track along
 
 
-def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.ndarray, g,
+def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.ndarray, g: Gains,
           dt_s: float, fresh: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(setpoint (n, 2), next integral (n,)) for V_out (n, 2), measured velocity vel
     (n, 2) and the last setpoint sp_prev (n, 2); gains g.track_kp, g.track_ki_1_s, caps

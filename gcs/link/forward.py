@@ -14,6 +14,7 @@ re-signed for the endpoint's frames: a vehicle that requires signing refuses the
 from __future__ import annotations
 
 import asyncio
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -37,7 +38,7 @@ class Forwarder(asyncio.DatagramProtocol):
         self.url, self.endpoint, self.links = url, endpoint(url), links
         self._rx = mav.MAVLink(None)
         self._rx.robust_parsing = True
-        self._transport = None
+        self._transport: Any = None                # asyncio's datagram transport
         ep = self.endpoint
         self._peer = (ep.host, ep.port) if ep.kind == "udpout" else None
         self.sent = self.received = self.routed = 0
@@ -53,10 +54,10 @@ class Forwarder(asyncio.DatagramProtocol):
         except OSError as e:
             raise GcsError(f"--forward {self.url}: cannot open ({e.strerror or e})") from None
 
-    def connection_made(self, transport) -> None:
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self._transport = transport
 
-    def error_received(self, exc) -> None:
+    def error_received(self, exc: Exception) -> None:
         pass                                   # nobody listening there yet: frames are dropped, as on a radio
 
     def close(self) -> None:
@@ -70,7 +71,7 @@ class Forwarder(asyncio.DatagramProtocol):
         self._transport.sendto(frame, self._peer)
         self.sent += 1
 
-    def datagram_received(self, data: bytes, addr) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.endpoint.kind == "udpin":
             self._peer = addr
         msgs, _ = parse_datagram(self._rx, data)

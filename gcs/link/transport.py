@@ -37,15 +37,15 @@ class Demux(asyncio.DatagramProtocol):
     def __init__(self, links):
         self.links = links
 
-    def connection_made(self, transport) -> None:
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
         for lk in self.links:
             lk.connection_made(transport)
 
-    def datagram_received(self, data: bytes, addr) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         for lk in self.links:
             lk.datagram_received(data, addr)
 
-    def error_received(self, exc) -> None:
+    def error_received(self, exc: Exception) -> None:
         for lk in self.links:
             lk.error_received(exc)
 

@@ -84,14 +84,14 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             lk.siblings = {o.expect_sysid for o in links if o is not lk}
         self._reader_task = await open_transport(links)
 
-    def connection_made(self, transport) -> None:
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self._transport = transport
 
     @property
     def local_port(self) -> int:
         return self._transport.get_extra_info("sockname")[1]
 
-    def error_received(self, exc) -> None:
+    def error_received(self, exc: Exception) -> None:
         """A UDP socket error (an ICMP port unreachable while the vehicle restarts): into the
         event log once per kind; the link stays up, its age tells the flight if it goes quiet."""
         text = f"{self.name}: UDP error on {self.endpoint.kind}:{self.endpoint.host}:{self.endpoint.port}: {exc}"
@@ -99,7 +99,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             self._errors_seen.add(text)
             self.notices.append(text)
 
-    def connection_lost(self, exc) -> None:
+    def connection_lost(self, exc: Exception | None) -> None:
         if exc is not None:
             self.failed(f"socket closed: {exc}")
 
@@ -110,7 +110,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         if task is not None:
             task.cancel()
 
-    def datagram_received(self, data: bytes, addr) -> None:
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         self._on_bytes(data, addr=addr)
 
     def _on_bytes(self, data: bytes, stream: bool = False, addr=None) -> None:
@@ -218,7 +218,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         return None
 
     # ----------------------------------------------------------------- sending
-    def send(self, msg) -> None:
+    def send(self, msg: mav.MAVLink_message) -> None:
         if self._transport is None or self._peer is None:
             return
         frame = msg.pack(self._tx)
@@ -244,7 +244,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         """A TIMESYNC request; the answer measures the round trip (VehicleState.latency_s)."""
         self.send(mav.MAVLink_timesync_message(0, time.monotonic_ns()))
 
-    def velocity(self, vel_ned_m_s) -> None:
+    def velocity(self, vel_ned_m_s: np.ndarray) -> None:
         """An offboard velocity setpoint (docs/px4-behaviour.md: type_mask 0x0DC7, LOCAL_NED)."""
         v = vel_ned_m_s
         t_ms = int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF

@@ -7,6 +7,7 @@ re-plan from the leader's current position with an updated obstacle set alike.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,7 +55,8 @@ class Route:
         return self.min_clearance_m >= 0.0
 
 
-def plan(grid: Grid, start_m, goal_m, mode: str = "paper", m_a: float = 0.5) -> Route:
+def plan(grid: Grid, start_m: Sequence[float] | np.ndarray, goal_m: Sequence[float] | np.ndarray, mode: str = "paper",
+         m_a: float = 0.5) -> Route:
     """Plan from start_m to goal_m (NED metres) on grid; raises PlanningError when impossible."""
     w = weights(mode, m_a)
     _ensure_loaded()

@@ -7,11 +7,16 @@ metres; its centre is ((i + 1/2) c, (j + 1/2) c) in the mission NED frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gcs.errors import PlanningError
+
+if TYPE_CHECKING:
+    from gcs.mission import Area, Obstacle
 
 
 @dataclass(frozen=True)
@@ -23,7 +28,7 @@ class ObstacleArrays:
     weight: np.ndarray         # (k,) omega_i
 
     @classmethod
-    def of(cls, obstacles) -> "ObstacleArrays":
+    def of(cls, obstacles: Iterable[Obstacle]) -> "ObstacleArrays":
         """From any iterable of gcs.mission.Obstacle."""
         obs = list(obstacles)
         return cls(np.array([o.center_m for o in obs], float).reshape(-1, 2),
@@ -81,7 +86,7 @@ class Grid:
         """(k, 2) int cell indices -> (k, 2) NED centres in metres."""
         return (np.asarray(cells, float) + 0.5) * self.cell_m
 
-    def cell_of(self, p_m, what: str) -> tuple[int, int]:
+    def cell_of(self, p_m: Sequence[float] | np.ndarray, what: str) -> tuple[int, int]:
         """The cell holding NED point p_m; `what` names the point in errors."""
         i, j = int(math.floor(p_m[0] / self.cell_m)), int(math.floor(p_m[1] / self.cell_m))
         i, j = min(max(i, 0), self.shape[0] - 1), min(max(j, 0), self.shape[1] - 1)
@@ -90,7 +95,7 @@ class Grid:
         return i, j
 
 
-def build_grid(area, obstacles) -> Grid:
+def build_grid(area: Area, obstacles: Iterable[Obstacle]) -> Grid:
     """Rasterise obstacles onto the area's grid.
 
     A cell is blocked when its centre lies within an obstacle's safe radius plus half a

@@ -107,40 +107,41 @@ class HermitePath:
     def length_m(self) -> float:
         return float(self._s_tab[-1])
 
-    def position(self, u) -> np.ndarray:
+    def position(self, u: float | np.ndarray) -> np.ndarray:
         """NED point(s), (..., 2), at parameter(s) u."""
         return self._p(self._clip(u))
 
-    def tangent(self, u) -> np.ndarray:
+    def tangent(self, u: float | np.ndarray) -> np.ndarray:
         """Unit tangent(s), (..., 2)."""
         d = self._d1(self._clip(u))
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
-    def heading_rad(self, u) -> np.ndarray:
+    def heading_rad(self, u: float | np.ndarray) -> np.ndarray:
         """Course of the tangent, NED: atan2(east, north), clockwise from north."""
         t = self.tangent(u)
         return np.arctan2(t[..., 1], t[..., 0])
 
-    def curvature(self, u) -> np.ndarray:
+    def curvature(self, u: float | np.ndarray) -> np.ndarray:
         """Signed curvature 1/m: positive turning clockwise seen from above (north to east)."""
         uu = self._clip(u)
         d1, d2 = self._d1(uu), self._d2(uu)
         cross = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
         return cross / np.linalg.norm(d1, axis=-1) ** 3
 
-    def arc_length(self, u) -> np.ndarray:
+    def arc_length(self, u: float | np.ndarray) -> np.ndarray:
         """Arc length from the start, metres."""
         return np.interp(self._clip(u), self._u_tab, self._s_tab)
 
-    def u_at(self, s_m) -> np.ndarray:
+    def u_at(self, s_m: float | np.ndarray) -> np.ndarray:
         """Parameter at arc length s_m (clamped to the path)."""
         return np.interp(s_m, self._s_tab, self._u_tab)
 
-    def point_ahead(self, u, distance_m) -> np.ndarray:
+    def point_ahead(self, u: float | np.ndarray, distance_m: float | np.ndarray) -> np.ndarray:
         """Parameter of the point an arc distance ahead of u (clamped at the end)."""
         return self.u_at(self.arc_length(u) + distance_m)
 
-    def nearest(self, points_m, u_hint=None, window_m: float | None = None) -> np.ndarray:
+    def nearest(self, points_m: np.ndarray, u_hint: np.ndarray | None = None,
+                window_m: float | None = None) -> np.ndarray:
         """Parameter of the nearest path point to each of (k, 2) points -> (k,).
 
         With u_hint (k,) and window_m, only the arc within window_m of the hint is
@@ -167,7 +168,7 @@ class HermitePath:
             best_d = np.minimum(d, best_d)
         return best_u
 
-    def window(self, u, length_m: float) -> "HermitePath":
+    def window(self, u: float, length_m: float) -> "HermitePath":
         """The exact sub-curve from u to an arc length_m ahead: knots inside plus the two
         cut points with their derivatives (a cubic is fixed by its end values and slopes)."""
         u0 = float(self._clip(u))

@@ -7,15 +7,18 @@ now (gcs.mission.Mission.obstacles_known_at(t)); nothing else changes.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 from gcs.planning.astar import Route, plan
 from gcs.planning.grid import Grid, build_grid
 from gcs.planning.repair import FittedPath, fit_route
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission
+    from gcs.mission import Mission, Obstacle
 
 
 @dataclass(frozen=True)
@@ -29,7 +32,8 @@ class LeaderPlan:
         return self.route.collision_free and self.fitted.collision_free
 
 
-def plan_leader_path(mission: Mission, start_m=None, obstacles=None, mode: str | None = None) -> LeaderPlan:
+def plan_leader_path(mission: Mission, start_m: Sequence[float] | np.ndarray | None = None,
+                     obstacles: Iterable[Obstacle] | None = None, mode: str | None = None) -> LeaderPlan:
     """Plan the leader's path for `mission` from start_m (default: the mission's start)
     around `obstacles` (default: the static ones), in `mode` (default: the mission's)."""
     obstacles = mission.obstacles if obstacles is None else obstacles

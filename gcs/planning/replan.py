@@ -8,6 +8,7 @@ smoothly instead of jumping to the new route's first grid direction.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -15,18 +16,19 @@ import numpy as np
 from gcs.errors import PlanningError
 from gcs.planning.grid import clearance
 from gcs.planning.hermite import HermitePath, PathParams
-from gcs.planning.leader import plan_leader_path
+from gcs.planning.leader import LeaderPlan, plan_leader_path
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission
+    from gcs.mission import Mission, Obstacle
 
 JOIN_AHEAD_M = 10.0
 KEEP_BEHIND_M = 30.0
 JOIN_SETTLE_CELLS = 2.9       # the new route's knots this near the join (x the grid cell) are dropped first
 
 
-def replan_from(mission: Mission, current: HermitePath, leader_pos_m, obstacles, join_ahead_m: float = JOIN_AHEAD_M,
-                keep_behind_m: float = KEEP_BEHIND_M):
+def replan_from(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
+                join_ahead_m: float = JOIN_AHEAD_M,
+                keep_behind_m: float = KEEP_BEHIND_M) -> tuple[LeaderPlan, HermitePath]:
     """(LeaderPlan, spliced HermitePath): the current path from keep_behind_m behind the
     leader (so followers that lag their slots still have a path under them) to
     join_ahead_m ahead of it, then the newly planned route. Falls back to the unspliced
