@@ -10,9 +10,14 @@ STAMP  := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	# uv installs the same packages in seconds (pip took a minute); pip if uv cannot be had
-	($(BIN)/pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python --quiet -e '.[test]') \
-		|| $(BIN)/pip install --quiet -e '.[test]'
+	# uv installs the same packages in seconds (pip took a minute); pip if uv cannot be had.
+	# --compile-bytecode: uv writes no .pyc by default, and with PYTHONDONTWRITEBYTECODE set
+	# (as on this project's machines) every process then compiled scipy, pymavlink, ... from
+	# source again: 4 s before `import gcs.planning` returned, in every flight and stub process
+	($(BIN)/pip install --quiet uv && $(BIN)/uv pip install --python $(BIN)/python --quiet --compile-bytecode \
+		-e '.[test]') || $(BIN)/pip install --quiet -e '.[test]'
+	# our own modules too (an edit later is compiled in memory, as Python does for a stale .pyc)
+	$(BIN)/python -m compileall -q gcs sitl_stub px4wire tests benchmarks > /dev/null
 	# compile the numba kernels once now (cached on disk): compiling holds the GIL for
 	# seconds, which a first sped-up flight would feel as a stalled link
 	$(BIN)/gcs sim missions/paper.json --method improved --json --control-rate 50 > /dev/null
