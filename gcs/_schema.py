@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable, Iterable
 from typing import Any, Literal, TypeAlias, overload
 
 from gcs.errors import MissionError
@@ -127,7 +128,8 @@ class Obj:
         return v
 
 
-def number(v: Any, path: str, *, lo=None, hi=None, lo_open=False, hi_open=False) -> float:
+def number(v: Any, path: str, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False,
+           hi_open: bool = False) -> float:
     """A finite JSON number within [lo, hi] (open ends where asked)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise MissionError(f"{path}: expected a finite number, got {_describe(v)}")
@@ -157,7 +159,7 @@ def _describe(v: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def record(parse, documents) -> dict:
+def record(parse: Callable[[Any], Any], documents: Iterable[Any]) -> dict:
     """A JSON Schema (draft 2020-12) of what `parse` accepts, from the getters it calls on
     `documents` (valid ones, between them holding every kind of list item): each key's
     type, bounds, choices and default, required keys, unknown keys refused. Rules that

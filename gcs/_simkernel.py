@@ -10,7 +10,7 @@ the bodies, the noise and the trace as named tuples.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -19,8 +19,12 @@ from gcs._jitcache import drop_stale_cache
 from gcs.control import _kernel
 from gcs.control._kernel import cap_norm, control_kernel, formation_error, guard_kernel
 from gcs.control.avoid import EPS
+from gcs.control.step import CtrlState, Diag, KernelPaths, Obstacles
 from gcs.control.track import MIN_SPEED_M_S as MIN_TRACK_SPEED
 from px4wire.physics import G_M_S2
+
+if TYPE_CHECKING:
+    from px4wire import physics
 
 # the vehicle model as physics_step takes it (px4wire.physics.VehicleParams; px4: the PX4 model, else the paper's)
 PHYS_DTYPE = np.dtype([("px4", np.bool_)] + [(f, np.float64) for f in (
@@ -28,7 +32,7 @@ PHYS_DTYPE = np.dtype([("px4", np.bool_)] + [(f, np.float64) for f in (
     "vel_i_acc_1_s2", "vel_d_acc", "z_vel_p_acc_1_s", "z_vel_i_acc_1_s2", "a_tilt_m_s2", "att_tau_s", "drag_1_s")])
 
 
-def phys_record(vp) -> np.ndarray:
+def phys_record(vp: physics.VehicleParams) -> np.ndarray:
     """VehicleParams as physics_step's (1,) record of PHYS_DTYPE."""
     rec = np.zeros(1, PHYS_DTYPE)
     for name in PHYS_DTYPE.names or ():
@@ -68,7 +72,8 @@ class Trace(NamedTuple):
 
 
 @njit(cache=True)
-def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, phys, wind):
+def physics_step(pos: np.ndarray, vel: np.ndarray, thrust: np.ndarray, vint: np.ndarray, z_sp: np.ndarray,
+                 vel_sp: np.ndarray, dt: float, phys: np.ndarray, wind: np.ndarray) -> None:
     """px4wire.physics.step in place for velocity setpoints vel_sp (n, 2) and an
     altitude setpoint z_sp (n,) (NED down), always armed: PX4's velocity loop (thrust and
     vint are its state, (n, 3)) or eq. 1-2 under the first-order loop. phys: (1,) PHYS_DTYPE."""
@@ -119,7 +124,8 @@ def physics_step(pos, vel, thrust, vint, z_sp, vel_sp, dt, phys, wind):
 
 
 @njit(cache=True)
-def track_kernel(v_out, vel, integ, gains, dt, sp):
+def track_kernel(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, gains: np.ndarray, dt: float,
+                 sp: np.ndarray) -> None:
     """gcs.control.track.track in place: sp (n, 2) the last setpoint, then the new one;
     integ (n,) updated."""
     g = gains[0]
@@ -151,7 +157,8 @@ def track_kernel(v_out, vel, integ, gains, dt, sp):
 
 
 @njit(cache=True)
-def _record(tick, t, body, ctrl, diag, paths, obs, adjacency, offsets, leader, trace):
+def _record(tick: int, t: float, body: Bodies, ctrl: CtrlState, diag: Diag, paths: KernelPaths, obs: Obstacles,
+            adjacency: np.ndarray, offsets: np.ndarray, leader: int, trace: Trace) -> None:
     """One row of the trace: the true positions and velocities, V_out, the formation error
     on the true positions, the cross-track distance, the avoidance integral's size."""
     n = body.pos_ned_m.shape[0]
@@ -175,7 +182,7 @@ def _record(tick, t, body, ctrl, diag, paths, obs, adjacency, offsets, leader, t
 
 
 @njit(cache=True)
-def _measure(body, noise, tick, meas_p, meas_v):
+def _measure(body: Bodies, noise: Noise, tick: int, meas_p: np.ndarray, meas_v: np.ndarray) -> None:
     """The measured positions and velocities (n, 2): the true ones plus this tick's noise."""
     for i in range(body.pos_ned_m.shape[0]):
         for c in range(2):
@@ -184,8 +191,10 @@ def _measure(body, noise, tick, meas_p, meas_v):
 
 
 @njit(cache=True)
-def run(k0, k_end, steps, every, dt, body, noise, ctrl, scratch, diag, paths, obs, gains, traditional, adjacency,
-        offsets, leader, phys, wind, trace):
+def run(k0: int, k_end: int, steps: int, every: int, dt: float, body: Bodies, noise: Noise, ctrl: CtrlState,
+        scratch: CtrlState, diag: Diag, paths: KernelPaths, obs: Obstacles, gains: np.ndarray, traditional: bool,
+        adjacency: np.ndarray,
+        offsets: np.ndarray, leader: int, phys: np.ndarray, wind: np.ndarray, trace: Trace) -> int:
     """Physics steps k0 .. k_end - 1 (control and a trace row at every `every`-th; the
     last step, `steps`, only records), updating body, ctrl (a CtrlState) and trace in
     place; scratch (a CtrlState) and diag (a Diag) are the control tick's outputs. Returns

@@ -9,6 +9,7 @@ sample k of every table is the same path parameter (docs/paper-reading.md §5: o
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -18,7 +19,8 @@ import numpy as np
 from gcs.planning.hermite import HermitePath
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission
+    from gcs.mission import Mission, Obstacle
+    from gcs.planning.grid import ObstacleArrays
 
 TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
@@ -72,7 +74,7 @@ class PathTables:
 
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,
-                    obstacles=None, margin_m: float = 2.0) -> PathTables:
+                    obstacles: ObstacleArrays | None = None, margin_m: float = 2.0) -> PathTables:
     """Omega_i = Omega + R(lambda(s)) d_0i on the leader's s grid, for offsets (n, 2) in the
     SF frame (the leader's row is zero), with folds on tight inside turns smoothed, and,
     given obstacles (gcs.planning.grid.ObstacleArrays), the samples that fall within a safe
@@ -104,7 +106,7 @@ def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 
-def replan_tables(mission: Mission, current: HermitePath, leader_pos_m, obstacles,
+def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
                   offsets_sf_m: np.ndarray) -> PathTables:
     """Re-plan from the leader's position around `obstacles` (spliced onto the current
     path, gcs.planning.replan) and rebuild every vehicle's path table."""

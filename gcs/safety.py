@@ -6,7 +6,7 @@ the mission's NED frame; gcs fly acts on what it returns (policy) and logs it.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -61,7 +61,7 @@ class Violation:
     predicted: bool                      # True: a horizon ahead on the current commands
     what: str = ""                       # the obstacle id, or which side of the fence
 
-    def text(self, names) -> str:
+    def text(self, names: Sequence[str]) -> str:
         """One line naming what, who and by how much (the caller adds when)."""
         who = "-".join(names[i] for i in self.vehicles)
         head = f"safety: {'predicted' if self.predicted else 'actual'} {self.kind} violation: {who}"

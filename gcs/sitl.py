@@ -17,6 +17,7 @@ import signal
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -174,7 +175,8 @@ class Px4Swarm:
         self.stop()
 
 
-def run(mission_path: str, px4: str | None, out: str | None, first_instance: int = 0, log=print) -> int:
+def run(mission_path: str, px4: str | None, out: str | None, first_instance: int = 0,
+        log: Callable[[str], None] = print) -> int:
     """`gcs sitl`: start the swarm, write the mission for it, wait for Ctrl-C or SIGTERM (or
     an instance dying), stop them all."""
     from gcs import mission

@@ -13,6 +13,7 @@ Mission files; docs/safety.md).
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -150,7 +151,8 @@ class Supervisor:
                 out.append(Event(f"{name} lost: nothing heard for {LOST_AFTER_S:g} s; policy continue: {rest} fly on"))
         return out
 
-    def watch_modes(self, modes: list[int | None], offboard_mode: int, mode_name) -> list[Action]:
+    def watch_modes(self, modes: list[int | None], offboard_mode: int,
+                    mode_name: Callable[[int], str]) -> list[Action]:
         """modes (n,): each vehicle's custom_mode (None before its first heartbeat). A live
         vehicle out of OFFBOARD mid-formation (its own failsafe, a pilot, another ground
         station) no longer flies our setpoints and the rest would fly into it: Abort, and

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -46,7 +47,7 @@ def parse_set(text: str) -> tuple[str, object]:
         return path.strip(), value
 
 
-def apply_overrides(doc: dict, overrides) -> dict:
+def apply_overrides(doc: dict, overrides: Iterable[tuple[str, object]]) -> dict:
     """The mission document with each dotted path set (lists indexed by number)."""
     for path, value in overrides:
         node, keys = doc, path.split(".")
@@ -133,8 +134,8 @@ def missions_in(paths: list[str]) -> list[Path]:
     return out
 
 
-def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides=(), vehicle: str = "px4",
-         settle_s: float = 10.0, duration_s: float | None = None) -> list[RunSpec]:
+def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides: Iterable[tuple[str, object]] = (),
+         vehicle: str = "px4", settle_s: float = 10.0, duration_s: float | None = None) -> list[RunSpec]:
     """Every run of the sweep; seeds 0 .. seeds - 1 for every mission file and method.
     Every mission is loaded once first, so a bad file or --set fails before anything runs."""
     files = missions_in(paths)
@@ -145,7 +146,7 @@ def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides=(), v
     return specs
 
 
-def run(specs: list[RunSpec], workers: int = 2, on_row=None) -> list[dict]:
+def run(specs: list[RunSpec], workers: int = 2, on_row: Callable[[dict], None] | None = None) -> list[dict]:
     """run_one over specs in `workers` processes (1: in this one), rows in spec order."""
     with ProcessPoolExecutor(max_workers=workers) if workers > 1 else nullcontext() as pool:
         rows = []

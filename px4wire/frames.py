@@ -4,10 +4,12 @@ what looks like the header of a long frame swallows the next, valid datagram."""
 
 from __future__ import annotations
 
+from typing import Any
+
 _HEADER_LEN_V1 = 6
 
 
-def reset_parser(mav) -> None:
+def reset_parser(mav: Any) -> None:
     """Drop whatever partial frame a pymavlink MAVLink parser holds."""
     mav.buf = bytearray()
     mav.buf_index = 0
@@ -15,7 +17,7 @@ def reset_parser(mav) -> None:
     mav.have_prefix_error = False
 
 
-def parse_datagram(mav, data: bytes) -> tuple[list, int]:
+def parse_datagram(mav: Any, data: bytes) -> tuple[list, int]:
     """(valid messages, count of bad frames) of one datagram, parsed on its own."""
     reset_parser(mav)
     try:

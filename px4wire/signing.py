@@ -15,6 +15,7 @@ import os
 import stat
 import time
 from pathlib import Path
+from typing import Any
 
 from px4wire.errors import WireError
 
@@ -49,7 +50,7 @@ def timestamp_now() -> int:
     return int((max(time.time(), _EPOCH_2015) - _EPOCH_2015) * 100_000)
 
 
-def enable(mav, key: bytes, link_id: int = 0, accept_unsigned: frozenset[int] = frozenset()) -> None:
+def enable(mav: Any, key: bytes, link_id: int = 0, accept_unsigned: frozenset[int] = frozenset()) -> None:
     """Sign everything `mav` (a pymavlink MAVLink object) sends, and reject every incoming
     frame that is not correctly signed with `key`, except the message ids in accept_unsigned."""
     s = mav.signing

@@ -137,7 +137,7 @@ def _mission_spawns(path: str) -> tuple[np.ndarray, tuple[float, float, float]]:
     return spawns, home
 
 
-def config_from_args(a) -> StubConfig:
+def config_from_args(a: argparse.Namespace) -> StubConfig:
     spawns, home = _spawns_and_home(a)
     n = len(spawns)
     params = {}

@@ -70,7 +70,7 @@ class World:
         return np.stack([lat, lon, alt], axis=1)
 
 
-def homes_from_spawns(origin_lla, spawns_ned_m: np.ndarray) -> np.ndarray:
+def homes_from_spawns(origin_lla: tuple[float, ...], spawns_ned_m: np.ndarray) -> np.ndarray:
     """Each vehicle's home: one reference lat/lon/alt plus its spawn offset (NED, m), through
     a real geodetic conversion."""
     s = np.asarray(spawns_ned_m, float).reshape(-1, 3)

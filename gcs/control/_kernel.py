@@ -3,7 +3,8 @@
 Each function here has the name of the numpy function it mirrors (gcs.control.step,
 .pathfollow, .avoid, .coordinate, gcs.formation) and works on one vehicle (scalars) where
 the numpy one works on all of them (arrays); every constant is the numpy module's, imported,
-never written twice. The kernels take typed records: the gains as a (1,) record of
+never written twice (the annotations are for readers and mypy; numba types the
+functions itself). The kernels take typed records: the gains as a (1,) record of
 step.GAINS_DTYPE (fields by name), the paths as step.KernelPaths, the obstacles as
 step.Obstacles, the controller state and diagnostics as step.CtrlState and step.Diag.
 gcs.control.step is the one to read against the paper; tests/test_kernel_equivalence.py
@@ -16,6 +17,7 @@ gcs fly runs the compiled step too; gcs._simkernel calls it from compiled code.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -32,14 +34,22 @@ from gcs.control.avoid import (
     REPULSION_X_FLOOR,
 )
 from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, TURN_SPEED_FLOOR_M_S
-from gcs.control.step import OBSTACLE_BRAKE_FRACTION, SEPARATION_BRAKE_FRACTION, TRADITIONAL_HEADING_MIN_M_S
+from gcs.control.step import (
+    OBSTACLE_BRAKE_FRACTION,
+    SEPARATION_BRAKE_FRACTION,
+    TRADITIONAL_HEADING_MIN_M_S,
+    CtrlState,
+    Diag,
+    KernelPaths,
+    Obstacles,
+)
 from gcs.formation import DEGREE_FLOOR
 
 # --- gcs.control.avoid ---------------------------------------------------------------
 
 
 @njit(cache=True, inline="always")
-def cap_norm(x, y, limit):
+def cap_norm(x: float, y: float, limit: float) -> tuple[float, float]:
     """(x, y) scaled down to a norm of at most limit (avoid.cap_norm)."""
     n = math.sqrt(x * x + y * y)
     s = min(1.0, limit / max(n, EPS))
@@ -47,7 +57,7 @@ def cap_norm(x, y, limit):
 
 
 @njit(cache=True, inline="always")
-def repulsion(dx, dy, r_min, r_max, b, c):
+def repulsion(dx: float, dy: float, r_min: float, r_max: float, b: float, c: float) -> tuple[float, float]:
     """eq. 21's force on a vehicle at offset (dx, dy) from a source (avoid.repulsion)."""
     d = math.sqrt(dx * dx + dy * dy)
     if d >= r_max:
@@ -58,7 +68,7 @@ def repulsion(dx, dy, r_min, r_max, b, c):
 
 
 @njit(cache=True)
-def vehicle_repulsion(i, pos, adjacency, g, cap):
+def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, cap: float) -> tuple[float, float]:
     """eq. 22 on vehicle i: its neighbours' forces, each capped (avoid.vehicle_repulsion)."""
     fx, fy = 0.0, 0.0
     for j in range(pos.shape[0]):
@@ -72,7 +82,7 @@ def vehicle_repulsion(i, pos, adjacency, g, cap):
 
 
 @njit(cache=True)
-def obstacle_repulsion(px, py, obs, g, cap):
+def obstacle_repulsion(px: float, py: float, obs: Obstacles, g: Any, cap: float) -> tuple[float, float]:
     """The static obstacles' forces on a vehicle at (px, py), each capped (avoid.obstacle_repulsion)."""
     fx, fy = 0.0, 0.0
     for k in range(obs.static_centre_m.shape[0]):
@@ -85,7 +95,7 @@ def obstacle_repulsion(px, py, obs, g, cap):
 
 
 @njit(cache=True, inline="always")
-def predicted_offset(dx, dy, wx, wy, horizon_s):
+def predicted_offset(dx: float, dy: float, wx: float, wy: float, horizon_s: float) -> tuple[float, float]:
     """The offset (dx, dy) at closest approach within horizon_s, relative velocity (wx, wy)
     (avoid.predicted_offset)."""
     if horizon_s <= 0:
@@ -95,7 +105,8 @@ def predicted_offset(dx, dy, wx, wy, horizon_s):
 
 
 @njit(cache=True)
-def moving_obstacle_rule(ux, uy, vrx, vry, bx, by, tx, ty, g):
+def moving_obstacle_rule(ux: float, uy: float, vrx: float, vry: float, bx: float, by: float, tx: float, ty: float,
+                         g: Any) -> tuple[float, float]:
     """eq. 23-24 on the repulsion (ux, uy) of an obstacle moving at (bx, by), for a vehicle
     commanding (vrx, vry) whose target lies along (tx, ty) from the obstacle (avoid.moving_obstacle_rule)."""
     c2 = ux * by - uy * bx
@@ -114,7 +125,8 @@ def moving_obstacle_rule(ux, uy, vrx, vry, bx, by, tx, ty, g):
 
 
 @njit(cache=True, inline="always")
-def braking_guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
+def braking_guard(vx: float, vy: float, dx: float, dy: float, ox: float, oy: float, vlx: float, vly: float, r: float,
+                  a_b: float, response: float, recover: float) -> tuple[float, float]:
     """avoid.braking_guard for one vehicle commanding (vx, vy), flying (vlx, vly), at
     offset (dx, dy) from one source moving at (ox, oy) with safe radius r."""
     d = max(math.sqrt(dx * dx + dy * dy), EPS)
@@ -127,7 +139,8 @@ def braking_guard(vx, vy, dx, dy, ox, oy, vlx, vly, r, a_b, response, recover):
 
 
 @njit(cache=True)
-def evade_moving(vx, vy, dx, dy, bx, by, r_m, a_max, response):
+def evade_moving(vx: float, vy: float, dx: float, dy: float, bx: float, by: float, r_m: float, a_max: float,
+                 response: float) -> tuple[float, float]:
     """avoid.evade_moving for one vehicle commanding (vx, vy) at offset (dx, dy) from a
     moving obstacle with velocity (bx, by) and safe radius r_m."""
     wx, wy = vx - bx, vy - by
@@ -174,7 +187,7 @@ def evade_moving(vx, vy, dx, dy, bx, by, r_m, a_max, response):
 
 
 @njit(cache=True)
-def nearest(points, i, px, py, idx0):
+def nearest(points: np.ndarray, i: int, px: float, py: float, idx0: int) -> tuple[int, float]:
     """(sample, distance m) of vehicle i's path nearest (px, py), searched from idx0
     BACK_SAMPLES back to AHEAD_SAMPLES ahead (pathfollow.nearest)."""
     n_s = points.shape[1]
@@ -189,7 +202,8 @@ def nearest(points, i, px, py, idx0):
 
 
 @njit(cache=True)
-def l1_reference(points, i, px, py, k0, cross, l1_m):
+def l1_reference(points: np.ndarray, i: int, px: float, py: float, k0: int, cross: float,
+                 l1_m: float) -> tuple[float, float]:
     """Vehicle i's L1 reference point (pathfollow.l1_reference)."""
     n_s = points.shape[1]
     kref = min(k0 + AHEAD_SAMPLES - 1, n_s - 1)
@@ -205,7 +219,7 @@ def l1_reference(points, i, px, py, k0, cross, l1_m):
 
 
 @njit(cache=True)
-def l1_course_rate(course, speed, px, py, rx, ry, a_max):
+def l1_course_rate(course: float, speed: float, px: float, py: float, rx: float, ry: float, a_max: float) -> float:
     """d(course)/dt from the L1 law (eq. 17, pathfollow.l1_course_rate)."""
     lx, ly = rx - px, ry - py
     l1_len = max(math.sqrt(lx * lx + ly * ly), L1_MIN_M)
@@ -222,7 +236,8 @@ def l1_course_rate(course, speed, px, py, rx, ry, a_max):
 
 
 @njit(cache=True)
-def formation_error(pos, leader, tx, ty, offsets, adjacency, out_zeta):
+def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets: np.ndarray, adjacency: np.ndarray,
+                    out_zeta: np.ndarray) -> None:
     """zeta (n, 2) into out_zeta, in the SF frame of the leader's tangent (tx, ty) (eq. 15-16,
     gcs.formation.formation_error)."""
     n = pos.shape[0]
@@ -242,7 +257,7 @@ def formation_error(pos, leader, tx, ty, offsets, adjacency, out_zeta):
 
 
 @njit(cache=True, inline="always")
-def coordinate(vdx, vdy, along_error_m, delta_v, gain_1_m):
+def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, gain_1_m: float) -> tuple[float, float]:
     """V_r = V_d - dv f(e) along V_d (eq. 19, coordinate.coordinate)."""
     sp = math.sqrt(vdx * vdx + vdy * vdy)
     f = 2.0 / (1.0 + math.exp(-gain_1_m * along_error_m)) - 1.0   # coordinate.sigmoid
@@ -254,7 +269,7 @@ def coordinate(vdx, vdy, along_error_m, delta_v, gain_1_m):
 
 
 @njit(cache=True)
-def desired_speed(paths, i, k, g):
+def desired_speed(paths: KernelPaths, i: int, k: int, g: Any) -> tuple[float, float]:
     """(|V_d| m/s, path remaining m) of vehicle i at sample k (step.desired_speed)."""
     n_s = paths.s_m.shape[0]
     remaining = paths.s_m[n_s - 1] - paths.s_m[k]
@@ -266,7 +281,8 @@ def desired_speed(paths, i, k, g):
 
 
 @njit(cache=True)
-def arrival(paths, i, px, py, remaining, vdx, vdy, g):
+def arrival(paths: KernelPaths, i: int, px: float, py: float, remaining: float, vdx: float, vdy: float,
+            g: Any) -> tuple[float, float, float]:
     """(V_d north, east, taper) of vehicle i (step.arrival)."""
     if remaining >= g.arrive_m:
         return vdx, vdy, 1.0
@@ -279,7 +295,8 @@ def arrival(paths, i, px, py, remaining, vdx, vdy, g):
 
 
 @njit(cache=True)
-def reference_velocity(vd, zeta, pos, vel, offsets, leader, taper, g, traditional, out_vr):
+def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets: np.ndarray,
+                       leader: int, taper: np.ndarray, g: Any, traditional: bool, out_vr: np.ndarray) -> None:
     """V_r (n, 2) into out_vr: eq. 19's coordinator or the traditional baseline (step.reference_velocity)."""
     n = pos.shape[0]
     if not traditional:
@@ -299,7 +316,8 @@ def reference_velocity(vd, zeta, pos, vel, offsets, leader, taper, g, traditiona
 
 
 @njit(cache=True)
-def avoidance_acc(i, t, pos, vr, ref, taper, obs, g, adjacency):
+def avoidance_acc(i: int, t: float, pos: np.ndarray, vr: np.ndarray, ref: np.ndarray, taper: float, obs: Obstacles,
+                  g: Any, adjacency: np.ndarray) -> tuple[float, float]:
     """Vehicle i's avoidance acceleration (eq. 20-25, step.avoidance_acc)."""
     cap = g.a_max * g.mass_factor
     fx, fy = vehicle_repulsion(i, pos, adjacency, g, cap)                 # eq. 22
@@ -319,7 +337,7 @@ def avoidance_acc(i, t, pos, vr, ref, taper, obs, g, adjacency):
 
 
 @njit(cache=True, inline="always")
-def speed_band(vx, vy, v_min, v_max):
+def speed_band(vx: float, vy: float, v_min: float, v_max: float) -> tuple[float, float]:
     """(vx, vy) scaled into v_min <= |v| <= v_max (eq. 25, step.speed_band)."""
     s = math.sqrt(vx * vx + vy * vy)
     scale = v_max / max(s, EPS) if s > v_max else 1.0
@@ -329,7 +347,8 @@ def speed_band(vx, vy, v_min, v_max):
 
 
 @njit(cache=True)
-def guard(i, vx, vy, t, pos, vel, obs, g, response):
+def guard(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Any,
+          response: float) -> tuple[float, float]:
     """step.guard for vehicle i commanding (vx, vy), whose velocity response time is
     response: every static obstacle, every moving one relative to its velocity, every
     other vehicle (separation_m > 0)."""
@@ -352,7 +371,8 @@ def guard(i, vx, vy, t, pos, vel, obs, g, response):
 
 
 @njit(cache=True)
-def guard_kernel(t, pos, vel, v, obs, gains, response):
+def guard_kernel(t: float, pos: np.ndarray, vel: np.ndarray, v: np.ndarray, obs: Obstacles, gains: np.ndarray,
+                 response: np.ndarray) -> None:
     """step.guard on v (n, 2) in place, response (n,) each vehicle's response time (the
     caller checks the guard switch)."""
     g = gains[0]
@@ -361,14 +381,16 @@ def guard_kernel(t, pos, vel, v, obs, gains, response):
 
 
 @njit(cache=True, inline="always")
-def rate_limit(vx, vy, px, py, dv_max):
+def rate_limit(vx: float, vy: float, px: float, py: float, dv_max: float) -> tuple[float, float]:
     """(vx, vy) moved from the last command (px, py) by at most dv_max (step.rate_limit)."""
     dx, dy = cap_norm(vx - px, vy - py, dv_max)
     return px + dx, py + dy
 
 
 @njit(cache=True)
-def control_kernel(t, pos, vel, state, paths, obs, gains, traditional, adjacency, offsets, leader, dt, out, diag):
+def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState, paths: KernelPaths, obs: Obstacles,
+                   gains: np.ndarray, traditional: bool, adjacency: np.ndarray, offsets: np.ndarray, leader: int,
+                   dt: float, out: CtrlState, diag: Diag) -> None:
     """step.control_step for n vehicles: V_out (n, 2) and the next state into out
     (a CtrlState of arrays), the diagnostics into diag (a Diag)."""
     g = gains[0]

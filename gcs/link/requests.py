@@ -90,7 +90,7 @@ class Requests:
         finally:
             self._pending.discard(fut)
 
-    async def expect(self, msg_type: str, match: Callable | None = None, timeout_s: float = 1.0):
+    async def expect(self, msg_type: str, match: Callable | None = None, timeout_s: float = 1.0) -> Any:
         """The next msg_type message from the vehicle for which match(m) is true (any
         without match), within timeout_s vehicle seconds; LinkTimeout or LinkLost else."""
         fut = asyncio.get_running_loop().create_future()

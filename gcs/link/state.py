@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pymap3d
@@ -60,7 +62,7 @@ class VehicleState:
         return self._clock_best + now * rate
 
 
-def to_ned(links) -> None:
+def to_ned(links: Iterable[Any]) -> None:
     """Convert every link's newest geodetic fix to the mission's NED frame, in one
     vectorised call for all vehicles (a real geodetic conversion, not flat earth)."""
     todo = [lk for lk in links if lk.state.fresh and lk.state.lla is not None]

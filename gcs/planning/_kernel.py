@@ -19,6 +19,8 @@ For speed:
   the room, which it keeps for the thread.
 """
 
+from __future__ import annotations
+
 import threading
 
 import numpy as np
@@ -67,7 +69,8 @@ ROWS_PER_CELL = 1 / 16                          # this many, or this many a cell
 _DONE, _HEAP_FULL, _LISTS_FULL = 0, 1, 2        # how _search ended
 
 
-def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=_SQRT2):
+def search(blocked: np.ndarray, threat: np.ndarray, start: np.ndarray, goal: np.ndarray, cell_m: float, h_weight: float,
+           h_threat: float, g_threat: float, kind: int, diag_step: float = _SQRT2) -> tuple[np.ndarray, int, bool]:
     """A* on an (H, W) grid. Returns (tree, expanded count, found flag); pass tree to
     trace() for the path. tree is indexed on the padded grid and valid only until the
     next search() in the same thread: the arrays are kept from call to call (none needs
@@ -243,7 +246,7 @@ def _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, 
 
 
 @njit(cache=True)
-def trace(tree, goal, w):
+def trace(tree: np.ndarray, goal: np.ndarray, w: int) -> np.ndarray:
     """Walk the search tree back from goal (i, j) on a grid of width w: (k, 2) int64 cells,
     start first. tree is search()'s first result: each cell's byte holds the step that
     reached it."""

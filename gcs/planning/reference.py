@@ -3,11 +3,16 @@
 compiled core in tests. About two orders of magnitude slower; never used in flight.
 """
 
+from __future__ import annotations
+
 import heapq
 import math
 
+import numpy as np
 
-def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step=math.sqrt(2)):
+
+def search(blocked: np.ndarray, threat: np.ndarray, start: np.ndarray, goal: np.ndarray, cell_m: float, h_weight: float,
+           h_threat: float, g_threat: float, kind: int, diag_step: float = math.sqrt(2)) -> tuple[dict, int, bool]:
     """Same arguments and result as _kernel.search, but its tree is a dict node -> parent node."""
     h, w = blocked.shape
 
@@ -17,7 +22,7 @@ def search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, k
         return h_weight * cell_m * base + h_threat * threat[i, j]   # eq. 6 when h_threat > 0
 
     g = {tuple(start): 0.0}
-    parent = {}
+    parent: dict[tuple, tuple | None] = {}
     closed = set()
     hs = heur(*start)
     open_heap = [(hs, hs, tuple(start))]
