@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 KINDS = ("separation", "obstacle", "geofence", "altitude", "speed", "accel")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Limits:
     min_separation_m: float
     area_m: tuple[float, float]          # the mission area, north x east from the origin
@@ -44,12 +44,14 @@ class Limits:
         s, m = mission.safety, mission
         st = list(m.obstacles if static is None else static)
         mv = list(m.moving_obstacles)
-        return cls(s.min_separation_m, m.area.size_m, s.geofence_margin_m, s.altitude_band_m,
-                   m.limits.v_max_m_s, m.limits.a_max_m_s2, s.tolerance, s.horizon_s, m.control.response_s,
-                   np.array([o.center_m for o in st], float).reshape(-1, 2), np.array([o.safe_radius_m for o in st]),
-                   tuple(o.id for o in st), np.array([o.start_m for o in mv], float).reshape(-1, 2),
-                   np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
-                   np.array([o.safe_radius_m for o in mv]), tuple(o.id for o in mv))
+        return cls(min_separation_m=s.min_separation_m, area_m=m.area.size_m, geofence_margin_m=s.geofence_margin_m,
+                   altitude_band_m=s.altitude_band_m, v_max_m_s=m.limits.v_max_m_s, a_max_m_s2=m.limits.a_max_m_s2,
+                   tolerance=s.tolerance, horizon_s=s.horizon_s, response_s=m.control.response_s,
+                   static_centre_m=np.array([o.center_m for o in st], float).reshape(-1, 2),
+                   static_safe_m=np.array([o.safe_radius_m for o in st]), static_ids=tuple(o.id for o in st),
+                   moving_start_m=np.array([o.start_m for o in mv], float).reshape(-1, 2),
+                   moving_vel_m_s=np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
+                   moving_safe_m=np.array([o.safe_radius_m for o in mv]), moving_ids=tuple(o.id for o in mv))
 
 
 @dataclass(frozen=True)

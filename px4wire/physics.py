@@ -27,7 +27,7 @@ import numpy as np
 G_M_S2 = 9.80665                     # PX4's CONSTANTS_ONE_G
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class VehicleParams:
     model: str = "px4"               # "px4" or "paper"
     v_max_m_s: float = 12.0          # MPC_XY_VEL_MAX (px4); eq. 2's v_max (paper)

@@ -165,7 +165,8 @@ def config_from_args(a: argparse.Namespace) -> StubConfig:
                  physics.VehicleParams.paper(tau_s=a.tau, v_max_m_s=10.0, wind_drag_1_s=0.3 if a.wind else 0.0)),
         pos_sigma_m=0.2 if a.noise else 0.0, vel_sigma_m_s=0.1 if a.noise else 0.0,
         wind_ned_m_s=_floats(a.wind, 3, "--wind") if a.wind else None, seed=a.seed,
-        faults=Faults(a.loss, a.latency_ms / 1e3, a.jitter_ms / 1e3, a.dead_at, a.back_at), muted=muted, deny_arm=deny,
+        faults=Faults(loss=a.loss, latency_s=a.latency_ms / 1e3, jitter_s=a.jitter_ms / 1e3, dead_at_s=a.dead_at,
+                      back_at_s=a.back_at), muted=muted, deny_arm=deny,
         dead_vehicles=dead, params=params, flyaway=flyaway, mode_switch=switch, shared_port=a.shared_port)
     if home:
         cfg.origin_lla = home

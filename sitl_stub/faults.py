@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Faults:
     loss: float = 0.0              # probability a datagram is dropped, each direction
     latency_s: float = 0.0         # one-way delay, simulated seconds

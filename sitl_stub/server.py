@@ -18,7 +18,7 @@ from sitl_stub.vehicle import Px4Vehicle
 from sitl_stub.world import TelemetryFrame, World, homes_from_spawns
 
 
-@dataclass
+@dataclass(kw_only=True)
 class StubConfig:
     spawns_ned_m: np.ndarray                       # (n, 2 or 3) spawn points in one common NED frame
     origin_lla: tuple[float, ...] = (47.397742, 8.545594, 488.0)      # lat deg, lon deg, alt m
