@@ -30,6 +30,13 @@ def enum_name(enum: str, value: int, prefix: str) -> str:
     return entry.name.removeprefix(prefix) if entry is not None else str(value)
 
 
+def _param_value(m) -> float:
+    """A PARAM_VALUE's value; an int32 parameter's float carries its bytes (docs/px4-behaviour.md)."""
+    if m.param_type == mav.MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
+    return float(m.param_value)
+
+
 class Requests:
     """Needs from the link: name, state (gcs.link.state.VehicleState), send(msg),
     time_scale (vehicle seconds per real second), tries (the default), notices."""
@@ -173,26 +180,24 @@ class Requests:
                                 "PARAM_VALUE", lambda m: m.param_id == name, f"PARAM_REQUEST_READ {name}",
                                 timeout_s, tries)
         self._param_types[name] = m.param_type
-        if m.param_type == mav.MAV_PARAM_TYPE_INT32:
-            return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
-        return float(m.param_value)
+        return _param_value(m)
 
     async def param_set(self, name: str, value: float, timeout_s: float = 0.5, tries: int | None = None) -> float:
-        """Set a parameter and return the value the vehicle confirms; int32 parameters are
-        carried bytewise (docs/px4-behaviour.md). LinkTimeout when it does not answer,
-        CommandRejected (result None) when it keeps another value."""
+        """Set a parameter and return the value the vehicle confirms in its PARAM_VALUE
+        answer; int32 parameters are carried bytewise (docs/px4-behaviour.md). LinkTimeout
+        when it does not answer, CommandRejected (result None) when it keeps another value."""
         got = await self.param(name, timeout_s, tries)
         ptype = self._param_types[name]
         carried = (struct.unpack("<f", struct.pack("<i", int(value)))[0] if ptype == mav.MAV_PARAM_TYPE_INT32
                    else float(value))
         for _ in range(self._tries(tries)):
             try:
-                await self._request(lambda attempt: mav.MAVLink_param_set_message(self.state.sysid or 1, 1,
-                                                                                  name.encode(), carried, ptype),
-                                    "PARAM_VALUE", lambda m: m.param_id == name, f"PARAM_SET {name}", timeout_s, 1)
+                m = await self._request(lambda attempt: mav.MAVLink_param_set_message(self.state.sysid or 1, 1,
+                                                                                      name.encode(), carried, ptype),
+                                        "PARAM_VALUE", lambda m: m.param_id == name, f"PARAM_SET {name}", timeout_s, 1)
             except LinkTimeout:
                 continue
-            got = await self.param(name, timeout_s, tries)
+            got = _param_value(m)
             if abs(got - float(value)) < 1e-6 * max(1.0, abs(value)):
                 return got
         raise CommandRejected(self.name, f"PARAM_SET {name} = {value:g}", None, f"it keeps {got:g}")
