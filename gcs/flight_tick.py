@@ -29,13 +29,14 @@ TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tr
 
 
 class FlightTick:
-    """clock(): mission time now; event(text): the event log; apply(actions): the flight
-    carries out the supervisor's actions; k: the speed factor (mission s per real s)."""
+    """links(): the flight's links now; clock(): mission time now; event(text): the event
+    log; apply(actions): the flight carries out the supervisor's actions; k: the speed
+    factor (mission s per real s)."""
 
-    def __init__(self, mission: Mission, gains: Gains, sup: Supervisor, rec: Recorder, links: list[VehicleLink],
-                 clock: Callable[[], float], event: Callable[[str], None],
+    def __init__(self, mission: Mission, gains: Gains, sup: Supervisor, rec: Recorder,
+                 links: Callable[[], list[VehicleLink]], clock: Callable[[], float], event: Callable[[str], None],
                  apply: Callable[[list[Action]], None], k: float):
-        self.m, self.gains, self.sup, self.rec, self.links, self.k = mission, gains, sup, rec, links, k
+        self.m, self.gains, self.sup, self.rec, self._links, self.k = mission, gains, sup, rec, links, k
         self.clock, self.event, self.apply = clock, event, apply
         self.n, self.rate = len(mission.vehicles), mission.control.rate_hz
         self.alt = np.array([v.altitude_m for v in mission.vehicles])
@@ -49,6 +50,10 @@ class FlightTick:
         self.ages_s = np.zeros(self.n)         # each vehicle's position age, mission s
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
+
+    @property
+    def links(self) -> list[VehicleLink]:
+        return self._links()
 
     def start_formation(self, tables: PathTables) -> None:
         """The formation phase begins now, from where the vehicles are, on `tables`."""

@@ -60,8 +60,8 @@ class Flight:
         self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))
         self.record = self.rec.record
         self.gains = Gains.of(mission)
-        self.tick = FlightTick(mission, self.gains, self.sup, self.rec, [], self.now, self.event, self._apply,
-                               speed_factor)
+        self.tick = FlightTick(mission, self.gains, self.sup, self.rec, lambda: self.links, self.now, self.event,
+                               self._apply, speed_factor)
         self.links: list[VehicleLink] = []
         self.fl: FlightLinks | None = None
         self.stub_args = stub_args or []
@@ -75,14 +75,6 @@ class Flight:
     @property
     def phase(self) -> Phase:
         return self.sup.phase
-
-    @property
-    def links(self) -> list[VehicleLink]:
-        return self._links
-
-    @links.setter
-    def links(self, links: list[VehicleLink]) -> None:
-        self._links = self.tick.links = links
 
     @property
     def control(self) -> FormationControl | None:
