@@ -23,12 +23,13 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs import safety, vehicle_actions
 from gcs.control.step import Gains
-from gcs.errors import CommandRejected, GcsError
+from gcs.errors import GcsError
 from gcs.flight_links import FlightLinks, open_links
 from gcs.flight_tick import FlightTick
 from gcs.formation_control import FormationControl, plan_and_warm
 from gcs.link.vehicle import VehicleLink
 from gcs.mission import Mission
+from gcs.mission_clock import MissionClock
 from gcs.recorder import Recorder
 from gcs.report import live_status
 from gcs.safety_watch import SafetyWatch
@@ -60,14 +61,14 @@ class Flight:
         self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))
         self.record = self.rec.record
         self.gains = Gains.of(mission)
+        self.links: list[VehicleLink] = []
+        self.clock = MissionClock(speed_factor, lambda: self.links[self.leader] if self.links else None)
+        self.now = self.clock.now                      # mission time, s (gcs.mission_clock)
         self.tick = FlightTick(mission, self.gains, self.sup, self.rec, lambda: self.links, self.now, self.event,
                                self._apply, speed_factor)
-        self.links: list[VehicleLink] = []
         self.fl: FlightLinks | None = None
         self.stub_args = stub_args or []
-        self.t_start = time.monotonic()
         self.done = asyncio.Event()
-        self._vt0: float | None = None
         self.lateness_s: list[float] = []
         self.summary: dict = {}
         self._side_tasks: list[asyncio.Task] = []
@@ -84,20 +85,6 @@ class Flight:
     @property
     def watch(self) -> SafetyWatch:
         return self.tick.watch
-
-    # -------------------------------------------------------------- clock
-    def now(self) -> float:
-        """Mission time: seconds on the vehicles' clock (the leader's) since the flight
-        started, so at a speed factor the moving obstacle and every duration follow the
-        vehicles' time; real time times K until the first timestamp arrives."""
-        mono = time.monotonic()
-        if self.links:
-            vt = self.links[self.leader].state.vehicle_time_s(mono, self.k)
-            if vt is not None:
-                if self._vt0 is None:
-                    self._vt0 = vt - (mono - self.t_start) * self.k
-                return vt - self._vt0
-        return (mono - self.t_start) * self.k
 
     def event(self, text: str) -> None:
         self.rec.event(self.now(), text)
@@ -155,7 +142,7 @@ class Flight:
         self.links = self.fl.links
         if self.fl.forwarders:
             self.event("forwarding every vehicle's frames to " + ", ".join(self.forward_urls))
-        self.t_start = time.monotonic()
+        self.clock.restart()
         await asyncio.gather(*(link.wait_heartbeat(self.m.flight.connect_timeout_s) for link in self.links))
         self.event("connected: " + ", ".join(f"{lk.name} sysid {lk.state.sysid}" for lk in self.links)
                    + (" (MAVLink 2 signed)" if self.fl.signed else ""))
@@ -206,15 +193,7 @@ class Flight:
         self.event("pre-arm: plan checked (geofence, obstacles, turn radius, altitudes, separation)")
         self.sup.phase = Phase.STREAM                    # setpoints first (docs/px4-behaviour.md)
         await self._sleep_mission(1.2)
-        # all at once: one after the other, the first would sit armed on the ground past
-        # COM_DISARM_PRFLT in a large swarm and PX4 would disarm them again
-        results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links),
-                                       return_exceptions=True)
-        for lk, result in zip(links, results):
-            if isinstance(result, CommandRejected):
-                raise GcsError(f"vehicle {lk.name} refused to arm: {result.reason}")
-            if isinstance(result, BaseException):
-                raise result
+        await vehicle_actions.arm_all(links)
         self.event("armed: all")
         await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
         self.event("OFFBOARD: all")
@@ -306,16 +285,19 @@ class Flight:
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         self._drain_notices()                      # what the vehicles said after the last tick
-        sup, names = self.sup, [v.id for v in self.m.vehicles]
-        summary = {"completed": sup.phase == Phase.DONE, "run_dir": str(self.out),
-                   "lost": [names[i] for i in sorted(sup.lost)],
-                   "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
-                   "safety_violations": self.tick.violations, "safety_warnings": self.tick.warnings,
-                   "tick_lateness_ms": lateness_summary_ms(self.lateness_s),
-                   "gcs_cpu_s": round(time.process_time() - self._cpu0, 3),   # this process only
-                   "wall_s": round(time.monotonic() - self._wall0, 3),
-                   "velocity_response_s": self.tick.response.summary()}
+        summary = run_summary(self.m, self.sup, self.tick, self.lateness_s, self.out)
+        summary.update(gcs_cpu_s=round(time.process_time() - self._cpu0, 3),     # this process only
+                       wall_s=round(time.monotonic() - self._wall0, 3))
         self.summary = self.rec.finish(summary, self.tick.t_formation, self.plots)
+
+
+def run_summary(mission: Mission, sup: Supervisor, tick: FlightTick, lateness_s: list[float], out: Path) -> dict:
+    """The run's summary.json fields that the flight's state gives (names, not indices)."""
+    names = [v.id for v in mission.vehicles]
+    return {"completed": sup.phase == Phase.DONE, "run_dir": str(out),
+            "lost": [names[i] for i in sorted(sup.lost)], "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
+            "safety_violations": tick.violations, "safety_warnings": tick.warnings,
+            "tick_lateness_ms": lateness_summary_ms(lateness_s), "velocity_response_s": tick.response.summary()}
 
 
 def lateness_summary_ms(lateness_s: list[float]) -> dict:

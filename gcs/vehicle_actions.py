@@ -12,13 +12,26 @@ from collections.abc import Awaitable, Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from gcs.errors import GcsError, LinkError, LinkTimeout
+from gcs.errors import CommandRejected, GcsError, LinkError, LinkTimeout
 from gcs.link.vehicle import VehicleLink
 from gcs.safety_watch import SafetyWatch
 from gcs.supervisor import Action, Event, Land, Supervisor
 from px4wire import px4
 
 Log = Callable[[str], None]
+
+
+async def arm_all(links: list[VehicleLink]) -> None:
+    """Arm every vehicle at once: one after the other, the first would sit armed on the
+    ground past COM_DISARM_PRFLT in a large swarm and PX4 would disarm it again. A refusal
+    is a GcsError naming the vehicle and what it said."""
+    results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links),
+                                   return_exceptions=True)
+    for lk, result in zip(links, results):
+        if isinstance(result, CommandRejected):
+            raise GcsError(f"vehicle {lk.name} refused to arm: {result.reason}")
+        if isinstance(result, BaseException):
+            raise result
 
 
 async def make_safe(links: list[VehicleLink], sup: Supervisor, event: Log, confirm_s: float = 3.0) -> None:
