@@ -13,7 +13,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from px4wire import px4
-from sitl_stub import commands, telemetry
+from sitl_stub import automodes, commands, telemetry
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable, model_values
 from sitl_stub.world import TelemetryFrame, World
@@ -226,58 +226,9 @@ class Px4Vehicle:
                 self.took_off = True
             if self.landed_state != mav.MAV_LANDED_STATE_LANDING:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
-        self._update_modes(z, armed)
-        self._update_ground(now, z, vz, armed)
+        automodes.auto_setpoints(self, z, armed)
+        automodes.land_detector(self, now, z, vz, armed)
         self._update_failsafes(now)
-
-    def _update_modes(self, z: float, armed: bool) -> None:
-        """The auto modes' setpoints: brake, take-off, RTL, land (and a descent in a failsafe)."""
-        main, sub = px4.decode_mode(self.mode)
-        if self.brake is not None:
-            if armed and self.in_air and (self.mode == px4.HOLD_MODE or main in (px4.POSCTL, px4.ALTCTL)):
-                self._brake()
-            else:
-                self.brake = None
-        if self.mode == px4.TAKEOFF_MODE and armed:
-            self.landed_state = mav.MAV_LANDED_STATE_TAKEOFF if z > -self.takeoff_alt_m + 0.3 else self.landed_state
-            self.world.pos_sp[self.i, 2] = -self.takeoff_alt_m
-            if abs(z + self.takeoff_alt_m) < 0.2:
-                self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
-                self._set_mode(px4.HOLD_MODE)
-                self.world.pos_sp[self.i, 2] = -self.takeoff_alt_m     # hold the take-off altitude
-        descending = self.mode == px4.LAND_MODE or main in (px4.POSCTL, px4.ALTCTL) and self.failsafe
-        if self.mode == px4.RTL_MODE and armed and self.in_air:
-            rtl_z = -max(-z, self.params["RTL_RETURN_ALT"])
-            horiz = np.hypot(*self.pos[:2])
-            if horiz > 1.0:
-                self.world.pos_sp[self.i] = (0.0, 0.0, rtl_z) if abs(z - rtl_z) < 1.0 else (self.pos[0], self.pos[1],
-                                                                                            rtl_z)
-            else:
-                descending = True
-        if descending and armed and self.in_air:
-            self.world.pos_sp[self.i, 2] = np.nan
-            self.world.vel_sp[self.i] = (0.0, 0.0, self.params["MPC_LAND_SPEED"])
-            self.landed_state = mav.MAV_LANDED_STATE_LANDING
-
-    def _update_ground(self, now: float, z: float, vz: float, armed: bool) -> None:
-        """Landing detection and the auto-disarms (commander's handleAutoDisarm)."""
-        on_ground = self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND
-        if armed and self.took_off and z >= -0.05 and abs(vz) < 0.2 and not on_ground:
-            self.landed_state = mav.MAV_LANDED_STATE_ON_GROUND
-            self.touchdown_time = now
-            self.world.pos_sp[self.i] = (self.pos[0], self.pos[1], 0.0)
-            self.world.vel_sp[self.i] = 0.0
-            self.statustext(mav.MAV_SEVERITY_INFO, "Landing detected")
-        if armed and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
-            down_s = None if self.touchdown_time is None else now - self.touchdown_time
-            if self.took_off and down_s is not None and down_s >= self.params["COM_DISARM_LAND"]:
-                self._disarm("Disarmed by landing")
-            # the pre-flight hysteresis is COM_SPOOLUP_TIME + COM_DISARM_PRFLT
-            elif (not self.took_off and self.params["COM_DISARM_PRFLT"] > 0
-                  and now - self.arm_time >= self.params["COM_SPOOLUP_TIME"] + self.params["COM_DISARM_PRFLT"]):
-                self._disarm("Disarmed by auto preflight disarming")
-        if not self.armed and self.took_off and self.landed_state == mav.MAV_LANDED_STATE_ON_GROUND:
-            self.took_off = False
 
     def _update_failsafes(self, now: float) -> None:
         """Offboard loss, and the injected faults: someone else's mode switch, a fly-away."""
