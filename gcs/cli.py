@@ -19,6 +19,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_sim(sub)
     _add_sweep(sub)
     _add_fly(sub)
+    _add_view(sub)
     _add_sitl(sub)
     _add_export(sub)
     _add_import(sub)
@@ -105,7 +106,41 @@ def _add_fly(sub) -> None:
                           "(QGroundControl beside gcs: udpout://127.0.0.1:14550); repeatable")
     fly.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
                      "passphrase, mode 600); overrides the mission's flight.signing_key_file")
+    _add_web(fly, "a live map of the flight in the browser at http://HOST:PORT/ (HOST: 127.0.0.1 unless given; "
+                  "PORT 0: any free one)", "after the flight")
     fly.set_defaults(run=_fly)
+
+
+def _add_web(p, what: str, after: str) -> None:
+    """--web and --web-linger (gcs fly, gcs view)."""
+    p.add_argument("--web", metavar="[HOST:]PORT", help=what)
+    p.add_argument("--web-linger", type=float, default=None, metavar="S",
+                   help=f"keep serving the map this many seconds {after} (default: until Ctrl-C)")
+
+
+def _add_view(sub) -> None:
+    """`gcs view`'s arguments."""
+    view = sub.add_parser("view", help="replay a gcs fly run folder on the live map's page, with a time slider",
+                          description="Serve a run folder (mission.json, plans.json, timeseries.csv) on the page "
+                                      "gcs fly --web shows live, with a time slider and play button.")
+    view.add_argument("run_dir", metavar="RUN", help="gcs fly run folder")
+    _add_web(view, "where to serve the page (default 127.0.0.1:8765; PORT 0: any free one)", "after it starts")
+    view.set_defaults(run=_view)
+
+
+def _view(args) -> int:
+    import asyncio
+    from pathlib import Path
+
+    from gcs.web import run as web_run
+
+    address = web_run.address(args.web or "127.0.0.1:8765")
+    assert address is not None
+    try:
+        asyncio.run(web_run.view(Path(args.run_dir), address, args.web_linger))
+    except KeyboardInterrupt:
+        pass
+    return 0
 
 
 def _add_sitl(sub) -> None:
@@ -366,8 +401,10 @@ def _fly(args) -> int:
 
     from gcs import mission, report
     from gcs.fly import Flight
+    from gcs.web import run as web_run
 
     m = mission.load(args.mission)
+    address = web_run.address(args.web)            # a bad one stops here, before a run folder exists
     if args.signing_key:
         from dataclasses import replace
 
@@ -390,12 +427,14 @@ def _fly(args) -> int:
         raise GcsError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
                     log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots,
-                    forward=args.forward)
+                    forward=args.forward, web=None if address is None else web_run.MapServer("live"))
 
     async def go():
         task = asyncio.current_task()
         asyncio.get_running_loop().add_signal_handler(signal.SIGINT, task.cancel)
-        return await flight.run()
+        if address is None:
+            return await flight.run()
+        return await web_run.fly_with_map(flight, address, args.web_linger)
 
     try:
         summary = asyncio.run(go())

@@ -17,6 +17,7 @@ import gc
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
@@ -36,6 +37,9 @@ from gcs.safety_watch import SafetyWatch
 from gcs.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
 from px4wire import px4
 
+if TYPE_CHECKING:
+    from gcs.web.server import MapServer
+
 STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as stopped before it is told to land or hold
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
@@ -47,8 +51,9 @@ STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_E
 class Flight:
     def __init__(self, mission: Mission, out_dir: Path, speed_factor: float = 1.0, on_finish: str | None = None,
                  quiet: bool = False, log=print, stub_args: list[str] | None = None, plots: bool = True,
-                 forward: list[str] | tuple = ()):
+                 forward: list[str] | tuple = (), web: MapServer | None = None):
         self.m, self.out, self.k = mission, Path(out_dir), speed_factor
+        self.web = web                         # the live map's server, started by the caller (gcs.web)
         self.forward_urls = list(forward)      # gcs.link.forward: other ground stations watching
         self.plots = plots                     # the run folder's figures (about 3 s of CPU at the end)
         self.quiet, self.log = quiet, log
@@ -128,6 +133,10 @@ class Flight:
                 tg.create_task(self._sequence())
                 if not self.quiet:
                     tg.create_task(live_status(self))
+                if self.web is not None:
+                    from gcs.web.live import serve_flight
+
+                    tg.create_task(serve_flight(self.web, self))
         except BaseException as e:
             await self._abort(e)
             raise _unwrap(e) from None
@@ -297,7 +306,8 @@ def run_summary(mission: Mission, sup: Supervisor, tick: FlightTick, lateness_s:
     return {"completed": sup.phase == Phase.DONE, "run_dir": str(out),
             "lost": [names[i] for i in sorted(sup.lost)], "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
             "safety_violations": tick.violations, "safety_warnings": tick.warnings,
-            "tick_lateness_ms": lateness_summary_ms(lateness_s), "velocity_response_s": tick.response.summary()}
+            "tick_lateness_ms": lateness_summary_ms(lateness_s), "velocity_response_s": tick.response.summary(),
+            "formation_start_s": round(tick.t_formation, 4) if tick.control is not None else None}
 
 
 def lateness_summary_ms(lateness_s: list[float]) -> dict:

@@ -19,6 +19,7 @@ from gcs import geo, metrics
 from gcs.link.tlog import TlogWriter
 from gcs.mission import Mission
 from gcs.result import SimResult
+from gcs.web import scene
 
 SERIES_FIELDS = ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "cmd_n_m_s", "cmd_e_m_s", "cmd_d_m_s",
                  "zeta_along_m", "zeta_right_m", "lat_deg", "lon_deg")    # per vehicle, in timeseries.csv
@@ -154,6 +155,8 @@ class Recorder:
         except Exception as e:
             summary["tracks_error"] = str(e)
         (self.out / "summary.json").write_text(json.dumps(summary, indent=2))
+        # the planned paths as the live map showed them, for gcs view
+        (self.out / "plans.json").write_text(json.dumps(scene.plan_entries(self.record.tables), separators=(",", ":")))
         if len(self.record.t) >= 2:
             r = self.record.result(t_formation_s)
             summary["metrics"] = metrics.method_metrics(r, self.m, min(10.0, float(r.t_s[-1]) / 2))

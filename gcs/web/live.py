@@ -1,0 +1,62 @@
+"""The map of a flight as it flies: its scene and frames read off a running gcs.fly.Flight
+(reads only; everything here runs in the flight's event loop between its ticks)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from gcs.supervisor import Phase
+from gcs.web import scene
+from gcs.web.server import MapServer
+from px4wire import px4
+
+if TYPE_CHECKING:
+    from gcs.fly import Flight
+
+FRAME_PERIOD_S = 0.1           # 10 Hz to the page, real time
+
+
+def live_frame(flight: Flight) -> dict:
+    """This moment of the flight as a scene.frame."""
+    tick, sup = flight.tick, flight.sup
+    states = [lk.state for lk in flight.links]
+    stale_s = flight.m.flight.stale_state_s
+    ages = tick.ages_s if len(tick.ages_s) == len(states) else np.zeros(len(states))
+    link = ["lost" if i in sup.lost else "stale" if ages[i] > stale_s else "ok" for i in range(len(states))]
+    err = None
+    if tick.control is not None and flight.record.zeta:
+        err = np.linalg.norm(np.asarray(flight.record.zeta[-1], float), axis=1)
+    tf = flight.now() - tick.t_formation if tick.control is not None else None
+    n = len(flight.m.vehicles)
+    pos, vel = np.full((n, 3), np.nan), np.full((n, 2), np.nan)
+    for i, s in enumerate(states):
+        if s.pos_ned_m is not None and s.vel_ned_m_s is not None:
+            pos[i], vel[i] = s.pos_ned_m[:3], s.vel_ned_m_s[:2]
+    return scene.frame(flight.m, flight.now(), tf, sup.phase.value, pos, vel, err, link or ["lost"] * n,
+                       ["-" if s.custom_mode is None else px4.mode_name(s.custom_mode) for s in states] or ["-"] * n,
+                       [s.armed for s in states] or [False] * n, done=sup.phase == Phase.DONE or flight.done.is_set())
+
+
+def flight_scene(flight: Flight) -> dict:
+    """The scene with every plan made so far: the first before the formation (formation
+    time 0), each re-plan at its formation time (as gcs.flight_tick records them)."""
+    return scene.scene(flight.m, scene.plan_entries(flight.record.tables))
+
+
+async def serve_flight(server: MapServer, flight: Flight) -> None:
+    """Publish the flight's frames at 10 Hz until it is done (one more, the final
+    picture, after), the scene again whenever a new plan is made."""
+    plans_seen = -1
+
+    def make_frame() -> dict:
+        nonlocal plans_seen
+        if len(flight.record.tables) != plans_seen:
+            plans_seen = len(flight.record.tables)
+            server.set_scene(flight_scene(flight))
+        f = live_frame(flight)
+        f["plans"] = plans_seen
+        return f
+
+    await server.publish_every(FRAME_PERIOD_S, make_frame, flight.done)
