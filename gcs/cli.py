@@ -68,7 +68,8 @@ def _add_sweep(sub) -> None:
     """`gcs sweep`'s arguments."""
     sweep = sub.add_parser("sweep", help="simulate missions x seeds x methods in parallel; CSV, table, picture",
                            description="Simulate every mission (files, or every *.json in a folder) for each seed "
-                                       "and method in parallel processes; write one CSV row per run, a summary "
+                                       "and method on Dask (a local cluster, or --scheduler); stream one CSV row "
+                                       "per run as it finishes (a rerun skips the runs already done), a summary "
                                        "table and a picture.")
     sweep.add_argument("missions", nargs="+", help="mission files or folders (e.g. missions/scenarios)")
     sweep.add_argument("--seeds", type=int, default=3, metavar="N", help="seeds 0 .. N-1 (default 3)")
@@ -76,7 +77,10 @@ def _add_sweep(sub) -> None:
     sweep.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="overrides",
                        help="override a mission field for every run, e.g. --set control.l1_m=20 (repeatable)")
     sweep.add_argument("--vehicle", choices=("px4", "paper"), default="px4", help="vehicle model (default px4)")
-    sweep.add_argument("--workers", type=int, default=2, metavar="N", help="processes (default 2)")
+    sweep.add_argument("--workers", type=int, default=2, metavar="N",
+                       help="worker processes of the local Dask cluster (default 2)")
+    sweep.add_argument("--scheduler", metavar="tcp://HOST:8786",
+                       help="run on this existing Dask cluster instead (its workers need this package installed)")
     sweep.add_argument("--settle", type=float, default=10.0, metavar="S",
                        help="the 'settled' formation error from this time on (default 10 s)")
     sweep.add_argument("--duration", type=float, metavar="S", help="cut every run to S seconds (default the mission's)")
@@ -359,7 +363,7 @@ def _sim(args) -> int:
 def _sweep(args) -> int:
     from pathlib import Path
 
-    from gcs import report, sweep
+    from gcs import report, sweep, sweep_dask
 
     if args.seeds < 1 or args.workers < 1:
         raise GcsError("--seeds and --workers: must be at least 1")
@@ -367,18 +371,17 @@ def _sweep(args) -> int:
     specs = sweep.grid(args.missions, args.seeds, methods, [sweep.parse_set(s) for s in args.overrides],
                        args.vehicle, args.settle, args.duration)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    done = []
-
-    def progress(row):
-        done.append(row)
-        if not args.json:
-            print(f"[{len(done)}/{len(specs)}] {row['mission']} {row['method']} seed {row['seed']}: "
-                  + (f"error: {row['error']}" if row["error"] else f"{row['violations']} violations"),
-                  file=sys.stderr, flush=True)
-
-    rows = sweep.run(specs, args.workers, progress)
-    sweep.write_csv(rows, out / "runs.csv")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise GcsError(f"--out {out}: cannot write there ({e.strerror or e})") from None
+    on_row, close = sweep_dask.progress_printer(args.json)
+    try:
+        rows, skipped = sweep_dask.run(specs, out / "runs.csv", args.scheduler, args.workers, on_row)
+    finally:
+        close()
+    if skipped:
+        print(f"{skipped} of {len(specs)} runs were already in {out / 'runs.csv'}: skipped", file=sys.stderr)
     summary = sweep.summarise(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     from gcs import plot

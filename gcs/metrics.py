@@ -153,8 +153,10 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
         for j, o in enumerate(mission.moving_obstacles):
             obs_d[o.id] = round(float(np.linalg.norm(res.pos_m[:, i] - res.moving_m[:, j], axis=1).min()), 3)
         conv = convergence_time(res.t_s, err[:, i])
+        # the after-settling figures are None for a run that ends before settle_s
+        settled = sel.any()
         out[vid] = {
-            "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4),
+            "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4) if settled else None,
             "formation_error_rms_whole_m": round(float(np.sqrt(np.mean(err[:, i] ** 2))), 4),
             "final_error_m": round(float(np.median(err[last, i])), 4),
             "steady_error_max_m": round(float(err[quiet, i].max()), 4) if quiet.any() else None,
@@ -163,13 +165,13 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
             "max_cmd_speed_m_s": round(float(cmd_speed[:, i].max()), 4),
             "max_cmd_accel_m_s2": round(float(cmd_acc[:, i].max()), 4),
             "max_achieved_accel_m_s2": round(float(ach_acc[:, i].max()), 4),
-            "formation_error_max_m": round(float(err[sel, i].max()), 4),
+            "formation_error_max_m": round(float(err[sel, i].max()), 4) if settled else None,
             "convergence_time_s": None if conv is None else round(conv, 3),
             "min_vehicle_distance_m": round(float(min(others)), 3) if others else None,
             "min_obstacle_distance_m": obs_d,
             "max_speed_m_s": round(float(speed[:, i].max()), 4),
             "max_accel_m_s2": round(float(res.max_accel_m_s2[i]), 4),
-            "cross_track_rms_m": round(float(np.sqrt(np.mean(res.cross_m[sel, i] ** 2))), 4),
+            "cross_track_rms_m": round(float(np.sqrt(np.mean(res.cross_m[sel, i] ** 2))), 4) if settled else None,
         }
     found = violations(res, mission, clear)
     return {"vehicles": out, "leader": ids[mission.leader_index], "control_rate_hz": res.control_rate_hz,
@@ -182,7 +184,9 @@ def _round(x: float | None, nd: int = 3) -> float | None:
 
 
 def ratios(improved: dict, traditional: dict) -> dict:
-    """improved / traditional formation error RMS per vehicle."""
-    return {vid: round(improved["vehicles"][vid]["formation_error_rms_m"]
-                       / max(traditional["vehicles"][vid]["formation_error_rms_m"], 1e-9), 4)
-            for vid in improved["vehicles"]}
+    """improved / traditional formation error RMS per vehicle (None where a run ended before settling)."""
+    def ratio(vid: str) -> float | None:
+        a = improved["vehicles"][vid]["formation_error_rms_m"]
+        b = traditional["vehicles"][vid]["formation_error_rms_m"]
+        return None if a is None or b is None else round(a / max(b, 1e-9), 4)
+    return {vid: ratio(vid) for vid in improved["vehicles"]}

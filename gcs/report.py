@@ -86,11 +86,11 @@ def sim_table(summary: dict, console: Console, mission: Mission) -> None:
         for vid, v in m["vehicles"].items():
             closest = min(v["clearance_m"].items(), key=lambda kv: kv[1]) if v.get("clearance_m") else None
             conv = v.get("converged_after_s")
-            t.add_row(vid + (" (leader)" if vid == m["leader"] else ""), f"{v['formation_error_rms_m']:.2f}",
-                      f"{v['formation_error_rms_whole_m']:.2f}", f"{v['formation_error_max_m']:.2f}",
+            t.add_row(vid + (" (leader)" if vid == m["leader"] else ""), _f2(v['formation_error_rms_m']),
+                      f"{v['formation_error_rms_whole_m']:.2f}", _f2(v['formation_error_max_m']),
                       f"{v['final_error_m']:.2f}", "-" if conv is None else f"{conv:.1f}",
                       f"{v['min_vehicle_distance_m']:.1f}", f"{closest[1]:.1f} ({closest[0]})" if closest else "-",
-                      f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}", f"{v['cross_track_rms_m']:.2f}")
+                      f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}", _f2(v['cross_track_rms_m']))
         console.print(t)
         if "violations" in m:
             listed = "".join(f"\n    {v}" for v in m["violation_list"])
@@ -100,7 +100,7 @@ def sim_table(summary: dict, console: Console, mission: Mission) -> None:
             console.print(f"  {e}", style="dim")
     if "ratio_improved_to_traditional" in summary:
         console.print("formation error RMS, improved / traditional: " + ", ".join(
-            f"{k} {v:.2f}" for k, v in summary["ratio_improved_to_traditional"].items()))
+            f"{k} {_f2(v)}" for k, v in summary["ratio_improved_to_traditional"].items()))
 
 
 async def live_status(flight: Flight) -> None:
@@ -147,6 +147,11 @@ def flight_status(flight: Flight) -> Table:
                   "-" if zeta is None else f"{(zeta[i][0] ** 2 + zeta[i][1] ** 2) ** 0.5:.1f}",
                   f"{(now - s.pos_rx_s) * flight.k:.2f}" if s.pos_rx_s > 0 else "-")
     return t
+
+
+def _f2(x: float | None) -> str:
+    """x to 2 decimals; "-" for a figure a run did not have (ended before settling)."""
+    return "-" if x is None else f"{x:.2f}"
 
 
 def sweep_table(summary: list[dict], console: Console) -> None:

@@ -1,8 +1,11 @@
-"""`gcs sweep`: missions x seeds x methods (x --set overrides) simulated in parallel
-processes, one CSV row per run, a summary per mission and method, and a picture.
+"""`gcs sweep`: missions x seeds x methods (x --set overrides), one CSV row per run, a
+summary per mission and method, and a picture.
 
-One run is one pure call, run_one(RunSpec) -> dict (a flat row), so that any executor
-(here a local process pool; a distributed one later) can map it over the grid.
+One run is one pure call, run_one(RunSpec) -> dict (a flat row): the spec carries the
+mission document itself, so a worker on another machine needs the package, not the
+files. `gcs sweep` maps it over the grid on Dask (gcs.sweep_dask); run() here is the
+plain loop (in this process, or a local process pool), the baseline benchmarks/sweep.py
+measures Dask against.
 """
 
 from __future__ import annotations
@@ -27,13 +30,23 @@ ROW_FIELDS = ("mission", "method", "seed", "overrides", "error", "violations", "
 
 @dataclass(frozen=True)
 class RunSpec:
-    mission_path: str
+    mission_path: str                     # names the run (its stem) and its errors
     seed: int
     method: str
     overrides: tuple[tuple[str, object], ...] = ()
     vehicle: str = "px4"
     settle_s: float = 10.0
     duration_s: float | None = None
+    mission_text: str = ""                # the mission file's text ("": read mission_path)
+
+    @property
+    def key(self) -> tuple[str, str, str, str]:
+        """(mission, method, seed, overrides) as they stand in runs.csv: what a resumed sweep skips."""
+        return Path(self.mission_path).stem, self.method, str(self.seed), overrides_text(self.overrides)
+
+
+def overrides_text(overrides: Iterable[tuple[str, object]]) -> str:
+    return " ".join(f"{p}={json.dumps(v)}" for p, v in overrides)
 
 
 def parse_set(text: str) -> tuple[str, object]:
@@ -66,11 +79,17 @@ def load(spec: RunSpec):
     from gcs import mission
 
     path = Path(spec.mission_path)
-    m = mission.load(path)                        # the file's own errors, named
-    if not spec.overrides:
-        return m
+    if not spec.mission_text:
+        m = mission.load(path)                    # the file's own errors, named
+        if not spec.overrides:
+            return m
+    text = spec.mission_text or path.read_text()
     try:
-        return mission.parse(apply_overrides(json.loads(path.read_text()), spec.overrides))
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise GcsError(f"{path}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    try:
+        return mission.parse(apply_overrides(doc, spec.overrides))
     except (KeyError, IndexError, ValueError, TypeError) as e:
         raise GcsError(f"{path}: --set: no such path ({e})") from None
     except GcsError as e:
@@ -83,7 +102,7 @@ def run_one(spec: RunSpec) -> dict:
     from gcs.sim import simulate
 
     row = {"mission": Path(spec.mission_path).stem, "method": spec.method, "seed": spec.seed,
-           "overrides": " ".join(f"{p}={json.dumps(v)}" for p, v in spec.overrides), "error": ""}
+           "overrides": overrides_text(spec.overrides), "error": ""}
     try:
         m = load(spec)
         res = simulate(m, spec.method, seed=spec.seed, vehicle=spec.vehicle, duration_s=spec.duration_s)
@@ -114,8 +133,10 @@ def run_one(spec: RunSpec) -> dict:
             "violation_list": "; ".join(met["violation_list"])}
 
 
-def _rms(values: list[float]) -> float | None:
-    return round(float(np.sqrt(np.mean(np.square(values)))), 4) if values else None
+def _rms(values: list[float | None]) -> float | None:
+    """RMS over the vehicles that have the figure (None: none has it)."""
+    have = [v for v in values if v is not None]
+    return round(float(np.sqrt(np.mean(np.square(have)))), 4) if have else None
 
 
 def missions_in(paths: list[str]) -> list[Path]:
@@ -139,11 +160,12 @@ def grid(paths: list[str], seeds: int, methods: tuple[str, ...], overrides: Iter
     """Every run of the sweep; seeds 0 .. seeds - 1 for every mission file and method.
     Every mission is loaded once first, so a bad file or --set fails before anything runs."""
     files = missions_in(paths)
-    specs = [RunSpec(str(f), s, meth, tuple(overrides), vehicle, settle_s, duration_s)
-             for f in files for meth in methods for s in range(seeds)]
+    texts = {}
     for f in files:
         load(RunSpec(str(f), 0, methods[0], tuple(overrides)))
-    return specs
+        texts[f] = f.read_text()
+    return [RunSpec(str(f), s, meth, tuple(overrides), vehicle, settle_s, duration_s, texts[f])
+            for f in files for meth in methods for s in range(seeds)]
 
 
 def run(specs: list[RunSpec], workers: int = 2, on_row: Callable[[dict], None] | None = None) -> list[dict]:
@@ -162,7 +184,42 @@ def write_csv(rows: list[dict], path: Path) -> None:
         w = csv.DictWriter(f, fieldnames=ROW_FIELDS)
         w.writeheader()
         for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k, "")) for k in ROW_FIELDS})
+            w.writerow(csv_row(r))
+
+
+def csv_row(row: dict) -> dict:
+    """A row as runs.csv holds it (None as an empty cell)."""
+    return {k: ("" if row.get(k) is None else row.get(k, "")) for k in ROW_FIELDS}
+
+
+INT_FIELDS = ("seed", "violations")
+TEXT_FIELDS = ("mission", "method", "overrides", "error", "violation_list")
+
+
+def read_csv(path: Path) -> list[dict]:
+    """runs.csv back as rows (numbers as numbers, empty cells as None); [] if there is none.
+    A file that is not a sweep's runs.csv is a GcsError naming it."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None:
+            return []
+        if tuple(reader.fieldnames) != ROW_FIELDS:
+            raise GcsError(f"{path}: not a gcs sweep runs.csv of this version (its columns differ); "
+                           "use another --out")
+        rows = []
+        for r in reader:
+            row: dict = {}
+            for k, v in r.items():
+                if k in TEXT_FIELDS:
+                    row[k] = v
+                elif v == "" or v is None:
+                    row[k] = None
+                else:
+                    row[k] = int(v) if k in INT_FIELDS else float(v)
+            rows.append(row)
+        return rows
 
 
 def summarise(rows: list[dict]) -> list[dict]:

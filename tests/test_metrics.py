@@ -58,3 +58,17 @@ def test_a_flight_shorter_than_a_second_has_no_steady_leg_and_no_error():
     res.t_s = np.arange(46) * 0.02
     assert not metrics.steady(res, m).any()
     assert metrics.method_metrics(res, m, settle_s=0.0)["vehicles"]["UAV1"]["steady_error_max_m"] is None
+
+
+def test_a_run_that_ends_before_settling_has_no_settled_figures_and_is_not_an_error(paper_mission):
+    """A sweep cut short (--duration 5 with the default 10 s settling) used to end in a
+    traceback: the max over no samples. The after-settling figures are None, the row is fine."""
+    from gcs import sweep
+    from gcs.sim import simulate
+
+    res = simulate(paper_mission, "improved", duration_s=5.0)
+    v = metrics.method_metrics(res, paper_mission, settle_s=10.0)["vehicles"]["UAV2"]
+    assert v["formation_error_rms_m"] is None and v["formation_error_max_m"] is None and v["cross_track_rms_m"] is None
+    assert v["formation_error_rms_whole_m"] > 0
+    row = sweep.run_one(sweep.RunSpec(str(PAPER), 0, "improved", duration_s=5.0))
+    assert row["error"] == "" and row["follower_err_rms_settled_m"] is None and row["follower_err_rms_whole_m"] > 0
