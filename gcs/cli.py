@@ -95,7 +95,7 @@ def _add_fly(sub) -> None:
     fly = sub.add_parser("fly", help="fly the formation over MAVLink (the bundled stub or real PX4 vehicles)",
                          description="Connect, arm, take off, fly the formation in OFFBOARD, land; "
                                      "writes a run folder.")
-    fly.add_argument("mission", help="mission JSON file")
+    fly.add_argument("mission", help="mission JSON file, or a bundled mission by name (paper, head_on, ...)")
     fly.add_argument("--speed-factor", type=float, default=1.0, metavar="K",
                      help="simulated seconds per real second (stub vehicles only)")
     fly.add_argument("--out", metavar="DIR", help="run folder (default runs/<timestamp>/)")
@@ -423,7 +423,7 @@ def _fly(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(args.mission, out / "mission.json")      # the run folder says what was flown
+        shutil.copyfile(mission.resolve(args.mission), out / "mission.json")     # the run folder says what was flown
     except shutil.SameFileError:
         pass
     except OSError as e:

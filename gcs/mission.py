@@ -213,9 +213,35 @@ class Mission:
         return self.obstacles + tuple(o for o in self.popup_obstacles if o.known_at_s <= t_s)
 
 
+BUNDLED = Path(__file__).with_name("missions")       # the paper mission and the scenario suite, in the package
+
+
+def bundled() -> list[str]:
+    """The bundled missions' names: "paper", "scenarios/head_on", ..."""
+    return sorted(str(p.relative_to(BUNDLED).with_suffix("")) for p in BUNDLED.glob("**/*.json"))
+
+
+def resolve(source: str | Path) -> Path:
+    """A mission file's path: `source` itself when it exists, else the bundled mission of
+    that name ("paper", "head_on" or "scenarios/head_on", with or without ".json"), so
+    `gcs fly paper` works from any folder after `pipx install`. MissionError otherwise."""
+    p = Path(source)
+    if p.exists():
+        return p
+    name, names = str(source).removesuffix(".json"), bundled()
+    for known in (name, f"scenarios/{name}"):
+        if known in names:
+            return BUNDLED / f"{known}.json"
+    if "/" in str(source) or str(source).endswith(".json"):
+        return p                                  # a path: load() says it cannot be read
+    raise MissionError(f"{source}: no such mission file, and no bundled mission of that name "
+                       f"(bundled: {', '.join(names)})")
+
+
 def load(path: str | Path) -> Mission:
-    """Read and validate a mission file; raises MissionError naming the file and field."""
-    p = Path(path)
+    """Read and validate a mission file (or a bundled mission by name: resolve()); raises
+    MissionError naming the file and field."""
+    p = resolve(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:

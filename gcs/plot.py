@@ -1,4 +1,8 @@
-"""Every picture the project draws lives here (matplotlib, Agg; imported only on demand)."""
+"""Every picture the project draws lives here (matplotlib, imported only on demand).
+
+Each picture is a function that returns a matplotlib Figure, built without pyplot: it never
+selects or changes the caller's backend (a notebook's stays as it is) and needs no display.
+The *_figure(s) functions save them for the command line and the run folder."""
 
 from __future__ import annotations
 
@@ -6,30 +10,50 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from gcs.mission import Mission
+    from gcs.result import SimResult
 
 
-def _plt():
-    import matplotlib
+def _figure(**kw):
+    """A Figure with no pyplot and no backend switch (savefig renders it with Agg)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return Figure(**kw)
 
-    return plt
+
+def _circle(xy, r, **kw):
+    from matplotlib.patches import Circle
+
+    return Circle(xy, r, **kw)
+
+
+def _save(fig, path: str | Path, dpi: int, **kw) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, **kw)
+    return path
 
 
 def plan_figure(mission: Mission, plans: dict, out: str | Path) -> Path:
-    """Fig. 8: threat map as a colour field, obstacles, grid routes and Hermite curves."""
-    plt = _plt()
+    """plan_fig saved as a PNG at `out`."""
+    return _save(plan_fig(mission, plans), out, 120, bbox_inches="tight")
+
+
+def plan_fig(mission: Mission, plans: dict) -> Figure:
+    """Fig. 8: threat map as a colour field, obstacles, grid routes and Hermite curves;
+    plans: {mode: gcs.planning.LeaderPlan}."""
     grid = next(iter(plans.values())).grid
-    fig, ax = plt.subplots(figsize=(7.5, 7))
+    fig = _figure(figsize=(7.5, 7))
+    ax = fig.subplots()
     n, e = mission.area.size_m
     # imshow with x = east, y = north, so the picture reads like a map
     im = ax.imshow(grid.threat, origin="lower", extent=(0, e, 0, n), cmap="YlOrRd", alpha=0.85)
     fig.colorbar(im, ax=ax, label="threat T (eq. 6)", shrink=0.8)
     for o in mission.obstacles:
-        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
-        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
+        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
+        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
         ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
     colours = {"plain": "tab:blue", "paper": "tab:green", "cost": "tab:purple"}
     for mode, p in plans.items():
@@ -46,13 +70,7 @@ def plan_figure(mission: Mission, plans: dict, out: str | Path) -> Path:
            title=f"{mission.name}: leader route by planner mode (dotted: grid, solid: Hermite)")
     ax.set_aspect("equal")
     ax.legend(loc="lower right", fontsize=8)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return out
-
-
+    return fig
 
 
 def sim_figures(mission: Mission, results: dict, out_dir: str | Path) -> list[Path]:
@@ -65,24 +83,30 @@ def sim_figures(mission: Mission, results: dict, out_dir: str | Path) -> list[Pa
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grid = build_grid(mission.area, mission.obstacles)
-    paths = [_fig9(mission, grid, method, r, out / f"fig9_{method}.png") for method, r in results.items()]
+    paths = [_save(fig9(mission, method, r, grid), out / f"fig9_{method}.png", 110, bbox_inches="tight")
+             for method, r in results.items()]
     if results:
-        paths.append(_fig10(mission, results, out / "fig10_comparison.png"))
+        paths.append(_save(fig10(mission, results), out / "fig10_comparison.png", 110, bbox_inches="tight"))
     return paths
 
 
-def _fig9(mission: Mission, grid, method: str, r, path: Path) -> Path:
-    """One method's trajectories over the threat map, and its formation error over time."""
+def fig9(mission: Mission, method: str, r: SimResult, grid=None) -> Figure:
+    """One method's trajectories over the threat map, and its formation error over time
+    (grid: the mission's gcs.planning.grid, built here when not given)."""
     import numpy as np
 
-    plt = _plt()
+    if grid is None:
+        from gcs.planning.grid import build_grid
+
+        grid = build_grid(mission.area, mission.obstacles)
     n_, e_ = mission.area.size_m
     ids = [v.id for v in mission.vehicles]
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14, 6.2), gridspec_kw={"width_ratios": [1.1, 1]})
+    fig = _figure(figsize=(14, 6.2))
+    ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1]})
     ax.imshow(grid.threat, origin="lower", extent=(0, e_, 0, n_), cmap="YlOrRd", alpha=0.6)
     for o in mission.obstacles_known_at(np.inf):
-        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
-        ax.add_patch(plt.Circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
+        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
+        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
         ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
     for _, tables in r.tables:
         ax.plot(tables.points_m[:, :, 1].T, tables.points_m[:, :, 0].T, ":", color="gray", lw=0.8)
@@ -96,7 +120,7 @@ def _fig9(mission: Mission, grid, method: str, r, path: Path) -> Path:
         ax.plot(np.append(p[:, 1], p[0, 1]), np.append(p[:, 0], p[0, 0]), "b-", lw=0.6, alpha=0.6)
         for j, mv in enumerate(mission.moving_obstacles):
             c = r.moving_m[k, j]
-            ax.add_patch(plt.Circle((c[1], c[0]), mv.safe_radius_m, fill=False, color="m", alpha=0.5))
+            ax.add_patch(_circle((c[1], c[0]), mv.safe_radius_m, fill=False, color="m", alpha=0.5))
     ax.set(xlim=(0, e_), ylim=(0, n_), xlabel="east (m)", ylabel="north (m)", title=f"{method}: trajectories")
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="lower right")
@@ -108,18 +132,16 @@ def _fig9(mission: Mission, grid, method: str, r, path: Path) -> Path:
     bx.set(xlabel="time (s)", ylabel="|formation error| (m)", title="formation error (eq. 15)")
     bx.set_yscale("log")
     bx.legend(fontsize=8)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return fig
 
 
-def _fig10(mission: Mission, results: dict, path: Path) -> Path:
-    """Per vehicle, the formation error of every method that ran."""
+def fig10(mission: Mission, results: dict) -> Figure:
+    """Per vehicle, the formation error of every method that ran ({method: SimResult})."""
     import numpy as np
 
-    plt = _plt()
     ids = [v.id for v in mission.vehicles]
-    fig, axes = plt.subplots(1, len(ids), figsize=(5 * len(ids), 3.6), sharey=True, squeeze=False)
+    fig = _figure(figsize=(5 * len(ids), 3.6))
+    axes = fig.subplots(1, len(ids), sharey=True, squeeze=False)
     axes = axes[0]
     styles = {"traditional": "r-", "improved": "b-"}
     for i, vid in enumerate(ids):
@@ -131,20 +153,23 @@ def _fig10(mission: Mission, results: dict, path: Path) -> Path:
         axes[i].set_yscale("log")
     axes[0].set_ylabel("|formation error| (m)")
     axes[0].legend(fontsize=8)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return fig
 
 
 def sweep_figure(summary: list[dict], out: str | Path) -> Path:
+    """sweep_fig saved as a PNG at `out`."""
+    return _save(sweep_fig(summary), out, 110)
+
+
+def sweep_fig(summary: list[dict]) -> Figure:
     """`gcs sweep`: worst clearance to any safe radius and median follower error per mission."""
-    plt = _plt()
     names = [f"{r['mission']}\n{r['method']}" if len({x['method'] for x in summary}) > 1 else r["mission"]
              for r in summary]
     clear = [min([c for c in (r["min_clearance_static_m"], r["min_clearance_moving_m"]) if c is not None],
                  default=float("nan")) for r in summary]
     err = [r["err_rms_whole_median_m"] if r["err_rms_whole_median_m"] is not None else float("nan") for r in summary]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(max(6.0, 0.7 * len(names)), 6.5), sharex=True)
+    fig = _figure(figsize=(max(6.0, 0.7 * len(names)), 6.5))
+    a1, a2 = fig.subplots(2, 1, sharex=True)
     a1.bar(names, clear, color=["tab:red" if c < 0 else "tab:green" for c in clear])
     a1.axhline(0.0, color="k", lw=0.8)
     a1.set_ylabel("worst clearance to a\nsafe radius (m)")
@@ -152,7 +177,4 @@ def sweep_figure(summary: list[dict], out: str | Path) -> Path:
     a2.set_ylabel("followers' formation error\nRMS, whole flight (m)")
     a2.tick_params(axis="x", rotation=60, labelsize=8)
     fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return fig

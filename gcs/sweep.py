@@ -140,9 +140,19 @@ def _rms(values: list[float | None]) -> float | None:
 
 
 def missions_in(paths: list[str]) -> list[Path]:
-    """Mission files named, or every *.json in a folder named, sorted."""
+    """Mission files (or bundled missions: gcs.mission.resolve) named, or every *.json in a
+    folder named, sorted."""
+    from gcs import mission
+
     out = []
     for p in map(Path, paths):
+        if not p.exists() and p.name != "scenarios":
+            try:
+                p = mission.resolve(p)
+            except GcsError:
+                pass
+        elif not p.exists():
+            p = mission.BUNDLED / "scenarios"            # `gcs sweep scenarios`: the bundled suite
         if p.is_dir():
             found = sorted(p.glob("*.json"))
             if not found:

@@ -112,6 +112,24 @@ def test_file_errors_name_the_file(tmp_path):
         mission.load(bad)
     with pytest.raises(MissionError, match=r"missing\.json: cannot read mission file"):
         mission.load(tmp_path / "missing.json")
+    with pytest.raises(MissionError, match=r"^papr: no such mission file, and no bundled mission of that name "
+                                           r"\(bundled: paper, scenarios/cross_135, "):
+        mission.load("papr")
+
+
+def test_bundled_missions_by_name_from_any_folder(tmp_path, monkeypatch):
+    """The package carries the paper mission and the scenario suite (gcs fly paper after
+    pipx install); a file of the same name in the folder comes first."""
+    monkeypatch.chdir(tmp_path)
+    assert mission.load("paper").name == "paper" and mission.load("paper.json").name == "paper"
+    here = mission.BUNDLED / "scenarios" / "head_on.json"
+    assert mission.resolve("head_on") == mission.resolve("scenarios/head_on") == here
+    assert mission.load("head_on").name == "head_on"
+    assert len(mission.bundled()) == 15 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
+    doc = json.loads(mission.resolve("paper").read_text())
+    doc["name"] = "mine"
+    (tmp_path / "paper").write_text(json.dumps(doc))
+    assert mission.load("paper").name == "mine"
 
 
 def test_custom_graph_loads(paper_doc):
