@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m compileall -q gcs sitl_stub px4wire tests benchmarks > /dev/null
 	# compile the numba kernels once now (cached on disk): compiling holds the GIL for
 	# seconds, which a first sped-up flight would feel as a stalled link
-	$(BIN)/gcs sim missions/paper.json --method improved --json --control-rate 50 > /dev/null
+	$(BIN)/gcs warm > /dev/null
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -25,6 +25,7 @@ def _parser() -> argparse.ArgumentParser:
     _add_import(sub)
     _add_schema(sub)
     _add_check(sub)
+    _add_warm(sub)
     return p
 
 
@@ -199,6 +200,28 @@ def _add_schema(sub) -> None:
     schema.add_argument("--from", dest="sources", nargs="+", metavar="MISSION",
                         help="mission files or folders to make it from")
     schema.set_defaults(run=_schema)
+
+
+def _add_warm(sub) -> None:
+    """`gcs warm`'s arguments."""
+    warm = sub.add_parser("warm", help="compile the numba kernels once (make setup does; after pipx install, run it)",
+                          description="Plan and simulate the bundled paper mission once, so that numba compiles "
+                                      "the planner's, the control law's and the simulation's kernels into its disk "
+                                      "cache now (10-30 s), not in the first gcs plan, sim or fly.")
+    warm.set_defaults(run=_warm)
+
+
+def _warm(args) -> int:
+    import time
+
+    from gcs import mission
+    from gcs.sim import simulate
+
+    t0 = time.perf_counter()
+    m = mission.load("paper")
+    simulate(m, "improved", control_rate_hz=50.0, duration_s=5.0)       # plans first: every kernel is used
+    print(f"kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    return 0
 
 
 def _add_check(sub) -> None:

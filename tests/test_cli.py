@@ -88,3 +88,8 @@ def test_export_kml_rebuilds_tracks_and_names_a_bad_run_folder(tmp_path):
     bad = _gcs("export", str(run), "--kml", str(tmp_path / "c.kml"))
     assert bad.returncode == 2 and "timeseries.csv: not a gcs fly time series" in bad.stderr, bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_gcs_warm_compiles_the_kernels_make_setup_relies_on():
+    out = _gcs("warm")
+    assert out.returncode == 0 and out.stdout.startswith("kernels compiled and cached in "), out.stderr
