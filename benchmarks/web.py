@@ -103,6 +103,8 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="formation flight time per run")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--speed-factor", type=float, default=1.0, help="for smoke runs; the figures are for 1")
+    ap.add_argument("--no-baseline", dest="baseline", action="store_false",
+                    help="only the run with the page open (the suite's smoke run: half the time)")
     ap.add_argument("--client", choices=("chromium", "ws"), default="chromium" if CHROMIUM else "ws",
                     help="what watches the page: headless Chromium (default where installed) or a WebSocket client")
     a = ap.parse_args()
@@ -111,7 +113,7 @@ def main() -> None:
     print(f"{'run':<22} {'late p50 ms':>12} {'p99 ms':>8} {'max ms':>8}  page")
     p99: dict[bool, list[float]] = {False: [], True: []}
     for _ in range(a.repeats):
-        for web in (False, True):
+        for web in (False, True) if a.baseline else (True,):
             r = run(a.vehicles, a.seconds, a.speed_factor, web, a.client)
             name = "with the page open" if web else "baseline (no --web)"
             if "error" in r:

@@ -19,7 +19,8 @@ SMOKE = {
     "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],
     "first_run.py": ["--here"],
     "sweep.py": ["--missions", "missions/scenarios/head_on.json", "--seeds", "2", "--duration", "5"],
-    "web.py": ["--vehicles", "2", "--seconds", "2", "--speed-factor", "4", "--repeats", "1", "--client", "ws"],
+    "web.py": ["--vehicles", "2", "--seconds", "2", "--speed-factor", "4", "--repeats", "1", "--client", "ws",
+                "--no-baseline"],
 }
 
 

@@ -76,7 +76,7 @@ def _browser(p):
 @pytest.fixture(scope="module")
 def mission_doc(tmp_path_factory) -> tuple[Path, dict]:
     doc = low(json.loads(PAPER.read_text()))
-    doc["sim"]["duration_s"] = 30                     # long enough to pass the moving obstacle's start
+    doc["sim"]["duration_s"] = 22                     # the formation well under way, the moving obstacle on the move
     path = tmp_path_factory.mktemp("web") / "mission.json"
     path.write_text(json.dumps(doc))
     return path, doc
@@ -229,3 +229,21 @@ def test_the_server_serves_the_page_its_scripts_and_frames_on_loopback(paper_mis
             await server.stop()
 
     asyncio.run(go())
+
+
+def test_a_failing_map_is_one_event_and_never_an_exception_in_the_flight():
+    """serve_flight runs in the flight's TaskGroup, where an exception aborts the flight."""
+    import asyncio
+    from types import SimpleNamespace
+
+    from gcs.web.live import serve_flight
+    from gcs.web.server import MapServer
+
+    events: list[str] = []
+    broken = SimpleNamespace(record=SimpleNamespace(tables=[]), done=asyncio.Event(), event=events.append)  # no .m
+
+    async def go() -> None:
+        await asyncio.wait_for(serve_flight(MapServer("live"), broken), 5.0)
+
+    asyncio.run(go())
+    assert len(events) == 1 and events[0].startswith("map: stopped (AttributeError") and "goes on" in events[0]

@@ -47,7 +47,9 @@ def flight_scene(flight: Flight) -> dict:
 
 async def serve_flight(server: MapServer, flight: Flight) -> None:
     """Publish the flight's frames at 10 Hz until it is done (one more, the final
-    picture, after), the scene again whenever a new plan is made."""
+    picture, after), the scene again whenever a new plan is made. A failure here is one
+    line in the flight's event log, never an exception in the flight's TaskGroup (which
+    would abort the flight)."""
     plans_seen = -1
 
     def make_frame() -> dict:
@@ -59,4 +61,7 @@ async def serve_flight(server: MapServer, flight: Flight) -> None:
         f["plans"] = plans_seen
         return f
 
-    await server.publish_every(FRAME_PERIOD_S, make_frame, flight.done)
+    try:
+        await server.publish_every(FRAME_PERIOD_S, make_frame, flight.done)
+    except Exception as e:               # the map must never end a flight: it stops, the flight goes on
+        flight.event(f"map: stopped ({type(e).__name__}: {e}); the flight goes on")
