@@ -35,22 +35,27 @@ def ned_to_geodetic(origin: GeodeticOrigin, ned_m: np.ndarray) -> tuple[np.ndarr
     return np.asarray(lat), np.asarray(lon), np.asarray(alt)
 
 
-def read_tracks(run_dir: Path, mission: Mission) -> tuple[np.ndarray, list[str], np.ndarray]:
-    """The run's timeseries.csv: time (T,) s, phase per row, NED positions (T, n, 3) of the
-    mission's vehicles, in mission order."""
+def read_tracks(run_dir: Path, mission: Mission, fields: tuple[str, ...] = ("n_m", "e_m", "d_m")
+                ) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The run's timeseries.csv: time (T,) s, phase per row, and the mission's vehicles'
+    `fields` (gcs.recorder.SERIES_FIELDS; default the NED position) as (T, n, len(fields)),
+    in mission order. A last line cut short (a flight killed mid-write) is left out; any
+    other bad cell is a GcsError naming the file."""
     path = Path(run_dir) / "timeseries.csv"
     try:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(f))
     except OSError as e:
         raise GcsError(f"{path}: cannot read the run's time series ({e.strerror or e})") from None
+    if rows and None in rows[-1].values():
+        rows.pop()                                  # DictReader fills a short row's missing cells with None
     try:
         t = np.array([float(r["t_s"]) for r in rows])
-        pos = np.array([[[float(r[f"{v.id}_{q}"]) for q in ("n_m", "e_m", "d_m")] for v in mission.vehicles]
-                        for r in rows]).reshape(len(rows), len(mission.vehicles), 3)
+        values = np.array([[[float(r[f"{v.id}_{q}"]) for q in fields] for v in mission.vehicles]
+                           for r in rows]).reshape(len(rows), len(mission.vehicles), len(fields))
     except (KeyError, ValueError, TypeError) as e:
         raise GcsError(f"{path}: not a gcs fly time series for this mission ({e})") from None
-    return t, [r["phase"] for r in rows], pos
+    return t, [r["phase"] for r in rows], values
 
 
 def _circle(origin, centre_m, radius_m: float) -> list:

@@ -247,3 +247,26 @@ def test_a_failing_map_is_one_event_and_never_an_exception_in_the_flight():
 
     asyncio.run(go())
     assert len(events) == 1 and events[0].startswith("map: stopped (AttributeError") and "goes on" in events[0]
+
+
+def test_replay_reads_a_run_killed_mid_write_and_names_a_damaged_series(tmp_path, paper_doc):
+    """timeseries.csv's last line cut short (the flight killed mid-write) is left out, as
+    gcs export's reader (the same one, gcs.geo.read_tracks) does; any other bad cell is a
+    one-line error naming the file."""
+    from gcs.errors import GcsError
+    from gcs.recorder import SERIES_FIELDS
+    from gcs.web import replay
+
+    (tmp_path / "mission.json").write_text(json.dumps(paper_doc))
+    ids = [v["id"] for v in paper_doc["vehicles"]]
+    header = ["t_s", "phase"] + [f"{v}_{q}" for v in ids for q in SERIES_FIELDS]
+    rows = [[f"{0.1 * k:.1f}", "formation"] + [f"{k + i}" for i in range(len(ids) * len(SERIES_FIELDS))]
+            for k in range(5)]
+    lines = [",".join(r) for r in [header] + rows]
+    (tmp_path / "timeseries.csv").write_text("\n".join(lines) + "\n" + lines[-1][: len(lines[-1]) // 2] + "\n")
+    _, frames = replay.load(tmp_path)
+    assert [f["t_s"] for f in frames] == [0.0, 0.1, 0.2, 0.3, 0.4] and frames[-1]["done"]
+    assert frames[2]["vehicles"][0]["pos_m"] == [2.0, 3.0, 4.0]          # the columns by name: n, e, d
+    (tmp_path / "timeseries.csv").write_text("\n".join(lines[:2] + ["0.5,formation," + "x," * 35 + "x"] + lines[2:]))
+    with pytest.raises(GcsError, match=r"timeseries\.csv: not a gcs fly time series"):
+        replay.load(tmp_path)

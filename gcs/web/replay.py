@@ -4,18 +4,19 @@ thinned to REPLAY_HZ of mission time), summary.json for when the formation began
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
 import numpy as np
 
+from gcs import geo
 from gcs import mission as mission_mod
 from gcs.errors import GcsError
-from gcs.recorder import SERIES_FIELDS
 from gcs.web import scene
 
 REPLAY_HZ = 10.0           # frames per mission second on the slider
+# of gcs.recorder.SERIES_FIELDS: position 0:3, velocity 3:5, formation error 5:7
+REPLAY_FIELDS = ("n_m", "e_m", "d_m", "vn_m_s", "ve_m_s", "zeta_along_m", "zeta_right_m")
 FORMATION_PHASES = ("formation", "arrived")
 
 
@@ -30,38 +31,19 @@ def load(run_dir: Path) -> tuple[dict, list[dict]]:
     m = mission_mod.load(run / "mission.json")
     plans = json.loads((run / "plans.json").read_text()) if (run / "plans.json").is_file() else []
     summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").is_file() else {}
-    rows = _series(run / "timeseries.csv", [v.id for v in m.vehicles])
+    t_s, phases, values = geo.read_tracks(run, m, REPLAY_FIELDS)
+    if not len(t_s):
+        raise GcsError(f"{run / 'timeseries.csv'}: no rows (the flight never streamed setpoints)")
     t_form = summary.get("formation_start_s")
     if t_form is None:                              # a run folder from before the field existed
-        t_form = next((t for t, phase, _ in rows if phase in FORMATION_PHASES), None)
-    frames, next_t, n = [], -np.inf, len(m.vehicles)
-    for k, (t, phase, v) in enumerate(rows):
-        if t + 1e-9 < next_t and k != len(rows) - 1:
+        t_form = next((t for t, phase in zip(t_s, phases) if phase in FORMATION_PHASES), None)
+    frames, next_t, n, last = [], -np.inf, len(m.vehicles), len(t_s) - 1
+    for k, (t, phase, v) in enumerate(zip(t_s.tolist(), phases, values)):
+        if t + 1e-9 < next_t and k != last:
             continue
         next_t = t + 1.0 / REPLAY_HZ
-        formation = phase in FORMATION_PHASES
         tf = t - t_form if t_form is not None and t >= t_form else None
-        frames.append(scene.frame(m, t, tf, phase, v[:, 0:3], v[:, 3:5],
-                                  np.linalg.norm(v[:, 8:10], axis=1) if formation else None,
-                                  ["-"] * n, ["-"] * n, [None] * n, done=k == len(rows) - 1))
+        err = np.linalg.norm(v[:, 5:7], axis=1) if phase in FORMATION_PHASES else None
+        frames.append(scene.frame(m, t, tf, phase, v[:, 0:3], v[:, 3:5], err, ["-"] * n, ["-"] * n, [None] * n,
+                                  done=k == last))
     return scene.scene(m, plans), frames
-
-
-def _series(path: Path, ids: list[str]) -> list[tuple[float, str, np.ndarray]]:
-    """timeseries.csv as (t_s, phase, (n, len(SERIES_FIELDS)) values) per row."""
-    try:
-        with open(path, newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader)
-            cols = [header.index(f"{vid}_{q}") for vid in ids for q in SERIES_FIELDS]
-            rows = []
-            for row in reader:
-                if len(row) != len(header):
-                    continue                        # a row cut short by a crash mid-write
-                v = np.array([float(row[c]) for c in cols]).reshape(len(ids), len(SERIES_FIELDS))
-                rows.append((float(row[0]), row[1], v))
-    except (StopIteration, ValueError) as e:
-        raise GcsError(f"{path}: not a gcs fly time series ({e or 'empty'})") from None
-    if not rows:
-        raise GcsError(f"{path}: no rows (the flight never streamed setpoints)")
-    return rows
