@@ -20,21 +20,20 @@ FRAME_PERIOD_S = 0.1           # 10 Hz to the page, real time
 
 def live_frame(flight: Flight) -> dict:
     """This moment of the flight as a scene.frame."""
-    tick, sup = flight.tick, flight.sup
-    states = [lk.state for lk in flight.links]
+    tick, sup, now = flight.tick, flight.sup, flight.now()
+    states = [lk.state for lk in flight.links]      # none before the links are open
     stale_s = flight.m.flight.stale_state_s
-    ages = tick.ages_s if len(tick.ages_s) == len(states) else np.zeros(len(states))
-    link = ["lost" if i in sup.lost else "stale" if ages[i] > stale_s else "ok" for i in range(len(states))]
+    link = ["lost" if i in sup.lost else "stale" if tick.ages_s[i] > stale_s else "ok" for i in range(len(states))]
     err = None
     if tick.control is not None and flight.record.zeta:
         err = np.linalg.norm(np.asarray(flight.record.zeta[-1], float), axis=1)
-    tf = flight.now() - tick.t_formation if tick.control is not None else None
+    tf = now - tick.t_formation if tick.control is not None else None
     n = len(flight.m.vehicles)
     pos, vel = np.full((n, 3), np.nan), np.full((n, 2), np.nan)
     for i, s in enumerate(states):
         if s.pos_ned_m is not None and s.vel_ned_m_s is not None:
             pos[i], vel[i] = s.pos_ned_m[:3], s.vel_ned_m_s[:2]
-    return scene.frame(flight.m, flight.now(), tf, sup.phase.value, pos, vel, err, link or ["lost"] * n,
+    return scene.frame(flight.m, now, tf, sup.phase.value, pos, vel, err, link or ["lost"] * n,
                        ["-" if s.custom_mode is None else px4.mode_name(s.custom_mode) for s in states] or ["-"] * n,
                        [s.armed for s in states] or [False] * n, done=sup.phase == Phase.DONE or flight.done.is_set())
 
@@ -45,23 +44,20 @@ def flight_scene(flight: Flight) -> dict:
     return scene.scene(flight.m, scene.plan_entries(flight.record.tables))
 
 
+def current_frame(server: MapServer, flight: Flight) -> dict:
+    """live_frame with its scene's version ("plans": how many plans it has), the server's
+    scene rebuilt first when a plan was made since (the page fetches it again then)."""
+    plans = len(flight.record.tables)
+    if plans != server.scene_version:
+        server.set_scene(flight_scene(flight), plans)
+    return dict(live_frame(flight), plans=plans)
+
+
 async def serve_flight(server: MapServer, flight: Flight) -> None:
     """Publish the flight's frames at 10 Hz until it is done (one more, the final
-    picture, after), the scene again whenever a new plan is made. A failure here is one
-    line in the flight's event log, never an exception in the flight's TaskGroup (which
-    would abort the flight)."""
-    plans_seen = -1
-
-    def make_frame() -> dict:
-        nonlocal plans_seen
-        if len(flight.record.tables) != plans_seen:
-            plans_seen = len(flight.record.tables)
-            server.set_scene(flight_scene(flight))
-        f = live_frame(flight)
-        f["plans"] = plans_seen
-        return f
-
+    picture, after). A failure here is one line in the flight's event log, never an
+    exception in the flight's TaskGroup (which would abort the flight)."""
     try:
-        await server.publish_every(FRAME_PERIOD_S, make_frame, flight.done)
+        await server.publish_every(FRAME_PERIOD_S, lambda: current_frame(server, flight), flight.done)
     except Exception as e:               # the map must never end a flight: it stops, the flight goes on
         flight.event(f"map: stopped ({type(e).__name__}: {e}); the flight goes on")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING
 
-from gcs.web.live import live_frame
+from gcs.web.live import current_frame
 from gcs.web.server import MapServer, parse_address
 
 if TYPE_CHECKING:
@@ -54,9 +54,7 @@ async def fly_with_map(flight: Flight, addr: tuple[str, int], linger_s: float | 
 
 
 async def _final(server: MapServer, flight: Flight, linger_s: float | None) -> None:
-    frame = live_frame(flight)
-    frame.update(done=True, plans=len(flight.record.tables))
-    await server.publish(frame)
+    await server.publish(dict(current_frame(server, flight), done=True))
     await linger(server, linger_s)
     await server.stop()
 

@@ -43,14 +43,16 @@ class MapServer:
     def __init__(self, mode: str = "live"):
         self.mode = mode
         self._scene_text = "{}"
+        self.scene_version = -1                  # set_scene's version: in live mode, how many plans it has
         self._frames: deque[str] = deque(maxlen=HISTORY_FRAMES)
         self._clients: set[web.WebSocketResponse] = set()
         self._runner: web.AppRunner | None = None
         self.url = ""
 
     # ---------------------------------------------------------------- data
-    def set_scene(self, scene: dict) -> None:
+    def set_scene(self, scene: dict, version: int = 0) -> None:
         self._scene_text = json.dumps({"mode": self.mode, **scene}, separators=(",", ":"))
+        self.scene_version = version
 
     def set_frames(self, frames: list[dict]) -> None:
         self._frames = deque((json.dumps(f, separators=(",", ":")) for f in frames), maxlen=None)
