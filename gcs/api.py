@@ -98,12 +98,11 @@ def load_mission(source: str | Path | dict) -> Mission:
 def plan(mission: Mission, mode: str | None = None) -> Plan:
     """Plan the leader's route in `mode` (default: the mission's planner.mode) and derive
     every vehicle's path. An unreachable goal is a GcsError."""
-    from gcs.formation import follower_tables
+    from gcs.formation import tables_of
     from gcs.planning import plan_leader_path
 
     lp = plan_leader_path(mission, mode=mode)
-    offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
-    tables = follower_tables(lp.fitted.path, offsets, obstacles=lp.grid.obstacles)     # as gcs.formation.plan_tables
+    tables = tables_of(lp, mission.offsets_sf_m)
     _, pts = lp.fitted.path.sample(0.5)
     return Plan(mission=mission, mode=lp.route.mode, route_m=lp.route.path_m, path_m=pts,
                 knots_m=lp.fitted.knots_m, vehicle_paths_m=tables.points_m, s_m=tables.s_m,

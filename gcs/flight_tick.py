@@ -40,7 +40,7 @@ class FlightTick:
         self.clock, self.event, self.apply = clock, event, apply
         self.n, self.rate = len(mission.vehicles), mission.control.rate_hz
         self.alt = np.array([v.altitude_m for v in mission.vehicles])
-        self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+        self.offsets = mission.offsets_sf_m
         self.watch = SafetyWatch(mission)
         self.response = GuardResponse([v.id for v in mission.vehicles], gains.response_s, self.rate)
         self.replan = ReplanWorker(mission, self.offsets)

@@ -60,7 +60,7 @@ class Flight:
         self.n = len(mission.vehicles)
         self.leader = mission.leader_index
         self.rate = mission.control.rate_hz
-        self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+        self.offsets = mission.offsets_sf_m
         self.alt = np.array([v.altitude_m for v in mission.vehicles])
         self.sup = Supervisor.of(mission, on_finish)
         self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))

@@ -21,6 +21,7 @@ from gcs.planning.hermite import HermitePath
 if TYPE_CHECKING:
     from gcs.mission import Mission, Obstacle
     from gcs.planning.grid import ObstacleArrays
+    from gcs.planning.leader import LeaderPlan
 
 TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
@@ -102,7 +103,11 @@ def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
     from gcs.planning import plan_leader_path
 
-    plan = plan_leader_path(mission)
+    return tables_of(plan_leader_path(mission), offsets_sf_m)
+
+
+def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray) -> PathTables:
+    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles."""
     return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 

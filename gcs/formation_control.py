@@ -34,7 +34,7 @@ class FormationControl:
         self.m, self.gains, self.tables, self.response = mission, gains, tables, response
         self.rate = mission.control.rate_hz
         self.leader = mission.leader_index
-        self.offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+        self.offsets = mission.offsets_sf_m
         self.cst = initial_state(tables, pos_xy, vel_xy, gains.l1_m)
         self.obs = Obstacles.of(mission.obstacles, mission.moving_obstacles, mission.control.clearance_m)
         self.track_i = np.zeros(len(pos_xy))     # gcs.control.track's integral

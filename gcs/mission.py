@@ -205,6 +205,11 @@ class Mission:
     flight: FlightParams
 
     @property
+    def offsets_sf_m(self) -> np.ndarray:
+        """(n, 2) every vehicle's formation offset d_0i (along, right) in the leader's SF frame (eq. 13)."""
+        return np.array([v.offset_m[:2] for v in self.vehicles])
+
+    @property
     def leader_index(self) -> int:
         return next(i for i, v in enumerate(self.vehicles) if v.role == "leader")
 

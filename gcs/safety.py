@@ -201,7 +201,7 @@ def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] 
         lo, hi = s.altitude_band_m
         if not lo <= alt <= hi:
             errors.append(f"{name}'s altitude {alt:g} m is outside the safety band {lo:g}-{hi:g} m")
-    for what, xy in (("formation slots", np.array([v.offset_m[:2] for v in m.vehicles])),
+    for what, xy in (("formation slots", m.offsets_sf_m),
                      ("spawn points", np.array([v.position_m for v in m.vehicles]))):
         d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.diag(np.full(len(xy), np.inf))
         a, b = np.unravel_index(np.argmin(d), d.shape)

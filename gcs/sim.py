@@ -48,7 +48,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
     duration = duration_s or mission.sim.duration_s
     every = max(1, int(round(1.0 / (rate * dt))))
     n, leader = len(mission.vehicles), mission.leader_index
-    offsets = np.array([v.offset_m[:2] for v in mission.vehicles])
+    offsets = mission.offsets_sf_m
     alt = np.array([v.altitude_m for v in mission.vehicles])
     tables = plan_tables(mission, offsets)
     pos0 = np.array([v.position_m for v in mission.vehicles])
