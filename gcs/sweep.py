@@ -42,7 +42,18 @@ class RunSpec:
     @property
     def key(self) -> tuple[str, str, str, str]:
         """(mission, method, seed, overrides) as they stand in runs.csv: what a resumed sweep skips."""
-        return Path(self.mission_path).stem, self.method, str(self.seed), overrides_text(self.overrides)
+        return row_key(base_row(self))
+
+
+def row_key(row: dict) -> tuple[str, str, str, str]:
+    """A runs.csv row's (mission, method, seed, overrides): RunSpec.key of the run it came from."""
+    return row["mission"], row["method"], str(row["seed"]), row["overrides"]
+
+
+def base_row(spec: RunSpec, error: str = "") -> dict:
+    """The fields of a run's row that its spec gives, and its error ("": none)."""
+    return {"mission": Path(spec.mission_path).stem, "method": spec.method, "seed": spec.seed,
+            "overrides": overrides_text(spec.overrides), "error": error}
 
 
 def overrides_text(overrides: Iterable[tuple[str, object]]) -> str:
@@ -101,8 +112,7 @@ def run_one(spec: RunSpec) -> dict:
     from gcs import metrics
     from gcs.sim import simulate
 
-    row = {"mission": Path(spec.mission_path).stem, "method": spec.method, "seed": spec.seed,
-           "overrides": overrides_text(spec.overrides), "error": ""}
+    row = base_row(spec)
     try:
         m = load(spec)
         res = simulate(m, spec.method, seed=spec.seed, vehicle=spec.vehicle, duration_s=spec.duration_s)

@@ -27,12 +27,7 @@ def run_task(spec: sweep.RunSpec) -> dict:
     try:
         return sweep.run_one(spec)
     except Exception as e:                       # a bug in one run must not lose the other rows
-        return _error_row(spec, f"{type(e).__name__}: {e}")
-
-
-def _error_row(spec: sweep.RunSpec, error: str) -> dict:
-    mission, method, seed, overrides = spec.key
-    return {"mission": mission, "method": method, "seed": int(seed), "overrides": overrides, "error": error}
+        return sweep.base_row(spec, f"{type(e).__name__}: {e}")
 
 
 def _client(stack: ExitStack, scheduler: str | None, workers: int):
@@ -56,11 +51,11 @@ def run(specs: list[sweep.RunSpec], out_csv: Path, scheduler: str | None = None,
     and how many were skipped because out_csv had them. on_row(row, done, total) after each."""
     from distributed import as_completed
 
-    kept = [r for r in sweep.read_csv(out_csv) if not r["error"]]
-    have = {(r["mission"], r["method"], str(r["seed"]), r["overrides"]) for r in kept}
+    kept = [r for r in sweep.read_csv(out_csv) if not r["error"]]     # other sweeps' rows too: they stay
+    have = {sweep.row_key(r) for r in kept}
     todo = [s for s in specs if s.key not in have]
-    rows = [r for r in kept if (r["mission"], r["method"], str(r["seed"]), r["overrides"])
-            in {s.key for s in specs}]
+    wanted = {s.key for s in specs}
+    rows = [r for r in kept if sweep.row_key(r) in wanted]
     skipped = len(specs) - len(todo)
     with open(out_csv, "w", newline="") as f:      # the kept rows; a failed run's row goes (it runs again)
         writer = csv.DictWriter(f, fieldnames=sweep.ROW_FIELDS)
@@ -78,7 +73,7 @@ def run(specs: list[sweep.RunSpec], out_csv: Path, scheduler: str | None = None,
                 try:
                     row = fut.result()
                 except Exception as e:           # the worker died (KilledWorker) or the task was lost
-                    row = _error_row(spec_of[fut.key], f"{type(e).__name__}: {e}")
+                    row = sweep.base_row(spec_of[fut.key], f"{type(e).__name__}: {e}")
                 rows.append(row)
                 writer.writerow(sweep.csv_row(row))
                 f.flush()
