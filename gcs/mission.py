@@ -227,9 +227,10 @@ def bundled() -> list[str]:
 
 
 def resolve(source: str | Path) -> Path:
-    """A mission file's path: `source` itself when it exists, else the bundled mission of
-    that name ("paper", "head_on" or "scenarios/head_on", with or without ".json"), so
-    `gcs fly paper` works from any folder after `pipx install`. MissionError otherwise."""
+    """A mission file's (or folder's) path: `source` itself when it exists, else the bundled
+    mission of that name ("paper", "head_on" or "scenarios/head_on", with or without
+    ".json") or the bundled folder ("scenarios"), so `gcs fly paper` and `gcs sweep
+    scenarios` work from any folder after `pipx install`. MissionError otherwise."""
     p = Path(source)
     if p.exists():
         return p
@@ -237,6 +238,8 @@ def resolve(source: str | Path) -> Path:
     for known in (name, f"scenarios/{name}"):
         if known in names:
             return BUNDLED / f"{known}.json"
+    if name in {n.rpartition("/")[0] for n in names} - {""}:
+        return BUNDLED / name
     if "/" in str(source) or str(source).endswith(".json"):
         return p                                  # a path: load() says it cannot be read
     raise MissionError(f"{source}: no such mission file, and no bundled mission of that name "

@@ -156,13 +156,10 @@ def missions_in(paths: list[str]) -> list[Path]:
 
     out = []
     for p in map(Path, paths):
-        if not p.exists() and p.name != "scenarios":
-            try:
-                p = mission.resolve(p)
-            except GcsError:
-                pass
-        elif not p.exists():
-            p = mission.BUNDLED / "scenarios"            # `gcs sweep scenarios`: the bundled suite
+        try:
+            p = mission.resolve(p)                       # a bundled mission or folder when no such path
+        except GcsError:
+            pass                                         # named below, as a file or folder
         if p.is_dir():
             found = sorted(p.glob("*.json"))
             if not found:

@@ -126,6 +126,7 @@ def test_bundled_missions_by_name_from_any_folder(tmp_path, monkeypatch):
     assert mission.resolve("head_on") == mission.resolve("scenarios/head_on") == here
     assert mission.load("head_on").name == "head_on"
     assert len(mission.bundled()) == 15 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
+    assert mission.resolve("scenarios") == mission.BUNDLED / "scenarios"           # the bundled folder (gcs sweep)
     doc = json.loads(mission.resolve("paper").read_text())
     doc["name"] = "mine"
     (tmp_path / "paper").write_text(json.dumps(doc))
