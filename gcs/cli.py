@@ -139,8 +139,7 @@ def _view(args) -> int:
 
     from gcs.web import run as web_run
 
-    address = web_run.address(args.web or "127.0.0.1:8765")
-    assert address is not None
+    address = web_run.parse_address(args.web or "127.0.0.1:8765")
     try:
         asyncio.run(web_run.view(Path(args.run_dir), address, args.web_linger))
     except KeyboardInterrupt:
@@ -430,7 +429,8 @@ def _fly(args) -> int:
     from gcs.web import run as web_run
 
     m = mission.load(args.mission)
-    address = web_run.address(args.web)            # a bad one stops here, before a run folder exists
+    # a bad --web stops here, before a run folder exists
+    address = None if args.web is None else web_run.parse_address(args.web)
     if args.signing_key:
         from dataclasses import replace
 

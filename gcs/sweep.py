@@ -196,14 +196,6 @@ def run(specs: list[RunSpec], workers: int = 2, on_row: Callable[[dict], None] |
         return rows
 
 
-def write_csv(rows: list[dict], path: Path) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=ROW_FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow(csv_row(r))
-
-
 def csv_row(row: dict) -> dict:
     """A row as runs.csv holds it (None as an empty cell)."""
     return {k: ("" if row.get(k) is None else row.get(k, "")) for k in ROW_FIELDS}

@@ -13,12 +13,7 @@ if TYPE_CHECKING:
 
     from gcs.fly import Flight
 
-__all__ = ["MapServer", "address", "fly_with_map", "view"]
-
-
-def address(text: str | None) -> tuple[str, int] | None:
-    """--web's [HOST:]PORT, or None without --web (a bad one is a GcsError, before anything starts)."""
-    return None if text is None else parse_address(text)
+__all__ = ["MapServer", "fly_with_map", "parse_address", "view"]
 
 
 async def linger(server: MapServer, seconds: float | None) -> None:
