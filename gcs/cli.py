@@ -138,8 +138,9 @@ def _view(args) -> int:
     from pathlib import Path
 
     from gcs.web import run as web_run
+    from gcs.web.address import parse_address
 
-    address = web_run.parse_address(args.web or "127.0.0.1:8765")
+    address = parse_address(args.web or "127.0.0.1:8765")
     try:
         asyncio.run(web_run.view(Path(args.run_dir), address, args.web_linger))
     except KeyboardInterrupt:
@@ -426,11 +427,11 @@ def _fly(args) -> int:
 
     from gcs import mission, report
     from gcs.fly import Flight
-    from gcs.web import run as web_run
+    from gcs.web.address import parse_address
 
     m = mission.load(args.mission)
     # a bad --web stops here, before a run folder exists
-    address = None if args.web is None else web_run.parse_address(args.web)
+    address = None if args.web is None else parse_address(args.web)
     if args.signing_key:
         from dataclasses import replace
 
@@ -451,15 +452,22 @@ def _fly(args) -> int:
         pass
     except OSError as e:
         raise GcsError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
+    web = None
+    if address is not None:                         # aiohttp only with --web
+        from gcs.web.server import MapServer
+
+        web = MapServer("live")
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
                     log=lambda s: print(s, flush=True), stub_args=args.stub_arg, plots=args.plots,
-                    forward=args.forward, web=None if address is None else web_run.MapServer("live"))
+                    forward=args.forward, web=web)
 
     async def go():
         task = asyncio.current_task()
         asyncio.get_running_loop().add_signal_handler(signal.SIGINT, task.cancel)
         if address is None:
             return await flight.run()
+        from gcs.web import run as web_run  # aiohttp only with --web
+
         return await web_run.fly_with_map(flight, address, args.web_linger)
 
     try:

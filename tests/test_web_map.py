@@ -170,7 +170,7 @@ def test_the_live_map_follows_the_flight_in_a_browser_and_replays_it(mission_doc
 # ---------------------------------------------------------------- without a browser
 def test_web_address_parsing_and_a_bad_one_is_one_line_naming_the_option(tmp_path):
     from gcs.errors import GcsError
-    from gcs.web.server import parse_address
+    from gcs.web.address import parse_address
 
     assert parse_address("8080") == ("127.0.0.1", 8080)                 # loopback unless a host is given
     assert parse_address("0.0.0.0:0") == ("0.0.0.0", 0)

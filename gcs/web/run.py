@@ -5,8 +5,9 @@ from __future__ import annotations
 import asyncio
 from typing import TYPE_CHECKING
 
+from gcs.web.address import parse_address
 from gcs.web.live import current_frame
-from gcs.web.server import MapServer, parse_address
+from gcs.web.server import MapServer
 
 if TYPE_CHECKING:
     from pathlib import Path

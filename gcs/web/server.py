@@ -24,18 +24,6 @@ STATIC = Path(__file__).with_name("static")
 HISTORY_FRAMES = 36_000           # an hour at 10 Hz; older frames drop off the trails of a page opened late
 
 
-def parse_address(text: str, option: str = "--web") -> tuple[str, int]:
-    """'[HOST:]PORT' -> (host, port); loopback when no host is given; port 0: any free one."""
-    host, _, port = text.rpartition(":")
-    try:
-        port_n = int(port)
-    except ValueError:
-        raise GcsError(f"{option}: expected [HOST:]PORT, got {text!r}") from None
-    if not 0 <= port_n <= 65535:
-        raise GcsError(f"{option}: port {port_n} is out of range 0-65535")
-    return (host.strip("[]") or "127.0.0.1"), port_n
-
-
 class MapServer:
     """mode "live": publish() frames as the flight goes, scene from set_scene(); mode
     "replay": one scene and all frames given at once (gcs.web.replay)."""
