@@ -215,6 +215,7 @@ def run(k0: int, k_end: int, steps: int, every: int, dt: float, body: Bodies, no
             ctrl.course_rad[:] = scratch.course_rad
             ctrl.w_avoid_m_s[:, :] = scratch.w_avoid_m_s
             ctrl.v_out_m_s[:, :] = scratch.v_out_m_s
+            ctrl.lead_heading_rad[:] = scratch.lead_heading_rad
             track_kernel(ctrl.v_out_m_s, meas_v, body.track_int_m_s, gains, every * dt, body.setpoint_m_s)
             if g.guard:                                     # the guards again, on the setpoint (step.guard)
                 guard_kernel(t, meas_p, meas_v, body.setpoint_m_s, obs, gains, response)

@@ -56,6 +56,14 @@ def _add_sim(sub) -> None:
     sim.add_argument("--vehicle", choices=("px4", "paper"), default="px4",
                      help="vehicle model: PX4's velocity control over SIH's quadrotor (default: what flight sees), "
                           "or the paper's double integrator (eq. 1-2)")
+    sim.add_argument("--laws", choices=("ours", "printed"), default="ours",
+                     help="the controller gcs fly flies (default), or the paper's laws exactly as printed (no "
+                          "formation level, conflict prediction, guards, leak or arrival taper)")
+    sim.add_argument("--formation-level", choices=("sidestep", "timing", "off"),
+                     help="the formation-level layer (default: the mission's control.formation_level)")
+    sim.add_argument("--duration", type=float, metavar="S",
+                     help="the run's time limit (default: the mission's sim.duration_s); it ends earlier "
+                          "when the formation has arrived")
     sim.add_argument("--start", choices=("mission", "hover"), default="mission",
                      help="the vehicles' velocities at the start: the mission's (default, the paper's initial "
                           "conditions) or at rest, as gcs fly starts the formation")
@@ -363,8 +371,11 @@ def _sim(args) -> int:
     if args.control_rate is not None and args.control_rate <= 0:
         raise GcsError(f"--control-rate: must be > 0, got {args.control_rate:g}")
     methods = ("improved", "traditional") if args.method == "both" else (args.method,)
+    if args.duration is not None and args.duration <= 0:
+        raise GcsError(f"--duration: must be > 0, got {args.duration:g}")
     results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend,
-                            vehicle=args.vehicle, start=args.start) for k in methods}
+                            vehicle=args.vehicle, start=args.start, formation_level=args.formation_level,
+                            laws=args.laws, duration_s=args.duration) for k in methods}
     summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}
     if len(methods) == 2:
         summary["ratio_improved_to_traditional"] = metrics.ratios(summary["methods"]["improved"],
@@ -478,7 +489,13 @@ def _fly(args) -> int:
         if not args.quiet:
             report.sim_table({"methods": {"flight": summary["metrics"]}}, report.console(), m)
     print(f"run folder: {out}" + ("" if summary["completed"] else " (flight did not complete)"))
-    return 0 if summary["completed"] else 3
+    if not summary["completed"]:
+        return 3
+    if not summary.get("arrived", False):
+        print(f"gcs: the formation did not arrive at its goal slots within the time limit "
+              f"(sim.duration_s = {m.sim.duration_s:g} s)", file=sys.stderr)
+        return 4
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,7 @@ class FlightTick:
         self.t_formation = 0.0                 # mission time the formation phase began
         self.v_cmd = np.zeros((self.n, 3))     # this tick's setpoints (n, 3) NED m/s
         self.ages_s = np.zeros(self.n)         # each vehicle's position age, mission s
+        self.arrived_s: float | None = None   # formation time the formation arrived; None: not (yet)
         self.violations: list[str] = []
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety_response)
 
@@ -99,17 +100,25 @@ class FlightTick:
                                             px4.mode_name))
             self.replan.step(c, pos, tm, self.event, lambda tm_s, tables: self.rec.record.tables.append((tm_s, tables)))
         fresh = self.ages_s <= max(TRACK_FRESH_S, 3.0 / self.rate)       # the tracking stage acts on these
-        v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], self.adjacency(), fresh, stopping=not flying)
+        adjacency = self.adjacency()
+        v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], adjacency, fresh, stopping=not flying)
         for note in notes:
             self.event(note)
+        while c.sidestepped:
+            self.rec.record.tables.append(c.sidestepped.pop(0))
         self.v_cmd = np.column_stack([c.sp, vz])
         if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
             self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, diag.zeta_sf_m, diag.cross_track_m,
                             c.obs.moving_at(tm), np.linalg.norm(c.cst.w_avoid_m_s, axis=1))
-            done = c.at_goal(vel[:, :2])
+            active = np.array([self.sup.live(i) for i in range(self.n)])
+            done = c.at_goal(pos[:, :2], vel[:, :2], active)
             if done or tm > self.m.sim.duration_s:
                 self.sup.phase = Phase.ARRIVED
-                self.event("goal reached" if done else f"mission time {self.m.sim.duration_s:g} s over: stopping")
+                if done:
+                    self.arrived_s = tm
+                    self.rec.record.arrived_s = tm
+                self.event("the formation has arrived: every vehicle settled at its slot at the goal" if done else
+                           f"mission time limit {self.m.sim.duration_s:g} s: the formation has NOT arrived; stopping")
         return diag.zeta_sf_m
 
     def adjacency(self) -> np.ndarray:

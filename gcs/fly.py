@@ -303,7 +303,8 @@ class Flight:
 def run_summary(mission: Mission, sup: Supervisor, tick: FlightTick, lateness_s: list[float], out: Path) -> dict:
     """The run's summary.json fields that the flight's state gives (names, not indices)."""
     names = [v.id for v in mission.vehicles]
-    return {"completed": sup.phase == Phase.DONE, "run_dir": str(out),
+    return {"completed": sup.phase == Phase.DONE, "arrived": tick.arrived_s is not None,
+            "arrival_s": None if tick.arrived_s is None else round(tick.arrived_s, 2), "run_dir": str(out),
             "lost": [names[i] for i in sorted(sup.lost)], "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
             "safety_violations": tick.violations, "safety_warnings": tick.warnings,
             "tick_lateness_ms": lateness_summary_ms(lateness_s), "velocity_response_s": tick.response.summary(),

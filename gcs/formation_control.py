@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs.control import formation_level as fl
 from gcs.control.response import GuardResponse
 from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
@@ -20,10 +21,6 @@ from gcs.mission import Mission
 
 if TYPE_CHECKING:
     from gcs.mission import Obstacle
-
-ARRIVED_M = 1.0           # the leader this close to its path's end, and
-ARRIVED_M_S = 0.5         # slower than this, has reached the goal
-
 
 class FormationControl:
     """tables: the planned paths; pos_xy, vel_xy (n, 2) NED m, m/s: the state the formation
@@ -40,6 +37,10 @@ class FormationControl:
         self.track_i = np.zeros(len(pos_xy))     # gcs.control.track's integral
         self.sp = vel_xy.copy()                  # the last horizontal setpoint (n, 2)
         self.speed_scale = 1.0                   # the formation's speed, ramped to zero once it has arrived
+        self.level = fl.of_mission(mission)      # the formation level (gcs.control.formation_level)
+        self.next_decision_s = 0.0
+        self.settled_s = 0.0                     # how long every vehicle has been at its goal slot
+        self.sidestepped: list[tuple[float, PathTables]] = []   # (formation time, tables) of each sidestep
 
     def step(self, tm_s: float, pos_xy: np.ndarray, vel_xy: np.ndarray, adjacency: np.ndarray,
              fresh: np.ndarray, stopping: bool) -> tuple[np.ndarray, Diag, list[str]]:
@@ -50,6 +51,10 @@ class FormationControl:
         at the setpoint's slew rate (a straight-line stop from a turn near an obstacle ran
         UAV1 inside O2's safe radius)."""
         gains, dt = self.gains, 1.0 / self.rate
+        notes: list[str] = []
+        if tm_s >= self.next_decision_s - 1e-9 and not stopping:
+            notes += self._decide(tm_s, pos_xy, fresh)
+            gains = self.gains
         if stopping:
             self.speed_scale = max(0.0, self.speed_scale - gains.track_slew_m_s2 / gains.v_des / self.rate)
             gains = replace(gains, speed_scale=self.speed_scale)
@@ -58,14 +63,28 @@ class FormationControl:
         self.sp, self.track_i = track(v_out, vel_xy, self.track_i, self.sp, gains, dt, fresh)
         # again, after tracking; a vehicle fitted slower than the model is braked earlier
         self.sp = guard(tm_s, self.sp, pos_xy, vel_xy, self.obs, gains, response_s=self.response.response_s)
-        notes = self.response.step(self.sp, vel_xy, dt, fresh)
+        notes += self.response.step(self.sp, vel_xy, dt, fresh)
         return v_out, diag, notes
 
-    def at_goal(self, vel_xy: np.ndarray) -> bool:
-        """The leader is at its path's end and has (nearly) stopped."""
-        s = self.tables.s_m
-        return bool(s[-1] - s[self.cst.idx[self.leader]] < ARRIVED_M
-                    and np.linalg.norm(vel_xy[self.leader]) < ARRIVED_M_S)
+    def _decide(self, tm_s: float, pos_xy: np.ndarray, active: np.ndarray) -> list[str]:
+        """The formation level's decision (every fl.UPDATE_S): the pace into the gains, the
+        moving obstacles' field reach into the obstacles, a sidestep into the tables."""
+        self.next_decision_s = tm_s + fl.UPDATE_S
+        dec, new = self.level.update(tm_s, pos_xy, self.tables, self.cst.idx, active)
+        self.gains = replace(self.gains, pace=self.level.pace)
+        self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
+        if new is None:
+            return []
+        self.swap(new, pos_xy, replanned=False)
+        self.sidestepped.append((tm_s, new))
+        return [f"the formation sidesteps {fl.describe(dec)}"]
+
+    def at_goal(self, pos_xy: np.ndarray, vel_xy: np.ndarray, active: np.ndarray) -> bool:
+        """Every active vehicle has been settled at its slot at the goal for fl.ARRIVED_HOLD_S
+        (gcs.control.formation_level.at_goal_slots); called once per tick."""
+        here = fl.at_goal_slots(pos_xy, vel_xy, self.tables, active, self.leader, self.offsets)
+        self.settled_s = self.settled_s + 1.0 / self.rate if here else 0.0
+        return self.settled_s >= fl.ARRIVED_HOLD_S - 1e-9
 
     def progress_m(self) -> tuple[float, float]:
         """(the leader's arc length so far, the path's length), m."""
@@ -73,12 +92,18 @@ class FormationControl:
 
     def known(self, obstacles: Iterable[Obstacle]) -> None:
         """Avoid these static obstacles from now on (a pop-up just became known)."""
-        self.obs = Obstacles.of(obstacles, self.m.moving_obstacles, self.m.control.clearance_m)
+        reach = self.obs.moving_r_max_m
+        obs = list(obstacles)
+        self.obs = Obstacles.of(obs, self.m.moving_obstacles, self.m.control.clearance_m)._replace(moving_r_max_m=reach)
+        self.level.known(fl.static_of(obs, self.m.control.clearance_m))
 
-    def swap(self, tables: PathTables, pos_xy: np.ndarray) -> None:
-        """Fly re-planned paths from here: every vehicle re-synchronised onto them."""
+    def swap(self, tables: PathTables, pos_xy: np.ndarray, replanned: bool = True) -> None:
+        """Fly new paths from here (re-planned, or the formation level's sidestep): every
+        vehicle re-synchronised onto them."""
         self.tables = tables
         self.cst = resync(tables, pos_xy, self.cst)
+        if replanned:
+            self.level.replanned()
 
 
 def plan_and_warm(mission: Mission, offsets: np.ndarray, gains: Gains) -> PathTables:

@@ -16,9 +16,9 @@ HOLD_S = 2.0
 FINAL_WINDOW_S = 1.0          # final_error_m: the median over the last this long
 
 
-def convergence_time(t_s: np.ndarray, err_m: np.ndarray) -> float | None:
-    """First time after which err stays below CONVERGED_M for HOLD_S; None if never."""
-    below = err_m < CONVERGED_M
+def convergence_time(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = CONVERGED_M) -> float | None:
+    """First time after which err stays below threshold_m for HOLD_S; None if never."""
+    below = err_m < threshold_m
     for k in np.flatnonzero(below & ~np.concatenate([[False], below[:-1]])):
         end = np.searchsorted(t_s, t_s[k] + HOLD_S)
         if end <= len(t_s) and below[k:end].all() and t_s[min(end, len(t_s) - 1)] - t_s[k] >= HOLD_S - 1e-9:
@@ -142,6 +142,9 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
     ach_acc = np.linalg.norm(np.diff(res.vel_m_s, axis=0), axis=2) / dt[:, None] if len(dt) else np.zeros((1, len(ids)))
     cmd_speed = np.linalg.norm(res.cmd_m_s, axis=2)
     quiet = steady(res, mission)
+    split = phases(res, mission)
+    gathered = split["gathering_s"]
+    hold = res.t_s >= res.t_s[0] + gathered if gathered is not None else np.zeros(len(res.t_s), bool)
     # the final error: the median over the last FINAL_WINDOW_S, since one noisy progress sample
     # at the path's end turns the leader's frame (1 m at a 20 m offset for 3 degrees)
     last = res.t_s >= res.t_s[-1] - FINAL_WINDOW_S
@@ -158,6 +161,10 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
         out[vid] = {
             "formation_error_rms_m": round(float(np.sqrt(np.mean(err[sel, i] ** 2))), 4) if settled else None,
             "formation_error_rms_whole_m": round(float(np.sqrt(np.mean(err[:, i] ** 2))), 4),
+            "formation_error_max_whole_m": round(float(err[:, i].max()), 4),
+            "formation_error_rms_holding_m": round(float(np.sqrt(np.mean(err[hold, i] ** 2))), 4)
+            if hold.any() else None,
+            "formation_error_max_holding_m": round(float(err[hold, i].max()), 4) if hold.any() else None,
             "final_error_m": round(float(np.median(err[last, i])), 4),
             "steady_error_max_m": round(float(err[quiet, i].max()), 4) if quiet.any() else None,
             "converged_after_s": _round(convergence_after(res.t_s, err[:, i])),
@@ -174,19 +181,75 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
             "cross_track_rms_m": round(float(np.sqrt(np.mean(res.cross_m[sel, i] ** 2))), 4) if settled else None,
         }
     found = violations(res, mission, clear)
-    return {"vehicles": out, "leader": ids[mission.leader_index], "control_rate_hz": res.control_rate_hz,
+    return {"vehicles": out, "phases": split, "leader": ids[mission.leader_index],
+            "control_rate_hz": res.control_rate_hz,
             "seed": res.seed, "settle_s": settle_s, "violations": len(found), "violation_list": found,
             "events": [f"{t:.2f} s: {e}" for t, e in res.events]}
+
+
+GATHERED_M = 2.0              # every follower's |zeta| under this: the formation has gathered
+ENCOUNTER_PAD_M = 20.0        # a vehicle within a moving obstacle's influence radius plus this: an encounter
+REFORMED_M = 2.0              # after an encounter, every follower under this for HOLD_S: re-formed
+
+
+def phases(res: SimResult, mission: Mission) -> dict:
+    """The run split by state, nothing excluded inside either part: gathering, from the start
+    until every follower's formation error first falls under GATHERED_M (0 for a mission
+    that starts in formation), then holding, from there to the end of the run (the run ends
+    when the formation arrives, or at the time limit). Followers' error RMS and maximum over
+    holding and over the whole flight; within holding, the RMS during encounters (some
+    vehicle within a moving obstacle's influence radius plus ENCOUNTER_PAD_M) and outside
+    them; each encounter's time to re-form (from its end until every follower is under
+    REFORMED_M for HOLD_S; None if never); arrival (SimResult.arrived_s) and the leader's
+    distance to its goal at the end. Every figure names its span in its key."""
+    t = res.t_s
+    fol = [i for i in range(len(mission.vehicles)) if i != mission.leader_index]
+    err = np.linalg.norm(res.zeta_m[:, fol], axis=2) if fol else np.zeros((len(t), 0))    # (T, followers)
+    worst = err.max(axis=1) if fol else np.zeros(len(t))
+    under = np.flatnonzero(worst < GATHERED_M)
+    k0 = int(under[0]) if len(under) else None
+    hold = np.zeros(len(t), bool)
+    if k0 is not None:
+        hold[k0:] = True
+    near = np.zeros(len(t), bool)
+    for j, mv in enumerate(mission.moving_obstacles):
+        d = np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2).min(axis=1)
+        near |= d < mv.influence_m + ENCOUNTER_PAD_M
+    reform = []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):        # samples a .. b-1 in an encounter
+        settled = convergence_time(t[b - 1:], worst[b - 1:], threshold_m=REFORMED_M) if b - 1 < len(t) else None
+        reform.append(None if settled is None else round(float(settled - t[b - 1]), 2))
+    tables = getattr(res, "tables", None)
+    goal = tables[-1][1].points_m[mission.leader_index, -1] if tables else np.asarray(mission.goal_m)
+    arrived_s = getattr(res, "arrived_s", None)
+
+    def rms(sel: np.ndarray) -> float | None:
+        return round(float(np.sqrt(np.mean(err[sel] ** 2))), 4) if fol and sel.any() else None
+
+    def peak(sel: np.ndarray) -> float | None:
+        return round(float(err[sel].max()), 4) if fol and sel.any() else None
+
+    return {"gathering_s": None if k0 is None else round(float(t[k0] - t[0]), 2),
+            "holding_rms_m": rms(hold), "holding_max_m": peak(hold),
+            "whole_rms_m": rms(np.ones(len(t), bool)), "whole_max_m": peak(np.ones(len(t), bool)),
+            "holding_encounter_rms_m": rms(hold & near), "holding_outside_rms_m": rms(hold & ~near),
+            "encounters": len(reform), "reform_s": reform,
+            "arrived": arrived_s is not None,
+            "arrival_s": None if arrived_s is None else round(arrived_s, 2),
+            "end_s": round(float(t[-1]), 2),
+            "leader_to_goal_m": round(float(np.linalg.norm(res.pos_m[-1, mission.leader_index] - goal)), 3)}
 
 
 def _round(x: float | None, nd: int = 3) -> float | None:
     return None if x is None else round(x, nd)
 
 
-def ratios(improved: dict, traditional: dict) -> dict:
-    """improved / traditional formation error RMS per vehicle (None where a run ended before settling)."""
+def ratios(improved: dict, traditional: dict, key: str = "formation_error_rms_whole_m") -> dict:
+    """improved / traditional formation error RMS per vehicle over the whole flight (key:
+    another per-vehicle figure; None where either run lacks it)."""
     def ratio(vid: str) -> float | None:
-        a = improved["vehicles"][vid]["formation_error_rms_m"]
-        b = traditional["vehicles"][vid]["formation_error_rms_m"]
+        a = improved["vehicles"][vid][key]
+        b = traditional["vehicles"][vid][key]
         return None if a is None or b is None else round(a / max(b, 1e-9), 4)
     return {vid: ratio(vid) for vid in improved["vehicles"]}

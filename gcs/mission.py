@@ -146,6 +146,12 @@ class ControlParams:
     separation_guard: bool = True      # braking guard between every pair of vehicles, not only neighbours
     # outward command per m inside the guard's gap, 1/s (gcs.control.avoid.braking_guard)
     guard_recover_1_s: float = 2.0
+    # the formation evades as one body (gcs.control.formation_level): "sidestep", "timing" or "off"
+    formation_level: str = "sidestep"
+    # the coordinator's proportional term on along-track errors beyond 4 m, 1/s (0: eq. 19 as printed)
+    catch_up_1_s: float = 0.5
+    # a follower over 1 m from its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
+    join_kp: float = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -503,7 +509,9 @@ def _control(o: Obj) -> ControlParams:
                       moving_rule=o.str("moving_rule", "front", choices=("front", "printed")),
                       moving_turn=o.str("moving_turn", "behind", choices=("behind", "printed")),
                       moving_evasion=o.bool("moving_evasion", True), separation_guard=o.bool("separation_guard", True),
-                      guard_recover_1_s=o.nonneg("guard_recover_1_s", 2.0))
+                      guard_recover_1_s=o.nonneg("guard_recover_1_s", 2.0),
+                      formation_level=o.str("formation_level", "sidestep", choices=("sidestep", "timing", "off")),
+                      catch_up_1_s=o.nonneg("catch_up_1_s", 0.5), join_kp=o.nonneg("join_kp", 0.5))
     o.done()
     return c
 

@@ -43,6 +43,7 @@ class FlightRecord:
     avoid: list = field(default_factory=list)
     tables: list = field(default_factory=list)
     events: list = field(default_factory=list)
+    arrived_s: float | None = None        # when the formation arrived (formation time); None: it did not
 
     def result(self, t0_s: float = 0.0) -> SimResult:
         """The record as a SimResult (method "flight"); events moved onto formation time
@@ -61,7 +62,7 @@ class FlightRecord:
                          cmd_m_s=np.array(self.cmd), zeta_m=np.array(self.zeta), cross_m=np.array(self.cross),
                          moving_m=np.array(self.moving), avoid_m_s=np.array(self.avoid),
                          max_accel_m_s2=dv.max(axis=0) if len(dv) else np.zeros(vel.shape[1]),
-                         tables=self.tables, events=events)
+                         tables=self.tables, events=events, arrived_s=self.arrived_s)
 
 
 class Recorder:

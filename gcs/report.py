@@ -74,24 +74,27 @@ def _ratio(v: float, base: float) -> str:
 
 
 def sim_table(summary: dict, console: Console, mission: Mission) -> None:
-    """One table per method and vehicle, then the improved/traditional ratio."""
+    """One table per method and vehicle, its phases (gcs.metrics.phases), then the
+    improved/traditional ratio. Every error column names its span: holding (from the
+    gathering to the end of the run) or the whole flight."""
     for method, m in summary["methods"].items():
-        t = Table(title=f"{method} (seed {m['seed']}, control {m['control_rate_hz']:g} Hz; error RMS after "
-                        f"{m['settle_s']:g} s and over the whole flight; clearance to the nearest safe radius, "
+        ph = m["phases"]
+        t = Table(title=f"{method} (seed {m['seed']}, control {m['control_rate_hz']:g} Hz; formation error over "
+                        f"the holding phase and over the whole flight; clearance to the nearest safe radius, "
                         f"negative inside)", title_justify="left")
-        for col in ("vehicle", "err RMS settled (m)", "whole (m)", "max (m)", "at end (m)", "converged for good (s)",
-                    "min to vehicle (m)", "min clearance (m)", "max speed (m/s)", "max accel (m/s2)",
-                    "cross-track RMS (m)"):
+        for col in ("vehicle", "err RMS holding (m)", "err max holding (m)", "err RMS whole (m)",
+                    "err max whole (m)", "at the end (m)", "min to vehicle (m)", "min clearance (m)",
+                    "max speed (m/s)", "max accel (m/s2)"):
             t.add_column(col, justify="right" if col != "vehicle" else "left")
         for vid, v in m["vehicles"].items():
             closest = min(v["clearance_m"].items(), key=lambda kv: kv[1]) if v.get("clearance_m") else None
-            conv = v.get("converged_after_s")
-            t.add_row(vid + (" (leader)" if vid == m["leader"] else ""), _f2(v['formation_error_rms_m']),
-                      f"{v['formation_error_rms_whole_m']:.2f}", _f2(v['formation_error_max_m']),
-                      f"{v['final_error_m']:.2f}", "-" if conv is None else f"{conv:.1f}",
+            t.add_row(vid + (" (leader)" if vid == m["leader"] else ""), _f2(v["formation_error_rms_holding_m"]),
+                      _f2(v["formation_error_max_holding_m"]), f"{v['formation_error_rms_whole_m']:.2f}",
+                      f"{v['formation_error_max_whole_m']:.2f}", f"{v['final_error_m']:.2f}",
                       f"{v['min_vehicle_distance_m']:.1f}", f"{closest[1]:.1f} ({closest[0]})" if closest else "-",
-                      f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}", _f2(v['cross_track_rms_m']))
+                      f"{v['max_speed_m_s']:.2f}", f"{v['max_accel_m_s2']:.2f}")
         console.print(t)
+        console.print(phases_line(ph))
         if "violations" in m:
             listed = "".join(f"\n    {v}" for v in m["violation_list"])
             console.print(f"  safety: {m['violations']} violation(s)" + listed,
@@ -99,8 +102,23 @@ def sim_table(summary: dict, console: Console, mission: Mission) -> None:
         for e in m["events"]:
             console.print(f"  {e}", style="dim")
     if "ratio_improved_to_traditional" in summary:
-        console.print("formation error RMS, improved / traditional: " + ", ".join(
+        console.print("formation error RMS over the whole flight, improved / traditional: " + ", ".join(
             f"{k} {_f2(v)}" for k, v in summary["ratio_improved_to_traditional"].items()))
+
+
+def phases_line(ph: dict) -> str:
+    """The run's phases in one line (gcs.metrics.phases)."""
+    arrived = f"arrived at {ph['arrival_s']:.1f} s" if ph["arrived"] else \
+        f"NOT ARRIVED by the time limit ({ph['end_s']:.0f} s; leader {ph['leader_to_goal_m']:.1f} m from its goal)"
+    reform = ", ".join("never" if r is None else f"{r:.1f} s" for r in ph["reform_s"]) or "-"
+    return (f"  {arrived}; gathering {_f1(ph['gathering_s'])} s; followers' error over the holding phase: "
+            f"RMS {_f2(ph['holding_rms_m'])} m, max {_f2(ph['holding_max_m'])} m (in encounters "
+            f"{_f2(ph['holding_encounter_rms_m'])}, outside {_f2(ph['holding_outside_rms_m'])}); whole flight RMS "
+            f"{_f2(ph['whole_rms_m'])} m; re-formed after each of {ph['encounters']} encounter(s): {reform}")
+
+
+def _f1(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
 
 
 async def live_status(flight: Flight) -> None:
@@ -155,18 +173,22 @@ def _f2(x: float | None) -> str:
 
 
 def sweep_table(summary: list[dict], console: Console) -> None:
-    """`gcs sweep`'s table: one row per mission and method (gcs.sweep.summarise)."""
-    t = Table(title="sweep (clearance to the safe radius: negative = inside it)", title_justify="left")
+    """`gcs sweep`'s table: one row per mission and method (gcs.sweep.summarise). Followers'
+    formation error: holding phase (worst run's RMS and maximum), whole flight (median RMS)."""
+    t = Table(title="sweep (clearance to the safe radius: negative = inside it; followers' formation error: "
+                    "holding = from the gathering to the arrival)", title_justify="left")
     cols = [("mission", "mission", "{}"), ("method", "method", "{}"), ("runs", "runs", "{}"),
+            ("arrived", "arrived", "{}"), ("arrival max (s)", "arrival_max_s", "{:.0f}"),
             ("with violation", "runs_with_violation", "{}"), ("static clear. (m)", "min_clearance_static_m", "{:.1f}"),
             ("moving clear. (m)", "min_clearance_moving_m", "{:.1f}"), ("min sep. (m)", "min_separation_m", "{:.1f}"),
-            ("err RMS whole (m)", "err_rms_whole_median_m", "{:.2f}"),
-            ("err RMS settled (m)", "err_rms_settled_median_m", "{:.2f}"),
-            ("err at end max (m)", "err_final_max_m", "{:.2f}"),
+            ("gathering max (s)", "gathering_max_s", "{:.1f}"),
+            ("holding RMS max (m)", "holding_rms_max_m", "{:.2f}"),
+            ("holding max (m)", "holding_max_m", "{:.2f}"),
+            ("whole RMS median (m)", "err_rms_whole_median_m", "{:.2f}"),
             ("errors", "errors", "{}")]
     for label, _, _ in cols:
         t.add_column(label, justify="left" if label in ("mission", "method") else "right")
     for r in summary:
-        t.add_row(*("-" if r[k] is None else f.format(r[k]) for _, k, f in cols),
-                  style="red" if r["runs_with_violation"] or r["errors"] else None)
+        bad = r["runs_with_violation"] or r["errors"] or r["arrived"] < r["runs"] - r["errors"]
+        t.add_row(*("-" if r[k] is None else f.format(r[k]) for _, k, f in cols), style="red" if bad else None)
     console.print(t)

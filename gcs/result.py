@@ -29,3 +29,13 @@ class SimResult:
     max_accel_m_s2: np.ndarray = field(default_factory=_empty)  # (n,) at the physics rate (sim), from telemetry (fly)
     tables: list = field(default_factory=list)       # (t_s, PathTables) per plan, first at 0
     events: list = field(default_factory=list)       # (t_s, text)
+    pace: list = field(default_factory=list)         # (t_s, pace, the lag's pace, cleared, margin m) per
+                                                     # formation-level decision (gcs.control.formation_level)
+    arrived_s: float | None = None                   # when the formation arrived; None: the time limit came first
+
+    def truncate(self, ticks: int) -> None:
+        """Keep the first `ticks` rows of every per-tick array (a run that arrived early)."""
+        for name in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "avoid_m_s"):
+            a = getattr(self, name)
+            if a is not None and len(a) > ticks:
+                setattr(self, name, a[:ticks])

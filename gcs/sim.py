@@ -8,16 +8,19 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gcs.control import formation_level as fl
 from gcs.control.step import (
     CtrlState,
     Diag,
     Gains,
     Obstacles,
     control_step,
+    empty_state,
     guard,
     initial_state,
     kernel_inputs,
     resync,
+    typed_state,
 )
 from gcs.control.track import track
 from gcs.errors import GcsError
@@ -29,17 +32,32 @@ from px4wire import physics
 
 def simulate(mission: Mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
              dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
-             vehicle: str = "px4", start: str = "mission") -> SimResult:
+             vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
+             laws: str = "ours") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
     mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
     "compiled" runs the loop in gcs._simkernel; "numpy" steps px4wire.physics.step and
     control_step from Python (the reference: the same draws, the same result). vehicle
     "px4" (default) flies px4wire.physics' PX4-like model, so that sim predicts flight;
-    "paper" the paper's double integrator (eq. 1-2) under the mission's a_max and v_max.
+    "paper" the paper's double integrator (eq. 1-2): x' = v, v' = u, |u| <= a_max, |v| <=
+    v_max (the mission's), u driving v to V_out within one control period.
+    laws "ours" (default) flies the controller as gcs fly does; "printed" the paper's laws
+    exactly as printed (Gains.printed; no formation level, no clearance margin, no
+    tracking stage, the follower paths offset without the formation's sidestep).
     start "mission" (default) starts every vehicle at its velocity_m_s (the paper's initial
-    conditions, section 4); "hover" at rest, as gcs fly starts the formation after takeoff."""
+    conditions, section 4); "hover" at rest, as gcs fly starts the formation after takeoff.
+    The run lasts until the formation has arrived (every vehicle settled at its slot at the
+    goal, gcs.control.formation_level.at_goal_slots) or the duration (default the mission's
+    sim.duration_s) is over, whichever comes first: SimResult.arrived_s says which.
+    formation_level: the formation-level layer's mode (default the mission's
+    control.formation_level; gcs.control.formation_level.MODES)."""
     if vehicle not in ("px4", "paper"):
         raise ValueError(f"unknown vehicle model {vehicle!r} (px4 or paper)")
+    if laws not in ("ours", "printed"):
+        raise ValueError(f"unknown laws {laws!r} (ours or printed)")
+    if laws == "printed":
+        mission = replace(mission, control=replace(mission.control, formation_level="off", clearance_m=0.0))
+        formation_level = "off"
     if start not in ("mission", "hover"):
         raise ValueError(f"unknown start {start!r} (mission or hover)")
     seed = mission.noise.seed if seed is None else seed
@@ -55,15 +73,15 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
     vel0 = np.array([v.velocity_m_s for v in mission.vehicles]) * (start == "mission")
     g = Gains.of(mission)
     clearance = mission.control.clearance_m
-    if vehicle == "paper":        # the paper's vehicle and laws as printed: it flies V_out (eq. 1-2), so
-        g = replace(g, track_kp=0.0, track_ki_1_s=0.0)     # no tracking stage, and R_min is the safe radius
-        clearance = 0.0
+    if laws == "printed":
+        g = g.printed()
     run = _Run(mission, method, g, np.random.default_rng(seed), offsets, alt, leader, dt, every,
                int(round(duration / dt)), SimResult(method, seed, rate, tables=[(0.0, tables)]),
                physics.State(np.column_stack([pos0, -alt]), np.column_stack([vel0, np.zeros(n)])),
                initial_state(tables, pos0, vel0, mission.control.l1_m), vel0.copy(), tables,
                Obstacles.of(mission.obstacles, mission.moving_obstacles, clearance),
-               sorted(mission.popup_obstacles, key=lambda o: o.known_at_s), vehicle, clearance)
+               sorted(mission.popup_obstacles, key=lambda o: o.known_at_s), vehicle, clearance,
+               fl.of_mission(mission, formation_level), max(1, int(round(fl.UPDATE_S * rate))))
     run.state = physics.cruising(run.state, run.vp)
     if backend == "compiled":
         _loop_compiled(run)
@@ -96,13 +114,17 @@ class _Run:
     pending: list                          # pop-up obstacles not yet known, by known_at_s
     vehicle: str = "px4"                   # px4wire.physics model
     clearance_m: float = 0.0               # the controller's margin outside safe radii
+    level: fl.FormationLevel | None = None  # the formation-level layer (gcs.control.formation_level)
+    level_every: int = 10                  # its decisions every this many control ticks
+    settled_s: float = 0.0                 # how long the formation has been at its goal slots
 
     @property
     def vp(self) -> physics.VehicleParams:
         if self.vehicle == "px4":
             return physics.VehicleParams()
-        lim = self.mission.limits
-        return physics.VehicleParams.paper(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s)
+        lim = self.mission.limits        # eq. 1-2: u = (V_out - v) / T capped at a_max, T the control period
+        return physics.VehicleParams.paper(a_max_m_s2=lim.a_max_m_s2, v_max_m_s=lim.v_max_m_s,
+                                           tau_s=self.every * self.dt)
 
     @property
     def wind(self) -> np.ndarray:
@@ -120,9 +142,36 @@ class _Run:
             self.tables, self.obs = _replan(self.mission, self.state, self.tables, self.obs, self.leader,
                                             self.offsets, t, pop, self.res, self.clearance_m)
             self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
+            if self.level is not None:
+                self.level.replanned()
+                self.level.known(fl.static_of(self.mission.obstacles_known_at(t), self.mission.control.clearance_m))
 
     def next_event_s(self) -> float:
         return self.pending[0].known_at_s if self.pending else np.inf
+
+    def decide(self, t: float, pos: np.ndarray, vel: np.ndarray, cst: CtrlState) -> tuple[CtrlState, bool]:
+        """The formation-level layer's decision at t on the true state pos, vel (n, 2): the
+        pace into self.g, a sidestep into self.tables (cst resynchronised onto them). Returns
+        (cst, whether the formation has arrived)."""
+        assert self.level is not None
+        active = np.ones(len(pos), bool)
+        heading = float(cst.lead_heading_rad[self.leader]) if self.method == "traditional" else None
+        dec, new = self.level.update(t, pos, self.tables, cst.idx, active, heading)
+        if new is not None:
+            self.tables = new
+            cst = resync(new, pos, cst)
+            self.res.tables.append((t, new))
+            self.res.events.append((t, f"the formation sidesteps {fl.describe(dec)}"))
+        self.g = replace(self.g, pace=self.level.pace)
+        self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
+        self.res.pace.append((t, self.level.pace, dec.lag_pace, dec.cleared, dec.margin_m))
+        at_goal = fl.at_goal_slots(pos, vel, self.tables, active, self.leader, self.offsets, heading)
+        self.settled_s = self.settled_s + fl.UPDATE_S if at_goal else 0.0
+        arrived = self.settled_s >= fl.ARRIVED_HOLD_S - 1e-9
+        if arrived:
+            self.res.arrived_s = t
+            self.res.events.append((t, "the formation has arrived: every vehicle settled at its slot at the goal"))
+        return cst, arrived
 
 
 def _loop_numpy(r: _Run) -> None:
@@ -137,6 +186,10 @@ def _loop_numpy(r: _Run) -> None:
         t = k * r.dt
         if k % r.every == 0:
             r.events_until(t)
+            if (k // r.every) % r.level_every == 0:
+                r.cst, arrived = r.decide(t, r.state.pos_ned_m[:, :2].copy(), r.state.vel_ned_m_s[:, :2].copy(), r.cst)
+                if arrived:
+                    break
             meas_p = r.state.pos_ned_m[:, :2] + r.rng.normal(0.0, sig_p, (n, 2))
             meas_v = r.state.vel_ned_m_s[:, :2] + r.rng.normal(0.0, sig_v, (n, 2))
             r.v_out, r.cst, diag = control_step(t, meas_p, meas_v, r.cst, r.tables, r.obs, r.g, m.adjacency,
@@ -188,11 +241,11 @@ def _loop_compiled(r: _Run) -> None:
                              np.zeros((n, 3)) if s.vel_int_m_s2 is None else s.vel_int_m_s2.copy(),
                              np.zeros(n), r.v_out.astype(float).copy(), (-r.alt).astype(float))
     ctrl = _ctrl_arrays(r.cst, r.v_out)
-    scratch = CtrlState(np.empty(n, np.int64), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+    scratch = empty_state(n)
     diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
     phys = _simkernel.phys_record(r.vp)
     adjacency, offsets = np.ascontiguousarray(m.adjacency, float), np.ascontiguousarray(r.offsets, float)
-    k = 0
+    k, decided, period = 0, -1, r.every * r.level_every
     while k <= r.steps:
         t_event = r.next_event_s()
         k_end = r.steps + 1
@@ -206,6 +259,14 @@ def _loop_compiled(r: _Run) -> None:
             r.events_until(k * r.dt)
             ctrl = _ctrl_arrays(r.cst, ctrl.v_out_m_s)
             continue
+        if k % period == 0 and decided < k:               # the formation level's decision, as the numpy loop's
+            decided = k
+            cst, arrived = r.decide(k * r.dt, body.pos_ned_m[:, :2].copy(), body.vel_ned_m_s[:, :2].copy(), ctrl)
+            ctrl = _ctrl_arrays(cst, ctrl.v_out_m_s)
+            if arrived:
+                res.truncate(k // r.every)
+                break
+        k_end = min(k_end, (k // period + 1) * period)
         k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, body, noise, ctrl, scratch, diag,  # type: ignore[call-arg]
                            *kernel_inputs(r.tables, r.obs, r.g), r.method == "traditional", adjacency, offsets,
                            r.leader, phys, r.wind, trace)
@@ -214,8 +275,7 @@ def _loop_compiled(r: _Run) -> None:
 
 def _ctrl_arrays(cst: CtrlState, v_out: np.ndarray) -> CtrlState:
     """The controller state as the compiled loop updates it in place (its own arrays, typed)."""
-    return CtrlState(cst.idx.astype(np.int64), cst.course_rad.astype(float), cst.w_avoid_m_s.astype(float),
-                     v_out.astype(float))
+    return typed_state(cst._replace(v_out_m_s=v_out))
 
 
 def _replan(mission: Mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop,

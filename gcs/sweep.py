@@ -23,8 +23,10 @@ import numpy as np
 from gcs.errors import GcsError
 
 ROW_FIELDS = ("mission", "method", "seed", "overrides", "error", "violations", "min_clearance_static_m",
-              "min_clearance_moving_m", "min_separation_m", "follower_err_rms_whole_m", "follower_err_rms_settled_m",
-              "follower_err_final_max_m", "follower_err_steady_max_m", "converged_after_s", "max_speed_m_s",
+              "min_clearance_moving_m", "min_separation_m", "arrived", "arrival_s", "leader_to_goal_m",
+              "gathering_s", "follower_err_rms_holding_m", "follower_err_max_holding_m", "follower_err_rms_whole_m",
+              "follower_err_rms_encounter_m", "follower_err_rms_outside_m", "reform_max_s",
+              "follower_err_final_max_m", "follower_err_steady_max_m", "max_speed_m_s",
               "max_cmd_accel_m_s2", "violation_list")
 
 
@@ -127,17 +129,21 @@ def run_one(spec: RunSpec) -> dict:
         c = [c for v in vs.values() for oid, c in v["clearance_m"].items() if oid in ids]
         return round(min(c), 3) if c else None
 
-    conv = [vs[f]["converged_after_s"] for f in followers]
+    ph = met["phases"]
+    reform = ph["reform_s"]
     return {**row, "violations": met["violations"], "min_clearance_static_m": worst(static),
             "min_clearance_moving_m": worst({o.id for o in m.moving_obstacles}),
             "min_separation_m": min((v["min_vehicle_distance_m"] for v in vs.values()
                                      if v["min_vehicle_distance_m"] is not None), default=None),
-            "follower_err_rms_whole_m": _rms([vs[f]["formation_error_rms_whole_m"] for f in followers]),
-            "follower_err_rms_settled_m": _rms([vs[f]["formation_error_rms_m"] for f in followers]),
+            "arrived": int(ph["arrived"]), "arrival_s": ph["arrival_s"], "leader_to_goal_m": ph["leader_to_goal_m"],
+            "gathering_s": ph["gathering_s"], "follower_err_rms_holding_m": ph["holding_rms_m"],
+            "follower_err_max_holding_m": ph["holding_max_m"], "follower_err_rms_whole_m": ph["whole_rms_m"],
+            "follower_err_rms_encounter_m": ph["holding_encounter_rms_m"],
+            "follower_err_rms_outside_m": ph["holding_outside_rms_m"],
+            "reform_max_s": None if not reform or None in reform else max(reform),
             "follower_err_final_max_m": max((vs[f]["final_error_m"] for f in followers), default=None),
             "follower_err_steady_max_m": max((vs[f]["steady_error_max_m"] for f in followers
                                               if vs[f]["steady_error_max_m"] is not None), default=None),
-            "converged_after_s": None if (not conv or None in conv) else max(conv),
             "max_speed_m_s": max(v["max_speed_m_s"] for v in vs.values()),
             "max_cmd_accel_m_s2": max(v["max_cmd_accel_m_s2"] for v in vs.values()),
             "violation_list": "; ".join(met["violation_list"])}
@@ -201,7 +207,7 @@ def csv_row(row: dict) -> dict:
     return {k: ("" if row.get(k) is None else row.get(k, "")) for k in ROW_FIELDS}
 
 
-INT_FIELDS = ("seed", "violations")
+INT_FIELDS = ("seed", "violations", "arrived")
 TEXT_FIELDS = ("mission", "method", "overrides", "error", "violation_list")
 
 
@@ -246,11 +252,14 @@ def summarise(rows: list[dict]) -> list[dict]:
 
         out.append({"mission": mission, "method": method, "runs": len(rs), "errors": len(rs) - len(ok),
                     "runs_with_violation": sum(1 for r in ok if r["violations"]),
+                    "arrived": sum(1 for r in ok if r["arrived"]), "arrival_max_s": pick("arrival_s", max),
                     "min_clearance_static_m": pick("min_clearance_static_m", min),
                     "min_clearance_moving_m": pick("min_clearance_moving_m", min),
                     "min_separation_m": pick("min_separation_m", min),
+                    "gathering_max_s": pick("gathering_s", max),
+                    "holding_rms_max_m": pick("follower_err_rms_holding_m", max),
+                    "holding_max_m": pick("follower_err_max_holding_m", max),
                     "err_rms_whole_median_m": pick("follower_err_rms_whole_m", np.median),
-                    "err_rms_settled_median_m": pick("follower_err_rms_settled_m", np.median),
                     "err_final_max_m": pick("follower_err_final_max_m", max),
                     "err_steady_max_m": pick("follower_err_steady_max_m", max)})
     return out

@@ -158,7 +158,7 @@ def test_control_step_is_per_vehicle_independent_of_ordering_and_respects_limits
     perm = np.array([2, 0, 3, 1])
     tab_p = type(tables)(tables.points_m[perm], tables.tangents[perm], tables.s_m, tables.leader,
                          tuple(tables.curves[k] for k in perm), tables.folded[perm])
-    st_p = CtrlState(st.idx[perm], st.course_rad[perm], st.w_avoid_m_s[perm], st.v_out_m_s[perm])
+    st_p = CtrlState(*(a[perm] for a in st))
     v2, _, d2 = control_step(3.0, pos[perm], vel[perm], st_p, tab_p, obs, g, adj[np.ix_(perm, perm)],
                              offsets[perm], int(np.flatnonzero(perm == 0)[0]), 0.02)
     np.testing.assert_allclose(v2, v1[perm], atol=1e-9)
@@ -483,6 +483,7 @@ def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenari
     from gcs.sim import simulate
 
     doc = json.loads((Path(__file__).resolve().parents[1] / f"missions/scenarios/{scenario}.json").read_text())
+    doc["control"]["formation_level"] = "off"      # the per-vehicle layers acting (the formation level keeps them idle)
     base = mission.parse(doc)
     doc["control"][field] = value
     m = mission.parse(doc)

@@ -32,7 +32,7 @@ def test_the_wheel_carries_the_missions_and_the_page_and_installs_both_commands(
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert wheel.name.startswith(f"formation_gcs-{version}-")
     assert "gcs/missions/paper.json" in names and len([n for n in names if n.startswith("gcs/missions/scenarios/")
-                                                       and n.endswith(".json")]) == 14
+                                                       and n.endswith(".json")]) == 18
     assert {"gcs/web/static/index.html", "gcs/web/static/map.js", "gcs/web/static/map.css",
             "gcs/mission.schema.json"} <= names
 

@@ -13,7 +13,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from gcs.control import avoid, pathfollow, step
+from gcs.control import avoid, coordinate, pathfollow, step
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step
 from gcs.formation import follower_tables
 from gcs.planning.hermite import HermitePath
@@ -25,7 +25,7 @@ TABLES = follower_tables(LEADER, OFFSETS)
 N_S = TABLES.points_m.shape[1]
 BASE = dict(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, coord_gain_1_m=1.0, rep_b=1.0,
             rep_c_m=5.0, rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=50.0, mov_c_m=10.0,
-            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5)
+            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5, catch_up_1_s=0.5, join_kp=0.5)
 # the settings each case runs under: (method, rule, turn, guard, evade, speed rule, separation)
 CONFIGS = (("improved", "front", "behind", True, True, "shared_rate", 6.0),
            ("improved", "printed", "printed", False, False, "shared_rate", 0.0),
@@ -53,7 +53,8 @@ def _on_paths(k, rng, spread_m=1.0):
 
 def _state(idx, vel, rng):
     course = np.arctan2(vel[:, 1], vel[:, 0]) + rng.normal(0, 0.2, len(vel))
-    return CtrlState(np.asarray(idx, np.int64), course, rng.normal(0, 0.5, (len(vel), 2)), vel.copy())
+    return CtrlState(np.asarray(idx, np.int64), course, rng.normal(0, 0.5, (len(vel), 2)), vel.copy(),
+                     course[::-1].copy())   # a held heading of no draw of its own: the cases' draws stay as they were
 
 
 def _case(name, pos, vel, st, obs=NO_OBSTACLES, tables=TABLES, offsets=OFFSETS, t_s=5.0, gains=None, leader=0):
@@ -109,7 +110,8 @@ def _aimed_cases():
                        _obstacles(moving=[slower])))
     end = TABLES.points_m[:, -1] + 0.2
     cases.append(_case("stopped at the slots, v_min above the taper", end, np.zeros((3, 2)),
-                       CtrlState(np.full(3, N_S - 1), np.zeros(3), np.zeros((3, 2)), np.full((3, 2), -0.74)),
+                       CtrlState(np.full(3, N_S - 1), np.zeros(3), np.zeros((3, 2)), np.full((3, 2), -0.74),
+                                 np.zeros(3)),
                        gains=dict(v_min=1.0)))
     pos, vel = _on_paths(300, rng, 0.2)
     pos[1] = pos[0] + np.array([4.0, 6.0])
@@ -120,6 +122,17 @@ def _aimed_cases():
     st = st._replace(w_avoid_m_s=np.array([[9.0, 2.0], [-1.0, 0.5], [0.2, 0.1]]),
                      v_out_m_s=np.array([[0.0, 0.0], [-6.0, 2.0], [5.0, 5.0]]))
     cases.append(_case("caps: over v_max, the rate limit", pos, vel, st))
+    pos, vel = _on_paths(180, rng, 3.0)
+    vel[0] *= 0.1                                                           # the leader slow: its heading held
+    cases.append(_case("the formation waits: pace 0.2, followers off their slots", pos, vel,
+                       _state([180, 170, 190], vel, rng), gains=dict(pace=0.2)))
+    cases.append(_case("the formation hurries: pace 1.4", pos, vel, _state([180, 190, 170], vel, rng),
+                       gains=dict(pace=1.4)))
+    t180 = TABLES.tangents[:, 180]
+    near = TABLES.points_m[:, 184] + 0.8 * np.stack([-t180[:, 1], t180[:, 0]], axis=1)   # within JOIN_FREE_M, off path
+    near[0] = TABLES.points_m[0, 180]
+    cases.append(_case("the formation waits: followers just beside their paths, a little ahead", near,
+                       1.0 * t180, _state([180, 184, 184], 1.0 * t180, rng), gains=dict(pace=0.2)))
     return cases
 
 
@@ -141,7 +154,7 @@ def _random_cases():
                         centre + rng.normal(0, 20, (2, 2)) - 5.0 * rng.normal(0, 1, (2, 2)), rng.normal(0, 3, (2, 2)),
                         np.array([25.0, 10.0]), np.array([40.0, 30.0]))
         st = CtrlState(rng.integers(0, 150, n) if seed < 6 else np.full(n, n_s - 8), rng.uniform(-np.pi, np.pi, n),
-                       rng.normal(0, 1, (n, 2)), rng.normal(0, 4, (n, 2)))
+                       rng.normal(0, 1, (n, 2)), rng.normal(0, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n))
         case = _case(f"random swarm {seed}", pos, vel, st, obs, tables, offsets, leader=int(rng.integers(0, n)))
         case["adj"] = (rng.random((n, n)) < 0.7).astype(float) * (1.0 - np.eye(n))
         cases.append(case)
@@ -159,6 +172,7 @@ def _gains(config, extra):
 
 def _differs(a, b) -> bool:
     pairs = [(a[0], b[0]), (a[1].course_rad, b[1].course_rad), (a[1].w_avoid_m_s, b[1].w_avoid_m_s),
+             (a[1].lead_heading_rad, b[1].lead_heading_rad),
              (a[2].zeta_sf_m, b[2].zeta_sf_m), (a[2].cross_track_m, b[2].cross_track_m), (a[2].ref_m, b[2].ref_m)]
     return not np.array_equal(a[1].idx, b[1].idx) or any(not np.allclose(x, y, atol=ATOL, rtol=0) for x, y in pairs)
 
@@ -201,7 +215,9 @@ def test_the_aimed_cases_reach_their_branches():
 CONSTANTS = [(pathfollow, "AHEAD_SAMPLES", 200), (pathfollow, "BACK_SAMPLES", 10),
              (pathfollow, "TURN_SPEED_FLOOR_M_S", 1.5), (avoid, "EVADE_LAG", 0.6), (avoid, "EVADE_TIE", 0.05),
              (avoid, "RECOVER_MAX_M_S", 0.5), (avoid, "GUARD_MARGIN_M", 0.7), (avoid, "EVADE_MIN_CLOSING_M_S", 4.5),
-             (step, "OBSTACLE_BRAKE_FRACTION", 0.6), (step, "SEPARATION_BRAKE_FRACTION", 0.3)]
+             (step, "OBSTACLE_BRAKE_FRACTION", 0.6), (step, "SEPARATION_BRAKE_FRACTION", 0.3),
+             (step, "TRADITIONAL_HEADING_MIN_M_S", 0.2), (coordinate, "CROSS_FLOOR_1_S", 0.6),
+             (coordinate, "CATCH_FREE_M", 3.0), (step, "JOIN_FREE_M", 1.5), (step, "JOIN_SPAN_M", 2.0)]
 
 
 @pytest.mark.parametrize("module, name, value", CONSTANTS, ids=[c[1] for c in CONSTANTS])

@@ -71,4 +71,4 @@ def test_a_run_that_ends_before_settling_has_no_settled_figures_and_is_not_an_er
     assert v["formation_error_rms_m"] is None and v["formation_error_max_m"] is None and v["cross_track_rms_m"] is None
     assert v["formation_error_rms_whole_m"] > 0
     row = sweep.run_one(sweep.RunSpec(str(PAPER), 0, "improved", duration_s=5.0))
-    assert row["error"] == "" and row["follower_err_rms_settled_m"] is None and row["follower_err_rms_whole_m"] > 0
+    assert row["error"] == "" and row["arrived"] == 0 and row["follower_err_rms_whole_m"] > 0

@@ -20,7 +20,7 @@ def test_paper_mission_loads(paper_mission):
     assert m.vehicles[0].position_m == (10.0, 0.0) and m.vehicles[2].velocity_m_s == (4.0, 2.0)
     np.testing.assert_array_equal(m.adjacency, np.ones((3, 3)) - np.eye(3))
     assert m.limits.turn_radius_m == pytest.approx(5.0)
-    assert m.sim.dt_s == 0.001 and m.sim.duration_s == 50
+    assert m.sim.dt_s == 0.001 and m.sim.duration_s == 120          # a time limit: the run lasts until it arrives
     assert m.obstacles_known_at(0.0) == m.obstacles
     assert m.obstacles_known_at(1e9)[-1].id == "P1"
     with pytest.raises(Exception):
@@ -125,7 +125,7 @@ def test_bundled_missions_by_name_from_any_folder(tmp_path, monkeypatch):
     here = mission.BUNDLED / "scenarios" / "head_on.json"
     assert mission.resolve("head_on") == mission.resolve("scenarios/head_on") == here
     assert mission.load("head_on").name == "head_on"
-    assert len(mission.bundled()) == 15 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
+    assert len(mission.bundled()) == 19 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
     assert mission.resolve("scenarios") == mission.BUNDLED / "scenarios"           # the bundled folder (gcs sweep)
     doc = json.loads(mission.resolve("paper").read_text())
     doc["name"] = "mine"

@@ -33,8 +33,11 @@ from gcs.control.avoid import (
     RECOVER_MAX_M_S,
     REPULSION_X_FLOOR,
 )
+from gcs.control.coordinate import CATCH_FREE_M, CROSS_FLOOR_1_S
 from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, TURN_SPEED_FLOOR_M_S
 from gcs.control.step import (
+    JOIN_FREE_M,
+    JOIN_SPAN_M,
     OBSTACLE_BRAKE_FRACTION,
     SEPARATION_BRAKE_FRACTION,
     TRADITIONAL_HEADING_MIN_M_S,
@@ -257,12 +260,23 @@ def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets:
 
 
 @njit(cache=True, inline="always")
-def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, gain_1_m: float) -> tuple[float, float]:
-    """V_r = V_d - dv f(e) along V_d (eq. 19, coordinate.coordinate)."""
+def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, g: Any, leader: bool,
+               cross: float, catch_up: float) -> tuple[float, float]:
+    """V_r along V_d: eq. 19 at the formation's pace with the catch-up term, the leader's
+    speed-up scaled by the pace, a floor off the path (coordinate.coordinate)."""
     sp = math.sqrt(vdx * vdx + vdy * vdy)
-    f = 2.0 / (1.0 + math.exp(-gain_1_m * along_error_m)) - 1.0   # coordinate.sigmoid
-    k = delta_v * f / max(sp, EPS)
-    return vdx - k * vdx, vdy - k * vdy
+    pace = g.pace
+    f = 2.0 / (1.0 + math.exp(-g.coord_gain_1_m * along_error_m)) - 1.0   # coordinate.sigmoid
+    extra = catch_up * max(abs(along_error_m) - CATCH_FREE_M, 0.0)
+    if f > 0.0:
+        change = -(delta_v * f + extra)
+    elif leader:
+        change = (delta_v * -f + extra) * min(pace, 1.0)
+    else:
+        change = (delta_v + max(1.0 - pace, 0.0) * sp) * -f + extra
+    floor = max(1.0 - pace, 0.0) * min(CROSS_FLOOR_1_S * cross, sp)
+    k = min(max(pace * sp + change, floor), g.v_max) / max(sp, 1e-9)
+    return k * vdx, k * vdy
 
 
 # --- gcs.control.step ---------------------------------------------------------------------
@@ -296,23 +310,34 @@ def arrival(paths: KernelPaths, i: int, px: float, py: float, remaining: float, 
 
 @njit(cache=True)
 def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets: np.ndarray,
-                       leader: int, taper: np.ndarray, g: Any, traditional: bool, out_vr: np.ndarray) -> None:
-    """V_r (n, 2) into out_vr: eq. 19's coordinator or the traditional baseline (step.reference_velocity)."""
+                       leader: int, taper: np.ndarray, g: Any, traditional: bool, heading: np.ndarray,
+                       cross: np.ndarray, remaining: np.ndarray, paths: KernelPaths, kl: int, out_vr: np.ndarray,
+                       out_heading: np.ndarray) -> None:
+    """V_r (n, 2) into out_vr, the held leader heading (n,) into out_heading: eq. 19's
+    coordinator or the traditional baseline (step.reference_velocity)."""
     n = pos.shape[0]
+    vlx, vly = vel[leader, 0], vel[leader, 1]
+    held = math.atan2(vly, vlx) if math.sqrt(vlx * vlx + vly * vly) > TRADITIONAL_HEADING_MIN_M_S else heading[leader]
+    out_heading[:] = held
     if not traditional:
         for i in range(n):
             dv = g.delta_v * g.speed_scale * taper[i]
-            out_vr[i, 0], out_vr[i, 1] = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g.coord_gain_1_m)
+            cu = g.catch_up_1_s if remaining[i] >= g.arrive_m else 0.0
+            vx, vy = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g, i == leader, cross[i], cu)
+            ex, ey = paths.points_m[i, kl, 0] - pos[i, 0], paths.points_m[i, kl, 1] - pos[i, 1]
+            w = min(max((math.sqrt(ex * ex + ey * ey) - JOIN_FREE_M) / JOIN_SPAN_M, 0.0), 1.0)
+            if i == leader or g.join_kp <= 0.0:
+                w = 0.0
+            jx, jy = g.pace * vd[i, 0] + g.join_kp * ex, g.pace * vd[i, 1] + g.join_kp * ey
+            out_vr[i, 0], out_vr[i, 1] = (1.0 - w) * vx + w * jx, (1.0 - w) * vy + w * jy
         return
-    vlx, vly = vel[leader, 0], vel[leader, 1]
-    nl = max(math.sqrt(vlx * vlx + vly * vly), TRADITIONAL_HEADING_MIN_M_S)
-    lx, ly = vlx / nl, vly / nl
+    lx, ly = math.cos(held), math.sin(held)
     for i in range(n):
         sx = pos[leader, 0] + offsets[i, 0] * lx + offsets[i, 1] * -ly       # formation.from_sf
         sy = pos[leader, 1] + offsets[i, 0] * ly + offsets[i, 1] * lx
         out_vr[i, 0] = vlx + g.kp_traditional * (sx - pos[i, 0])
         out_vr[i, 1] = vly + g.kp_traditional * (sy - pos[i, 1])
-    out_vr[leader, 0], out_vr[leader, 1] = vd[leader, 0], vd[leader, 1]
+    out_vr[leader, 0], out_vr[leader, 1] = g.pace * vd[leader, 0], g.pace * vd[leader, 1]
 
 
 @njit(cache=True)
@@ -395,13 +420,14 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
     (a CtrlState of arrays), the diagnostics into diag (a Diag)."""
     g = gains[0]
     n = pos.shape[0]
-    taper = np.empty(n)
+    taper, rem = np.empty(n), np.empty(n)
     vd, vr = np.empty((n, 2)), np.empty((n, 2))
     for i in range(n):
         px, py = pos[i, 0], pos[i, 1]
         k, cross = nearest(paths.points_m, i, px, py, state.idx[i])
         out.idx[i], diag.cross_track_m[i] = k, cross
         speed, remaining = desired_speed(paths, i, k, g)
+        rem[i] = remaining
         rx, ry = l1_reference(paths.points_m, i, px, py, k, cross, g.l1_m)
         diag.ref_m[i, 0], diag.ref_m[i, 1] = rx, ry
         c = state.course_rad[i] + l1_course_rate(state.course_rad[i], speed, px, py, rx, ry, g.a_max) * dt  # eq. 18
@@ -410,7 +436,8 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
     kl = out.idx[leader]
     formation_error(pos, leader, paths.tangents[leader, kl, 0], paths.tangents[leader, kl, 1], offsets, adjacency,
                     diag.zeta_sf_m)                                           # eq. 15-16
-    reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, vr)
+    reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, state.lead_heading_rad,
+                       diag.cross_track_m, rem, paths, kl, vr, out.lead_heading_rad)
     for i in range(n):
         ax, ay = avoidance_acc(i, t, pos, vr, diag.ref_m, taper[i], obs, g, adjacency)
         wx = state.w_avoid_m_s[i, 0] + (ax - state.w_avoid_m_s[i, 0] / g.leak_tau_s) * dt   # eq. 25's integral

@@ -8,7 +8,7 @@ it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED fra
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -67,12 +67,25 @@ class Gains:
     guard_recover_1_s: float = 2.0  # the guard's outward command per m inside its gap (avoid.braking_guard)
     speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
                                    # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
+    catch_up_1_s: float = 0.0      # the coordinator's proportional term beyond coordinate.CATCH_FREE_M (0: eq. 19)
+    join_kp: float = 0.0           # a follower off its slot flies at it with this gain, 1/s (0: eq. 19 alone)
+    pace: float = 1.0              # the shared path parameter's speed as a fraction of the plan's, the
+                                   # formation's timing (gcs.control.timing); lagging vehicles keep catching up
 
     def __post_init__(self) -> None:
         if self.moving_rule not in ("front", "printed"):
             raise ValueError(f"unknown moving-obstacle rule {self.moving_rule!r} (front or printed)")
         if self.moving_turn not in ("behind", "printed"):
             raise ValueError(f"unknown moving-obstacle turn {self.moving_turn!r} (behind or printed)")
+
+    def printed(self) -> "Gains":
+        """The paper's laws exactly as printed (docs/paper-reading.md §7-8): no conflict
+        prediction, no braking or separation guard, no leak on eq. 25's integral, no arrival
+        taper, eq. 23-24 as printed, |V_d| = v_des (eq. 18), eq. 19 with no catch-up term,
+        no joining, no tracking stage, the formation's pace 1."""
+        return replace(self, evade=False, guard=False, separation_m=0.0, leak_tau_s=PRINTED_LEAK_TAU_S,
+                       arrive_m=PRINTED_ARRIVE_M, moving_rule="printed", moving_turn="printed", speed_rule="constant",
+                       catch_up_1_s=0.0, join_kp=0.0, track_kp=0.0, track_ki_1_s=0.0, pace=1.0)
 
     @cached_property
     def record(self) -> np.ndarray:
@@ -96,8 +109,11 @@ class Gains:
                    track_max_m_s=c.track_max_m_s, track_slew_m_s2=TRACK_SLEW_FRACTION * lim.a_max_m_s2,
                    moving_rule=c.moving_rule, moving_turn=c.moving_turn, evade=c.moving_evasion,
                    separation_m=mission.safety.min_separation_m + SEPARATION_MARGIN_M if c.separation_guard else 0.0,
-                   guard_recover_1_s=c.guard_recover_1_s)
+                   guard_recover_1_s=c.guard_recover_1_s, catch_up_1_s=c.catch_up_1_s, join_kp=c.join_kp)
 
+
+PRINTED_LEAK_TAU_S = 1e12     # eq. 25's integral with no leak (Gains.printed)
+PRINTED_ARRIVE_M = 1e-6       # and no arrival taper: the speed is v_des to the path's last sample
 
 # the compiled kernels' view of Gains: the string settings become flags
 _FLAGS = {"shared_rate": lambda g: g.speed_rule == "shared_rate", "printed_rule": lambda g: g.moving_rule == "printed",
@@ -147,6 +163,9 @@ class CtrlState(NamedTuple):
     course_rad: np.ndarray         # (n,) course of V_d (the L1 integral, eq. 18)
     w_avoid_m_s: np.ndarray        # (n, 2) the avoidance integral of eq. 25
     v_out_m_s: np.ndarray          # (n, 2) last command (for the acceleration limit)
+    lead_heading_rad: np.ndarray   # (n,) the leader's heading as each vehicle holds it (the baseline's
+                                   # slot frame): its velocity's angle, held while it is slower than
+                                   # TRADITIONAL_HEADING_MIN_M_S
 
 
 class Diag(NamedTuple):
@@ -180,13 +199,15 @@ def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray, l1_m: fl
     to_ref = l1_reference(tables.points_m, pos, idx, cross, l1_m) - pos
     moving = np.linalg.norm(vel, axis=1) > MOVING_START_M_S
     course = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(to_ref[:, 1], to_ref[:, 0]))
-    return CtrlState(idx, course, np.zeros_like(pos), vel.copy())
+    t_plan = tables.leader.tangent(tables.leader.u_at(tables.s_m[idx]))   # (n, 2) the route's at each progress
+    heading = np.arctan2(t_plan[:, 1], t_plan[:, 0])                      # held until the leader moves
+    return CtrlState(idx, course, np.zeros_like(pos), vel.copy(), heading)
 
 
 def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
     """After a re-plan: everybody's progress found again on the new tables (docs/paper-reading.md §4)."""
     d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
-    return CtrlState(np.argmin(d2, axis=1), st.course_rad, st.w_avoid_m_s, st.v_out_m_s)
+    return CtrlState(np.argmin(d2, axis=1), st.course_rad, st.w_avoid_m_s, st.v_out_m_s, st.lead_heading_rad)
 
 
 def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: PathTables,
@@ -208,7 +229,9 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     v_d, taper = arrival(tables, pos, remaining, v_d, g)
     t_lead = tables.tangents[leader, idx[leader]]
     zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
-    v_r = reference_velocity(v_d, zeta, pos, vel, offsets_sf_m, leader, taper, g, method == "traditional")
+    slot = tables.points_m[np.arange(len(pos)), idx[leader]]               # each path's point at the leader's s
+    v_r, heading = reference_velocity(v_d, zeta, pos, vel, offsets_sf_m, leader, taper, g, method == "traditional",
+                                      st.lead_heading_rad, cross_m, remaining, slot)
     acc = avoidance_acc(t_s, pos, v_r, ref, taper, obs, g, adjacency)
     w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
     v_out = v_r + w                                                         # eq. 25
@@ -220,7 +243,7 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     v_out = speed_band(v_out, g.v_min, g.v_max)                             # eq. 25: |V_out| in (v_min, v_max)
     v_out = guard(t_s, v_out, pos, vel, obs, g, backend="numpy")
     v_out = rate_limit(v_out, st.v_out_m_s, g.a_max * dt_s)                 # |dV_out/dt| <= a_max
-    return v_out, CtrlState(idx, course, w, v_out), Diag(zeta, cross_m, ref)
+    return v_out, CtrlState(idx, course, w, v_out, heading), Diag(zeta, cross_m, ref)
 
 
 def desired_speed(tables: PathTables, idx: np.ndarray, g: Gains) -> tuple[np.ndarray, np.ndarray]:
@@ -252,21 +275,45 @@ def arrival(tables: PathTables, pos: np.ndarray, remaining: np.ndarray, v_d: np.
     return np.where(arriving[:, None], home, v_d), taper
 
 
-TRADITIONAL_HEADING_MIN_M_S = 1e-6   # the leader's speed floor when its heading is read from its velocity
+# the baseline reads the leader's heading from its velocity only above this speed, and holds the
+# last one below it: at rest the velocity's angle is sensor noise (0.1 m/s), and a slot frame read
+# from it spun the baseline's followers round a leader hovering at the goal (26-55 m "error at the end")
+TRADITIONAL_HEADING_MIN_M_S = 1.0
+JOIN_FREE_M = 1.0         # a follower this close to its slot flies eq. 19 alone;
+JOIN_SPAN_M = 3.0         # this much farther it flies at its slot (reference_velocity)
 
 
 def reference_velocity(v_d: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets_sf_m: np.ndarray,
-                       leader: int, taper: np.ndarray, g: Gains, traditional: bool) -> np.ndarray:
-    """V_r (n, 2): the coordinator on the along-track formation error (eq. 19), or the
-    traditional baseline (docs/paper-reading.md §10): followers chase the leader's position
-    plus the offset rotated by the leader's heading (from its velocity); no shared path, no consensus."""
+                       leader: int, taper: np.ndarray, g: Gains, traditional: bool,
+                       heading_rad: np.ndarray, cross_m: np.ndarray, remaining_m: np.ndarray,
+                       slot_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(V_r (n, 2), the held leader heading (n,)): the coordinator on the along-track
+    formation error at the formation's pace (eq. 19), or the traditional baseline
+    (docs/paper-reading.md §10): followers chase the leader's position plus the offset
+    rotated by the leader's heading (its velocity's, held while it is slow); no shared path,
+    no consensus; its leader flies V_d at the same pace. cross_m (n,): each vehicle's distance
+    to its path; remaining_m (n,): its path left: the catch-up term is off within arrive_m of
+    the end, where V_d flies at the slot itself (arrival) and can point back along the path;
+    slot_m (n, 2): each vehicle's path point at the leader's path parameter. Joining (not in
+    the paper): a follower more than JOIN_FREE_M from that slot blends, over JOIN_SPAN_M, to
+    pace V_d + join_kp (slot - p), flying at its slot as the baseline flies at its own, so
+    that a formation that starts apart gathers as fast (g.join_kp = 0: eq. 19 alone)."""
+    speed_l = np.linalg.norm(vel[leader])
+    held = np.arctan2(vel[leader, 1], vel[leader, 0]) if speed_l > TRADITIONAL_HEADING_MIN_M_S else heading_rad[leader]
+    heading = np.full(len(pos), held)
     if not traditional:
-        return coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m)   # eq. 19
-    lam = vel[leader] / max(np.linalg.norm(vel[leader]), TRADITIONAL_HEADING_MIN_M_S)
+        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m, g.pace,  # eq. 19
+                         leader, cross_m, g.catch_up_1_s * (remaining_m >= g.arrive_m), g.v_max)
+        to_slot = slot_m - pos
+        w = np.clip((np.linalg.norm(to_slot, axis=1) - JOIN_FREE_M) / JOIN_SPAN_M, 0.0, 1.0) * (g.join_kp > 0.0)
+        w[leader] = 0.0
+        join = g.pace * v_d + g.join_kp * to_slot
+        return (1.0 - w)[:, None] * v_r + w[:, None] * join, heading
+    lam = np.array([np.cos(held), np.sin(held)])
     slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
     v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
-    v_r[leader] = v_d[leader]
-    return v_r
+    v_r[leader] = g.pace * v_d[leader]
+    return v_r, heading
 
 
 def avoidance_acc(t_s: float, pos: np.ndarray, v_r: np.ndarray, ref: np.ndarray, taper: np.ndarray, obs: Obstacles,
@@ -337,6 +384,19 @@ def speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
     return v * scale
 
 
+def empty_state(n: int) -> CtrlState:
+    """A CtrlState of n vehicles' uninitialised arrays, typed as the compiled kernels write them."""
+    return CtrlState(np.empty(n, np.int64), np.empty(n), np.empty((n, 2)), np.empty((n, 2)), np.empty(n))
+
+
+def typed_state(st: CtrlState) -> CtrlState:
+    """st with every array typed and laid out as the compiled kernels take it (a copy where it was not)."""
+    return CtrlState(st.idx.astype(np.int64), np.asarray(st.course_rad, float).copy(),
+                     np.ascontiguousarray(st.w_avoid_m_s, float).copy(),
+                     np.ascontiguousarray(st.v_out_m_s, float).copy(),
+                     np.asarray(st.lead_heading_rad, float).copy())
+
+
 def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains) -> tuple[KernelPaths, Obstacles, np.ndarray]:
     """The paths, obstacles and gains as the compiled kernels take them (typed records)."""
     return KernelPaths.of(tables), obs.contiguous(), g.record
@@ -346,10 +406,9 @@ def _compiled_step(t_s, pos, vel, st, tables: PathTables, obs, g, adjacency, off
     from gcs.control._kernel import control_kernel
 
     n = len(pos)
-    out = CtrlState(np.empty(n, np.int64), np.empty(n), np.empty((n, 2)), np.empty((n, 2)))
+    out = empty_state(n)
     diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
-    state = CtrlState(st.idx.astype(np.int64), np.asarray(st.course_rad, float),
-                      np.ascontiguousarray(st.w_avoid_m_s, float), np.ascontiguousarray(st.v_out_m_s, float))
+    state = typed_state(st)
     control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), state,
                    *kernel_inputs(tables, obs, g), method == "traditional", np.ascontiguousarray(adjacency, float),
                    np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s), out, diag)

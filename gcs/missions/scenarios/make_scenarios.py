@@ -28,7 +28,7 @@ def _template() -> dict:
         doc[key] = []
     doc["area"] = {"size_m": [300, 300], "cells": [120, 120]}
     doc["route"] = {"start_m": list(START), "goal_m": list(GOAL)}
-    doc["sim"]["duration_s"] = 75          # time to arrive: end errors are judged at the end
+    doc["sim"]["duration_s"] = 150         # a time limit: a run lasts until the formation arrives
     doc["communication"] = "complete"
     return doc
 
@@ -46,13 +46,14 @@ def _vehicles(offsets: list[tuple[float, float]], start=START) -> list[dict]:
     return out
 
 
-def _mover(oid: str, heading_deg: float, meet_s: float, route_start=START, lateral_m: float = 0.0) -> dict:
-    """A moving obstacle on `heading_deg` that reaches the leader's nominal position
-    (lateral_m to its right) at meet_s."""
+def _mover(oid: str, heading_deg: float, meet_s: float, route_start=START, lateral_m: float = 0.0,
+           speed_m_s: float = MOVING_SPEED) -> dict:
+    """A moving obstacle on `heading_deg` at speed_m_s that reaches the leader's nominal
+    position (lateral_m to its right) at meet_s."""
     meet = (route_start[0] + V_DES * meet_s, route_start[1] + lateral_m)
     h = math.radians(heading_deg)
-    start = (meet[0] - MOVING_SPEED * meet_s * math.cos(h), meet[1] - MOVING_SPEED * meet_s * math.sin(h))
-    return {"id": oid, "start_m": [round(start[0], 2), round(start[1], 2)], "speed_m_s": MOVING_SPEED,
+    start = (meet[0] - speed_m_s * meet_s * math.cos(h), meet[1] - speed_m_s * meet_s * math.sin(h))
+    return {"id": oid, "start_m": [round(start[0], 2), round(start[1], 2)], "speed_m_s": speed_m_s,
             "heading_deg": heading_deg, "influence_m": MOVING_INFL, "safe_radius_m": MOVING_SAFE}
 
 
@@ -125,9 +126,22 @@ def scenarios() -> dict[str, dict]:
     big_start, big_goal = (50.0, 250.0), (450.0, 250.0)
     add("large_area", "A 500 m area on a 200 x 200 grid, 400 m of route, and a crossing moving obstacle at 40 s.",
         _vehicles(TRIO, big_start), area={"size_m": [500, 500], "cells": [200, 200]},
-        route={"start_m": list(big_start), "goal_m": list(big_goal)}, sim={"duration_s": 120},
+        route={"start_m": list(big_start), "goal_m": list(big_goal)}, sim={"duration_s": 200},
         moving_obstacles=[_mover("M1", 90, 40, route_start=big_start)],
         obstacles=[_static("O1", (250, 290)), _static("O2", (340, 215))])
+    # written to break the formation-level layer (timing, sidestep), not to pass
+    add("overtake_fast", "A moving obstacle overtakes the formation from behind along the route at twice its "
+        "speed (10 m/s, the vehicles' v_max): it cannot be outrun, and slowing only lets it catch up sooner.",
+        _vehicles(TRIO), moving_obstacles=[_mover("M1", 0, 20, speed_m_s=2 * V_DES)])
+    add("cross_both", "Two moving obstacles cross the route from both sides, from the west at 22 s and from the "
+        "east at 26 s: passing behind one puts the formation in front of the other.", _vehicles(TRIO),
+        moving_obstacles=[_mover("M1", 90, 22), _mover("M2", 270, 26)])
+    add("v_of_5_crossers", "A V of five (60 m wide, 30 m deep) against two crossers from both sides through its "
+        "arms, 6 s apart.", _vehicles(V5), moving_obstacles=[_mover("M1", 90, 24, lateral_m=-10),
+                                                              _mover("M2", 270, 30, lateral_m=10)])
+    add("moving_at_static", "A moving obstacle crosses the route from the east just past a static obstacle "
+        "beside it (west of the route): the formation's room to dodge is on the obstacle's side.", _vehicles(TRIO),
+        obstacles=[_static("O1", (160, 112))], moving_obstacles=[_mover("M1", 270, 24)])
     return out
 
 
