@@ -39,8 +39,10 @@ def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float], du
                 "--out", str(out),
                 f"--stub-arg=--loss={loss_pct / 100}", f"--stub-arg=--latency-ms={latency_ms}"]
         proc = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
-        row = {"loss_pct": loss_pct, "latency_ms": latency_ms, "completed": proc.returncode == 0}
-        if proc.returncode != 0:
+        # exit 4: completed, the formation not arrived by the time limit (a --duration smoke run cuts it)
+        row = {"loss_pct": loss_pct, "latency_ms": latency_ms, "completed": proc.returncode in (0, 4),
+               "arrived": proc.returncode == 0}
+        if proc.returncode not in (0, 4):
             row["error"] = (proc.stderr.strip().splitlines() or ["?"])[-1][:110]
         mpath, spath = out / "metrics.json", out / "summary.json"
         if mpath.exists():

@@ -63,7 +63,7 @@ def run(n: int, seconds: float, speed_factor: float = 1.0) -> dict:
                                "--out", str(out),
                                "--speed-factor", str(speed_factor)],
                               capture_output=True, text=True, timeout=600)
-        if proc.returncode != 0:
+        if proc.returncode not in (0, 4):           # 4: completed, cut short by the time limit (what is measured)
             return {"n": n, "error": (proc.stderr.strip().splitlines() or ["?"])[-1]}
         summary = json.loads((out / "summary.json").read_text())
         conn = mavutil.mavlink_connection(str(out / "flight.tlog"))

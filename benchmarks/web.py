@@ -91,7 +91,7 @@ def run(n: int, seconds: float, k: float, web: bool, client: str) -> dict:
         stop.set()
         if viewer is not None:
             viewer.join(30)
-        if proc.returncode != 0:
+        if proc.returncode not in (0, 4):           # 4: completed, cut short by the time limit (what is measured)
             return {"error": (err.strip().splitlines() or ["?"])[-1]}
         summary = json.loads((out / "summary.json").read_text())
         return {**summary["tick_lateness_ms"], "by": box.get("by", "-")}

@@ -171,14 +171,17 @@ def rigid_shift(pts: np.ndarray, tangent: np.ndarray, s_m: np.ndarray, centres_m
     hit = (disc > 0.0).reshape(len(pts), len(s_m), -1)
     lo = np.where(hit, lo, 0.0).transpose(1, 0, 2).reshape(len(s_m), -1)   # (N, n k) forbidden (lo, hi)
     hi = np.where(hit, hi, 0.0).transpose(1, 0, 2).reshape(len(s_m), -1)
-    need = np.zeros(len(s_m))
-    for k in np.flatnonzero(((lo < 0.0) & (hi > 0.0)).any(axis=1)):      # samples where y = 0 is forbidden
-        cands = np.concatenate([lo[k], hi[k]])
-        cands = cands[np.abs(cands) <= limit_m]
-        # the smallest; on a tie (to 1 mm) the right: a choice that flipped on rounding moved paths 0.35 m
-        free = [c for c in sorted(cands, key=lambda c: (round(abs(c), 3), -c))
-                if not ((lo[k] < c - 1e-9) & (hi[k] > c + 1e-9)).any()]
-        need[k] = free[0] if free else 0.0
+    # at each sample where y = 0 puts a vehicle inside a circle: the interval ends, the
+    # smallest not inside another interval (on a tie to 1 mm the right: a choice that flipped
+    # on rounding moved paths 0.35 m), within limit_m; vectorised, since the re-plan that calls
+    # it runs beside the control loop
+    blocked = ((lo < 0.0) & (hi > 0.0)).any(axis=1)                      # (N,)
+    cands = np.concatenate([lo, hi], axis=1)                             # (N, 2 n k)
+    inside = ((lo[:, None, :] < cands[:, :, None] - 1e-9) & (hi[:, None, :] > cands[:, :, None] + 1e-9)).any(axis=2)
+    score = np.where(inside | (np.abs(cands) > limit_m), np.inf, np.round(np.abs(cands), 3) - 1e-7 * cands)
+    best = np.argmin(score, axis=1)
+    pick = cands[np.arange(len(s_m)), best]
+    need = np.where(blocked & np.isfinite(score[np.arange(len(s_m)), best]), pick, 0.0)
     if not need.any():
         return need
     ds = np.abs(s_m[:, None] - s_m[None])

@@ -7,6 +7,7 @@ measured state in, the horizontal setpoints out."""
 from __future__ import annotations
 
 from collections.abc import Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -41,6 +42,10 @@ class FormationControl:
         self.next_decision_s = 0.0
         self.settled_s = 0.0                     # how long every vehicle has been at its goal slot
         self.sidestepped: list[tuple[float, PathTables]] = []   # (formation time, tables) of each sidestep
+        # the decisions run in a worker thread: a search for a sidestep can take a few hundred
+        # ms, and the setpoint stream must never wait on it (one stalled it 0.26 s on the stub)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="formation-level")
+        self._job: tuple[Future, PathTables] | None = None     # (the decision under way, the tables it is on)
 
     def step(self, tm_s: float, pos_xy: np.ndarray, vel_xy: np.ndarray, adjacency: np.ndarray,
              fresh: np.ndarray, stopping: bool) -> tuple[np.ndarray, Diag, list[str]]:
@@ -52,7 +57,7 @@ class FormationControl:
         UAV1 inside O2's safe radius)."""
         gains, dt = self.gains, 1.0 / self.rate
         notes: list[str] = []
-        if tm_s >= self.next_decision_s - 1e-9 and not stopping:
+        if not stopping:
             notes += self._decide(tm_s, pos_xy, fresh)
             gains = self.gains
         if stopping:
@@ -67,17 +72,27 @@ class FormationControl:
         return v_out, diag, notes
 
     def _decide(self, tm_s: float, pos_xy: np.ndarray, active: np.ndarray) -> list[str]:
-        """The formation level's decision (every fl.UPDATE_S): the pace into the gains, the
-        moving obstacles' field reach into the obstacles, a sidestep into the tables."""
-        self.next_decision_s = tm_s + fl.UPDATE_S
-        dec, new = self.level.update(tm_s, pos_xy, self.tables, self.cst.idx, active)
-        self.gains = replace(self.gains, pace=self.level.pace)
-        self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
-        if new is None:
-            return []
-        self.swap(new, pos_xy, replanned=False)
-        self.sidestepped.append((tm_s, new))
-        return [f"the formation sidesteps {fl.describe(dec)}"]
+        """The formation level (gcs.control.formation_level), every tick: a decision done in
+        the worker is applied (the pace into the gains, the moving obstacles' field reach into
+        the obstacles, a sidestep into the tables, unless the tables changed meanwhile), and
+        every fl.UPDATE_S the next one is started on this tick's state."""
+        notes: list[str] = []
+        if self._job is not None and self._job[0].done():
+            fut, based_on = self._job
+            self._job = None
+            dec, new = fut.result()
+            self.gains = replace(self.gains, pace=self.level.pace)
+            self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
+            if new is not None and self.tables is based_on:
+                self.swap(new, pos_xy, replanned=False)
+                self.sidestepped.append((tm_s, new))
+                notes.append(f"the formation sidesteps {fl.describe(dec)}")
+        if self._job is None and tm_s >= self.next_decision_s - 1e-9:
+            self.next_decision_s = tm_s + fl.UPDATE_S
+            fut = self._pool.submit(self.level.update, tm_s, pos_xy.copy(), self.tables, self.cst.idx.copy(),
+                                    np.asarray(active, bool).copy())
+            self._job = (fut, self.tables)
+        return notes
 
     def at_goal(self, pos_xy: np.ndarray, vel_xy: np.ndarray, active: np.ndarray) -> bool:
         """Every active vehicle has been settled at its slot at the goal for fl.ARRIVED_HOLD_S

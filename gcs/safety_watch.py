@@ -18,6 +18,10 @@ ACCEL_WINDOW_S = 0.5          # acceleration from velocity differences over this
 FLOOR_MARGIN_M = 1.0          # the altitude floor holds once a vehicle has been this far above it
 HISTORY = 200                 # control ticks of velocity kept (4 s at 50 Hz)
 REPORT_EVERY_S = 5.0          # the same violation is logged again at most this often
+# a vehicle whose velocity has been this far from its command for this long is not flying its
+# commands (a fly-away, a pilot's sticks): it is predicted on its own velocity, not on them
+DISOBEY_M_S = 4.0
+DISOBEY_S = 2.0
 
 
 class SafetyWatch:
@@ -32,6 +36,8 @@ class SafetyWatch:
         self._known = mission.obstacles                       # the static obstacles self.limits holds
         self._reported: dict[tuple, float] = {}
         self.found: list[safety.Violation] = []
+        self._off_s = np.zeros(self.n)                        # how long each has been off its command
+        self._last_t: float | None = None
 
     def accel(self, sample_t_s: np.ndarray, vel_ned_m_s: np.ndarray) -> np.ndarray:
         """(n,) horizontal acceleration of each vehicle over the last ACCEL_WINDOW_S of its
@@ -64,7 +70,14 @@ class SafetyWatch:
         # crosses it, or the extrapolation of a sample, does not read as falling below)
         self.at_altitude |= -pos_ned_m[:, 2] >= self.m.safety.altitude_band_m[0] + FLOOR_MARGIN_M
         accel = self.accel(np.full(self.n, t_s) if sample_t_s is None else sample_t_s, vel_ned_m_s)
-        found = safety.check(t_obstacles_s, pos_ned_m, vel_ned_m_s, cmd_ned_m_s, accel, self.limits, active,
+        dt = 0.0 if self._last_t is None else max(t_s - self._last_t, 0.0)
+        self._last_t = t_s
+        off = np.linalg.norm(vel_ned_m_s[:, :2] - cmd_ned_m_s[:, :2], axis=1) > DISOBEY_M_S
+        self._off_s = np.where(off, self._off_s + dt, 0.0)
+        disobeying = self._off_s >= DISOBEY_S
+        # a vehicle not flying its commands: its prediction holds its own velocity
+        flown = np.where(disobeying[:, None], vel_ned_m_s, cmd_ned_m_s)
+        found = safety.check(t_obstacles_s, pos_ned_m, vel_ned_m_s, flown, accel, self.limits, active,
                              self.at_altitude)
         self.found = found                                    # all of this tick's, reported or not
         out = []

@@ -14,6 +14,17 @@ def paper_doc() -> dict:
     return copy.deepcopy(json.loads(PAPER.read_text()))
 
 
+# gcs fly's exit code when the flight completed (landed, disarmed) but the formation had not
+# arrived at its goal slots by the mission's time limit: what a test that cuts a flight short
+# on purpose (its subject a fault or a policy, not the arrival) expects
+CUT_SHORT = 4
+
+
+def cut_short(proc) -> bool:
+    """Whether a gcs fly process completed a flight that its time limit cut short."""
+    return proc.returncode == CUT_SHORT and "did not arrive" in proc.stderr
+
+
 def low(doc: dict, base_m: float = 4.0) -> dict:
     """doc with its vehicles at 4, 5, 6 ... m instead of the paper's 10, 12, 14: the same
     formation, faults and policies, with about 11 s less landing (0.7 m/s) and 3 s less

@@ -29,6 +29,7 @@ def _fly(path, out) -> subprocess.Popen:
 
 
 HEAD_ON = ROOT / "missions" / "scenarios" / "head_on.json"
+V_OF_5 = ROOT / "missions" / "scenarios" / "v_of_5.json"
 KILL_FIRST_INSTANCE = 6                  # the SIGKILL flight's PX4 instances: 6-8, system ids 7-9
 
 
@@ -37,7 +38,8 @@ def fly_all(tmp_path_factory, build) -> dict:
     head_on (3-5; the hardest encounter of the scenario suite: a moving obstacle down the
     route at the leader, closing at 9 m/s) at the same time, then the paper mission with its
     ground station SIGKILLed mid-formation (6-8). PX4 runs in real time only: one after the
-    other they took 105, 105 and 51 s. All three at once (nine instances, each about a fifth
+    other they took 105, 105 and 51 s. Then a crossing through a V of five (0-4), alone.
+    All three at once (nine instances, each about a fifth
     of a core, and three ground stations) overloaded two cores on a slow day: ticks up to
     2.9 s late, commands unanswered for 10 s, every flight aborted; two at once completed
     with every margin (ticks at most 0.45 s late). {name: result}; every process is gone
@@ -65,6 +67,16 @@ def fly_all(tmp_path_factory, build) -> dict:
                                               paper_mission, build)
     except Exception as e:                                # raised again in its own test
         results["kill"] = e
+    # then a crossing through a V of five, on five instances of its own (0-4), alone
+    v5 = mission.load(V_OF_5)
+    with contextlib.ExitStack() as stack:
+        swarm = stack.enter_context(Px4Swarm(v5, build, first_instance=0))
+        folder = tmp_path_factory.mktemp("px4_v_of_5")
+        (folder / "mission.json").write_text(json.dumps(swarm.mission_json(json.loads(V_OF_5.read_text()))))
+        proc = _fly(folder / "mission.json", folder / "run")
+        stack.callback(proc.kill)
+        _, stderr = proc.communicate(timeout=300)
+        results["v_of_5"] = (v5, proc.returncode, stderr, folder / "run")
     return results
 
 

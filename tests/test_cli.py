@@ -61,7 +61,7 @@ def test_a_piped_table_keeps_every_header_whole():
     out = _gcs("sim", str(PAPER), "--method", "improved")
     assert out.returncode == 0, out.stderr
     assert "…" not in out.stdout and "\x1b[" not in out.stdout
-    for header in ("vehicle", "err RMS settled (m)", "min clearance (m)", "cross-track RMS (m)"):
+    for header in ("vehicle", "err RMS holding (m)", "err max whole (m)", "min clearance (m)", "max accel (m/s2)"):
         assert header in out.stdout
 
 

@@ -14,7 +14,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from px4wire import px4  # noqa: E402
-from tests.conftest import PAPER, low  # noqa: E402
+from tests.conftest import PAPER, cut_short, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 4.0                  # speed factor of the Ctrl-C test
@@ -50,9 +50,9 @@ def _short(doc: dict) -> dict:
 
 
 def _flown_ok(tmp_path, doc: dict, *extra):
-    """_fly_doc that must exit 0; (run folder, events.log text)."""
+    """_fly_doc that must complete, cut short by its time limit (_short); (run folder, events.log text)."""
     proc, out = _fly_doc(tmp_path, doc, *extra)
-    assert proc.returncode == 0, proc.stderr
+    assert cut_short(proc), proc.stderr
     return out, (out / "events.log").read_text()
 
 
@@ -287,7 +287,7 @@ def test_a_lost_vehicle_the_rest_fly_on_then_it_comes_back_and_rejoins(tmp_path,
     assert not hb3[-1].base_mode & 128                                                         # and landed
     # the mission time ran out mid-route: each stops on its path first, and is told to land
     # only once slow (handed over at speed, PX4's LAND brakes past a_max)
-    assert "mission time 26 s over: stopping" in events
+    assert "mission time limit 26 s: the formation has NOT arrived; stopping" in events
     for sysid in (1, 2, 3):
         land = min(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG" and m.target_system == sysid
                    and m.command == mavutil.mavlink.MAV_CMD_NAV_LAND)

@@ -1,7 +1,7 @@
 """gcs fly on real PX4 1.16 SITL (SIH quadrotors, one per vehicle, started by gcs.sitl at
 the mission's positions): the paper mission and head_on complete with margins, and a
-ground station killed mid-formation leaves every vehicle landing by itself; the three
-flights fly at the same time (flown_on_px4). Marker px4; skipped with a reason when no PX4
+ground station killed mid-formation leaves every vehicle landing by itself, and a crossing
+through a V of five keeps the formation's shape (flown_on_px4). Marker px4; skipped with a reason when no PX4
 build is found ($PX4_SITL or the shared build beside the repo)."""
 
 from __future__ import annotations
@@ -88,6 +88,22 @@ def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(flown_on_px
     """gcs sweep's bars on the real autopilot rather than the model."""
     met = _with_margins(flown_on_px4["head_on"])
     assert set(met) == {"UAV1", "UAV2", "UAV3"}
+
+
+def test_a_crossing_through_a_v_of_five_on_px4_keeps_the_formations_shape(flown_on_px4):
+    """Five SIH instances, M1 crossing the V's arms at right angles: the margins, the
+    formation arrives, and over the holding phase the followers' error is within 1.3x of
+    gcs sim's from a hover (the worst of SIM_SEEDS seeds) and of the suite's bars (3 m RMS,
+    10 m maximum)."""
+    m, _, _, out = flown_on_px4["v_of_5"]
+    _with_margins(flown_on_px4["v_of_5"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["arrived"], summary
+    flown = json.loads((out / "metrics.json").read_text())["phases"]
+    sims = [metrics.phases(simulate(m, "improved", seed=k, start="hover"), m) for k in range(SIM_SEEDS)]
+    rms_bar = 1.3 * max(3.0, max(p["holding_rms_m"] for p in sims))
+    max_bar = 1.3 * max(10.0, max(p["holding_max_m"] for p in sims))
+    assert flown["holding_rms_m"] <= rms_bar and flown["holding_max_m"] <= max_bar, (flown, sims[0])
 
 
 def test_sigkill_mid_formation_on_px4_every_vehicle_leaves_offboard_and_lands(flown_on_px4, paper_mission):

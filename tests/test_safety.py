@@ -11,7 +11,7 @@ import pytest
 from gcs import mission, safety
 from gcs.formation import plan_tables
 from px4wire import px4
-from tests.conftest import low
+from tests.conftest import cut_short, low
 from tests.test_fly import _fly_doc as _fly
 from tests.test_fly import _tlog
 
@@ -179,7 +179,7 @@ def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_pat
     paper_doc["sim"]["duration_s"] = 26
     paper_doc["safety"]["policy"] = "land_offender"
     proc, out = _fly(tmp_path, paper_doc, "--stub-arg=--flyaway=2@22:0,10")   # well into the formation
-    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert cut_short(proc), proc.stderr + proc.stdout
     events = (out / "events.log").read_text()
     # flying east at 10 m/s it is predicted to cross the fence or, depending on where it was
     # when the fault began (the stub's clock against the formation's), O5's safe radius first

@@ -200,12 +200,12 @@ def test_a_signed_flight_end_to_end(tmp_path, paper_doc):
     from tests.test_fly import _fly_doc
 
     _key_file(tmp_path, "formation passphrase")
-    from tests.conftest import low
+    from tests.conftest import cut_short, low
 
     doc = dict(low(paper_doc), sim=dict(paper_doc["sim"], duration_s=6), flight=dict(paper_doc["flight"],
                                                                                      signing_key_file="key"))
     proc, out = _fly_doc(tmp_path, doc)
-    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert cut_short(proc), proc.stderr + proc.stdout            # 6 s of formation: completed, not arrived
     events = (out / "events.log").read_text()
     assert "MAVLink 2 signed" in events and "finished: landed and disarmed" in events
     raw = (out / "flight.tlog").read_bytes()
