@@ -40,8 +40,6 @@ PACES = np.round(np.concatenate([np.arange(0.0, 1.0, 0.1), [1.0, 1.2, 1.4]]), 3)
 # a pace held this long, then the preferred one for the rest of the horizon: every profile ends
 # with 20 s of going on, so that a wait which only puts the conflict off past the horizon is seen
 HOLDS_S = np.array([3.0, 6.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
-DELAYS_S = np.array([0.0])   # and held from this far ahead (the preferred pace before): from now (later
-                              # starts were tried: they did not speed the gathering up and tripled the cost)
 BUFFER_M = 2.0            # a profile is chosen with this much margin to spare (the vehicles lag their slots)
 RAMP_FRACTION = 0.4       # the pace changes at this fraction of a_max (the prediction and the command alike)
 # slots kept this far outside every moving obstacle's safe radius plus the controller's clearance:
@@ -95,16 +93,17 @@ def lag_pace(pos_m: np.ndarray, tables: PathTables, idx: np.ndarray, offsets_sf_
 
 
 def profiles(pace_now: float, pace_pref: float, v_des: float, a_ramp: float,
-             paces: np.ndarray = PACES, holds_s: np.ndarray = HOLDS_S,
-             delays_s: np.ndarray = DELAYS_S) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The candidate timing profiles: pace_pref for each of delays_s, then every pace of
-    paces held for each of holds_s, then pace_pref again, reached from pace_now at a_ramp
-    (m/s2). Returns (pace (C,), hold (C,), distance along s (C, T) m from now at each
-    prediction step, deviation (C,): the time integral of (pace - pace_pref)^2 weighted
-    from 2 now to 1 at the horizon, s)."""
-    p, h, d = (a.ravel() for a in np.meshgrid(paces, holds_s, delays_s, indexing="ij"))
+             paces: np.ndarray = PACES, holds_s: np.ndarray = HOLDS_S) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                                 np.ndarray]:
+    """The candidate timing profiles: every pace of paces held from now for each of
+    holds_s, then pace_pref, reached from pace_now at a_ramp (m/s2). Returns (pace (C,),
+    hold (C,), distance along s (C, T) m from now at each prediction step, deviation (C,):
+    the time integral of (pace - pace_pref)^2 weighted from 2 now to 1 at the horizon, s).
+    (Profiles that begin their change later were tried: they did not speed the gathering up
+    and tripled the cost.)"""
+    p, h = (a.ravel() for a in np.meshgrid(paces, holds_s, indexing="ij"))
     tau = np.arange(0.0, HORIZON_S + 1e-9, STEP_S)
-    held = (tau[None] >= d[:, None]) & (tau[None] < (d + h)[:, None])
+    held = tau[None] < h[:, None]
     target = np.where(held, p[:, None], pace_pref) * v_des                      # (C, T) m/s
     speed = np.empty_like(target)
     v = np.full(len(p), pace_now * v_des)
@@ -115,8 +114,7 @@ def profiles(pace_now: float, pace_pref: float, v_des: float, a_ramp: float,
                         axis=1)
     # squared: of two profiles that lose the same time, the gentler (a long, slight slowing
     # rather than a stop) keeps the formation under way, where its vehicles still converge;
-    # weighted to the present: of two that change the same, the later keeps the formation
-    # under way while it gathers, and leaves the decision to when the conflict is nearer
+    # weighted to the present: a change now costs more than the same change later
     weight = 2.0 - tau / HORIZON_S
     deviation = (weight[None] * (target / v_des - pace_pref) ** 2).sum(axis=1) * STEP_S
     return p, h, ds, deviation
