@@ -75,17 +75,12 @@ class PathTables:
 
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,
-                    obstacles: ObstacleArrays | None = None, margin_m: float = 2.0,
-                    rigid_margin_m: float | None = None) -> PathTables:
+                    obstacles: ObstacleArrays | None = None, margin_m: float = 2.0) -> PathTables:
     """Omega_i = Omega + R(lambda(s)) d_0i on the leader's s grid, for offsets (n, 2) in the
     SF frame (the leader's row is zero), with folds on tight inside turns smoothed, and,
     given obstacles (gcs.planning.grid.ObstacleArrays), the samples that fall within a safe
     radius plus margin_m moved out of it (beyond the paper: it plans and repairs only the
-    leader's path, so an offset path can run through an obstacle the leader skirts).
-    rigid_margin_m: first move the whole formation, every path by the same amount across the
-    route (rigid_shift), so that every path keeps this far outside every safe radius where a
-    sidestep can do it; what it cannot clear (a gap narrower than the formation) is then
-    moved path by path as above, a local reshaping."""
+    leader's path, so an offset path can run through an obstacle the leader skirts)."""
     d = np.asarray(offsets_sf_m, float)[:, :2]
     s = np.append(np.arange(0.0, leader.length_m, step_m), leader.length_m)
     u = leader.u_at(s)
@@ -93,9 +88,6 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     # kappa > 0 turns right; the right-hand offset (y > 0) is then on the inside
     stretch = 1.0 - kappa[None, :] * d[:, 1:2]                  # (n, N): ds_i / ds, <= 0 where it folds
     pts = p0[None] + from_sf(d[:, None, :], t0[None])            # eq. 13
-    if obstacles is not None and rigid_margin_m is not None and len(obstacles.safe_radius_m):
-        pts = _rigid(pts, t0, s, obstacles, rigid_margin_m, margin_m, int(np.flatnonzero(~np.any(d != 0, axis=1))[0])
-                     if not np.all(np.any(d != 0, axis=1)) else 0)
     tan = np.broadcast_to(t0, pts.shape).copy()
     folded = stretch < _FOLD_MARGIN
     for i in np.flatnonzero(folded.any(axis=1)):
@@ -107,116 +99,16 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     return PathTables(pts, tan, s, leader, curves, folded)
 
 
-def min_turn_radius(p: np.ndarray, window_m: float = 3.0) -> tuple[float, int]:
-    """Smallest turn radius of a polyline (N, 2): heading change over window_m of arc,
-    resampled at 1 m so sample spacing does not read as curvature; and the sample index."""
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
-    if arc[-1] < 2 * window_m:
-        return np.inf, 0
-    u = np.arange(0.0, arc[-1], 1.0)
-    q = np.column_stack([np.interp(u, arc, p[:, 0]), np.interp(u, arc, p[:, 1])])
-    d = np.diff(q, axis=0)
-    th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    w = int(window_m)
-    turn = np.abs(th[w:] - th[:-w]) / w
-    j = int(np.argmax(turn))
-    radius = 1.0 / turn[j] if turn[j] > 0 else np.inf
-    return float(radius), int(np.searchsorted(arc, u[j]))
-
-
-RIGID_SLOPE = 0.35        # a formation's sidestep round static obstacles: its steepest slope across the route
-RIGID_EXTRA_M = 1.0       # and the extra it aims at beyond the margin (its smoothing rounds the peak off)
-
-
-def _rigid(pts: np.ndarray, t0: np.ndarray, s: np.ndarray, obstacles: ObstacleArrays, rigid_margin_m: float,
-           margin_m: float, leader: int) -> np.ndarray:
-    """pts (n, N, 2) sidestepped by rigid_shift, unless that would take the leader's path
-    (row `leader`) inside a safe radius plus margin_m where it was not, or turn it tighter
-    than it turned or RIGID_TURN_M: the planner's path stays as it was then."""
-    y = rigid_shift(pts, t0, s, obstacles.center_m, obstacles.safe_radius_m + rigid_margin_m, leader=leader,
-                    leader_radii_m=obstacles.safe_radius_m + margin_m)
-    moved = pts + y[None, :, None] * normal_of(t0)[None]
-    def worst(p: np.ndarray) -> float:
-        return float((np.linalg.norm(p[:, None] - obstacles.center_m[None], axis=-1) - obstacles.safe_radius_m).min())
-    before, after = worst(pts[leader]), worst(moved[leader])
-    turn_before, turn_after = min_turn_radius(pts[leader])[0], min_turn_radius(moved[leader])[0]
-    if after < min(before, margin_m) - 1e-6 or turn_after < min(turn_before, RIGID_TURN_M):
-        return pts
-    return moved
-
-
-RIGID_TURN_M = 8.0        # a sidestepped leader's path turns no tighter than this (or than it did)
-
-
-def rigid_shift(pts: np.ndarray, tangent: np.ndarray, s_m: np.ndarray, centres_m: np.ndarray,
-                radii_m: np.ndarray, limit_m: float = 60.0, leader: int = 0,
-                leader_radii_m: np.ndarray | None = None) -> np.ndarray:
-    """The sidestep y (N,) m across the route (> 0 to the right) of the whole formation,
-    every path pts (n, N, 2) alike, that keeps each sample outside every circle (centres_m
-    (k, 2), radii_m (k,)): at each sample the smallest |y| (at most limit_m) outside every
-    interval of y that would put a vehicle inside a circle, then a slope-limited envelope
-    (RIGID_SLOPE) of the needs on each side, smoothed, zero at both ends of the path (the
-    start and the slots at the goal stay where they are: 0 within 10 m of either). Where needs on both sides meet (a
-    gap narrower than the formation) they partly cancel; follower_tables moves what is left
-    path by path; the leader's path (row `leader`) is never moved into a circle of
-    leader_radii_m (default radii_m): the sidestep is capped, slope-limited too, where it
-    would. tangent (N, 2): the route's, s_m (N,) its arc length."""
-    nrm = normal_of(tangent)                                               # (N, 2)
-    a = pts[:, :, None, :] - centres_m[None, None]                         # (n, N, k, 2)
-    b = np.einsum("inkc,nc->ink", a, nrm)
-    disc = b * b - np.sum(a * a, axis=-1) + (radii_m + RIGID_EXTRA_M)[None, None] ** 2
-    root = np.sqrt(np.maximum(disc, 0.0))
-    lo, hi = (-b - root).reshape(len(pts), len(s_m), -1), (-b + root).reshape(len(pts), len(s_m), -1)
-    hit = (disc > 0.0).reshape(len(pts), len(s_m), -1)
-    lo = np.where(hit, lo, 0.0).transpose(1, 0, 2).reshape(len(s_m), -1)   # (N, n k) forbidden (lo, hi)
-    hi = np.where(hit, hi, 0.0).transpose(1, 0, 2).reshape(len(s_m), -1)
-    # at each sample where y = 0 puts a vehicle inside a circle: the interval ends, the
-    # smallest not inside another interval (on a tie to 1 mm the right: a choice that flipped
-    # on rounding moved paths 0.35 m), within limit_m; vectorised, since the re-plan that calls
-    # it runs beside the control loop
-    blocked = ((lo < 0.0) & (hi > 0.0)).any(axis=1)                      # (N,)
-    cands = np.concatenate([lo, hi], axis=1)                             # (N, 2 n k)
-    inside = ((lo[:, None, :] < cands[:, :, None] - 1e-9) & (hi[:, None, :] > cands[:, :, None] + 1e-9)).any(axis=2)
-    score = np.where(inside | (np.abs(cands) > limit_m), np.inf, np.round(np.abs(cands), 3) - 1e-7 * cands)
-    best = np.argmin(score, axis=1)
-    pick = cands[np.arange(len(s_m)), best]
-    need = np.where(blocked & np.isfinite(score[np.arange(len(s_m)), best]), pick, 0.0)
-    if not need.any():
-        return need
-    ds = np.abs(s_m[:, None] - s_m[None])
-    up = np.max(np.maximum(need, 0.0)[None] - RIGID_SLOPE * ds, axis=1).clip(0.0)
-    down = np.min(np.minimum(need, 0.0)[None] + RIGID_SLOPE * ds, axis=1).clip(None, 0.0)
-    ends = RIGID_SLOPE * np.maximum(np.minimum(s_m - s_m[0], s_m[-1] - s_m) - 10.0, 0.0)   # 0 within 10 m of an end
-    r_l = radii_m if leader_radii_m is None else leader_radii_m
-    disc_l = b[leader] ** 2 - np.sum(a[leader] ** 2, axis=-1) + (r_l + RIGID_EXTRA_M)[None] ** 2
-    root_l = np.sqrt(np.maximum(disc_l, 0.0))
-    lo_l, hi_l, hit_l = -b[leader] - root_l, -b[leader] + root_l, disc_l > 0.0          # the leader's (N, k)
-    lead_lo = np.where(hit_l & (lo_l > 0.0), lo_l, np.inf).min(axis=1)                   # (N,) the way out each side
-    lead_hi = np.where(hit_l & (hi_l < 0.0), hi_l, -np.inf).max(axis=1)
-    cap_up = np.min(lead_lo[None] - RIGID_EXTRA_M + RIGID_SLOPE * ds, axis=1)
-    cap_down = np.max(lead_hi[None] + RIGID_EXTRA_M - RIGID_SLOPE * ds, axis=1)
-    y = np.clip(np.clip(up + down, -ends, ends), np.minimum(cap_down, 0.0), np.maximum(cap_up, 0.0))
-    width = max(3, int(round(10.0 / max(s_m[1] - s_m[0], 1e-9))))        # a 20 m moving average on the kinks
-    kernel = np.ones(2 * width + 1) / (2 * width + 1)
-    return np.convolve(np.pad(y, width, mode="edge"), kernel, mode="same")[width:-width]
-
-
 def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
     from gcs.planning import plan_leader_path
 
-    return tables_of(plan_leader_path(mission), offsets_sf_m, rigid=mission.control.formation_level != "off")
+    return tables_of(plan_leader_path(mission), offsets_sf_m)
 
 
-RIGID_MARGIN_M = 9.0      # the formation's sidestep keeps every path this far outside every safe radius
-
-
-def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray, rigid: bool = True) -> PathTables:
-    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles
-    (rigid: by a sidestep of the whole formation first, follower_tables)."""
-    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles,
-                           rigid_margin_m=RIGID_MARGIN_M if rigid else None)
+def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray) -> PathTables:
+    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles."""
+    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 
 def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
@@ -226,8 +118,7 @@ def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarr
     from gcs.planning.replan import replan_from
 
     plan, path = replan_from(mission, current, leader_pos_m, obstacles)
-    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles,
-                           rigid_margin_m=RIGID_MARGIN_M if mission.control.formation_level != "off" else None)
+    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 
 def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray):

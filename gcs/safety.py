@@ -12,8 +12,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.formation import min_turn_radius
-
 if TYPE_CHECKING:
     from gcs.formation import PathTables
     from gcs.mission import Mission, Obstacle
@@ -192,7 +190,7 @@ def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] 
                 k = int(d.argmin())
                 errors.append(f"{name}'s path passes {d[k]:.1f} m from {o.id}'s centre, inside its "
                               f"{o.safe_radius_m:g} m safe radius, at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
-        r, k = min_turn_radius(p)
+        r, k = _min_turn_radius(p)
         limit = m.limits.turn_radius_m
         if r < limit:
             text = (f"{name}'s path turns at a {r:.1f} m radius at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m, tighter than "
@@ -211,3 +209,21 @@ def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] 
             errors.append(f"{what} of {names[a]} and {names[b]} are {d[a, b]:.1f} m apart, under the "
                           f"{s.min_separation_m:g} m minimum separation")
     return PlanReport(errors, warnings)
+
+
+def _min_turn_radius(p: np.ndarray, window_m: float = 3.0) -> tuple[float, int]:
+    """Smallest turn radius of a polyline (N, 2): heading change over window_m of arc,
+    resampled at 1 m so sample spacing does not read as curvature; and the sample index."""
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    if arc[-1] < 2 * window_m:
+        return np.inf, 0
+    u = np.arange(0.0, arc[-1], 1.0)
+    q = np.column_stack([np.interp(u, arc, p[:, 0]), np.interp(u, arc, p[:, 1])])
+    d = np.diff(q, axis=0)
+    th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    w = int(window_m)
+    turn = np.abs(th[w:] - th[:-w]) / w
+    j = int(np.argmax(turn))
+    radius = 1.0 / turn[j] if turn[j] > 0 else np.inf
+    return float(radius), int(np.searchsorted(arc, u[j]))
