@@ -43,7 +43,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
     v_max (the mission's), u driving v to V_out within one control period.
     laws "ours" (default) flies the controller as gcs fly does; "printed" the paper's laws
     exactly as printed (Gains.printed; no formation level, no clearance margin, no
-    tracking stage, the follower paths offset without the formation's sidestep).
+    tracking stage).
     start "mission" (default) starts every vehicle at its velocity_m_s (the paper's initial
     conditions, section 4); "hover" at rest, as gcs fly starts the formation after takeoff.
     The run lasts until the formation has arrived (every vehicle settled at its slot at the

@@ -70,7 +70,7 @@ class Gains:
     catch_up_1_s: float = 0.0      # the coordinator's proportional term beyond coordinate.CATCH_FREE_M (0: eq. 19)
     join_kp: float = 0.0           # a follower off its slot flies at it with this gain, 1/s (0: eq. 19 alone)
     pace: float = 1.0              # the shared path parameter's speed as a fraction of the plan's, the
-                                   # formation's timing (gcs.control.timing); lagging vehicles keep catching up
+                                   # formation's timing (gcs.control.formation_level); lagging vehicles keep catching up
 
     def __post_init__(self) -> None:
         if self.moving_rule not in ("front", "printed"):
