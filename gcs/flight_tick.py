@@ -110,8 +110,7 @@ class FlightTick:
         if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
             self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, diag.zeta_sf_m, diag.cross_track_m,
                             c.obs.moving_at(tm), np.linalg.norm(c.cst.w_avoid_m_s, axis=1))
-            active = np.array([self.sup.live(i) for i in range(self.n)])
-            done = c.at_goal(pos[:, :2], vel[:, :2], active)
+            done = c.at_goal(pos[:, :2], vel[:, :2], self._active())
             if done or tm > self.m.sim.duration_s:
                 self.sup.phase = Phase.ARRIVED
                 if done:
@@ -132,7 +131,7 @@ class FlightTick:
         predicted violation the vehicle can still avoid is a warning and a correction of
         this tick's setpoints; an actual one, or a predicted one inside the stopping
         distance, goes to the supervisor's safety policy (docs/safety.md)."""
-        active = np.array([self.sup.live(i) for i in range(self.n)])
+        active = self._active()
         tob = t - self.t_formation if self.sup.phase != Phase.CLIMB else None
         names = [lk.name for lk in self.links]
         stamps = np.array([lk.state.pos_time_s for lk in self.links])
@@ -150,6 +149,10 @@ class FlightTick:
                 continue
             self.violations.append(text)
             self.apply(self.sup.violation(tuple(v.vehicles), text))
+
+    def _active(self) -> np.ndarray:
+        """(n,) bool: the vehicles still flown (the supervisor's)."""
+        return np.array([self.sup.live(i) for i in range(self.n)])
 
     def _control(self) -> FormationControl:
         if self.control is None:

@@ -143,8 +143,7 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
     cmd_speed = np.linalg.norm(res.cmd_m_s, axis=2)
     quiet = steady(res, mission)
     split = phases(res, mission)
-    gathered = split["gathering_s"]
-    hold = res.t_s >= res.t_s[0] + gathered if gathered is not None else np.zeros(len(res.t_s), bool)
+    hold = holding(res, mission)                                # the same samples as split's holding figures
     # the final error: the median over the last FINAL_WINDOW_S, since one noisy progress sample
     # at the path's end turns the leader's frame (1 m at a 20 m offset for 3 degrees)
     last = res.t_s >= res.t_s[-1] - FINAL_WINDOW_S
@@ -192,6 +191,14 @@ ENCOUNTER_PAD_M = 20.0        # a vehicle within a moving obstacle's influence r
 REFORMED_M = 2.0              # after an encounter, every follower under this for HOLD_S: re-formed
 
 
+def holding(res: SimResult, mission: Mission) -> np.ndarray:
+    """(T,) bool: the holding phase's samples, from the first at which every follower's
+    formation error is under GATHERED_M to the end (none if that never happens)."""
+    fol = [i for i in range(len(mission.vehicles)) if i != mission.leader_index]
+    worst = np.linalg.norm(res.zeta_m[:, fol], axis=2).max(axis=1) if fol else np.zeros(len(res.t_s))
+    return np.maximum.accumulate(worst < GATHERED_M)
+
+
 def phases(res: SimResult, mission: Mission) -> dict:
     """The run split by state, nothing excluded inside either part: gathering, from the start
     until every follower's formation error first falls under GATHERED_M (0 for a mission
@@ -206,11 +213,8 @@ def phases(res: SimResult, mission: Mission) -> dict:
     fol = [i for i in range(len(mission.vehicles)) if i != mission.leader_index]
     err = np.linalg.norm(res.zeta_m[:, fol], axis=2) if fol else np.zeros((len(t), 0))    # (T, followers)
     worst = err.max(axis=1) if fol else np.zeros(len(t))
-    under = np.flatnonzero(worst < GATHERED_M)
-    k0 = int(under[0]) if len(under) else None
-    hold = np.zeros(len(t), bool)
-    if k0 is not None:
-        hold[k0:] = True
+    hold = holding(res, mission)
+    k0 = int(np.argmax(hold)) if hold.any() else None
     near = np.zeros(len(t), bool)
     for j, mv in enumerate(mission.moving_obstacles):
         d = np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2).min(axis=1)

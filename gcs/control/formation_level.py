@@ -174,7 +174,7 @@ def timing(points_m: np.ndarray, s_m: np.ndarray, s0_m: float, track_m: np.ndarr
         paces = np.array([pace_pref])
     # the preferred pace first: clear by the buffer, it is the choice (no deviation), and the
     # other candidates need not be predicted (most decisions: no conflict in sight)
-    p, _, ds, dev = profiles(pace_now, pace_pref, v_des, a_ramp, np.array([pace_pref]), HOLDS_S[-1:])
+    _, _, ds, _ = profiles(pace_now, pace_pref, v_des, a_ramp, np.array([pace_pref]), HOLDS_S[-1:])
     mar = margins(slots(points_m, s_m, s0_m, ds), track_m, r_need_m, active)
     if mar.min() >= BUFFER_M:
         return pace_pref, True, float(mar.min())
@@ -229,13 +229,7 @@ def conflict_span(points_m: np.ndarray, s_m: np.ndarray, s0_m: float, track_m: n
                   pace_now: float) -> tuple[float, float] | None:
     """(closest, last) path parameter, m, of the leader at the closest predicted approach
     and at the last conflict, flying the preferred pace; None without a conflict."""
-    tau = np.arange(0.0, HORIZON_S + 1e-9, STEP_S)
-    v = np.empty(len(tau))
-    speed = pace_now * v_des
-    for k in range(len(tau)):
-        v[k] = speed
-        speed += np.clip(pace_pref * v_des - speed, -a_ramp * STEP_S, a_ramp * STEP_S)
-    ds = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * STEP_S)])[None]
+    _, _, ds, _ = profiles(pace_now, pace_pref, v_des, a_ramp, np.array([pace_pref]), HOLDS_S[-1:])
     mar = margins(slots(points_m, s_m, s0_m, ds), track_m, r_need_m, active)[0]
     bad = np.flatnonzero(mar < 0.0)
     if len(bad) == 0:
