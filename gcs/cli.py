@@ -188,11 +188,14 @@ def _add_export(sub) -> None:
 
 def _add_import(sub) -> None:
     """`gcs import`'s arguments."""
-    imp = sub.add_parser("import", help="a mission from a QGroundControl plan",
-                         description="Make a mission from a QGroundControl plan: the area from its inclusion "
-                                     "polygon, obstacles from its exclusion circles, the route from its first "
-                                     "and last waypoint; vehicles, limits and gains from --template.")
-    imp.add_argument("plan", metavar="FILE.plan", help="QGroundControl plan file")
+    imp = sub.add_parser("import", help="a mission from a QGroundControl plan, a KML or a GeoJSON file",
+                         description="Make a mission from what a planning tool drew: a QGroundControl .plan, a "
+                                     "KML or a GeoJSON file, or several of them (zones from one, the route from "
+                                     "another). Inclusion zones make the fence, exclusion zones the obstacles, the "
+                                     "mission items with a position the route through its waypoints; vehicles, "
+                                     "limits and gains come from --template. Every item not taken is listed "
+                                     "(docs/zones.md).")
+    imp.add_argument("plans", nargs="+", metavar="FILE", help="a .plan, .kml or .geojson file")
     imp.add_argument("--out", metavar="MISSION.json", required=True, help="where to write the mission")
     imp.add_argument("--template", metavar="MISSION", help="mission whose vehicles, limits and gains to fly "
                                                           "(default: a leader with a follower 20 m either side)")
@@ -299,19 +302,62 @@ def _export(args) -> int:
 def _import(args) -> int:
     from pathlib import Path
 
-    from gcs import mission, qgc
+    from gcs import drawn as drawing
+    from gcs import mission
+    from gcs.errors import PlanningError
+    from gcs.planning import plan_leader_path
+    from gcs.planning.leader import WaypointTurnError
 
-    plan = _read_json(args.plan, "the plan")
     template = _read_json(args.template, "the template mission") if args.template else None
+    merged = None
+    for f in args.plans:
+        try:
+            one = _read_drawing(Path(f))
+        except MissionError as e:
+            raise GcsError(f"{f}: {e}") from None
+        merged = one if merged is None else merged.merged(one)
+    assert merged is not None
+    where = ", ".join(args.plans)
     try:
-        doc = qgc.from_plan(plan, template, Path(args.out).stem)
+        doc = drawing.to_mission(merged, template, Path(args.out).stem)
         m = mission.parse(doc)
     except MissionError as e:
-        raise GcsError(f"{args.plan}: {e}") from None
+        raise GcsError(f"{where}: {e}") from None
+    try:                                       # refused, naming the item, when its route cannot be flown
+        plan_leader_path(m)
+    except WaypointTurnError as e:
+        item = drawing.route_of(merged)[1][e.index][0]
+        raise GcsError(f"{where}: {item}: {e.why}; fly slower (--template with a lower limits.desired_speed_m_s) "
+                       f"or move it") from None
+    except PlanningError as e:
+        raise GcsError(f"{where}: the imported route cannot be planned: {e}") from None
     Path(args.out).write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"mission: {args.out} ({len(m.obstacles)} obstacles, area {m.area.size_m[0]:g} x {m.area.size_m[1]:g} m, "
-          f"route {list(m.start_m)} -> {list(m.goal_m)} m)")
+    polys = sum(1 for o in m.obstacles if o.polygon_m)
+    print(f"mission: {args.out} ({len(m.obstacles)} obstacles, {polys} of them polygons; "
+          f"{len(m.fence_m)} fence polygons; {len(m.waypoints_m)} waypoints; area {m.area.size_m[0]:g} x "
+          f"{m.area.size_m[1]:g} m; route {list(m.start_m)} -> {list(m.goal_m)} m)")
+    for line in merged.skipped:
+        print(f"not taken: {line}")
     return 0
+
+
+def _read_drawing(path):
+    """A .plan, .kml or .geojson file as a gcs.drawn.Drawn, by its suffix (a .json by its content)."""
+    from gcs import mapfiles, qgc
+
+    suffix = path.suffix.lower()
+    if suffix == ".kml":
+        try:
+            data = path.read_bytes()
+        except OSError as e:
+            raise GcsError(f"{path}: cannot read the KML file ({e.strerror or e})") from None
+        return mapfiles.read_kml(data, f"{path.name} (KML)")
+    doc = _read_json(path, "the plan")
+    if suffix == ".plan" or (isinstance(doc, dict) and doc.get("fileType") == "Plan"):
+        return qgc.read_plan(doc, path.name)
+    if suffix in (".geojson", ".json"):
+        return mapfiles.read_geojson(doc, f"{path.name} (GeoJSON)")
+    raise GcsError(f"{path}: not a .plan, .kml or .geojson file")
 
 
 def _schema(args) -> int:

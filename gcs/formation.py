@@ -9,13 +9,14 @@ sample k of every table is the same path parameter (docs/paper-reading.md §5: o
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs import geometry
 from gcs.planning.hermite import HermitePath
 
 if TYPE_CHECKING:
@@ -92,7 +93,7 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     folded = stretch < _FOLD_MARGIN
     for i in np.flatnonzero(folded.any(axis=1)):
         pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s)
-    if obstacles is not None and len(obstacles.safe_radius_m):
+    if obstacles is not None and obstacles.any:
         for i in np.flatnonzero(np.any(d != 0, axis=1)):
             pts[i], tan[i] = _clear_obstacles(pts[i], tan[i], obstacles, margin_m)
     curves = tuple(leader if not d[i].any() else _refit(pts[i], tan[i]) for i in range(len(d)))
@@ -151,33 +152,97 @@ def _chord_fits(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> bool
     return bool(limit > 0 and chord @ tan_a > limit and chord @ tan_b > limit)
 
 
-def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs, margin_m: float):
+def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs: ObstacleArrays, margin_m: float):
     """Move the samples inside (safe radius + margin) out to it, each run of them onto one
-    side of the obstacle (_one_side), then smooth the dents so the path stays flyable, and
-    push out again what the smoothing pulled back in; tangents follow the new polyline."""
+    side of the obstacle (_one_side; a polygon's or the fence's by _one_side_zone), then
+    smooth the dents so the path stays flyable, and push out again what the smoothing
+    pulled back in; tangents follow the new polyline."""
     pts = pts.copy()
     # the path's two ends stay where they are (the end is the vehicle's slot at the goal: an
     # edge-padded average pulled UAV1's 2 m back from it, 14 m from P1): the smoothing is
     # blended in over the last _END_BLEND samples at each end
     k_end = np.minimum(np.arange(len(pts)), np.arange(len(pts))[::-1])
     blend = np.clip(k_end / _END_BLEND, 0.0, 1.0)[:, None]
-    circles = list(zip(obs.center_m, obs.safe_radius_m + margin_m))
-    for _ in range(3):                            # pushing out of one circle may enter another
-        if not any(_one_side(pts, c, r) for c, r in circles):
+    zones = _zones(obs, margin_m)
+    for _ in range(3):                            # pushing out of one zone may enter another
+        if not any(push(pts) for push, _ in zones):
             break
         k = np.ones(9) / 9.0                       # a 4 m moving average over the dents
         pad = np.pad(pts, ((4, 4), (0, 0)), mode="edge")
         smooth = np.stack([np.convolve(pad[:, j], k, mode="valid") for j in range(2)], axis=1)
         near = np.zeros(len(pts), bool)
-        for c, r in circles:
-            near |= np.linalg.norm(pts - c, axis=1) < r + 6.0
+        for _, clear in zones:
+            near |= clear(pts) < 6.0
         pts[near] += (blend * (smooth - pts))[near]
-    for c, r in circles:                          # what the last smoothing pulled in, out again
-        _one_side(pts, c, r)
+    for push, _ in zones:                         # what the last smoothing pulled in, out again
+        push(pts)
     d = np.gradient(pts, axis=0)
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     tan = np.where(norm > 1e-9, d / np.maximum(norm, 1e-12), tan)
     return pts, tan
+
+
+def _zones(obs: ObstacleArrays, margin_m: float) -> list[tuple[Callable, Callable]]:
+    """(push, clearance) per obstacle and for the fence: push(pts) moves, in place, the
+    samples inside the zone out (whether any moved); clearance(pts) (N,) how far outside."""
+    out: list[tuple[Callable, Callable]] = []
+    for j in range(len(obs.safe_radius_m)):
+        core = obs.vert_m[obs.first[j]:obs.first[j + 1]]
+        r = float(obs.safe_radius_m[j] + margin_m)
+        if len(core) == 1:
+            c = core[0]
+            out.append((lambda p, c=c, r=r: _one_side(p, c, r), lambda p, c=c, r=r: np.linalg.norm(p - c, axis=1) - r))
+        else:
+            # the polygon's convex hull: a follower's path moved out of a U-shaped building into
+            # its courtyard would have to find its way out again (city_block's U1)
+            vert, first = geometry.cores([geometry.convex_hull(core)])
+
+            def clear(p, vert=vert, first=first, r=r):
+                return geometry.signed_distance(p, vert, first)[:, 0] - r
+            out.append((lambda p, f=clear: _one_side_zone(p, f), clear))
+    if len(obs.fence_first) > 1:
+        def inside(p):
+            return obs.inside_fence(p) - margin_m
+        out.append((lambda p: _one_side_zone(p, inside), inside))
+    return out
+
+
+_ZONE_STEP_M = 0.5        # how finely _one_side_zone looks for the way out
+_ZONE_REACH_M = 400.0     # and how far
+
+
+def _one_side_zone(pts: np.ndarray, clear) -> bool:
+    """_one_side for any zone given by its clearance (N, 2) -> (N,) (negative inside):
+    each run of samples inside moves across its chord to the zone's edge, all of the run
+    to the side where it moves least in sum. Whether any sample moved."""
+    inside = clear(pts) < -1e-6
+    if not inside.any():
+        return False
+    runs = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
+    steps = np.arange(0.0, _ZONE_REACH_M, _ZONE_STEP_M)
+    for a, b in zip(runs[::2], runs[1::2]):
+        lo, hi = max(a - 1, 0), min(b, len(pts) - 1)
+        chord = pts[hi] - pts[lo]
+        if np.linalg.norm(chord) < 1e-9:
+            chord = pts[min(hi + 1, len(pts) - 1)] - pts[max(lo - 1, 0)]
+        t = chord / max(np.linalg.norm(chord), 1e-9)
+        best = None
+        for nrm in (np.array([-t[1], t[0]]), np.array([t[1], -t[0]])):
+            trial = pts[a:b, None, :] + steps[None, :, None] * nrm           # (m, S, 2)
+            ok = clear(trial.reshape(-1, 2)).reshape(b - a, len(steps)) >= 0.0
+            if not ok.any(axis=1).all():
+                continue                          # no way out on this side within reach
+            first = np.argmax(ok, axis=1)
+            hi_t, lo_t = steps[first], steps[np.maximum(first - 1, 0)]
+            for _ in range(20):                   # bisect each sample's exit to well under a millimetre
+                mid = 0.5 * (lo_t + hi_t)
+                good = clear(pts[a:b] + mid[:, None] * nrm) >= 0.0
+                hi_t, lo_t = np.where(good, mid, hi_t), np.where(good, lo_t, mid)
+            if best is None or hi_t.sum() < best[0].sum():
+                best = (hi_t, nrm)
+        if best is not None:
+            pts[a:b] = pts[a:b] + best[0][:, None] * best[1]
+    return True
 
 
 def _one_side(pts: np.ndarray, c: np.ndarray, r: float) -> bool:

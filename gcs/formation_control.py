@@ -97,7 +97,8 @@ class FormationControl:
     def at_goal(self, pos_xy: np.ndarray, vel_xy: np.ndarray, active: np.ndarray) -> bool:
         """Every active vehicle has been settled at its slot at the goal for fl.ARRIVED_HOLD_S
         (gcs.control.formation_level.at_goal_slots); called once per tick."""
-        here = fl.at_goal_slots(pos_xy, vel_xy, self.tables, active, self.leader, self.offsets)
+        here = fl.at_goal_slots(pos_xy, vel_xy, self.tables, active, self.leader, self.offsets,
+                                leader_idx=int(self.cst.idx[self.leader]))
         self.settled_s = self.settled_s + 1.0 / self.rate if here else 0.0
         return self.settled_s >= fl.ARRIVED_HOLD_S - 1e-9
 
@@ -110,7 +111,7 @@ class FormationControl:
         reach = self.obs.moving_r_max_m
         obs = list(obstacles)
         self.obs = Obstacles.of(obs, self.m.moving_obstacles, self.m.control.clearance_m)._replace(moving_r_max_m=reach)
-        self.level.known(fl.static_of(obs, self.m.control.clearance_m))
+        self.level.known(fl.static_of(obs, self.m.control.clearance_m, self.m.fence_m))
 
     def swap(self, tables: PathTables, pos_xy: np.ndarray, replanned: bool = True) -> None:
         """Fly new paths from here (re-planned, or the formation level's sidestep): every

@@ -18,6 +18,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 import pymap3d
 
+from gcs import geometry
 from gcs.errors import GcsError
 
 if TYPE_CHECKING:
@@ -33,6 +34,14 @@ def ned_to_geodetic(origin: GeodeticOrigin, ned_m: np.ndarray) -> tuple[np.ndarr
     lat, lon, alt = pymap3d.ned2geodetic(ned_m[..., 0], ned_m[..., 1], ned_m[..., 2], origin.lat_deg,
                                          origin.lon_deg, origin.alt_m)
     return np.asarray(lat), np.asarray(lon), np.asarray(alt)
+
+
+def geodetic_to_ned(origin: GeodeticOrigin, latlon_deg: np.ndarray) -> np.ndarray:
+    """(..., 2) NED (north, east) metres of [latitude, longitude] points (..., 2) at the
+    origin's altitude: a zone drawn on a map, in the mission's frame."""
+    p = np.asarray(latlon_deg, float)
+    n, e, _ = pymap3d.geodetic2ned(p[..., 0], p[..., 1], origin.alt_m, origin.lat_deg, origin.lon_deg, origin.alt_m)
+    return np.stack([np.asarray(n), np.asarray(e)], axis=-1)
 
 
 def read_tracks(run_dir: Path, mission: Mission, fields: tuple[str, ...] = ("n_m", "e_m", "d_m")
@@ -68,6 +77,18 @@ def _circle(origin, centre_m, radius_m: float) -> list:
     return [ring]
 
 
+def _ring(origin, polygon_ne_m) -> list:
+    """A polygon (v, 2) NED as a GeoJSON Polygon's coordinates: one closed ring, counter-
+    clockwise as RFC 7946 asks for an exterior ring."""
+    p = np.asarray(polygon_ne_m, float).reshape(-1, 2)
+    lat, lon, _ = ned_to_geodetic(origin, np.column_stack([p, np.zeros(len(p))]))
+    ring = [[round(float(b), 8), round(float(a), 8)] for a, b in zip(lat, lon)]
+    x, y = np.array([r[0] for r in ring]), np.array([r[1] for r in ring])
+    if np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) < 0:       # clockwise in lon, lat
+        ring = ring[::-1]
+    return [ring + ring[:1]]
+
+
 def _line(origin, ned_m: np.ndarray) -> list:
     lat, lon, alt = ned_to_geodetic(origin, ned_m)
     return [[round(float(x), 8), round(float(y), 8), round(float(z), 2)] for x, y, z in zip(lon, lat, alt)]
@@ -93,9 +114,17 @@ def tracks_geojson(mission: Mission, t_s: np.ndarray, pos_ned_m: np.ndarray, mov
                  "influence_m": ob.influence_m}
         if ob.known_at_s > 0:
             props["known_at_s"] = ob.known_at_s
-        feats.append({"type": "Feature", "geometry": {"type": "Polygon",
-                                                      "coordinates": _circle(o, ob.center_m, ob.safe_radius_m)},
-                      "properties": props})
+        if ob.polygon_m:                # the polygon as drawn, and the zone its safe margin keeps clear
+            props["shape"] = "polygon"
+            feats.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": _ring(o, ob.polygon_m)},
+                          "properties": {**props, "kind": "obstacle_body"}})
+            zone = _ring(o, geometry.outline(np.array(ob.polygon_m), ob.safe_radius_m))
+        else:
+            zone = _circle(o, ob.center_m, ob.safe_radius_m)
+        feats.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": zone}, "properties": props})
+    for k, f in enumerate(mission.fence_m):
+        feats.append({"type": "Feature", "geometry": {"type": "Polygon", "coordinates": _ring(o, f)},
+                      "properties": {"kind": "fence", "id": f"fence{k + 1}", "inclusion": True}})
     for mv in mission.moving_obstacles:
         ends = np.array([mv.start_m, np.asarray(mv.start_m) + moving_s * np.asarray(mv.velocity_ne_m_s)])
         feats.append({"type": "Feature",

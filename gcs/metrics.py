@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs import geometry
+
 if TYPE_CHECKING:
     from gcs.mission import Mission
     from gcs.result import SimResult
@@ -65,7 +67,7 @@ def steady(res: SimResult, mission: Mission) -> np.ndarray:
     rate = np.concatenate([np.full(k, np.inf), rate])
     ok = (np.linalg.norm(lead, axis=1) > 1.0) & (rate < STRAIGHT_RATE_RAD_S)
     for o in mission.obstacles_known_at(np.inf):
-        ok &= (np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2) > o.influence_m).all(axis=1)
+        ok &= (geometry.distance_to(res.pos_m, o.core_m) > o.influence_m).all(axis=1)
     for j, mv in enumerate(mission.moving_obstacles):
         ok &= (np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2) > mv.influence_m).all(axis=1)
     ok &= ~_in_conflict(res, mission)
@@ -99,7 +101,7 @@ def clearances(res: SimResult, mission: Mission) -> dict[str, np.ndarray]:
     over the whole run (they are there before they are known), moving ones along their track."""
     out = {}
     for o in mission.obstacles_known_at(np.inf):
-        d = np.linalg.norm(res.pos_m - np.asarray(o.center_m), axis=2).min(axis=0)
+        d = geometry.distance_to(res.pos_m, o.core_m).min(axis=0)      # from the centre, or a polygon's boundary
         out[o.id] = d - o.safe_radius_m
     for j, mv in enumerate(mission.moving_obstacles):
         d = np.linalg.norm(res.pos_m - res.moving_m[:, j][:, None, :], axis=2).min(axis=0)
@@ -150,8 +152,7 @@ def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> 
     out = {}
     for i, vid in enumerate(ids):
         others = [np.linalg.norm(res.pos_m[:, i] - res.pos_m[:, j], axis=1).min() for j in range(len(ids)) if j != i]
-        obs_d = {o.id: round(float(np.linalg.norm(res.pos_m[:, i] - np.asarray(o.center_m), axis=1).min()), 3)
-                 for o in static}
+        obs_d = {o.id: round(float(geometry.distance_to(res.pos_m[:, i], o.core_m).min()), 3) for o in static}
         for j, o in enumerate(mission.moving_obstacles):
             obs_d[o.id] = round(float(np.linalg.norm(res.pos_m[:, i] - res.moving_m[:, j], axis=1).min()), 3)
         conv = convergence_time(res.t_s, err[:, i])

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs._schema import Obj
+from gcs import geometry
+from gcs._schema import Obj, vector
 from gcs.errors import MissionError
 
 PLANNER_MODES = ("plain", "paper", "cost")
@@ -46,14 +47,22 @@ class GeodeticOrigin:
 
 @dataclass(frozen=True, kw_only=True)
 class Obstacle:
-    """A static circular obstacle; a pop-up one is the same with known_at_s > 0."""
+    """A static obstacle, a circle or a polygon (gcs.geometry: its core is the centre or
+    the polygon); a pop-up one is the same with known_at_s > 0. Every distance below is
+    from the core: a circle's centre, or the nearest point of a polygon's boundary."""
     id: str
-    center_m: tuple[float, float]      # NED (north, east)
-    radius_m: float                    # physical radius
-    safe_radius_m: float               # nothing may come closer than this to the centre
-    influence_m: float                 # r_max of eq. 6: threat is zero beyond it
+    center_m: tuple[float, float]      # NED (north, east); a polygon's vertex mean (for labels)
+    radius_m: float                    # physical radius (0 for a polygon: the polygon is the body)
+    safe_radius_m: float               # nothing may come closer than this to the core (a polygon's safe margin)
+    influence_m: float                 # r_max of eq. 6: threat is zero beyond this from the core
     threat_weight: float               # omega_i of eq. 6
     known_at_s: float = 0.0            # when the ground station learns of it
+    polygon_m: tuple[tuple[float, float], ...] = ()   # a polygon's vertices, NED; () for a circle
+
+    @property
+    def core_m(self) -> np.ndarray:
+        """(v, 2) the core: the polygon's vertices, or the centre alone (gcs.geometry)."""
+        return np.array(self.polygon_m if self.polygon_m else [self.center_m], float)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -209,6 +218,8 @@ class Mission:
     sim: SimParams
     safety: Safety
     flight: FlightParams
+    waypoints_m: tuple[tuple[float, float], ...] = ()   # route.waypoints_m: visited in order between start and goal
+    fence_m: tuple[tuple[tuple[float, float], ...], ...] = ()   # inclusion polygons; () : the area is the fence
 
     @property
     def offsets_sf_m(self) -> np.ndarray:
@@ -304,16 +315,23 @@ def parse(data: object) -> Mission:
     limits = _limits(root.obj("limits"))
     vehicles = _vehicles(root.list("vehicles"), area)
     leader = next(v for v in vehicles if v.role == "leader")
+    fence = _fence(root.obj("geofence", required=False), area, geo)
     route = root.obj("route")
     start = route.vec("start_m", 2, list(leader.position_m))
     goal = route.vec("goal_m", 2)
+    waypoints = tuple((p[0], p[1]) for p in (vector(w, f"route.waypoints_m[{k}]", 2)
+                                             for k, w in enumerate(route.list("waypoints_m", []))))
     route.done()
-    for key, p in (("start_m", start), ("goal_m", goal)):
+    points = [("route.start_m", start), ("route.goal_m", goal)]
+    points += [(f"route.waypoints_m[{k}]", w) for k, w in enumerate(waypoints)]
+    for where, p in points:
         if not area.contains(p):
-            raise MissionError(f"route.{key}: {list(p)} is outside the area "
+            raise MissionError(f"{where}: {list(p)} is outside the area "
                                f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
-    obstacles = _obstacles(root.list("obstacles", []), "obstacles", popup=False)
-    popups = _obstacles(root.list("popup_obstacles", []), "popup_obstacles", popup=True)
+        if fence and not any(geometry.inside(np.array(p), np.array(f)) for f in fence):
+            raise MissionError(f"{where}: {list(p)} is outside every geofence polygon")
+    obstacles = _obstacles(root.list("obstacles", []), "obstacles", popup=False, area=area, geo=geo)
+    popups = _obstacles(root.list("popup_obstacles", []), "popup_obstacles", popup=True, area=area, geo=geo)
     moving = _moving(root.list("moving_obstacles", []))
     _unique([o.id for o in obstacles + popups] + [m.id for m in moving], "obstacle id",
             ["obstacles", "popup_obstacles", "moving_obstacles"])
@@ -327,7 +345,8 @@ def parse(data: object) -> Mission:
     root.done()
     return Mission(name=name, geodetic_origin=geo, area=area, start_m=start, goal_m=goal, obstacles=obstacles,
                    popup_obstacles=popups, moving_obstacles=moving, vehicles=vehicles, adjacency=adjacency,
-                   limits=limits, planner=planner, control=control, noise=noise, sim=sim, safety=safety, flight=flight)
+                   limits=limits, planner=planner, control=control, noise=noise, sim=sim, safety=safety, flight=flight,
+                   waypoints_m=waypoints, fence_m=fence)
 
 
 def _geodetic(o: Obj) -> GeodeticOrigin:
@@ -420,18 +439,94 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
     return tuple(out)
 
 
-def _obstacles(items: list, where: str, popup: bool) -> tuple[Obstacle, ...]:
+def _obstacles(items: list, where: str, popup: bool, area: Area, geo: GeodeticOrigin) -> tuple[Obstacle, ...]:
+    """Circles (center_m, radius_m, safe_radius_m) or polygons (polygon_m or polygon_deg,
+    safe_margin_m): docs/zones.md."""
     out = []
     for i, item in enumerate(items):
         o = Obj(item, f"{where}[{i}]")
-        oid, c, r = o.str("id"), o.vec("center_m", 2), o.pos("radius_m")
-        safe = o.num("safe_radius_m", r, lo=r)
+        oid = o.str("id")
+        poly = _polygon(o, area, geo, f"obstacle {oid!r}")
+        if poly is not None:
+            c, r = tuple(float(x) for x in np.mean(poly, axis=0)), 0.0
+            safe = o.nonneg("safe_margin_m", 0.0)
+        elif not o.has("center_m"):
+            raise MissionError(f"{where}[{i}]: obstacle {oid!r} needs center_m and radius_m (a circle), "
+                               f"or polygon_m or polygon_deg (a polygon)")
+        else:
+            c, r = o.vec("center_m", 2, None), o.pos("radius_m", None)
+            safe = o.num("safe_radius_m", r, lo=r)
         infl = o.num("influence_m", lo=safe)
         w = o.nonneg("threat_weight", 1.0)
         known = o.num("known_at_s", lo=0.0, lo_open=True) if popup else 0.0
         o.done()
-        out.append(Obstacle(id=oid, center_m=c, radius_m=r, safe_radius_m=safe, influence_m=infl, threat_weight=w,
-                            known_at_s=known))
+        out.append(Obstacle(id=oid, center_m=(c[0], c[1]), radius_m=r, safe_radius_m=safe, influence_m=infl,
+                            threat_weight=w, known_at_s=known,
+                            polygon_m=() if poly is None else tuple((float(a), float(b)) for a, b in poly)))
+    return tuple(out)
+
+
+_POLYGON = {"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+            "minItems": 3}
+
+
+def _polygon(o: Obj, area: Area, geo: GeodeticOrigin, what: str, key: str = "polygon") -> np.ndarray | None:
+    """o's `{key}_m` (NED north, east) or `{key}_deg` ([latitude, longitude] about the
+    geodetic origin) as (v, 2) metres; None when it has neither. One line naming it when
+    it has fewer than 3 vertices, crosses itself or leaves the area."""
+    metres = o.raw(f"{key}_m", None, spec=_POLYGON)
+    degrees = o.raw(f"{key}_deg", None, spec=_POLYGON)
+    if metres is not None and degrees is not None:
+        raise MissionError(f"{o.at(key + '_m')}: {what} gives both {key}_m and {key}_deg (one of them)")
+    if metres is None and degrees is None:
+        return None
+    return _ring(metres if metres is not None else degrees, o.at(f"{key}_m" if metres is not None else f"{key}_deg"),
+                 degrees is not None, area, geo, what)
+
+
+def _ring(value: object, where: str, degrees: bool, area: Area, geo: GeodeticOrigin, what: str) -> np.ndarray:
+    if not isinstance(value, list):
+        raise MissionError(f"{where}: {what}: expected a list of vertices, got {value!r}")
+    pts = np.array([vector(p, f"{where}[{k}]", 2) for k, p in enumerate(value)], float).reshape(-1, 2)
+    if len(pts) > 1 and np.allclose(pts[0], pts[-1]):
+        pts = pts[:-1]                                   # a closed ring (GeoJSON, KML) repeats its first vertex
+    if degrees:
+        from gcs.geo import geodetic_to_ned
+        for k, (lat, lon) in enumerate(pts):
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                raise MissionError(f"{where}[{k}]: {what}: [{lat:g}, {lon:g}] is not a [latitude, longitude]")
+        pts = geodetic_to_ned(geo, pts)
+    if len(pts) < 3:
+        raise MissionError(f"{where}: {what} has {len(pts)} vertices; a polygon needs at least 3")
+    crossing = geometry.self_crossing(pts)
+    if crossing is not None:
+        a, b = crossing
+        raise MissionError(f"{where}: {what} crosses itself (edges {a}-{(a + 1) % len(pts)} and "
+                           f"{b}-{(b + 1) % len(pts)})")
+    if geometry.area_m2(pts) < 1e-6:
+        raise MissionError(f"{where}: {what} has no area (its vertices are in a line)")
+    for k, p in enumerate(pts):
+        if not area.contains(p):
+            raise MissionError(f"{where}[{k}]: {what}'s vertex ({p[0]:.1f}, {p[1]:.1f}) m is outside the area "
+                               f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
+    return pts
+
+
+def _fence(o: Obj, area: Area, geo: GeodeticOrigin) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """geofence.polygons_m or .polygons_deg: inclusion polygons (a vehicle must be inside
+    one); none: the area plus safety.geofence_margin_m is the fence."""
+    metres = o.raw("polygons_m", None, spec={"type": "array", "items": _POLYGON})
+    degrees = o.raw("polygons_deg", None, spec={"type": "array", "items": _POLYGON})
+    o.done()
+    out = []
+    for key, rings in (("polygons_m", metres), ("polygons_deg", degrees)):
+        if rings is None:
+            continue
+        if not isinstance(rings, list):
+            raise MissionError(f"geofence.{key}: expected a list of polygons, got {rings!r}")
+        for k, ring in enumerate(rings):
+            pts = _ring(ring, f"geofence.{key}[{k}]", key == "polygons_deg", area, geo, f"geofence polygon {k}")
+            out.append(tuple((float(a), float(b)) for a, b in pts))
     return tuple(out)
 
 

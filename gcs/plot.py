@@ -29,6 +29,30 @@ def _circle(xy, r, **kw):
     return Circle(xy, r, **kw)
 
 
+def _zones(ax, mission: Mission, obstacles) -> None:
+    """Every static obstacle (a circle, or a polygon with its safe margin's outline, dashed)
+    and the fence polygons, on axes whose x is east and y north."""
+    import numpy as np
+    from matplotlib.patches import Polygon
+
+    from gcs import geometry
+
+    for o in obstacles:
+        if o.polygon_m:
+            body = np.array(o.polygon_m)
+            ax.add_patch(Polygon(body[:, ::-1], closed=True, color="k"))
+            safe = geometry.outline(body, o.safe_radius_m)
+            ax.add_patch(Polygon(safe[:, ::-1], closed=True, fill=False, ls="--", color="k"))
+            top = (float(safe[:, 1].mean()), float(safe[:, 0].max()) + 1)
+        else:
+            ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
+            ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
+            top = (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1)
+        ax.annotate(o.id, top, ha="center", fontsize=8)
+    for f in mission.fence_m:
+        ax.add_patch(Polygon(np.array(f)[:, ::-1], closed=True, fill=False, color="tab:red", lw=1.5))
+
+
 def _save(fig, path: str | Path, dpi: int, **kw) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -51,10 +75,7 @@ def plan_fig(mission: Mission, plans: dict) -> Figure:
     # imshow with x = east, y = north, so the picture reads like a map
     im = ax.imshow(grid.threat, origin="lower", extent=(0, e, 0, n), cmap="YlOrRd", alpha=0.85)
     fig.colorbar(im, ax=ax, label="threat T (eq. 6)", shrink=0.8)
-    for o in mission.obstacles:
-        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
-        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
-        ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
+    _zones(ax, mission, mission.obstacles)
     colours = {"plain": "tab:blue", "paper": "tab:green", "cost": "tab:purple"}
     for mode, p in plans.items():
         c = colours.get(mode, "tab:gray")
@@ -82,7 +103,7 @@ def sim_figures(mission: Mission, results: dict, out_dir: str | Path) -> list[Pa
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    grid = build_grid(mission.area, mission.obstacles)
+    grid = build_grid(mission.area, mission.obstacles, mission.fence_m)
     paths = [_save(fig9(mission, method, r, grid), out / f"fig9_{method}.png", 110, bbox_inches="tight")
              for method, r in results.items()]
     if results:
@@ -98,16 +119,13 @@ def fig9(mission: Mission, method: str, r: SimResult, grid=None) -> Figure:
     if grid is None:
         from gcs.planning.grid import build_grid
 
-        grid = build_grid(mission.area, mission.obstacles)
+        grid = build_grid(mission.area, mission.obstacles, mission.fence_m)
     n_, e_ = mission.area.size_m
     ids = [v.id for v in mission.vehicles]
     fig = _figure(figsize=(14, 6.2))
     ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1]})
     ax.imshow(grid.threat, origin="lower", extent=(0, e_, 0, n_), cmap="YlOrRd", alpha=0.6)
-    for o in mission.obstacles_known_at(np.inf):
-        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.radius_m, color="k"))
-        ax.add_patch(_circle((o.center_m[1], o.center_m[0]), o.safe_radius_m, fill=False, ls="--", color="k"))
-        ax.annotate(o.id, (o.center_m[1], o.center_m[0] + o.safe_radius_m + 1), ha="center", fontsize=8)
+    _zones(ax, mission, mission.obstacles_known_at(np.inf))
     for _, tables in r.tables:
         ax.plot(tables.points_m[:, :, 1].T, tables.points_m[:, :, 0].T, ":", color="gray", lw=0.8)
     for i, vid in enumerate(ids):

@@ -7,10 +7,12 @@ the mission's NED frame; gcs fly acts on what it returns (policy) and logs it.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from gcs import geometry
 
 if TYPE_CHECKING:
     from gcs.formation import PathTables
@@ -30,13 +32,16 @@ class Limits:
     tolerance: float                     # speed and acceleration may exceed their limits by this fraction
     horizon_s: float
     response_s: float                    # the vehicles' velocity response time (prediction)
-    static_centre_m: np.ndarray          # (k, 2)
-    static_safe_m: np.ndarray            # (k,)
+    static_centre_m: np.ndarray          # (V, 2) the static obstacles' cores' vertices (gcs.geometry)
+    static_safe_m: np.ndarray            # (k,) the safe distance from each core
     static_ids: tuple[str, ...]
     moving_start_m: np.ndarray           # (m, 2)
     moving_vel_m_s: np.ndarray           # (m, 2)
     moving_safe_m: np.ndarray            # (m,)
     moving_ids: tuple[str, ...]
+    static_first: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))   # (k + 1,) cores' first vertices
+    fence_vert_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # (F, 2) inclusion polygons, if any
+    fence_first: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
 
     @classmethod
     def of(cls, mission: Mission, static: Iterable[Obstacle] | None = None) -> "Limits":
@@ -44,14 +49,28 @@ class Limits:
         s, m = mission.safety, mission
         st = list(m.obstacles if static is None else static)
         mv = list(m.moving_obstacles)
+        vert, first = geometry.cores([o.core_m for o in st])
+        fence_vert, fence_first = geometry.cores([np.asarray(f, float) for f in m.fence_m])
         return cls(min_separation_m=s.min_separation_m, area_m=m.area.size_m, geofence_margin_m=s.geofence_margin_m,
                    altitude_band_m=s.altitude_band_m, v_max_m_s=m.limits.v_max_m_s, a_max_m_s2=m.limits.a_max_m_s2,
                    tolerance=s.tolerance, horizon_s=s.horizon_s, response_s=m.control.response_s,
-                   static_centre_m=np.array([o.center_m for o in st], float).reshape(-1, 2),
+                   static_centre_m=vert, static_first=first, fence_vert_m=fence_vert, fence_first=fence_first,
                    static_safe_m=np.array([o.safe_radius_m for o in st]), static_ids=tuple(o.id for o in st),
                    moving_start_m=np.array([o.start_m for o in mv], float).reshape(-1, 2),
                    moving_vel_m_s=np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
                    moving_safe_m=np.array([o.safe_radius_m for o in mv]), moving_ids=tuple(o.id for o in mv))
+
+    def static_distance(self, xy: np.ndarray) -> np.ndarray:
+        """(a, k) distance from points (a, 2) to every static obstacle's core (a polygon's
+        boundary, negative inside)."""
+        return geometry.signed_distance(xy, self.static_centre_m, self.static_first)
+
+    def outside_fence(self, xy: np.ndarray) -> np.ndarray:
+        """(a,) how far outside every fence polygon each point (a, 2) is, m (<= 0 inside one;
+        -inf without fence polygons)."""
+        if len(self.fence_first) < 2:
+            return np.full(len(xy), -np.inf)
+        return np.min(geometry.signed_distance(xy, self.fence_vert_m, self.fence_first), axis=1)
 
 
 @dataclass(frozen=True)
@@ -68,7 +87,9 @@ class Violation:
         who = "-".join(names[i] for i in self.vehicles)
         head = f"safety: {'predicted' if self.predicted else 'actual'} {self.kind} violation: {who}"
         if self.kind == "obstacle":
-            return f"{head} {self.value:.2f} m from {self.what}'s centre, inside its {self.limit:g} m safe radius"
+            return f"{head} {self.value:.2f} m from {self.what}'s core, inside its {self.limit:g} m safe distance"
+        if self.kind == "geofence" and self.what == "polygon":
+            return f"{head} {self.value:.2f} m beyond the fence polygons"
         if self.kind == "geofence":
             return f"{head} {self.value:.2f} m beyond the area's {self.what} fence"
         if self.kind == "altitude":
@@ -131,13 +152,11 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
             out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d[a, b]), lim.min_separation_m,
                                  predicted))
     # static and moving obstacles: the safe radius
-    centres = [(lim.static_centre_m, lim.static_safe_m, lim.static_ids)]
+    dists = [(lim.static_distance(xy[idx]), lim.static_safe_m, lim.static_ids)]
     if t_s is not None:
-        centres.append((lim.moving_start_m + t_s * lim.moving_vel_m_s, lim.moving_safe_m, lim.moving_ids))
-    for c, r, ids in centres:
-        if len(c) == 0:
-            continue
-        dist = np.linalg.norm(xy[idx, None, :] - c[None], axis=-1)           # (a, k)
+        c = lim.moving_start_m + t_s * lim.moving_vel_m_s
+        dists.append((np.linalg.norm(xy[idx, None, :] - c[None], axis=-1), lim.moving_safe_m, lim.moving_ids))
+    for dist, r, ids in dists:                                           # (a, k) from each core
         for a, k in zip(*np.nonzero(dist < r[None])):
             out.append(Violation("obstacle", (int(idx[a]),), float(dist[a, k]), float(r[k]), predicted, ids[k]))
     # geofence: the area plus its margin, and the altitude band
@@ -147,10 +166,13 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
     alt = -p[:, 2]
     lo, hi = lim.altitude_band_m
     out_of_band = (alt > hi) | (at_altitude & (alt < lo))
-    for i in idx[(beyond[idx].max(axis=1) > 0) | out_of_band[idx]]:      # the few at fault, in vehicle order
+    fence = lim.outside_fence(xy) - m                                    # (n,): the fence polygons plus the margin
+    for i in idx[(beyond[idx].max(axis=1) > 0) | out_of_band[idx] | (fence[idx] > 0)]:   # the few at fault
         k = int(np.argmax(beyond[i]))
         if beyond[i, k] > 0:
             out.append(Violation("geofence", (int(i),), float(beyond[i, k]), 0.0, predicted, _SIDES[k]))
+        elif fence[i] > 0:
+            out.append(Violation("geofence", (int(i),), float(fence[i]), 0.0, predicted, "polygon"))
         if out_of_band[i]:
             out.append(Violation("altitude", (int(i),), float(alt[i]), hi if alt[i] > hi else lo, predicted))
     return out
@@ -174,22 +196,26 @@ def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] 
     errors: list[str] = []
     warnings: list[str] = []
     static = list(m.obstacles if static is None else static)
+    lim = Limits.of(m, static)
     pts = tables.points_m
     size_n, size_e = m.area.size_m
     g = s.geofence_margin_m                             # the same fence as the monitor's
     for i, name in enumerate(names):
         p = pts[i]
         out = (p[:, 0] < -g) | (p[:, 0] > size_n + g) | (p[:, 1] < -g) | (p[:, 1] > size_e + g)
+        out |= lim.outside_fence(p) > g
         if out.any():
             k = int(np.flatnonzero(out)[0])
-            errors.append(f"{name}'s path leaves the geofence (the area plus {g:g} m) at "
+            fence = "the fence polygons" if m.fence_m else "the area"
+            errors.append(f"{name}'s path leaves the geofence ({fence} plus {g:g} m) at "
                           f"({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
-        for o in static:
-            d = np.linalg.norm(p - np.asarray(o.center_m), axis=1)
-            if d.min() < o.safe_radius_m:
-                k = int(d.argmin())
-                errors.append(f"{name}'s path passes {d[k]:.1f} m from {o.id}'s centre, inside its "
-                              f"{o.safe_radius_m:g} m safe radius, at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
+        dist = lim.static_distance(p)                                   # (N, k) from every core
+        for j, o in enumerate(static):
+            if dist[:, j].min() < o.safe_radius_m:
+                k = int(dist[:, j].argmin())
+                where = "centre" if not o.polygon_m else "boundary"
+                errors.append(f"{name}'s path passes {dist[k, j]:.1f} m from {o.id}'s {where}, inside its "
+                              f"{o.safe_radius_m:g} m safe distance, at ({p[k, 0]:.1f}, {p[k, 1]:.1f}) m")
         r, k = _min_turn_radius(p)
         limit = m.limits.turn_radius_m
         if r < limit:

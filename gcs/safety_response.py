@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gcs import geometry
 from gcs.safety import Limits, Violation
 
 
@@ -25,11 +26,15 @@ def stop_distance_m(closing_m_s: float, a_brake_m_s2: float, response_s: float) 
     return c * response_s + c * c / (2.0 * a_brake_m_s2)
 
 
-def _obstacle(lim: Limits, what: str, t_s: float | None):
-    """(centre (2,), velocity (2,), safe radius) of the obstacle with id `what`."""
+def _obstacle(lim: Limits, what: str, t_s: float | None, p: np.ndarray):
+    """(centre (2,), velocity (2,), safe radius) of the obstacle with id `what` seen from
+    p (2,): a polygon as the circle gcs.geometry.virtual_centres makes of it there."""
     if what in lim.static_ids:
         k = lim.static_ids.index(what)
-        return lim.static_centre_m[k], np.zeros(2), float(lim.static_safe_m[k])
+        core = lim.static_centre_m[lim.static_first[k]:lim.static_first[k + 1]] if len(lim.static_first) > k + 1 \
+            else lim.static_centre_m[k:k + 1]
+        centre, shift = geometry.virtual_centres(p[None], *geometry.cores([core]))
+        return centre[0, 0], np.zeros(2), float(lim.static_safe_m[k] + shift[0, 0])
     k = lim.moving_ids.index(what)
     centre = lim.moving_start_m[k] + (t_s or 0.0) * lim.moving_vel_m_s[k]
     return centre, lim.moving_vel_m_s[k], float(lim.moving_safe_m[k])
@@ -41,7 +46,7 @@ def _closing(v: Violation, pos: np.ndarray, vel: np.ndarray, lim: Limits, t_s: f
     is measured against (2,): the obstacle's, or zero); None when not geometric."""
     i = v.vehicles[0]
     if v.kind == "obstacle":
-        c, vo, r = _obstacle(lim, v.what, t_s)
+        c, vo, r = _obstacle(lim, v.what, t_s, pos[i, :2])
         d = pos[i, :2] - c
         dist = float(np.linalg.norm(d))
         n = d / max(dist, 1e-9)
@@ -52,6 +57,12 @@ def _closing(v: Violation, pos: np.ndarray, vel: np.ndarray, lim: Limits, t_s: f
         dist = float(np.linalg.norm(d))
         n = d / max(dist, 1e-9)
         return dist - lim.min_separation_m, float(-(vel[i, :2] - vel[j, :2]) @ n), n, -n, np.zeros(2)
+    if v.kind == "geofence" and v.what == "polygon":         # the way in: towards the nearest fence polygon
+        q, sd = geometry.nearest(pos[i:i + 1, :2], lim.fence_vert_m, lim.fence_first)
+        k = int(np.argmin(sd[0]))
+        d = q[0, k] - pos[i, :2]
+        n = d / max(float(np.linalg.norm(d)), 1e-9) * (1.0 if sd[0, k] > 0 else -1.0)
+        return float(lim.geofence_margin_m - sd[0, k]), float(-vel[i, :2] @ n), n, None, np.zeros(2)
     if v.kind == "geofence":
         n = {"north": (-1.0, 0.0), "south": (1.0, 0.0), "east": (0.0, -1.0), "west": (0.0, 1.0)}[v.what]
         n = np.array(n)

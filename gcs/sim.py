@@ -144,7 +144,8 @@ class _Run:
             self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
             if self.level is not None:
                 self.level.replanned()
-                self.level.known(fl.static_of(self.mission.obstacles_known_at(t), self.mission.control.clearance_m))
+                self.level.known(fl.static_of(self.mission.obstacles_known_at(t), self.mission.control.clearance_m,
+                                              self.mission.fence_m))
 
     def next_event_s(self) -> float:
         return self.pending[0].known_at_s if self.pending else np.inf
@@ -165,7 +166,8 @@ class _Run:
         self.g = replace(self.g, pace=self.level.pace)
         self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
         self.res.pace.append((t, self.level.pace, dec.lag_pace, dec.cleared, dec.margin_m))
-        at_goal = fl.at_goal_slots(pos, vel, self.tables, active, self.leader, self.offsets, heading)
+        at_goal = fl.at_goal_slots(pos, vel, self.tables, active, self.leader, self.offsets, heading,
+                                   int(cst.idx[self.leader]))
         self.settled_s = self.settled_s + fl.UPDATE_S if at_goal else 0.0
         arrived = self.settled_s >= fl.ARRIVED_HOLD_S - 1e-9
         if arrived:

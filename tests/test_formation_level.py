@@ -7,6 +7,8 @@ import numpy as np
 
 from gcs.control import formation_level as fl
 from gcs.formation import follower_tables
+from gcs.mission import Obstacle
+from gcs.planning.grid import ObstacleArrays
 from gcs.planning.hermite import HermitePath
 
 OFFSETS = np.array([[0.0, 0.0], [0.0, -20.0], [0.0, 20.0]])          # the paper's line abreast
@@ -14,9 +16,15 @@ ROUTE = HermitePath.through(np.array([[20.0, 150.0], [270.0, 150.0]]))  # north,
 TABLES = follower_tables(ROUTE, OFFSETS)
 ACTIVE = np.ones(3, bool)
 AREA = np.array([300.0, 300.0])
+NO_STATIC = ObstacleArrays.circles(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
 
 
-def _level(start, vel, static=(np.zeros((0, 2)), np.zeros(0)), mode="sidestep"):
+def _circles(centres, radii):
+    return ObstacleArrays.circles(np.array(centres, float), np.array(radii, float), np.array(radii, float),
+                                  np.ones(len(radii)))
+
+
+def _level(start, vel, static=NO_STATIC, mode="sidestep"):
     moving = (np.array([start], float), np.array([vel], float), np.array([27.0]), np.array([40.0]))
     return fl.FormationLevel(mode, 5.0, 5.0, OFFSETS, 0, AREA, moving, static)
 
@@ -32,7 +40,7 @@ def _crosser():
 
 def test_no_obstacle_no_lag_flies_the_plans_pace():
     lvl = fl.FormationLevel("sidestep", 5.0, 5.0, OFFSETS, 0, AREA, (np.zeros((0, 2)),) * 2 + (np.zeros(0),) * 2,
-                            (np.zeros((0, 2)), np.zeros(0)))
+                            NO_STATIC)
     pos, idx = _at_start()
     dec, new = lvl.update(0.0, pos, TABLES, idx, ACTIVE)
     assert dec.pace == 1.0 and dec.cleared and new is None
@@ -73,14 +81,23 @@ def test_a_head_on_obstacle_cannot_be_timed_and_the_formation_sidesteps_rigidly(
 def test_a_sidestep_keeps_off_static_obstacles_and_inside_the_area():
     prof = fl.sidestep(TABLES.s_m, 2.0, 120.0, 60.0)
     pts = fl.shifted(TABLES.points_m, TABLES.tangents[0], prof)
-    assert fl.fits(pts, prof != 0.0, np.zeros((0, 2)), np.zeros(0), AREA, ACTIVE)
+    assert fl.fits(pts, prof != 0.0, NO_STATIC, AREA, ACTIVE)
     east = pts[:, :, 1].max()
-    block = (np.array([[140.0, east]]), np.array([5.0]))     # a static obstacle on the sidestepped path
-    assert not fl.fits(pts, prof != 0.0, *block, AREA, ACTIVE)
-    assert not fl.fits(pts, prof != 0.0, np.zeros((0, 2)), np.zeros(0), np.array([300.0, east]), ACTIVE)
+    block = _circles([[140.0, east]], [5.0])     # a static obstacle on the sidestepped path
+    assert not fl.fits(pts, prof != 0.0, block, AREA, ACTIVE)
+    assert not fl.fits(pts, prof != 0.0, NO_STATIC, np.array([300.0, east]), ACTIVE)
+    # a polygon on it, and a fence that the sidestep would leave, block it too
+    box = Obstacle(id="B", center_m=(140.0, east), radius_m=0.0, safe_radius_m=1.0, influence_m=5.0,
+                   threat_weight=1.0, polygon_m=((135.0, east - 2), (145.0, east - 2), (145.0, east + 2),
+                                                 (135.0, east + 2)))
+    assert not fl.fits(pts, prof != 0.0, ObstacleArrays.of([box]), AREA, ACTIVE)
+    fence = [((0.0, 0.0), (300.0, 0.0), (300.0, east - 5.0), (0.0, east - 5.0))]
+    assert not fl.fits(pts, prof != 0.0, ObstacleArrays.of([], fence), AREA, ACTIVE)
+    assert fl.fits(pts, prof != 0.0, ObstacleArrays.of([], [((0.0, 0.0), (300.0, 0.0), (300.0, 300.0),
+                                                              (0.0, 300.0))]), AREA, ACTIVE)
     # with the right side blocked, the formation sidesteps left
-    lvl = _level((140.0 + 96.0, 150.0), (-4.0, 0.0), static=(np.array([[130.0, 225.0], [170.0, 225.0]]),
-                                                             np.array([12.0, 12.0])))
+    lvl = _level((140.0 + 96.0, 150.0), (-4.0, 0.0), static=_circles([[130.0, 225.0], [170.0, 225.0]],
+                                                                     [12.0, 12.0]))
     pos, idx = _at_start()
     dec, new = lvl.update(0.0, pos, TABLES, idx, ACTIVE)
     assert new is not None and dec.shift_m.min() < 0.0 and dec.shift_m.max() <= 0.0

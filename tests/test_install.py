@@ -31,8 +31,9 @@ def test_the_wheel_carries_the_missions_and_the_page_and_installs_both_commands(
     names = set(zipfile.ZipFile(wheel).namelist())
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert wheel.name.startswith(f"formation_gcs-{version}-")
+    scenarios = len(list((ROOT / "gcs" / "missions" / "scenarios").glob("*.json")))
     assert "gcs/missions/paper.json" in names and len([n for n in names if n.startswith("gcs/missions/scenarios/")
-                                                       and n.endswith(".json")]) == 18
+                                                       and n.endswith(".json")]) == scenarios
     assert {"gcs/web/static/index.html", "gcs/web/static/map.js", "gcs/web/static/map.css",
             "gcs/mission.schema.json"} <= names
 

@@ -13,6 +13,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
+from gcs import geometry
 from gcs.control import avoid, coordinate, pathfollow, step
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step
 from gcs.formation import follower_tables
@@ -161,7 +162,38 @@ def _random_cases():
     return cases
 
 
-CASES = _aimed_cases() + _random_cases()
+def _star(rng, centre, n_vert):
+    """A random star-shaped polygon about centre: concave, never self-crossing."""
+    th = np.sort(rng.uniform(0, 2 * np.pi, n_vert))
+    r = rng.uniform(4, 20, n_vert)
+    return centre + np.column_stack([r * np.cos(th), r * np.sin(th)])
+
+
+def _polygon_cases():
+    """Random swarms among polygon obstacles (concave stars) and a circle: vehicles outside,
+    on and inside the polygons, so that the kernel's virtual centres meet the numpy ones."""
+    cases = []
+    for seed in range(6):
+        rng = np.random.default_rng(100 + seed)
+        n = int(rng.integers(2, 7))
+        offsets = np.column_stack([rng.uniform(-30, 0, n), rng.uniform(-30, 30, n)])
+        offsets[0] = 0.0
+        tables = follower_tables(LEADER, offsets)
+        at = int(rng.integers(0, 200))
+        pos = tables.points_m[:, at] + rng.normal(0, 6, (n, 2))
+        vel = rng.normal(0, 3, (n, 2))
+        shapes = [_star(rng, pos[0] + rng.normal(0, 4, 2), 7), _star(rng, pos.mean(axis=0) + rng.normal(0, 12, 2), 5),
+                  pos[-1] + rng.normal(0, 10, (1, 2))]
+        vert, first = geometry.cores(shapes)
+        obs = Obstacles(vert, rng.uniform(1, 6, 3), rng.uniform(20, 40, 3), np.zeros((0, 2)), np.zeros((0, 2)),
+                        np.zeros(0), np.zeros(0), first)
+        st = CtrlState(rng.integers(0, 150, n), rng.uniform(-np.pi, np.pi, n), rng.normal(0, 1, (n, 2)),
+                       rng.normal(0, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n))
+        cases.append(_case(f"polygons {seed}", pos, vel, st, obs, tables, offsets))
+    return cases
+
+
+CASES = _aimed_cases() + _random_cases() + _polygon_cases()
 
 
 def _gains(config, extra):

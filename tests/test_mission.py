@@ -113,7 +113,7 @@ def test_file_errors_name_the_file(tmp_path):
     with pytest.raises(MissionError, match=r"missing\.json: cannot read mission file"):
         mission.load(tmp_path / "missing.json")
     with pytest.raises(MissionError, match=r"^papr: no such mission file, and no bundled mission of that name "
-                                           r"\(bundled: paper, scenarios/cross_135, "):
+                                           r"\(bundled: paper, scenarios/city_block, "):
         mission.load("papr")
 
 
@@ -125,7 +125,7 @@ def test_bundled_missions_by_name_from_any_folder(tmp_path, monkeypatch):
     here = mission.BUNDLED / "scenarios" / "head_on.json"
     assert mission.resolve("head_on") == mission.resolve("scenarios/head_on") == here
     assert mission.load("head_on").name == "head_on"
-    assert len(mission.bundled()) == 19 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
+    assert len(mission.bundled()) == 21 and mission.resolve("paper").is_relative_to(mission.BUNDLED)
     assert mission.resolve("scenarios") == mission.BUNDLED / "scenarios"           # the bundled folder (gcs sweep)
     doc = json.loads(mission.resolve("paper").read_text())
     doc["name"] = "mine"

@@ -90,7 +90,7 @@ def test_repair_that_cannot_converge_is_a_clear_error():
     poly = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0]])
     from gcs.planning.grid import ObstacleArrays, densify
 
-    obs = ObstacleArrays(np.array([[15.0, -3.5]]), np.array([2.0]), np.array([10.0]), np.array([1.0]))
+    obs = ObstacleArrays.circles(np.array([[15.0, -3.5]]), np.array([2.0]), np.array([10.0]), np.array([1.0]))
     assert clearance(densify(poly, 0.05), obs).min() > 1.0
     with pytest.raises(PlanningError, match=r"Hermite repair did not converge after 0 iterations.*safe radius"):
         fit_route(poly, obs, None, max_iterations=0, reduce=False)
@@ -104,7 +104,7 @@ def test_turn_limit_that_cannot_be_met_is_a_clear_error():
     from gcs.planning.grid import ObstacleArrays
 
     poly = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]])
-    wall = ObstacleArrays(np.array([[5.0, 2.0]]), np.array([1.0]), np.array([3.0]), np.array([1.0]))
+    wall = ObstacleArrays.circles(np.array([[5.0, 2.0]]), np.array([1.0]), np.array([3.0]), np.array([1.0]))
     assert clearance(poly, wall).min() > 0
     with pytest.raises(PlanningError, match="tighter than 5.00 m"):
         fit_route(poly, wall, 5.0, max_iterations=20, reduce=False)
@@ -113,7 +113,7 @@ def test_turn_limit_that_cannot_be_met_is_a_clear_error():
 def test_turn_kink_is_dropped_where_the_chord_is_clear():
     from gcs.planning.grid import ObstacleArrays
 
-    empty = ObstacleArrays(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
+    empty = ObstacleArrays.circles(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0))
     poly = np.array([[0.0, 0.0], [40.0, 0.0], [41.0, 1.0], [41.0, 40.0]])   # a 1 m kink in a long corner
     fitted = fit_route(poly, empty, 5.0, reduce=False)
     assert fitted.min_turn_radius_m >= 5.0 and fitted.repairs >= 1

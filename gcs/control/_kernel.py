@@ -47,6 +47,7 @@ from gcs.control.step import (
     Obstacles,
 )
 from gcs.formation import DEGREE_FLOOR
+from gcs.geometry import VIRTUAL_MIN_M
 
 # --- gcs.control.avoid ---------------------------------------------------------------
 
@@ -85,12 +86,50 @@ def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, ca
 
 
 @njit(cache=True)
+def static_count(obs: Obstacles) -> int:
+    """How many static obstacles: one per vertex when every core is a point."""
+    return obs.static_centre_m.shape[0] if obs.static_first.shape[0] == 0 else obs.static_first.shape[0] - 1
+
+
+@njit(cache=True)
+def static_seen(px: float, py: float, obs: Obstacles, k: int) -> tuple[float, float, float]:
+    """Static obstacle k seen from (px, py) as a circle: its centre and the shift to add to
+    its radii (Obstacles.static_seen_from, gcs.geometry.virtual_centres)."""
+    if obs.static_first.shape[0] == 0:
+        return obs.static_centre_m[k, 0], obs.static_centre_m[k, 1], 0.0
+    s, e = obs.static_first[k], obs.static_first[k + 1]
+    v = obs.static_centre_m
+    if e - s == 1:
+        return v[s, 0], v[s, 1], 0.0
+    best, qx, qy, crossings = np.inf, 0.0, 0.0, 0
+    for j in range(s, e):
+        nxt = j + 1 if j + 1 < e else s
+        ax, ay, bx, by = v[j, 0], v[j, 1], v[nxt, 0], v[nxt, 1]
+        abx, aby = bx - ax, by - ay
+        ll = abx * abx + aby * aby
+        t = min(max(((px - ax) * abx + (py - ay) * aby) / (ll if ll > 0 else 1.0), 0.0), 1.0)
+        cx, cy = ax + t * abx, ay + t * aby
+        d = math.sqrt((px - cx) ** 2 + (py - cy) ** 2)
+        if d < best:
+            best, qx, qy = d, cx, cy
+        if (ay > py) != (by > py) and px < ax + (py - ay) * abx / aby:
+            crossings += 1
+    sd = -best if crossings % 2 == 1 else best
+    ox, oy = px - qx, py - qy
+    norm = max(math.sqrt(ox * ox + oy * oy), 1e-12)
+    sign = 1.0 if sd >= 0 else -1.0
+    dv = max(sd, VIRTUAL_MIN_M)
+    return px - dv * sign * ox / norm, py - dv * sign * oy / norm, dv - sd
+
+
+@njit(cache=True)
 def obstacle_repulsion(px: float, py: float, obs: Obstacles, g: Any, cap: float) -> tuple[float, float]:
     """The static obstacles' forces on a vehicle at (px, py), each capped (avoid.obstacle_repulsion)."""
     fx, fy = 0.0, 0.0
-    for k in range(obs.static_centre_m.shape[0]):
-        ux, uy = repulsion(px - obs.static_centre_m[k, 0], py - obs.static_centre_m[k, 1], obs.static_r_min_m[k],
-                           obs.static_r_max_m[k], g.obs_b, g.obs_c_m)
+    for k in range(static_count(obs)):
+        cx, cy, shift = static_seen(px, py, obs, k)
+        ux, uy = repulsion(px - cx, py - cy, obs.static_r_min_m[k] + shift, obs.static_r_max_m[k] + shift, g.obs_b,
+                           g.obs_c_m)
         ux, uy = cap_norm(ux, uy, cap)
         fx += ux
         fy += uy
@@ -378,10 +417,10 @@ def guard(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarr
     response: every static obstacle, every moving one relative to its velocity, every
     other vehicle (separation_m > 0)."""
     a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
-    for k in range(obs.static_centre_m.shape[0]):
-        vx, vy = braking_guard(vx, vy, pos[i, 0] - obs.static_centre_m[k, 0], pos[i, 1] - obs.static_centre_m[k, 1],
-                               0.0, 0.0, vel[i, 0], vel[i, 1], obs.static_r_min_m[k], a_obs, response,
-                               g.guard_recover_1_s)
+    for k in range(static_count(obs)):
+        cx, cy, shift = static_seen(pos[i, 0], pos[i, 1], obs, k)
+        vx, vy = braking_guard(vx, vy, pos[i, 0] - cx, pos[i, 1] - cy, 0.0, 0.0, vel[i, 0], vel[i, 1],
+                               obs.static_r_min_m[k] + shift, a_obs, response, g.guard_recover_1_s)
     for k in range(obs.moving_start_m.shape[0]):
         bx, by = obs.moving_vel_m_s[k, 0], obs.moving_vel_m_s[k, 1]
         vx, vy = braking_guard(vx, vy, pos[i, 0] - (obs.moving_start_m[k, 0] + t * bx),

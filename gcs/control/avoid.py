@@ -46,10 +46,12 @@ def vehicle_repulsion(pos: np.ndarray, adjacency: np.ndarray, r_min: float, r_ma
 def obstacle_repulsion(pos: np.ndarray, centres: np.ndarray, r_min: np.ndarray, r_max: np.ndarray,
                        b: float, c: float, cap: float = np.inf) -> np.ndarray:
     """Sum of eq. 21 over obstacles (k, 2) for vehicles (n, 2) -> (n, 2), each obstacle's
-    force first capped at `cap` (so one strong source cannot drown a near one)."""
-    if len(centres) == 0:
+    force first capped at `cap` (so one strong source cannot drown a near one). Centres
+    may be (n, k, 2) and radii (n, k): each vehicle's own view (a polygon's, Obstacles.static_seen_from)."""
+    if centres.shape[-2] == 0:
         return np.zeros_like(pos)
-    return cap_norm(repulsion(pos[:, None, :] - centres[None], r_min[None], r_max[None], b, c), cap).sum(axis=1)
+    delta = pos[:, None, :] - (centres if centres.ndim == 3 else centres[None])
+    return cap_norm(repulsion(delta, np.atleast_2d(r_min), np.atleast_2d(r_max), b, c), cap).sum(axis=1)
 
 
 def predicted_offset(delta: np.ndarray, v_rel: np.ndarray, horizon_s: float) -> np.ndarray:
@@ -133,18 +135,20 @@ def braking_guard(v: np.ndarray, pos: np.ndarray, vel: np.ndarray, centres: np.n
     unchanged. obs_vel (k, 2): moving obstacles'
     velocities; the guard then acts on the velocity relative to each (also not in the
     paper: eq. 21's field alone let a vehicle close on M1 at 9 m/s from 43 m on PX4)."""
-    if len(centres) == 0:
+    if centres.shape[-2] == 0:
         return v
-    ov = np.zeros_like(centres) if obs_vel is None else obs_vel
-    delta = pos[:, None, :] - centres[None]                          # (n, k, 2): obstacle to vehicle
+    ov = np.zeros((centres.shape[-2], 2)) if obs_vel is None else obs_vel
+    # (n, k, 2): obstacle to vehicle; centres (n, k, 2) and r_safe (n, k): each vehicle's own view
+    delta = pos[:, None, :] - (centres if centres.ndim == 3 else centres[None])
+    r_safe = np.atleast_2d(r_safe)
     n_hat = delta / np.maximum(np.linalg.norm(delta, axis=-1), EPS)[..., None]
     lag = np.reshape(response_s, (-1, 1, 1)) if np.ndim(response_s) else response_s   # (n,): one per vehicle
     ahead = np.linalg.norm(delta + lag * (vel[:, None, :] - ov[None]), axis=-1)
     margin = GUARD_MARGIN_M if margin_m is None else margin_m
-    gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe[None] - margin
+    gap = np.minimum(ahead, np.linalg.norm(delta, axis=-1)) - r_safe - margin
     allowed = np.where(gap > 0.0, np.sqrt(2.0 * a_brake * np.maximum(gap, 0.0)),
                        np.maximum(recover_1_s * gap, -RECOVER_MAX_M_S))
-    for k in range(len(centres)):                    # in turn: each fix sees the previous ones
+    for k in range(centres.shape[-2]):               # in turn: each fix sees the previous ones
         approach = -np.sum((v - ov[k]) * n_hat[:, k], axis=1)
         v = v + np.maximum(approach - allowed[:, k], 0.0)[:, None] * n_hat[:, k]
     return v

@@ -23,13 +23,14 @@ furthest behind its slot. Pure functions over arrays: slots (candidates, time, n
 
 from __future__ import annotations
 
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gcs.formation import PathTables, from_sf, normal_of, to_sf
+from gcs.planning.grid import ObstacleArrays, clearance
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, Obstacle
@@ -208,20 +209,19 @@ def shifted(points_m: np.ndarray, route_tangent: np.ndarray, y_m: np.ndarray) ->
     return points_m + y_m[None, :, None] * normal_of(route_tangent)[None]
 
 
-def fits(points_m: np.ndarray, moved: np.ndarray, static_centre_m: np.ndarray, static_r_m: np.ndarray,
-         area_m: np.ndarray, active: np.ndarray) -> bool:
+def fits(points_m: np.ndarray, moved: np.ndarray, static: ObstacleArrays, area_m: np.ndarray,
+         active: np.ndarray) -> bool:
     """Whether the moved samples (N,) bool of the paths (n, N, 2) stay STATIC_MARGIN_M
-    outside every static radius static_r_m (k,) (safe radius plus the controller's
-    clearance) and AREA_MARGIN_M inside the area [0, area_m] (2,)."""
+    outside every static zone `static` (static_of: safe radius plus the controller's
+    clearance, and inside the fence) and AREA_MARGIN_M inside the area [0, area_m] (2,)."""
     pts = points_m[active][:, moved].reshape(-1, 2)
     if len(pts) == 0:
         return True
     if np.any(pts < AREA_MARGIN_M) or np.any(pts > area_m - AREA_MARGIN_M):
         return False
-    if len(static_centre_m) == 0:
+    if not static.any:
         return True
-    d = np.linalg.norm(pts[:, None] - static_centre_m[None], axis=-1) - static_r_m[None]
-    return bool(d.min() >= STATIC_MARGIN_M)
+    return bool(clearance(pts, static).min() >= STATIC_MARGIN_M)
 
 
 def conflict_span(points_m: np.ndarray, s_m: np.ndarray, s0_m: float, track_m: np.ndarray, r_need_m: np.ndarray,
@@ -246,12 +246,12 @@ class FormationLevel:
     mode (MODES): "sidestep" (timing, then a sidestep where timing cannot clear it),
     "timing" (the pace only), "off" (pace 1: the paper's per-vehicle avoidance alone).
     moving: (start (m, 2), velocity (m, 2), safe radius plus clearance (m,), influence
-    radius (m,)) of the moving obstacles; static: (centres (k, 2), radius (k,): safe radius
-    plus clearance)."""
+    radius (m,)) of the moving obstacles; static: the static zones (static_of: safe radii
+    plus clearance, and the fence)."""
 
     def __init__(self, mode: str, v_des: float, a_max: float, offsets_sf_m: np.ndarray, leader: int,
                  area_m: np.ndarray, moving: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-                 static: tuple[np.ndarray, np.ndarray]):
+                 static: ObstacleArrays):
         if mode not in MODES:
             raise ValueError(f"unknown formation level {mode!r} ({', '.join(MODES)})")
         self.mode, self.v_des, self.a_ramp = mode, v_des, RAMP_FRACTION * a_max
@@ -266,7 +266,7 @@ class FormationLevel:
         self.side = 0                          # the last decision passed behind (-1), ahead (1) or neither
         self.last: Decision | None = None
 
-    def known(self, static: tuple[np.ndarray, np.ndarray]) -> None:
+    def known(self, static: ObstacleArrays) -> None:
         """Static obstacles now known (a pop-up): sidesteps keep off them too."""
         self.static = static
 
@@ -327,7 +327,7 @@ class FormationLevel:
                     continue
                 prof = sidestep(tables.s_m, s0 + 2.0, s_b, float(y), up, down)
                 pts = shifted(tables.points_m, route_t, prof)
-                if not fits(pts, prof != 0.0, *self.static, self.area, active):
+                if not fits(pts, prof != 0.0, self.static, self.area, active):
                     continue
                 # flown at the preferred pace or faster (slower only delays the sidestep, which is in s)
                 target, ok, margin = timing(pts, tables.s_m, s0, track, self.r_need, active, self.pace, pref,
@@ -358,28 +358,35 @@ def of_mission(mission: Mission, mode: str | None = None) -> FormationLevel:
               np.array([o.influence_m for o in mv], float))
     return FormationLevel(c.formation_level if mode is None else mode, mission.limits.desired_speed_m_s,
                           mission.limits.a_max_m_s2, mission.offsets_sf_m, mission.leader_index,
-                          np.array(mission.area.size_m, float), moving, static_of(mission.obstacles, c.clearance_m))
+                          np.array(mission.area.size_m, float), moving,
+                          static_of(mission.obstacles, c.clearance_m, mission.fence_m))
 
 
-def static_of(obstacles: Iterable[Obstacle], clearance_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """(centres (k, 2), safe radius plus clearance (k,)) of static obstacles."""
-    obs = list(obstacles)
-    return (np.array([o.center_m for o in obs], float).reshape(-1, 2),
-            np.array([o.safe_radius_m for o in obs], float) + clearance_m)
+def static_of(obstacles: Iterable[Obstacle], clearance_m: float, fence: Sequence = ()) -> ObstacleArrays:
+    """Static obstacles (circles or polygons) with their safe radii grown by clearance_m,
+    and the fence polygons (gcs.mission.Mission.fence_m), as fits measures them."""
+    obs = ObstacleArrays.of(obstacles, fence)
+    return replace(obs, safe_radius_m=obs.safe_radius_m + clearance_m)
 
 
 ARRIVED_M = 2.0           # every active vehicle this close to its path's end (its slot at the goal),
 ARRIVED_M_S = 0.5         # slower than this,
 ARRIVED_HOLD_S = 1.0      # for this long: the formation has arrived
+ARRIVED_PROGRESS_M = 10.0  # and the leader's progress along its path this near its end
 
 
 def at_goal_slots(pos_m: np.ndarray, vel_m_s: np.ndarray, tables: PathTables, active: np.ndarray, leader: int,
-                  offsets_sf_m: np.ndarray, heading_rad: float | None = None) -> bool:
+                  offsets_sf_m: np.ndarray, heading_rad: float | None = None, leader_idx: int | None = None) -> bool:
     """Whether the formation is settled at the goal: the leader within ARRIVED_M of its
     path's end, every other active vehicle within ARRIVED_M of its slot, all slower than
     ARRIVED_M_S. A slot is the vehicle's path's end (the shared path's slot at the goal), or,
     given heading_rad (the traditional baseline's held leader heading), the leader's position
-    plus the offset rotated by it (the slot that baseline flies to). pos_m, vel_m_s (n, 2)."""
+    plus the offset rotated by it (the slot that baseline flies to). pos_m, vel_m_s (n, 2).
+    leader_idx: the leader's progress (table sample); given, it must be within
+    ARRIVED_PROGRESS_M of the path's end too, so that a route that ends where it began (a
+    return to launch) has not arrived at its start."""
+    if leader_idx is not None and tables.s_m[leader_idx] < tables.s_m[-1] - ARRIVED_PROGRESS_M:
+        return False
     slot = tables.points_m[:, -1]
     if heading_rad is not None:
         slot = pos_m[leader] + from_sf(offsets_sf_m[:, :2], np.array([np.cos(heading_rad), np.sin(heading_rad)]))

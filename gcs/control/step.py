@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from gcs import geometry
 from gcs.control import avoid
 from gcs.control.coordinate import coordinate
 from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
@@ -122,29 +123,43 @@ GAINS_DTYPE = np.dtype([(f.name, np.bool_ if f.type in (bool, "bool") else np.fl
                         if f.type not in (str, "str")] + [(name, np.bool_) for name in _FLAGS])
 
 
+_POINTS = np.zeros(0, np.int64)     # Obstacles.static_first when every static core is a point
+
+
 class Obstacles(NamedTuple):
-    """What the controller avoids: static circles (k,) and constant-velocity movers (m,).
-    A named tuple, so that the compiled kernels take it as it is."""
-    static_centre_m: np.ndarray    # (k, 2)
+    """What the controller avoids: static obstacles (k,), each a core (a point, a circle's
+    centre, or a polygon: gcs.geometry) with radii from it, and constant-velocity movers
+    (m,). A named tuple, so that the compiled kernels take it as it is."""
+    static_centre_m: np.ndarray    # (V, 2) the cores' vertices; with static_first empty, (k, 2) points
     static_r_min_m: np.ndarray     # (k,) safe radius
     static_r_max_m: np.ndarray     # (k,) influence radius
     moving_start_m: np.ndarray     # (m, 2)
     moving_vel_m_s: np.ndarray     # (m, 2)
     moving_r_min_m: np.ndarray     # (m,)
     moving_r_max_m: np.ndarray     # (m,)
+    static_first: np.ndarray = _POINTS   # (k + 1,) int: core j is static_centre_m[first[j]:first[j + 1]]
 
     @classmethod
     def of(cls, static: Iterable[Obstacle], moving: Iterable[MovingObstacle], clearance_m: float = 0.0) -> "Obstacles":
         """clearance_m: how far outside every safe radius the controller aims (its R_min is
         the safe radius plus this), so that a lagging vehicle's overshoot stays outside."""
         st, mv = list(static), list(moving)
-        return cls(np.array([o.center_m for o in st], float).reshape(-1, 2),
-                   np.array([o.safe_radius_m for o in st], float) + clearance_m,
+        vert, first = geometry.cores([o.core_m for o in st])
+        return cls(vert, np.array([o.safe_radius_m for o in st], float) + clearance_m,
                    np.array([o.influence_m for o in st], float),
                    np.array([o.start_m for o in mv], float).reshape(-1, 2),
                    np.array([o.velocity_ne_m_s for o in mv], float).reshape(-1, 2),
                    np.array([o.safe_radius_m for o in mv], float) + clearance_m,
-                   np.array([o.influence_m for o in mv], float))
+                   np.array([o.influence_m for o in mv], float),
+                   _POINTS if all(not o.polygon_m for o in st) else first)
+
+    def static_seen_from(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every static obstacle as a circle seen from each vehicle at pos (n, 2)
+        (gcs.geometry.virtual_centres): centres (k, 2) when every core is a point, else
+        (n, k, 2); and the radius shift (k,) or (n, k) to add to its radii."""
+        if len(self.static_first) == 0:
+            return self.static_centre_m, np.zeros(len(self.static_centre_m))
+        return geometry.virtual_centres(pos, self.static_centre_m, self.static_first)
 
     def moving_at(self, t_s: float) -> np.ndarray:
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
@@ -153,9 +168,12 @@ class Obstacles(NamedTuple):
     def contiguous(self) -> "Obstacles":
         """Every array C-contiguous float64, as the compiled kernels were compiled for
         (itself when they are, as Obstacles.of makes them)."""
-        if all(a.dtype == np.float64 and a.flags.c_contiguous for a in self):
+        if all(a.dtype == (np.int64 if k == len(self) - 1 else np.float64) and a.flags.c_contiguous
+               for k, a in enumerate(self)):
             return self
-        return Obstacles(*(np.ascontiguousarray(a, np.float64) for a in self))
+        floats = [np.ascontiguousarray(a, np.float64) for a in self[:-1]]
+        return Obstacles(floats[0], floats[1], floats[2], floats[3], floats[4], floats[5], floats[6],
+                         np.ascontiguousarray(self.static_first, np.int64))
 
 
 class CtrlState(NamedTuple):
@@ -325,8 +343,9 @@ def avoidance_acc(t_s: float, pos: np.ndarray, v_r: np.ndarray, ref: np.ndarray,
     # a static obstacle's field fades with the arrival taper (not in the paper): a slot at the
     # goal inside P1's influence circle held UAV1 1.2 m off it, the field against the arrival
     # pull; the planned slot is outside every safe radius (pre-arm check) and the guard stays
-    force += taper[:, None] * avoid.obstacle_repulsion(pos, obs.static_centre_m, obs.static_r_min_m,
-                                                       obs.static_r_max_m, g.obs_b, g.obs_c_m, cap)
+    centre, shift = obs.static_seen_from(pos)
+    force += taper[:, None] * avoid.obstacle_repulsion(pos, centre, obs.static_r_min_m + shift,
+                                                       obs.static_r_max_m + shift, g.obs_b, g.obs_c_m, cap)
     centres = obs.moving_at(t_s)
     for j in range(len(centres)):                 # a loop over moving obstacles, not vehicles
         rel = avoid.predicted_offset(pos - centres[j], v_r - obs.moving_vel_m_s[j], g.predict_s)
@@ -367,7 +386,8 @@ def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obst
     centres = obs.moving_at(t_s)
     k = g.guard_recover_1_s
     a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
-    v = avoid.braking_guard(v, pos, vel, obs.static_centre_m, obs.static_r_min_m, a_obs, resp, recover_1_s=k)
+    centre, shift = obs.static_seen_from(pos)
+    v = avoid.braking_guard(v, pos, vel, centre, obs.static_r_min_m + shift, a_obs, resp, recover_1_s=k)
     v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, a_obs, resp, obs_vel=obs.moving_vel_m_s,
                             recover_1_s=k)
     if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half

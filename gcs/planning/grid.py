@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gcs import geometry
 from gcs.errors import PlanningError
 
 if TYPE_CHECKING:
@@ -21,37 +22,68 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class ObstacleArrays:
-    """Circular obstacles as arrays, shape (k,) or (k, 2): what the numeric code works on."""
-    center_m: np.ndarray       # (k, 2) NED north, east
+    """Static obstacles as arrays, what the numeric code works on: each a core (a circle's
+    centre or a polygon, gcs.geometry) with a safe radius and an influence distance from
+    it; and the geofence's inclusion polygons, if any (a point must be inside one)."""
+    vert_m: np.ndarray         # (V, 2) NED north, east: the cores' vertices (gcs.geometry.cores)
+    first: np.ndarray          # (k + 1,) int: core j is vert_m[first[j]:first[j + 1]]
     safe_radius_m: np.ndarray  # (k,)
     influence_m: np.ndarray    # (k,)
     weight: np.ndarray         # (k,) omega_i
+    fence_vert_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # (F, 2) inclusion polygons
+    fence_first: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
 
     @classmethod
-    def of(cls, obstacles: Iterable[Obstacle]) -> "ObstacleArrays":
-        """From any iterable of gcs.mission.Obstacle."""
+    def of(cls, obstacles: Iterable[Obstacle], fence: Sequence = ()) -> "ObstacleArrays":
+        """From any iterable of gcs.mission.Obstacle, and the mission's fence_m."""
         obs = list(obstacles)
-        return cls(np.array([o.center_m for o in obs], float).reshape(-1, 2),
-                   np.array([o.safe_radius_m for o in obs], float),
+        vert, first = geometry.cores([o.core_m for o in obs])
+        fv, ff = geometry.cores([np.asarray(f, float) for f in fence])
+        return cls(vert, first, np.array([o.safe_radius_m for o in obs], float),
                    np.array([o.influence_m for o in obs], float),
-                   np.array([o.threat_weight for o in obs], float))
+                   np.array([o.threat_weight for o in obs], float), fv, ff)
+
+    @classmethod
+    def circles(cls, centre_m: np.ndarray, safe_radius_m: np.ndarray, influence_m: np.ndarray,
+                weight: np.ndarray) -> "ObstacleArrays":
+        """Circular obstacles only: centres (k, 2), the rest (k,)."""
+        vert, first = geometry.cores(list(np.asarray(centre_m, float).reshape(-1, 2)[:, None, :]))
+        return cls(vert, first, np.asarray(safe_radius_m, float), np.asarray(influence_m, float),
+                   np.asarray(weight, float))
+
+    @property
+    def any(self) -> bool:
+        """Whether there is anything to keep clear of: an obstacle or a fence polygon."""
+        return len(self.weight) > 0 or len(self.fence_first) > 1
+
+    def distance(self, points_m: np.ndarray) -> np.ndarray:
+        """(..., k) signed distance from points (..., 2) to every core (gcs.geometry)."""
+        return geometry.signed_distance(points_m, self.vert_m, self.first)
+
+    def inside_fence(self, points_m: np.ndarray) -> np.ndarray:
+        """(...) how far inside the fence each point (..., 2) is, m (negative: outside it;
+        +inf when there is no fence polygon)."""
+        p = np.asarray(points_m, float)
+        if len(self.fence_first) < 2:
+            return np.full(p.shape[:-1], np.inf)
+        return np.max(-geometry.signed_distance(p, self.fence_vert_m, self.fence_first), axis=-1)
 
 
 def threat(points_m: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
     """T(x, y) = sum_i omega_i max(0, r_i,max - r_i) (eq. 6, clamped as docs/paper-reading.md §3),
-    for (..., 2) points."""
-    p = np.asarray(points_m, float)
-    r = np.linalg.norm(p[..., None, :] - obs.center_m, axis=-1)          # (..., k)
+    for (..., 2) points; r_i the distance to obstacle i's core (a polygon's boundary, 0 inside)."""
+    r = np.maximum(obs.distance(points_m), 0.0)                          # (..., k)
     return np.sum(obs.weight * np.maximum(0.0, obs.influence_m - r), axis=-1)
 
 
 def clearance(points_m: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
-    """Smallest distance beyond any safe radius, (...) metres; negative means inside one."""
+    """Smallest distance beyond any safe radius, and inside the fence, (...) metres;
+    negative means inside an obstacle's safe radius or outside the fence."""
     p = np.asarray(points_m, float)
+    fence = obs.inside_fence(p)
     if len(obs.safe_radius_m) == 0:
-        return np.full(p.shape[:-1], np.inf)
-    r = np.linalg.norm(p[..., None, :] - obs.center_m, axis=-1)
-    return np.min(r - obs.safe_radius_m, axis=-1)
+        return fence
+    return np.minimum(np.min(obs.distance(p) - obs.safe_radius_m, axis=-1), fence)
 
 
 def densify(path_m: np.ndarray, step_m: float) -> np.ndarray:
@@ -95,7 +127,7 @@ class Grid:
         return i, j
 
 
-def build_grid(area: Area, obstacles: Iterable[Obstacle]) -> Grid:
+def build_grid(area: Area, obstacles: Iterable[Obstacle], fence: Sequence = ()) -> Grid:
     """Rasterise obstacles onto the area's grid.
 
     A cell is blocked when its centre lies within an obstacle's safe radius plus half a
@@ -103,7 +135,7 @@ def build_grid(area: Area, obstacles: Iterable[Obstacle]) -> Grid:
     outside the safe radius, so the grid polyline itself is collision-free (docs/paper-reading.md §3
     blocks the physical radius; we inflate to the safe radius for that guarantee).
     """
-    obs = ObstacleArrays.of(obstacles)
+    obs = ObstacleArrays.of(obstacles, fence)
     h, w = area.cells
     c = area.cell_m
     ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")

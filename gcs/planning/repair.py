@@ -6,13 +6,14 @@ the original segments either side of it, refit, and repeat until the curve is cl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from gcs.errors import PlanningError
 from gcs.planning.grid import ObstacleArrays, clearance, densify, threat_integral
-from gcs.planning.hermite import HermitePath, turning_points
+from gcs.planning.hermite import HermitePath, tangents_eq7, turning_points
 
 _CHECK_STEP_M = 0.25
 _MIN_KNOT_GAP_M = 0.5          # the repair never puts knots closer than this
@@ -32,7 +33,8 @@ class FittedPath:
 
 
 def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: float | None,
-              max_iterations: int = 200, reduce: bool = True) -> FittedPath:
+              max_iterations: int = 200, reduce: bool = True, fixed: Sequence[int] | np.ndarray = (),
+              fixed_tangents: np.ndarray | None = None) -> FittedPath:
     """Hermite fit of a (k, 2) collision-free grid polyline, repaired per Fig. 5.
 
     The knots are the polyline's turning points (docs/paper-reading.md §4); with `reduce`, a turning point
@@ -40,22 +42,33 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
     and carries no more threat than the grid section (beyond the paper: the 8-connected
     staircase has 45-degree turns a cell apart, which no curve through them can fly at
     v^2 / a_max, and which the insertion repair can only sharpen). turn_radius_m None
-    skips the turn limit. Raises PlanningError when the repair runs out of iterations or
-    of points to put back.
+    skips the turn limit. fixed: indices into path_m of vertices that stay knots (the
+    route's waypoints: the curve passes through them); fixed_tangents (len(fixed), 2): the
+    unit tangents the curve has there (NaN rows: eq. 7's). Raises PlanningError when the
+    repair runs out of iterations or of points to put back.
     """
     poly = np.asarray(path_m, float)
     keep = np.concatenate([[True], np.linalg.norm(np.diff(poly, axis=0), axis=1) > 1e-9])
+    new_index = np.cumsum(keep) - 1
     poly = poly[keep]                              # repeated points carry no direction
+    pinned = new_index[np.asarray(fixed, int)] if len(fixed) else np.zeros(0, int)
+    given = np.full((len(pinned), 2), np.nan) if fixed_tangents is None else np.asarray(fixed_tangents, float)
     if len(poly) < 2:
         raise PlanningError(f"nothing to fly: start and goal coincide at ({poly[0, 0]:.1f}, {poly[0, 1]:.1f}) m")
     s_vert = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
-    knot_idx = turning_points(poly)
+    knot_idx = np.union1d(turning_points(poly), np.unique(pinned))
     if reduce:
-        knot_idx = _reduce(poly, knot_idx, obstacles)
+        knot_idx = _reduce(poly, knot_idx, obstacles, pinned)
     kept = list(s_vert[knot_idx])                 # knots as arc positions along the polyline
+    pinned_s = set(s_vert[pinned].tolist())
+    tangent_at = {float(s_vert[p]): t for p, t in zip(pinned, given) if np.isfinite(t).all()}
     for it in range(max_iterations + 1):
         knots = _on_polyline(poly, s_vert, np.array(kept))
-        curve = HermitePath.through(knots)
+        tan = tangents_eq7(knots)
+        for k, s_k in enumerate(kept):
+            if s_k in tangent_at:
+                tan[k] = tangent_at[s_k]
+        curve = HermitePath.through(knots, tan)
         u = _check_params(curve)
         pts = curve.position(u)
         clear = clearance(pts, obstacles)
@@ -71,10 +84,11 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
         seg = int(np.clip(np.searchsorted(curve.params.u, u[first], side="right") - 1, 0, len(kept) - 2))
         # a turn fault: first drop the kink if the chord is clear (more knots only sharpen a
         # turn); an obstacle fault, or a kink that cannot go: Fig. 5, put points back
-        fixed = clear[first] >= 0.0 and _drop_kink(kept, seg, u[first], curve.params.u, poly, s_vert, obstacles)
-        if not fixed:
-            fixed = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
-        if not fixed:
+        done = clear[first] >= 0.0 and _drop_kink(kept, seg, u[first], curve.params.u, poly, s_vert, obstacles,
+                                                   pinned_s)
+        if not done:
+            done = _put_back(kept, seg, s_vert, _polyline_position(poly, s_vert, pts[first]))
+        if not done:
             break
     p = pts[first]
     why = (f"enters an obstacle's safe radius by {-clear[first]:.2f} m" if clear[first] < 0
@@ -92,14 +106,17 @@ def _check_params(curve: HermitePath) -> np.ndarray:
     return np.unique(np.concatenate([u, u_knots, quarter]))
 
 
-def _reduce(poly: np.ndarray, idx: np.ndarray, obs: ObstacleArrays) -> np.ndarray:
+def _reduce(poly: np.ndarray, idx: np.ndarray, obs: ObstacleArrays, pinned: np.ndarray) -> np.ndarray:
     """Greedy string pulling over the turning points: from each kept knot jump to the
-    farthest later one whose chord is clear and no more threatening than the grid path."""
+    farthest later one whose chord is clear and no more threatening than the grid path,
+    never past a pinned one (a waypoint)."""
     out = [int(idx[0])]
     a = 0
+    is_pinned = np.isin(idx, pinned)
     while a < len(idx) - 1:
         b = a + 1
-        for c in range(len(idx) - 1, a + 1, -1):
+        stop = next((c for c in range(a + 1, len(idx)) if is_pinned[c]), len(idx) - 1)
+        for c in range(stop, a + 1, -1):
             if _chord_ok(poly, int(idx[a]), int(idx[c]), obs):
                 b = c
                 break
@@ -109,7 +126,7 @@ def _reduce(poly: np.ndarray, idx: np.ndarray, obs: ObstacleArrays) -> np.ndarra
 
 
 def _chord_ok(poly: np.ndarray, i: int, j: int, obs: ObstacleArrays) -> bool:
-    if len(obs.weight) and clearance(densify(poly[[i, j]], _CHECK_STEP_M), obs).min() < 0.0:
+    if obs.any and clearance(densify(poly[[i, j]], _CHECK_STEP_M), obs).min() < 0.0:
         return False
     return (threat_integral(poly[[i, j]], obs, _CHECK_STEP_M)
             <= threat_integral(poly[i:j + 1], obs, _CHECK_STEP_M) + 1e-9)
@@ -135,14 +152,15 @@ def _put_back(kept: list, seg: int, s_vert: np.ndarray, s_bad: float) -> bool:
 
 
 def _drop_kink(kept: list, seg: int, u_bad: float, u_knots: np.ndarray, poly: np.ndarray, s_vert: np.ndarray,
-               obs: ObstacleArrays) -> bool:
+               obs: ObstacleArrays, pinned_s: set) -> bool:
     """Remove the inner knot nearest a tight turn when the chord between its neighbours is
-    clear of every safe radius (the turn limit's repair; Fig. 5 covers obstacles)."""
+    clear of every safe radius (the turn limit's repair; Fig. 5 covers obstacles); a
+    pinned knot (a waypoint) stays."""
     order = sorted((seg, seg + 1), key=lambda k: abs(u_knots[k] - u_bad))
     for k in order:
-        if 0 < k < len(kept) - 1:
+        if 0 < k < len(kept) - 1 and kept[k] not in pinned_s:
             chord = _on_polyline(poly, s_vert, np.array([kept[k - 1], kept[k + 1]]))
-            if len(obs.weight) == 0 or clearance(densify(chord, _CHECK_STEP_M), obs).min() >= 0.0:
+            if not obs.any or clearance(densify(chord, _CHECK_STEP_M), obs).min() >= 0.0:
                 del kept[k]
                 return True
     return False

@@ -44,10 +44,12 @@ def replan_from(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray
     u_back = float(current.u_at(max(0.0, float(current.arc_length(u0)) - keep_behind_m)))
     u_join = float(current.point_ahead(u0, join_ahead_m))
     join = current.position(u_join)
+    ahead = remaining_waypoints(mission, current, u_join)
     try:
-        plan = plan_leader_path(mission, start_m=join, obstacles=obstacles)
+        plan = plan_leader_path(mission, start_m=join, obstacles=obstacles, waypoints_m=ahead)
     except PlanningError:
-        plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
+        plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles,
+                                waypoints_m=remaining_waypoints(mission, current, u0))
         return plan, plan.fitted.path
     new = plan.fitted.path.params
     inner = current.params.u[(current.params.u > u_back + 1e-6) & (current.params.u < u0 - 1e-6)]
@@ -59,10 +61,20 @@ def replan_from(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray
         spliced = _splice(np.vstack([current.position(lead_u), new_pts[keep_new]]),
                           np.vstack([current.tangent(lead_u), new_tan[keep_new]]))
         _, samples = spliced.sample(0.25)
-        if not len(plan.grid.obstacles.weight) or clearance(samples, plan.grid.obstacles).min() >= 0.0:
+        if not plan.grid.obstacles.any or clearance(samples, plan.grid.obstacles).min() >= 0.0:
             return plan, spliced
-    plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles)
+    plan = plan_leader_path(mission, start_m=leader_pos_m, obstacles=obstacles,
+                            waypoints_m=remaining_waypoints(mission, current, u0))
     return plan, plan.fitted.path
+
+
+def remaining_waypoints(mission: Mission, current: HermitePath, u_from: float) -> list:
+    """The route's waypoints still ahead of u_from on the current path (which passes
+    through each, in order): a re-plan keeps them, and drops those behind."""
+    if not mission.waypoints_m:
+        return []
+    u_w = current.nearest(np.asarray(mission.waypoints_m, float))
+    return [w for w, u in zip(mission.waypoints_m, u_w) if u > u_from + 1e-6]
 
 
 def _splice(pts: np.ndarray, tan: np.ndarray) -> HermitePath:

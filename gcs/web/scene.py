@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gcs import geometry
+
 if TYPE_CHECKING:
     from gcs.formation import PathTables
     from gcs.mission import Mission
@@ -52,13 +54,18 @@ def scene(mission: Mission, plans: list[dict]) -> dict:
     lead = mission.leader_index
 
     def obstacle(o: Any) -> dict:
-        return {"id": o.id, "center_m": _r(o.center_m), "radius_m": _r(o.radius_m),
-                "safe_radius_m": _r(o.safe_radius_m), "known_at_s": _r(o.known_at_s, 3)}
+        out = {"id": o.id, "center_m": _r(o.center_m), "radius_m": _r(o.radius_m),
+               "safe_radius_m": _r(o.safe_radius_m), "known_at_s": _r(o.known_at_s, 3)}
+        if o.polygon_m:                    # a polygon: its body and its safe margin's outline
+            out["polygon_m"] = _r(o.polygon_m)
+            out["safe_outline_m"] = _r(geometry.outline(np.array(o.polygon_m), o.safe_radius_m)[::2])
+        return out
 
     return {"name": mission.name, "area_m": _r(mission.area.size_m), "start_m": _r(mission.start_m),
             "goal_m": _r(mission.goal_m),
             "obstacles": [obstacle(o) for o in mission.obstacles],
             "popups": [obstacle(o) for o in mission.popup_obstacles],
+            "fence_m": [_r(f) for f in mission.fence_m],
             "moving": [{"id": o.id, "start_m": _r(o.start_m), "vel_m_s": _r(o.velocity_ne_m_s, 3),
                         "safe_radius_m": _r(o.safe_radius_m), "influence_m": _r(o.influence_m)}
                        for o in mission.moving_obstacles],

@@ -79,7 +79,7 @@ def scenarios() -> dict[str, dict]:
         doc["vehicles"] = vehicles
         for key, value in parts.items():
             if key in ("sim", "area", "route"):
-                doc[key].update(value)
+                doc[key] = {**doc[key], **value}
             else:
                 doc[key] = value
         out[name] = doc
@@ -142,7 +142,33 @@ def scenarios() -> dict[str, dict]:
     add("moving_at_static", "A moving obstacle crosses the route from the east just past a static obstacle "
         "beside it (west of the route): the formation's room to dodge is on the obstacle's side.", _vehicles(TRIO),
         obstacles=[_static("O1", (160, 112))], moving_obstacles=[_mover("M1", 270, 24)])
+    # real shapes: concave buildings, a fence that is not convex, a route through waypoints
+    city = dict(route={"start_m": [30.0, 40.0], "goal_m": [270.0, 262.0],
+                       "waypoints_m": [[120.0, 60.0], [200.0, 122.0], [232.0, 222.0]]},
+                geofence={"polygons_m": [[[8, 8], [182, 8], [182, 92], [292, 92], [292, 292], [8, 292]]]},
+                obstacles=[_polygon("L1", [(135, 70), (175, 70), (175, 86), (151, 86), (151, 110), (135, 110)]),
+                           _polygon("U1", [(205, 150), (245, 150), (245, 196), (205, 196), (205, 184), (233, 184),
+                                           (233, 162), (205, 162)]),
+                           _static("O1", (60, 160))])
+    city_start = [(30.0 + dn, 40.0 + de) for dn, de in ((0, 0), (4.3, -19.5), (-4.3, 19.5))]
+    city_vehicles = _vehicles(TRIO)
+    for v, (n, e) in zip(city_vehicles, city_start):
+        v["position_m"] = [round(n, 2), round(e, 2)]
+    city["sim"] = {"duration_s": 300}
+    add("city_block", "A route through three waypoints round an L-shaped building and a U-shaped one with a "
+        "courtyard, inside a fence with a notch cut out of it: concave shapes at every turn.", city_vehicles,
+        **city)
+    add("city_crossing", "The city block with a moving obstacle crossing the first leg from the west at 12 s, "
+        "where the fence's notch and the L-shaped building leave little room.", city_vehicles, **city,
+        moving_obstacles=[{"id": "M1", "start_m": [88.0, -8.0], "speed_m_s": MOVING_SPEED, "heading_deg": 90,
+                           "influence_m": MOVING_INFL, "safe_radius_m": MOVING_SAFE}])
     return out
+
+
+def _polygon(oid: str, vertices, margin: float = 3.0, influence: float = 25.0) -> dict:
+    """A polygon obstacle: vertices NED (north, east), its safe margin and influence from its edges."""
+    return {"id": oid, "polygon_m": [list(map(float, v)) for v in vertices], "safe_margin_m": margin,
+            "influence_m": influence, "threat_weight": 1.0}
 
 
 def main() -> None:

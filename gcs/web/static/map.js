@@ -50,10 +50,16 @@ function drawScene() {
   const obs = clear("obstacles");
   const circles = (o, cls) => {
     const g = el("g", { class: cls, "data-id": o.id }, obs), [x, y] = xy(o.center_m);
+    if (o.polygon_m) {            // a polygon obstacle: its body and its safe margin's outline
+      el("polygon", { class: "obstacle", points: pts(o.polygon_m) }, g);
+      el("polygon", { class: "safe", points: pts(o.safe_outline_m) }, g);
+      return g;
+    }
     el("circle", { class: "obstacle", cx: x, cy: y, r: o.radius_m }, g);
     el("circle", { class: "safe", cx: x, cy: y, r: o.safe_radius_m }, g);
     return g;
   };
+  (s.fence_m || []).forEach((f) => el("polygon", { class: "fence", points: pts(f) }, obs));
   s.obstacles.forEach((o) => circles(o, "static"));
   s.popups.forEach((o) => circles(o, "popup unknown"));
   const mov = clear("moving");
