@@ -5,7 +5,7 @@ gcs.simulate, gcs.figure), imported on first use, so that `gcs --version` and th
 line do not pay for numpy and numba. sweep is only gcs.api.sweep, because gcs.sweep is
 the sweep's module."""
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 _API = ("load_mission", "plan", "simulate", "figure", "Plan", "Simulation", "SweepResult")
 

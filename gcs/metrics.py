@@ -45,7 +45,8 @@ AVOID_QUIET_M_S = 0.1         # eq. 25's avoidance term under this for every veh
 def steady(res: SimResult, mission: Mission) -> np.ndarray:
     """(T,) bool: the samples of a steady straight leg, where #12 asks for under 1 m of
     formation error: the leader under way (over 1 m/s) on a straight course (its course
-    rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S), every vehicle outside every
+    rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S, and so for the L1 look-ahead's
+    time ahead), every vehicle outside every
     obstacle's influence radius, with the avoidance term (eq. 25's w: the field reaches
     past the influence radius through section 3.2's path prediction, and in overtake held
     the leader 43 m behind a 40 m radius) under AVOID_QUIET_M_S where it was recorded, on
@@ -65,7 +66,15 @@ def steady(res: SimResult, mission: Mission) -> np.ndarray:
         return np.zeros(len(t), bool)
     rate = np.abs(course[k:] - course[:-k]) / (k * dt)
     rate = np.concatenate([np.full(k, np.inf), rate])
-    ok = (np.linalg.norm(lead, axis=1) > 1.0) & (rate < STRAIGHT_RATE_RAD_S)
+    straight = rate < STRAIGHT_RATE_RAD_S
+    # straight ahead too, for the L1 look-ahead (NOTES 7's L1, at the desired speed): the
+    # vehicles begin a turn that far before the leader's course does (city_block: 2.3 m
+    # while the leader's own course was still straight, 17 m before a waypoint)
+    ahead = int(round(mission.control.l1_m / mission.limits.desired_speed_m_s / dt))
+    if ahead > 0:
+        bent = np.concatenate([~straight, np.ones(ahead, bool)])
+        straight &= ~np.lib.stride_tricks.sliding_window_view(bent, ahead + 1).any(axis=1)
+    ok = (np.linalg.norm(lead, axis=1) > 1.0) & straight
     for o in mission.obstacles_known_at(np.inf):
         ok &= (geometry.distance_to(res.pos_m, o.core_m) > o.influence_m).all(axis=1)
     for j, mv in enumerate(mission.moving_obstacles):
@@ -116,13 +125,33 @@ def separations(res: SimResult) -> np.ndarray:
     return d
 
 
+def fence_clearance(res: SimResult, mission: Mission) -> np.ndarray:
+    """(n,) how far inside the geofence plus safety.geofence_margin_m each vehicle stayed
+    at its worst, m (negative: beyond it): the fence polygons (gcs.mission.Mission.fence_m),
+    or the area's rectangle, as the safety monitor judges them."""
+    p = res.pos_m                                                # (T, n, 2)
+    margin = mission.safety.geofence_margin_m
+    if mission.fence_m:
+        vert, first = geometry.cores([np.asarray(f, float) for f in mission.fence_m])
+        inside = np.max(-geometry.signed_distance(p, vert, first), axis=-1)
+    else:
+        size = np.asarray(mission.area.size_m, float)
+        inside = np.minimum(np.min(p, axis=-1), np.min(size - p, axis=-1))
+    return (inside + margin).min(axis=0)
+
+
 def violations(res: SimResult, mission: Mission, clear: dict[str, np.ndarray] | None = None) -> list[str]:
-    """Every safe radius entered and every pair closer than safety.min_separation_m, named;
+    """Every safe radius entered, every vehicle beyond the geofence (fence_clearance) and
+    every pair closer than safety.min_separation_m, named;
     clear: clearances(res, mission) if already computed."""
     ids = [v.id for v in mission.vehicles]
     clear = clearances(res, mission) if clear is None else clear
     out = [f"{ids[i]} inside {oid}'s safe radius by {-c[i]:.2f} m" for oid, c in clear.items()
            for i in np.flatnonzero(c < 0)]
+    fence = fence_clearance(res, mission)
+    margin = mission.safety.geofence_margin_m
+    out += [f"{ids[i]} beyond the geofence by {-fence[i]:.2f} m (past its {margin:g} m margin)"
+            for i in np.flatnonzero(fence < 0)]
     sep = separations(res)
     lim = mission.safety.min_separation_m
     out += [f"{ids[i]} and {ids[j]} {sep[i, j]:.2f} m apart (< {lim:g} m)"

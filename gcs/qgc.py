@@ -131,6 +131,8 @@ def _fence(fence: dict, drawn: Drawn) -> None:
         if len(ring) < 3:
             raise MissionError(f"{where}.polygon: {len(ring)} vertices; a polygon needs at least 3")
         (drawn.fence if p.get("inclusion", True) else drawn.exclusions).append(Zone(where, polygon=ring))
+    if fence.get("breachReturn") is not None:
+        drawn.skipped.append("geoFence.breachReturn: a breach return point, not used (the safety policy acts)")
     for k, c in enumerate(fence.get("circles") or []):
         where = f"geoFence.circles[{k}]"
         circle = (c.get("circle") if isinstance(c, dict) else None) or {}

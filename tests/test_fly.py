@@ -359,3 +359,21 @@ def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tm
     uav1 = next(p for p in marks if p.find("k:name", ns).text == "UAV1")
     first = uav1.find(".//k:coordinates", ns).text.split()[0].split(",")
     assert [float(x) for x in first[:2]] == pytest.approx(tracks["UAV1"]["geometry"]["coordinates"][0][:2], abs=1e-7)
+
+
+def test_a_city_of_polygons_and_a_notched_fence_flies_over_the_stub(tmp_path):
+    """city_crossing over the stub, cut to 45 s of formation: the L-shaped building, the
+    courtyard, the fence's notch and the crosser; no safety violation (the monitor judges
+    the polygons and the fence in flight), every vehicle outside every safe margin by the
+    polygons' own distance, and the run folder's GeoJSON draws the polygons."""
+    doc = json.loads((PAPER.parent / "scenarios" / "city_crossing.json").read_text())
+    doc["sim"]["duration_s"] = 45
+    proc, out = _fly_doc(tmp_path, low(doc))
+    assert cut_short(proc), proc.stderr
+    from gcs import mission
+
+    m = mission.load(out / "mission.json")
+    _safe_and_rms(out, m)
+    feats = json.loads((out / "tracks.geojson").read_text())["features"]
+    assert {f["properties"]["id"] for f in feats if f["properties"]["kind"] == "obstacle_body"} == {"L1", "U1"}
+    assert [f["properties"]["kind"] for f in feats].count("fence") == 1

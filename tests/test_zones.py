@@ -204,3 +204,20 @@ def test_circles_are_measured_exactly_as_before(city):
     obs = Obstacles.of(paper.obstacles, [])
     assert len(obs.static_first) == 0 and np.array_equal(obs.static_centre_m, c)
     assert plan_leader_path(paper).fitted.path.length_m > 0
+
+
+def test_the_metrics_count_a_vehicle_beyond_the_fence_polygons(city):
+    """fence_clearance: the notch's corner (182, 92) is outside; 5 m past its edge is the
+    monitor's margin, 6 m past it a violation."""
+    from types import SimpleNamespace
+
+    from gcs.metrics import fence_clearance
+
+    pos = np.array([[[100.0, 100.0], [150.0, 150.0], [187.0, 60.0]],
+                    [[100.0, 100.0], [150.0, 150.0], [188.0, 60.0]]])   # (T, n, 2): UAV3 6 m into the notch
+    clear = fence_clearance(SimpleNamespace(pos_m=pos), city)
+    assert clear[0] > 0 and clear[1] > 0
+    assert clear[2] == pytest.approx(city.safety.geofence_margin_m - 6.0)
+    no_fence = mission.load(ROOT / "missions" / "paper.json")
+    inside = fence_clearance(SimpleNamespace(pos_m=np.array([[[-7.0, 50.0]]])), no_fence)
+    assert inside[0] == pytest.approx(no_fence.safety.geofence_margin_m - 7.0)

@@ -498,5 +498,5 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
 
 # the modules whose constants and functions these kernels take (gcs._jitcache)
 DEPENDS_ON = ("gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step", "gcs.formation",
-              "gcs.control.coordinate")
+              "gcs.control.coordinate", "gcs.geometry")
 drop_stale_cache(__name__, DEPENDS_ON)
