@@ -107,8 +107,9 @@ class FlightTick:
         while c.sidestepped:
             self.rec.record.tables.append(c.sidestepped.pop(0))
         self.v_cmd = np.column_stack([c.sp, vz])
+        zeta = c.shape_error(pos[:, :2], adjacency)
         if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
-            self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, diag.zeta_sf_m, diag.cross_track_m,
+            self.rec.sample(tm, pos[:, :2], vel[:, :2], v_out, zeta, diag.cross_track_m,
                             c.obs.moving_at(tm), np.linalg.norm(c.cst.w_avoid_m_s, axis=1))
             done = c.at_goal(pos[:, :2], vel[:, :2], self._active())
             if done or tm > self.m.sim.duration_s:
@@ -118,7 +119,7 @@ class FlightTick:
                     self.rec.record.arrived_s = tm
                 self.event("the formation has arrived: every vehicle settled at its slot at the goal" if done else
                            f"mission time limit {self.m.sim.duration_s:g} s: the formation has NOT arrived; stopping")
-        return diag.zeta_sf_m
+        return zeta
 
     def adjacency(self) -> np.ndarray:
         """The graph for this tick (gcs.supervisor.Supervisor.consensus): stale followers out."""

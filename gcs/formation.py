@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 TABLE_STEP_M = 0.5            # leader arc length between table samples
 RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
 _END_BLEND = 8                # samples over which obstacle smoothing fades out at a path's ends
+FOLD_REACH_OFFSETS = 4.0      # a fold's bridge widens at most this many offset lengths past its run
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
 DEGREE_FLOOR = 1e-12          # a vehicle with no neighbours: its consensus term is zero, not 0 / 0
 
@@ -92,7 +93,8 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     tan = np.broadcast_to(t0, pts.shape).copy()
     folded = stretch < _FOLD_MARGIN
     for i in np.flatnonzero(folded.any(axis=1)):
-        pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s)
+        reach_m = FOLD_REACH_OFFSETS * float(np.linalg.norm(d[i]))
+        pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s, reach_m)
     if obstacles is not None and obstacles.any:
         for i in np.flatnonzero(np.any(d != 0, axis=1)):
             pts[i], tan[i] = _clear_obstacles(pts[i], tan[i], obstacles, margin_m)
@@ -122,20 +124,32 @@ def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarr
     return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles)
 
 
-def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray):
+def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray, reach_m: float):
     """Replace each run of folding samples (plus a margin) by a cubic Hermite bridge between
-    its clean ends, spread evenly over the run's samples, so the path parameter is kept."""
+    its clean ends, spread evenly over the run's samples, so the path parameter is kept.
+    reach_m (leader arc length) bounds how far a bridge may widen past its run."""
     pts, tan = pts.copy(), tan.copy()
     n = len(pts)
-    margin = max(2, int(round(2.0 / max(s[1] - s[0], 1e-9))))
+    step = max(s[1] - s[0], 1e-9)
+    margin = max(2, int(round(2.0 / step)))
+    widest = int(round(reach_m / step))
     runs = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
     for a, b in zip(runs[::2], runs[1::2]):
         a, b = max(0, a - margin), min(n - 1, b + margin)
         # past a fold the offset path comes back behind where it folded: widen the bridge
         # both ways until its chord runs within 60 degrees of both end tangents, so that
-        # it cannot loop or hook back
-        while (a > 0 or b < n - 1) and not _chord_fits(pts[b] - pts[a], tan[a], tan[b]):
-            a, b = max(0, a - 1), min(n - 1, b + 1)
+        # it cannot loop or hook back. A hairpin (a turn over 120 degrees) has no such
+        # chord: take the widening, within reach, whose chord is closest to both tangents
+        # (a U-turn's chord is square to them, and a cubic bridge along it does not loop)
+        best, best_fit = (a, b), -np.inf
+        for w in range(widest + 1):
+            aa, bb = max(0, a - w), min(n - 1, b + w)
+            fit = _chord_fit(pts[bb] - pts[aa], tan[aa], tan[bb])
+            if fit > best_fit:
+                best, best_fit = (aa, bb), fit
+            if fit > 0.5 or (aa == 0 and bb == n - 1):
+                break
+        a, b = best
         if b - a < 2:
             continue
         bridge = HermitePath.through(pts[[a, b]], tan[[a, b]])
@@ -145,11 +159,12 @@ def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarr
     return pts, tan
 
 
-def _chord_fits(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> bool:
-    """Whether a cubic Hermite bridge along chord (2,) with these unit end tangents bends
-    without a loop: the chord within 60 degrees of both tangents."""
-    limit = 0.5 * np.linalg.norm(chord)
-    return bool(limit > 0 and chord @ tan_a > limit and chord @ tan_b > limit)
+def _chord_fit(chord: np.ndarray, tan_a: np.ndarray, tan_b: np.ndarray) -> float:
+    """The smaller cosine between chord (2,) and the bridge's unit end tangents: over 0.5,
+    the chord lies within 60 degrees of both and a cubic Hermite bridge along it bends
+    without a loop; at or under 0, the bridge would run backwards."""
+    norm = float(np.linalg.norm(chord))
+    return -np.inf if norm == 0.0 else float(min(chord @ tan_a, chord @ tan_b)) / norm
 
 
 def _clear_obstacles(pts: np.ndarray, tan: np.ndarray, obs: ObstacleArrays, margin_m: float):
@@ -277,6 +292,15 @@ def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePat
     keep = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], every_m)), [len(pts) - 1]]))
     keep = keep[np.concatenate([[True], np.diff(arc[keep]) > 1e-6])]
     return HermitePath.through(pts[keep], tan[keep])
+
+
+def planned_offsets(slots_m: np.ndarray, leader: int, leader_tangent: np.ndarray) -> np.ndarray:
+    """(n, 2) each vehicle's offset from the leader in the leader's SF frame as its path
+    draws it at one path parameter (slots_m (n, 2): every path's point there). Equal to
+    d_0i (eq. 13) wherever the follower path is the rigid offset; on a fold's bridge or
+    where a path is moved round a static shape it is the shape the paths fly, which
+    eq. 15 then measures against (docs/paper-reading.md §6)."""
+    return to_sf(slots_m - slots_m[leader], leader_tangent)
 
 
 def formation_error(pos_ne_m: np.ndarray, leader_pos_ne_m: np.ndarray, leader_tangent: np.ndarray,

@@ -17,7 +17,7 @@ from gcs.control import formation_level as fl
 from gcs.control.response import GuardResponse
 from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
-from gcs.formation import PathTables, plan_tables
+from gcs.formation import PathTables, formation_error, plan_tables
 from gcs.mission import Mission
 
 if TYPE_CHECKING:
@@ -70,6 +70,13 @@ class FormationControl:
         self.sp = guard(tm_s, self.sp, pos_xy, vel_xy, self.obs, gains, response_s=self.response.response_s)
         notes += self.response.step(self.sp, vel_xy, dt, fresh)
         return v_out, diag, notes
+
+    def shape_error(self, pos_xy: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
+        """zeta (n, 2) against the mission's own shape (eq. 15 on d_0i), the figure recorded and
+        reported, as gcs.sim records it; the control step's diag holds it against the shape
+        its paths draw (gcs.formation.planned_offsets), which differs on a fold's bridge."""
+        tangent = self.tables.tangents[self.leader, self.cst.idx[self.leader]]
+        return formation_error(pos_xy, pos_xy[self.leader], tangent, self.offsets, adjacency)
 
     def _decide(self, tm_s: float, pos_xy: np.ndarray, active: np.ndarray) -> list[str]:
         """The formation level (gcs.control.formation_level), every tick: a decision done in

@@ -528,3 +528,32 @@ def test_an_offset_path_through_an_obstacle_goes_round_one_side(across_m):
     if across_m:
         assert sides[0] == -np.sign(across_m)     # the path was on the other side of the centre
     assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() < 2.0
+
+
+@pytest.mark.parametrize("turn_deg", [130.0, 160.0, 175.0])
+def test_a_hairpin_is_bridged_near_its_corner_not_across_the_whole_route(turn_deg):
+    """A turn over 120 degrees has no bridge chord within 60 degrees of both end tangents:
+    the bridge takes the best chord within FOLD_REACH_OFFSETS offsets of the fold (before,
+    it widened to the path's ends, and the inside follower of an imported zigzag flew a
+    bridge from start to goal, the formation stalled for 900 s). Away from the corner the
+    inside path is the rigid offset again, and the bridge does not run backwards."""
+    from gcs.formation import FOLD_REACH_OFFSETS
+
+    h = np.radians(180.0 - turn_deg)
+    corner = np.array([100.0, 0.0])
+    a = np.linspace(0.0, 100.0, 21)
+    leg2 = corner + a[1:, None] * np.array([-np.cos(h), np.sin(h)])
+    pts = np.vstack([np.stack([a, np.zeros_like(a)], axis=1), leg2])
+    leader = HermitePath.through(pts)
+    y_in = 10.0 if np.sin(h) > 0 else -10.0                    # the turn's inside (right: y > 0)
+    tables = follower_tables(leader, np.array([[0.0, 0.0], [0.0, y_in]]))
+    assert tables.folded[1].any()
+    rigid = tables.points_m[0] + from_sf(np.array([[0.0, y_in]]), tables.tangents[0])
+    moved = np.linalg.norm(tables.points_m[1] - rigid, axis=1) > 1e-6
+    s_corner = tables.s_m[np.argmin(np.linalg.norm(tables.points_m[0] - corner, axis=1))]
+    reach = FOLD_REACH_OFFSETS * 10.0 + 10.0                   # the reach plus the run and its margin
+    assert np.all(np.abs(tables.s_m[moved] - s_corner) < reach)
+    assert moved.sum() < len(moved) / 2
+    step = np.diff(tables.points_m[1], axis=0)
+    step = step[np.linalg.norm(step, axis=1) > 1e-9]
+    assert np.all(np.einsum("ij,ij->i", step[1:], step[:-1]) > 0)           # no reversal

@@ -219,3 +219,22 @@ def test_a_kml_that_cannot_be_taken_is_one_line_naming_the_placemark(tmp_path, t
     f.write_text(text)
     out = _gcs("import", str(f), "--out", str(tmp_path / "x.json"))
     assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_the_imported_zigzag_is_flown_to_its_goal_round_every_hairpin(tmp_path):
+    """ArduPilot's zigzag (QGC-written, 16 waypoints, hairpins of 130-175 degrees) with a slow
+    line abreast: the formation arrives, with no safety violation, within 1.25x the
+    baseline's time. Before, the inside followers' fold bridges spanned the whole route and
+    the formation waited on them for 900 s without arriving (gcs.formation._smooth_folds;
+    the lag and eq. 15 now measure against each path's own slot)."""
+    from gcs import metrics
+    from gcs.sim import simulate
+
+    out, m_f = _import(tmp_path, [PLANS / "ardupilot_zigzag.plan"], SLOW)
+    assert out.returncode == 0, out.stderr
+    m = mission.load(m_f)
+    assert len(m.waypoints_m) >= 10
+    runs = {meth: simulate(m, meth, seed=0) for meth in ("improved", "traditional")}
+    assert all(r.arrived_s is not None for r in runs.values()), {k: r.arrived_s for k, r in runs.items()}
+    assert runs["improved"].arrived_s < 1.25 * runs["traditional"].arrived_s
+    assert metrics.violations(runs["improved"], m) == []

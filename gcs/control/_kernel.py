@@ -278,6 +278,18 @@ def l1_course_rate(course: float, speed: float, px: float, py: float, rx: float,
 
 
 @njit(cache=True)
+def planned_offsets(points_m: np.ndarray, k: int, leader: int, tx: float, ty: float) -> np.ndarray:
+    """(n, 2) every path's sample k relative to the leader's, in the SF frame of (tx, ty)
+    (gcs.formation.planned_offsets)."""
+    n = points_m.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        dx, dy = points_m[i, k, 0] - points_m[leader, k, 0], points_m[i, k, 1] - points_m[leader, k, 1]
+        out[i, 0], out[i, 1] = dx * tx + dy * ty, dx * -ty + dy * tx
+    return out
+
+
+@njit(cache=True)
 def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets: np.ndarray, adjacency: np.ndarray,
                     out_zeta: np.ndarray) -> None:
     """zeta (n, 2) into out_zeta, in the SF frame of the leader's tangent (tx, ty) (eq. 15-16,
@@ -473,7 +485,8 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
         out.course_rad[i] = c
         vd[i, 0], vd[i, 1], taper[i] = arrival(paths, i, px, py, remaining, speed * math.cos(c), speed * math.sin(c), g)
     kl = out.idx[leader]
-    formation_error(pos, leader, paths.tangents[leader, kl, 0], paths.tangents[leader, kl, 1], offsets, adjacency,
+    tx, ty = paths.tangents[leader, kl, 0], paths.tangents[leader, kl, 1]
+    formation_error(pos, leader, tx, ty, planned_offsets(paths.points_m, kl, leader, tx, ty), adjacency,
                     diag.zeta_sf_m)                                           # eq. 15-16
     reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, state.lead_heading_rad,
                        diag.cross_track_m, rem, paths, kl, vr, out.lead_heading_rad)

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.formation import PathTables, from_sf, normal_of, to_sf
+from gcs.formation import PathTables, from_sf, normal_of
 from gcs.planning.grid import ObstacleArrays, clearance
 
 if TYPE_CHECKING:
@@ -80,15 +80,24 @@ class Decision:
 def lag_pace(pos_m: np.ndarray, tables: PathTables, idx: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
              active: np.ndarray, heading_rad: float | None = None) -> tuple[float, bool]:
     """(the pace the formation can hold, in [0, 1]; whether it is in shape). The pace is 1
-    while every active vehicle is within LAG_FREE_M behind its slot (in the leader's SF
-    frame, relative to the leader), 0 from LAG_STOP_M behind; in shape: every active
+    while every active vehicle is within LAG_FREE_M behind its slot (relative to the
+    leader, along its own path's tangent), 0 from LAG_STOP_M behind; in shape: every active
     vehicle within SHAPE_M of its slot (only then may the formation hurry past an
-    obstacle). pos_m (n, 2), idx (n,), offsets_sf_m (n, 2), active (n,) bool; heading_rad:
-    the slots' frame when it is not the route's (the traditional baseline's held leader heading)."""
-    tangent = tables.tangents[leader, idx[leader]] if heading_rad is None else \
-        np.array([np.cos(heading_rad), np.sin(heading_rad)])
-    err = to_sf(pos_m - pos_m[leader], tangent) - offsets_sf_m[:, :2]     # eq. 14's D_i - D_0 - d_0i
-    behind = np.where(active, np.maximum(-err[:, 0], 0.0), 0.0)
+    obstacle). The slot is the vehicle's own path at the leader's progress (eq. 13's table
+    sample, so that on a fold's bridge or round a static shape the formation waits for a
+    follower to reach its path's slot, not the rigid offset it cannot fly; elsewhere the
+    two are the same point). pos_m (n, 2), idx (n,), offsets_sf_m (n, 2), active (n,) bool;
+    heading_rad: the slots' frame when it is not the route's (the traditional baseline's
+    held leader heading: rigid slots about the leader)."""
+    if heading_rad is None:
+        k = idx[leader]
+        slot_rel = tables.points_m[:, k] - tables.points_m[leader, k]
+        along = tables.tangents[:, k]                                           # (n, 2)
+    else:
+        along = np.broadcast_to(np.array([np.cos(heading_rad), np.sin(heading_rad)]), pos_m.shape)
+        slot_rel = from_sf(offsets_sf_m[:, :2], along[0])
+    err = (pos_m - pos_m[leader]) - slot_rel                    # eq. 14's D_i - D_0 - d_0i, in NED
+    behind = np.where(active, np.maximum(-np.einsum("ij,ij->i", err, along), 0.0), 0.0)
     pace = float(np.clip(1.0 - (behind.max() - LAG_FREE_M) / (LAG_STOP_M - LAG_FREE_M), 0.0, 1.0))
     return pace, bool(np.all(~active | (np.linalg.norm(err, axis=1) < SHAPE_M)))
 

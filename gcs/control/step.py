@@ -18,7 +18,7 @@ from gcs import geometry
 from gcs.control import avoid
 from gcs.control.coordinate import coordinate
 from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
-from gcs.formation import PathTables, formation_error, from_sf
+from gcs.formation import PathTables, formation_error, from_sf, planned_offsets
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, MovingObstacle, Obstacle
@@ -246,8 +246,8 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
     v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
     v_d, taper = arrival(tables, pos, remaining, v_d, g)
     t_lead = tables.tangents[leader, idx[leader]]
-    zeta = formation_error(pos, pos[leader], t_lead, offsets_sf_m, adjacency)             # eq. 15-16
     slot = tables.points_m[np.arange(len(pos)), idx[leader]]               # each path's point at the leader's s
+    zeta = formation_error(pos, pos[leader], t_lead, planned_offsets(slot, leader, t_lead), adjacency)  # eq. 15-16
     v_r, heading = reference_velocity(v_d, zeta, pos, vel, offsets_sf_m, leader, taper, g, method == "traditional",
                                       st.lead_heading_rad, cross_m, remaining, slot)
     acc = avoidance_acc(t_s, pos, v_r, ref, taper, obs, g, adjacency)
