@@ -67,7 +67,7 @@ def steady(res: SimResult, mission: Mission) -> np.ndarray:
     rate = np.abs(course[k:] - course[:-k]) / (k * dt)
     rate = np.concatenate([np.full(k, np.inf), rate])
     straight = rate < STRAIGHT_RATE_RAD_S
-    # straight ahead too, for the L1 look-ahead (NOTES 7's L1, at the desired speed): the
+    # straight ahead too, for the L1 look-ahead (docs/paper-reading.md §7's L1, at the desired speed): the
     # vehicles begin a turn that far before the leader's course does (city_block: 2.3 m
     # while the leader's own course was still straight, 17 m before a waypoint)
     ahead = int(round(mission.control.l1_m / mission.limits.desired_speed_m_s / dt))
