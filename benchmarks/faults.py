@@ -1,11 +1,12 @@
 """The paper mission flown by `gcs fly` on the stub through link faults: for packet loss
-0 / 5 / 20 / 40 % (each direction) and one-way latency 0 / 50 / 100 / 250 ms (simulated
+0 / 5 / 20 / 40 / 60 % (each direction) and one-way latency 0 / 50 / 100 / 250 ms (simulated
 time), whether the mission completed, its minimum separation, its closest approach to an
 obstacle (less that obstacle's safe radius) and each follower's formation error RMS
 against the clean run (loss 0, latency 0) of the same command. Prints a table; asserts
 nothing.
 
-    .venv/bin/python benchmarks/faults.py [--loss 0,5,20,40] [--latency 0,50,100,250] [--speed-factor 4] [--duration S]
+    .venv/bin/python benchmarks/faults.py [--loss 0,5,20,40,60] [--latency 0,50,100,250]
+                                          [--speed-factor 4] [--duration S]
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def fly(loss_pct: float, latency_ms: float, k: float, safe: dict[str, float], du
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--loss", default="0,5,20,40", help="loss percentages")
+    ap.add_argument("--loss", default="0,5,20,40,60", help="loss percentages")
     ap.add_argument("--latency", default="0,50,100,250", help="one-way latencies, ms")
     ap.add_argument("--speed-factor", type=float, default=4.0)
     ap.add_argument("--duration", type=float, help="formation seconds (default the mission's; short for a smoke run)")

@@ -46,6 +46,11 @@ STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as sto
 STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
               mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 5.0,
               mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
+# what the flight cannot do without when a rate request goes unanswered (a lossy radio): the
+# position for the controller (at a quarter of what it asks; a fix is stale after
+# flight.stale_state_s), the landed state and the health flags; the rest only warn
+STREAMS_NEED_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
+                   mav.MAVLINK_MSG_ID_SYS_STATUS: 0.5}
 
 
 class Flight:
@@ -187,7 +192,7 @@ class Flight:
         await self._wait_for(lambda: all(ready(lk) for lk in links), 20.0,
                              lambda: "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
                              + " never reported a valid position")
-        await asyncio.gather(*(lk.request_streams(STREAMS_HZ) for lk in links))
+        await asyncio.gather(*(lk.request_streams(STREAMS_HZ, STREAMS_NEED_HZ) for lk in links))
         await asyncio.gather(*(vehicle_actions.offboard_loss_action(lk, m.flight.offboard_loss, self.event)
                                for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
@@ -202,9 +207,7 @@ class Flight:
         self.event("pre-arm: plan checked (geofence, obstacles, turn radius, altitudes, separation)")
         self.sup.phase = Phase.STREAM                    # setpoints first (docs/px4-behaviour.md)
         await self._sleep_mission(1.2)
-        await vehicle_actions.arm_all(links)
-        self.event("armed: all")
-        await asyncio.gather(*(lk.set_mode(px4.OFFBOARD_MODE, 5.0) for lk in links))
+        await vehicle_actions.arm_and_offboard_all(links, 5.0, self.event)
         self.event("OFFBOARD: all")
         self.sup.phase = Phase.CLIMB
         def at_alt() -> list[bool]:

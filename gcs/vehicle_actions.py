@@ -21,15 +21,27 @@ from px4wire import px4
 Log = Callable[[str], None]
 
 
-async def arm_all(links: list[VehicleLink]) -> None:
-    """Arm every vehicle at once: one after the other, the first would sit armed on the
-    ground past COM_DISARM_PRFLT in a large swarm and PX4 would disarm it again. A refusal
-    is a GcsError naming the vehicle and what it said."""
-    results = await asyncio.gather(*(lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) for lk in links),
-                                   return_exceptions=True)
-    for lk, result in zip(links, results):
-        if isinstance(result, CommandRejected):
-            raise GcsError(f"vehicle {lk.name} refused to arm: {result.reason}")
+async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, event: Log) -> None:
+    """Arm every vehicle at once, and each into OFFBOARD as soon as it is armed (its
+    setpoints already streaming): PX4 disarms a vehicle left armed on the ground past
+    COM_DISARM_PRFLT (10 s), and on a 60 % lossy link with 250 ms latency arming all, then
+    switching all, took 10.6 s for the first one armed ("Disarmed by auto preflight
+    disarming"). A refusal is a GcsError naming the vehicle and what it said."""
+    armed = 0
+
+    async def one(lk: VehicleLink) -> None:
+        nonlocal armed
+        try:
+            await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        except CommandRejected as e:
+            raise GcsError(f"vehicle {lk.name} refused to arm: {e.reason}") from None
+        armed += 1
+        if armed == len(links):
+            event("armed: all")
+        await lk.set_mode(px4.OFFBOARD_MODE, mode_timeout_s)
+
+    results = await asyncio.gather(*(one(lk) for lk in links), return_exceptions=True)
+    for result in results:
         if isinstance(result, BaseException):
             raise result
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import struct
+import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from typing import Any
@@ -19,9 +20,16 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import CommandRejected, LinkLost, LinkTimeout
+from gcs.link.quality import LinkQuality, tries_for
 from px4wire import px4
 
 ACCEPTED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)   # what command() returns; else it raises
+
+
+def _msg_name(msg_id: int) -> str:
+    """A message id's name (GLOBAL_POSITION_INT), or the number if the dialect has none."""
+    cls = mav.mavlink_map.get(msg_id)
+    return cls.msgname if cls is not None else f"message {msg_id}"
 
 
 def enum_name(enum: str, value: int, prefix: str) -> str:
@@ -45,6 +53,7 @@ class Requests:
     time_scale: float
     tries: int
     notices: list[str]
+    quality: LinkQuality
     send: Callable[[Any], None]
 
     def _init_requests(self) -> None:
@@ -79,8 +88,11 @@ class Requests:
             listeners.remove(fn)
 
     def _tries(self, tries: int | None) -> int:
+        """The tries asked for, or by default self.tries, more on a link measured lossy
+        (gcs.link.quality.tries_for): at 40 % each way 12 tries of a command fail one time
+        in 200, and a preflight sends some thirty."""
         if tries is None:
-            return self.tries
+            return tries_for(self.quality.loss_fraction(), self.tries)
         if tries < 1:
             raise ValueError(f"tries must be at least 1, got {tries}")
         return tries
@@ -202,15 +214,41 @@ class Requests:
                 return got
         raise CommandRejected(self.name, f"PARAM_SET {name} = {value:g}", None, f"it keeps {got:g}")
 
-    async def request_streams(self, rates_hz: dict[int, float]) -> None:
+    async def request_streams(self, rates_hz: dict[int, float], need_hz: dict[int, float] | None = None) -> None:
         """SET_MESSAGE_INTERVAL for each message id (rate <= 0 stops it): the ground station
         asks for what it uses, so a hundred vehicles do not flood it. A rate the vehicle
-        refuses goes into the event log; the flight goes on with its default rate."""
+        refuses goes into the event log; the flight goes on with its default rate. A request
+        never answered (a lossy radio) is measured, not assumed: a warning when the message
+        arrives at need_hz (vehicle Hz, per message id) or more, or was not needed; else
+        LinkTimeout naming the message and the rate it arrives at."""
+        need_hz = need_hz or {}
         for msg_id, hz in rates_hz.items():
+            msg = _msg_name(msg_id)
             try:
                 await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz if hz > 0 else -1, settle_s=0.0)
             except CommandRejected as e:
-                self.notices.append(f"{self.name}: rate for message {msg_id} refused ({e.reason})")
+                self.notices.append(f"{self.name}: rate for {msg} refused ({e.reason})")
+            except LinkTimeout as e:
+                need = need_hz.get(msg_id, 0.0)
+                got = await self._measured_rate_hz(msg, need)
+                if got < need:
+                    why = (f"no answer to the {hz:g} Hz rate request for {msg} after {e.tries} tries, "
+                           f"and it arrives at {got:.1f} Hz, under the {need:g} Hz the flight needs")
+                    raise LinkTimeout(self.name, e.what, e.tries, e.timeout_s, why) from None
+                self.notices.append(f"{self.name}: warning: no answer to the {hz:g} Hz rate request for {msg} "
+                                    f"after {e.tries} tries; it arrives at {got:.1f} Hz, flying on that")
+
+    async def _measured_rate_hz(self, msg: str, need_hz: float, window_s: float = 2.0) -> float:
+        """msg's arrival rate, vehicle Hz, over the last window_s vehicle seconds, waiting
+        that long first when it is under need_hz now (it may have only just started)."""
+        def rate() -> float:
+            real = self.quality.rate_hz(msg, time.monotonic(), window_s / self.time_scale)
+            return real / self.time_scale
+        got = rate()
+        if got < need_hz:
+            await asyncio.sleep(window_s / self.time_scale)
+            got = rate()
+        return got
 
     def last_text(self, since: int = 0) -> str | None:
         """The newest warning or worse from the vehicle (why a command failed), of the texts

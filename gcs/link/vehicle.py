@@ -19,6 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import LinkTimeout
+from gcs.link.quality import LinkQuality
 from gcs.link.requests import Requests, enum_name
 from gcs.link.state import VehicleState, to_ned
 from gcs.link.tlog import TlogWriter
@@ -59,6 +60,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         self.forwards: list = []                            # gcs.link.forward.Forwarder: frames out as they came
         self.siblings: set = set()                          # system ids of the links sharing this one's connection
         self.notices: list[str] = []                        # for the flight's event log
+        self.quality = LinkQuality()                        # loss and rates, measured from what arrives
         self._transport: Any = None                      # asyncio's datagram transport, or a StreamTransport
         self._peer: tuple[str, int] | str | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
         self._chunks: dict[int, dict] = {}
@@ -144,6 +146,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
                     self.tlog.write(frame)
                 for f in self.forwards:               # gcs.link.forward: another ground station watching
                     f.from_vehicle(frame)
+            self.quality.seen(m.get_srcComponent(), m.get_seq(), m.get_type(), time.monotonic())
             self._handle(m)
 
     def _ignore(self, sysid: int, flies: int) -> None:

@@ -1,0 +1,57 @@
+"""What the link is doing, measured from what arrives (#26 item 4): the fraction of the
+vehicle's frames lost on the way, from MAVLink's sequence numbers, and each message's
+arrival rate. Pure bookkeeping, no I/O: the link calls seen() for every frame it takes.
+
+The sequence number is one byte per sending component, incremented for every frame it
+sends (MAVLink's packet `seq`), so a gap of k means k frames lost; a backward step is a
+reordering or a restart and counts as nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+WINDOW = 1000                 # frames over which the loss fraction is measured
+RATE_SAMPLES = 64             # arrivals per message type kept for its rate
+FAIL_P = 1e-4                 # a command's retries are chosen so it fails at most this often on a working link
+MAX_TRIES = 60                # and never more than this many (at 0.5 s each: half a minute)
+
+
+class LinkQuality:
+    def __init__(self) -> None:
+        self._last_seq: dict[int, int] = {}                  # per source component
+        self._lost: deque = deque(maxlen=WINDOW)             # per frame taken: how many were lost before it
+        self._arrivals: dict[str, deque] = {}                # message type -> monotonic receive times
+
+    def seen(self, compid: int, seq: int, msg_type: str, now_s: float) -> None:
+        """One frame taken: its source component, sequence number (0-255), type, and when (monotonic s)."""
+        last = self._last_seq.get(compid)
+        gap = 0 if last is None else (seq - last - 1) % 256
+        self._lost.append(gap if gap < 128 else 0)            # a step back: reordered or restarted
+        self._last_seq[compid] = seq
+        self._arrivals.setdefault(msg_type, deque(maxlen=RATE_SAMPLES)).append(now_s)
+
+    def loss_fraction(self) -> float:
+        """The fraction of the vehicle's frames lost over the last WINDOW taken (0 with none yet)."""
+        lost = sum(self._lost)
+        total = lost + len(self._lost)
+        return lost / total if total else 0.0
+
+    def rate_hz(self, msg_type: str, now_s: float, horizon_s: float = 2.0) -> float:
+        """msg_type's arrival rate over the last horizon_s (monotonic, real) seconds, Hz
+        (real); 0 when fewer than two arrived in that time."""
+        times = [t for t in self._arrivals.get(msg_type, ()) if t >= now_s - horizon_s]
+        if len(times) < 2:
+            return 0.0
+        return (len(times) - 1) / max(now_s - times[0], times[-1] - times[0], 1e-9)
+
+
+def tries_for(loss_fraction: float, base: int) -> int:
+    """Tries a command needs so that it and its answer both get through with probability
+    1 - FAIL_P at this loss (each way): at least `base`, at most MAX_TRIES."""
+    through = (1.0 - min(max(loss_fraction, 0.0), 0.99)) ** 2
+    if through >= 1.0:
+        return base
+    need = math.ceil(math.log(FAIL_P) / math.log(1.0 - through))
+    return int(min(max(base, need), MAX_TRIES))

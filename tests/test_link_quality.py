@@ -1,0 +1,103 @@
+"""The link measured from what arrives (gcs.link.quality), and the preflight's stream
+requests on a link that does not answer them (#26 item 4)."""
+
+import asyncio
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from gcs.errors import LinkTimeout
+from gcs.link.quality import FAIL_P, MAX_TRIES, LinkQuality, tries_for
+from gcs.link.requests import Requests
+from gcs.link.state import VehicleState
+
+POS, SYS = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_SYS_STATUS
+
+
+def test_the_loss_is_counted_from_sequence_gaps_across_the_wrap_per_component():
+    q = LinkQuality()
+    seq = 0
+    for k in range(500):                     # of every 5 frames the vehicle sends, 2 are lost
+        if k % 5 < 3:
+            q.seen(1, seq % 256, "HEARTBEAT", 0.0)
+        seq += 1
+    assert q.loss_fraction() == pytest.approx(0.4, abs=0.01)
+    # another component's numbering is its own; a step back (reordered) loses nothing
+    q2 = LinkQuality()
+    for s in (250, 251, 252, 253, 254, 255, 0, 1, 2):
+        q2.seen(1, s, "HEARTBEAT", 0.0)
+        q2.seen(191, (s + 100) % 256, "HEARTBEAT", 0.0)
+    q2.seen(1, 1, "HEARTBEAT", 0.0)
+    assert q2.loss_fraction() == 0.0
+
+
+def test_the_rate_is_what_arrived_over_the_horizon():
+    q = LinkQuality()
+    for k in range(60):
+        q.seen(1, k, "GLOBAL_POSITION_INT", 100.0 + k / 30.0)
+    assert q.rate_hz("GLOBAL_POSITION_INT", 102.0, 1.0) == pytest.approx(30.0, rel=0.05)
+    assert q.rate_hz("GLOBAL_POSITION_INT", 110.0, 1.0) == 0.0            # nothing for 8 s
+    assert q.rate_hz("SYS_STATUS", 102.0) == 0.0
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2, 0.4, 0.6])
+def test_the_tries_make_a_command_fail_at_most_fail_p_of_the_time(loss):
+    n = tries_for(loss, 12)
+    fail_one = 1.0 - (1.0 - loss) ** 2
+    assert n >= 12 and (fail_one ** n <= FAIL_P or n == MAX_TRIES)
+    if loss > 0.3:                            # 12 were too few: more than FAIL_P
+        assert fail_one ** 12 > FAIL_P and n > 12
+    assert n == 12 or fail_one ** (n - 1) > FAIL_P                  # and no more than needed
+    assert tries_for(0.99, 12) == MAX_TRIES and tries_for(0.0, 3) == 3
+
+
+class _Silent(Requests):
+    """A link whose vehicle streams (what the test feeds its quality) but answers no command."""
+
+    def __init__(self):
+        self.name, self.time_scale, self.tries, self.notices = "UAV7", 20.0, 2, []
+        self.state, self.quality, self.sent = VehicleState(sysid=1), LinkQuality(), []
+        self._init_requests()
+
+    def send(self, m):
+        self.sent.append(m)
+
+    async def stream(self, msg: str, vehicle_hz: float, seconds: float):
+        """Feed msg's arrivals at vehicle_hz (vehicle time) for `seconds` vehicle seconds."""
+        end = time.monotonic() + seconds / self.time_scale
+        seq = 0
+        while time.monotonic() < end:
+            self.quality.seen(1, seq % 256, msg, time.monotonic())
+            seq += 1
+            await asyncio.sleep(1.0 / vehicle_hz / self.time_scale)
+
+
+def test_an_unanswered_rate_request_warns_when_the_stream_already_arrives_fast_enough():
+    async def go():
+        lk = _Silent()
+        feed = asyncio.create_task(lk.stream("GLOBAL_POSITION_INT", 30.0, 60.0))
+        await asyncio.sleep(0.1)
+        await lk.request_streams({POS: 50.0}, {POS: 10.0})
+        feed.cancel()
+        return lk
+    lk = asyncio.run(go())
+    assert len(lk.sent) == 2                                      # both tries were sent
+    (note,) = lk.notices
+    assert note.startswith("UAV7: warning: no answer to the 50 Hz rate request for GLOBAL_POSITION_INT")
+    got = float(note.split("arrives at ")[1].split(" Hz")[0])
+    assert 20.0 < got < 35.0
+
+
+def test_an_unanswered_rate_request_for_a_needed_stream_that_is_missing_refuses_naming_it():
+    async def go():
+        lk = _Silent()
+        feed = asyncio.create_task(lk.stream("GLOBAL_POSITION_INT", 30.0, 60.0))
+        try:
+            await lk.request_streams({POS: 50.0, SYS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 5.0}, {POS: 10.0, SYS: 0.5})
+        finally:
+            feed.cancel()
+    with pytest.raises(LinkTimeout, match=r"SYS_STATUS after 2 tries, and it arrives at 0\.0 Hz, "
+                                          r"under the 0\.5 Hz the flight needs") as e:
+        asyncio.run(go())
+    assert str(e.value).startswith("vehicle UAV7: ")
