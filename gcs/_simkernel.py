@@ -1,6 +1,6 @@
 """gcs.sim's inner loop compiled (numba, cached on disk): between two events (a pop-up
-obstacle becoming known) every physics step and control tick runs here, so the paper's
-1 ms step costs microseconds. The vehicle model is px4wire.physics.step (either model) for velocity
+obstacle becoming known) every physics step and control tick runs here, so a 1 ms
+physics step costs microseconds. The vehicle model is px4wire.physics.step (either model) for velocity
 commands with an altitude hold (no wind, always armed), the control tick is
 gcs.control._kernel.control_kernel; tests check both against their numpy originals.
 Arguments are typed records: the vehicle model's parameters as a (1,) record of PHYS_DTYPE,

@@ -1,4 +1,4 @@
-"""A flight in geodetic form for map tools (#14 item 4): the run's tracks and the mission's
+"""A flight in geodetic form for map tools: the run's tracks and the mission's
 obstacles as GeoJSON (RFC 7946: WGS-84, [longitude, latitude, altitude]) and as KML.
 
 Positions are the mission's NED frame about its geodetic origin (gcs.mission), converted

@@ -29,7 +29,7 @@ def convergence_time(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = CO
 
 
 def convergence_after(t_s: np.ndarray, err_m: np.ndarray, threshold_m: float = CONVERGED_M) -> float | None:
-    """The time after which err stays below threshold_m to the end (#12's
+    """The time after which err stays below threshold_m to the end (the
     honest reading of convergence); None if it is above it at the end."""
     above = np.flatnonzero(err_m >= threshold_m)
     if len(above) == 0:
@@ -43,7 +43,7 @@ AVOID_QUIET_M_S = 0.1         # eq. 25's avoidance term under this for every veh
 
 
 def steady(res: SimResult, mission: Mission) -> np.ndarray:
-    """(T,) bool: the samples of a steady straight leg, where #12 asks for under 1 m of
+    """(T,) bool: the samples of a steady straight leg, where the bar is under 1 m of
     formation error: the leader under way (over 1 m/s) on a straight course (its course
     rate, smoothed over 1 s, under STRAIGHT_RATE_RAD_S, and so for the L1 look-ahead's
     time ahead), every vehicle outside every

@@ -1,5 +1,5 @@
 """In-process simulation of a mission (section 4): the vehicle model the stub flies (px4wire.physics, pure
-step), the paper's 1 ms step, sensor noise, the moving and the pop-up obstacle, and the
+step) on a 1 ms physics step (sim.dt_s; the paper gives none), sensor noise, the moving and the pop-up obstacle, and the
 same control step as `gcs fly`. Deterministic for a seed."""
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
              vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
              laws: str = "ours") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
-    mission's), physics every dt_s (default the mission's, the paper's 1 ms). backend
+    mission's), physics every dt_s (default the mission's sim.dt_s, 1 ms; control at control.rate_hz). backend
     "compiled" runs the loop in gcs._simkernel; "numpy" steps px4wire.physics.step and
     control_step from Python (the reference: the same draws, the same result). vehicle
     "px4" (default) flies px4wire.physics' PX4-like model, so that sim predicts flight;

@@ -87,7 +87,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", help="constant wind n,e,d in m/s")
     p.add_argument("--vehicle", choices=("px4", "paper"), default="px4",
                    help="vehicle model: PX4's velocity control over SIH's quadrotor (default), or the paper's "
-                        "double integrator (eq. 1-2)")
+                        "limits (eq. 2) on a first-order velocity response (--tau)")
     p.add_argument("--tau", type=float, default=physics.VehicleParams.tau_s,
                    help="--vehicle paper: velocity response time constant, s")
     p.add_argument("--loss", type=float, default=0.0, help="fault: datagram loss probability, each direction")

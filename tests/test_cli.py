@@ -57,7 +57,7 @@ def test_check_and_missing_file(tmp_path):
 
 def test_a_piped_table_keeps_every_header_whole():
     """Captured (not a terminal), gcs sim's table is as wide as it needs, no header cut to
-    'vehic…' and no colour codes (#14 item 5)."""
+    'vehic…' and no colour codes."""
     out = _gcs("sim", str(PAPER), "--method", "improved")
     assert out.returncode == 0, out.stderr
     assert "…" not in out.stdout and "\x1b[" not in out.stdout

@@ -1,4 +1,4 @@
-"""The repository stands alone (#13 item 6): nothing cites a document outside it, and every
+"""The repository stands alone: nothing cites a document outside it, and every
 docs/ page and paper-reading section the code and README cite exists."""
 
 import re

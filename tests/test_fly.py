@@ -104,7 +104,7 @@ def test_fly_keeps_the_papers_safety_results_and_matches_sim(flown, paper_missio
             fly_rms, sim_rms = met["vehicles"][v.id]["formation_error_rms_m"], ref[v.id]["formation_error_rms_m"]
             # 25 % on the old first-order stub; on the PX4-like stub (100 Hz physics, telemetry
             # timing, the tracking stage on measured velocities) UAV3 came out 31 % above sim once:
-            # a gap not yet explained (closing note of #11); real PX4 is held to 1.3x (test_px4_flight)
+            # a gap not yet explained; real PX4 is held to 1.3x (test_px4_flight)
             assert abs(fly_rms - sim_rms) <= 0.35 * sim_rms, (v.id, fly_rms, sim_rms)
 
 
@@ -318,7 +318,7 @@ def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, 
 
 
 def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tmp_path):
-    """#14 item 4: timeseries.csv's latitude and longitude are its NED positions about the
+    """timeseries.csv's latitude and longitude are its NED positions about the
     mission's origin (1 cm); tracks.geojson has each vehicle's track on them and every
     obstacle's safe-radius circle; gcs export RUN --kml writes them as KML placemarks; the
     run folder keeps the mission flown."""

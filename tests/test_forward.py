@@ -1,4 +1,4 @@
-"""gcs fly --forward (#14 item 1): a second MAVLink endpoint standing in for
+"""gcs fly --forward: a second MAVLink endpoint standing in for
 QGroundControl sees every vehicle, its requests reach the vehicle they name, and a mode
 switch it sends mid-formation ends the flight under flight.on_abort."""
 

@@ -1,4 +1,4 @@
-"""The packages' layering (#13 item 3): gcs and sitl_stub each import the shared px4wire,
+"""The packages' layering: gcs and sitl_stub each import the shared px4wire,
 never each other, and px4wire imports neither. Read from the source with ast, so a lazy
 import inside a function counts too."""
 

@@ -191,7 +191,7 @@ def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():
 
 
 def test_two_vehicles_on_one_port_each_hear_and_answer_their_own():
-    """#14 item 2: the stub serving two vehicles on one UDP port (--shared-port, as one
+    """the stub serving two vehicles on one UDP port (--shared-port, as one
     radio carries several), and two links on one connection sharing one socket: each
     link takes its own system's telemetry and nobody else's, a parameter set through one
     reaches only that vehicle, an arm through one arms only that vehicle, and neither
@@ -238,7 +238,7 @@ def test_vehicles_sharing_a_connection_must_each_name_their_sysid(paper_doc):
 
 
 def test_two_vehicles_on_one_serial_radio_each_take_their_own_frames():
-    """#14 item 2 over serial: one telemetry radio (a pseudo-terminal), systems 7 and 8 on
+    """Over serial: one telemetry radio (a pseudo-terminal), systems 7 and 8 on
     it, two links sharing the port; each link latches its own system, and what each sends
     goes out on the one port addressed from the ground station."""
     async def go(master, name):

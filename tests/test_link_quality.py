@@ -1,5 +1,5 @@
 """The link measured from what arrives (gcs.link.quality), and the preflight's stream
-requests on a link that does not answer them (#26 item 4)."""
+requests on a link that does not answer them."""
 
 import asyncio
 import time

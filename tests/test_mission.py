@@ -160,7 +160,7 @@ def test_cli_bad_mission_is_one_line_no_traceback(tmp_path, paper_doc):
 
 
 def test_a_schema_pointer_is_accepted_and_must_be_a_string(paper_doc):
-    """Editors put "$schema" at the top to validate as you type (#14 item 5)."""
+    """Editors put "$schema" at the top to validate as you type."""
     from gcs.mission import parse
 
     paper_doc["$schema"] = "https://example.org/formation-gcs/mission.schema.json"
@@ -171,7 +171,7 @@ def test_a_schema_pointer_is_accepted_and_must_be_a_string(paper_doc):
 
 
 def test_the_published_json_schema_is_what_the_loader_accepts(tmp_path):
-    """gcs schema (#14 item 5): the published schema is the one the loader's own getters
+    """gcs schema: the published schema is the one the loader's own getters
     record over missions/ (so it cannot fall behind the format); every mission there
     validates against it; an unknown key, a string for a number, a role outside its
     choices and a missing required key do not; it is valid draft 2020-12."""

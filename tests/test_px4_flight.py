@@ -19,7 +19,7 @@ from tests import px4flights
 from tests.px4kit import require_px4
 
 pytestmark = [pytest.mark.px4, pytest.mark.timeout(600)]
-# closest approach to every safe radius: at least this far outside it (#11's bar). Evading
+# closest approach to every safe radius: at least this far outside it (the real-PX4 bar). Evading
 # M1 had pushed UAV1 to 0.57 m of O1's on PX4, through the tracking stage's speed correction;
 # with the guards on the setpoint after it (gcs.control.step.guard) 1.8 m (O2), sim 2.0 m;
 # 0.71 m (O1) once on CI, until the guard commanded the way out of its gap: 2.17 m in 12.
@@ -55,7 +55,7 @@ SIM_SEEDS = 6      # gcs sim's prediction: the PX4-like model from a hover, over
 
 
 def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_mission):
-    """Each follower's formation error RMS within 1.3x of gcs sim's (#11's bar), sim started
+    """Each follower's formation error RMS within 1.3x of gcs sim's (the real-PX4 bar), sim started
     as the flight is, from a hover (the mission's initial velocities gave the sim a 2 s
     head start: 7.7 m against 6.9-8.6 m flown). The prediction is the range over SIM_SEEDS
     noise seeds: where the leader stands when P1 pops up picks the re-planned route's grid

@@ -1,5 +1,5 @@
 """gcs.control.response: the in-flight fit of each vehicle's velocity response, and the
-response time the guards count from it (#11 item 4)."""
+response time the guards count from it."""
 
 from __future__ import annotations
 

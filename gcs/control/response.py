@@ -1,4 +1,4 @@
-"""Each vehicle's velocity response, fitted in flight (#11 item 4; not in the paper).
+"""Each vehicle's velocity response, fitted in flight (not in the paper).
 
 The braking guard (gcs.control.avoid.braking_guard) looks one response time ahead:
 control.response_s, 0.8 s, what the controller was tuned with on the PX4-like model. A

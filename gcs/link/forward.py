@@ -1,4 +1,4 @@
-"""`gcs fly --forward URL` (#14 item 1): another ground station (QGroundControl, a logger)
+"""`gcs fly --forward URL`: another ground station (QGroundControl, a logger)
 sees every vehicle while gcs flies them, as through mavlink-router or MAVProxy's --out.
 
 Every frame a vehicle sends the ground station goes out to each forward endpoint

@@ -1,4 +1,4 @@
-"""What the link is doing, measured from what arrives (#26 item 4): the fraction of the
+"""What the link is doing, measured from what arrives: the fraction of the
 vehicle's frames lost on the way, from MAVLink's sequence numbers, and each message's
 arrival rate. Pure bookkeeping, no I/O: the link calls seen() for every frame it takes.
 
