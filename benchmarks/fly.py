@@ -31,7 +31,7 @@ def mission(n: int, seconds: float) -> dict:
     """The leader at the route's start and its followers on a grid behind it, 20 m apart
     (slots never on the leader's, spawned in their slots), the whole formation inside an
     open 600 m area along a diagonal route."""
-    from gcs.formation import from_sf
+    from gcs.planning.formation import from_sf
 
     base = json.loads((ROOT / "missions" / "paper.json").read_text())
     start, goal = np.array([220.0, 220.0]), np.array([480.0, 480.0])

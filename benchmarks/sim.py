@@ -20,8 +20,8 @@ sys.path.insert(0, str(ROOT))
 
 from gcs import mission  # noqa: E402
 from gcs.control.step import Gains, Obstacles, control_step, initial_state  # noqa: E402
-from gcs.formation import follower_tables  # noqa: E402
 from gcs.planning import plan_leader_path  # noqa: E402
+from gcs.planning.formation import follower_tables  # noqa: E402
 from gcs.sim import simulate  # noqa: E402
 
 

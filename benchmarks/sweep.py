@@ -1,6 +1,6 @@
-"""`gcs sweep`'s throughput: runs per minute of the plain serial loop (gcs.sweep.run in
+"""`gcs sweep`'s throughput: runs per minute of the plain serial loop (gcs.sim.sweep.run in
 this process, one run after the other: the baseline), of the local process pool it used
-before, and of Dask on a LocalCluster (gcs.sweep_dask, what `gcs sweep` runs on; its
+before, and of Dask on a LocalCluster (gcs.sim.sweep_dask, what `gcs sweep` runs on; its
 start-up counted), over the same grid in the same command. Asserts nothing.
 
     .venv/bin/python benchmarks/sweep.py [--missions missions/scenarios] [--seeds 2] [--workers 2]
@@ -16,7 +16,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from gcs import sweep, sweep_dask  # noqa: E402
+from gcs.sim import sweep, sweep_dask  # noqa: E402
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 
 The notebook API is gcs.api. Most of it is also here (gcs.load_mission, gcs.plan,
 gcs.simulate, gcs.figure), imported on first use, so that `gcs --version` and the command
-line do not pay for numpy and numba. sweep is only gcs.api.sweep, because gcs.sweep is
+line do not pay for numpy and numba. sweep is only gcs.api.sweep, because gcs.sim.sweep is
 the sweep's module."""
 
 __version__ = "0.4.0"

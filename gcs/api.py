@@ -25,10 +25,10 @@ from gcs.errors import MissionError
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from gcs.formation import PathTables
     from gcs.mission import Mission
+    from gcs.planning.formation import PathTables
     from gcs.planning.leader import LeaderPlan
-    from gcs.result import SimResult
+    from gcs.sim.result import SimResult
 
 __all__ = ["Plan", "Simulation", "SweepResult", "figure", "load_mission", "plan", "simulate", "sweep"]
 
@@ -65,7 +65,7 @@ class Simulation:
     zeta_m: np.ndarray              # (T, n, 2) formation error in the leader's SF frame (eq. 15)
     error_m: np.ndarray             # (T, n) |zeta|
     moving_m: np.ndarray            # (T, m, 2) moving obstacles' centres
-    metrics: dict                   # gcs.metrics.method_metrics: per vehicle, violations, events
+    metrics: dict                   # gcs.sim.metrics.method_metrics: per vehicle, violations, events
     result: SimResult = field(repr=False)
 
     @property
@@ -75,8 +75,8 @@ class Simulation:
 
 @dataclass(frozen=True, kw_only=True)
 class SweepResult:
-    rows: list[dict]                # one per run: gcs.sweep.ROW_FIELDS
-    summary: list[dict]             # one per (mission, method): gcs.sweep.summarise
+    rows: list[dict]                # one per run: gcs.sim.sweep.ROW_FIELDS
+    summary: list[dict]             # one per (mission, method): gcs.sim.sweep.summarise
 
     def column(self, name: str) -> np.ndarray:
         """One field over every run, as floats (NaN where a run has none)."""
@@ -98,8 +98,8 @@ def load_mission(source: str | Path | dict) -> Mission:
 def plan(mission: Mission, mode: str | None = None) -> Plan:
     """Plan the leader's route in `mode` (default: the mission's planner.mode) and derive
     every vehicle's path. An unreachable goal is a GcsError."""
-    from gcs.formation import tables_of
     from gcs.planning import plan_leader_path
+    from gcs.planning.formation import tables_of
 
     lp = plan_leader_path(mission, mode=mode)
     tables = tables_of(lp, mission.offsets_sf_m)
@@ -114,7 +114,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
              **options: Any) -> Simulation:
     """Fly the mission in simulation (gcs.sim.simulate: `options` are its keywords, e.g.
     control_rate_hz, backend, vehicle, start, duration_s) and measure it."""
-    from gcs import metrics
+    from gcs.sim import metrics
     from gcs.sim import simulate as run
 
     r = run(mission, method, seed=seed, **options)
@@ -129,11 +129,11 @@ def sweep(missions: list[str | Path], seeds: int = 3, methods: tuple[str, ...] =
     """missions x seeds x methods, with `overrides` ({"control.l1_m": 20}) on every mission.
     workers=1 and no scheduler: in this process, one run after the other. Otherwise on Dask
     (a LocalCluster of `workers`, or `scheduler`), streamed into out_csv (resumable; a
-    temporary file when not given). spec: vehicle, settle_s, duration_s of gcs.sweep.grid."""
+    temporary file when not given). spec: vehicle, settle_s, duration_s of gcs.sim.sweep.grid."""
     import tempfile
 
-    from gcs import sweep as sw
-    from gcs import sweep_dask
+    from gcs.sim import sweep as sw
+    from gcs.sim import sweep_dask
 
     specs = sw.grid([str(p) for p in missions], seeds, methods, list((overrides or {}).items()), **spec)
     if workers == 1 and scheduler is None:
@@ -147,10 +147,10 @@ def sweep(missions: list[str | Path], seeds: int = 3, methods: tuple[str, ...] =
 
 
 def figure(what: Plan | Simulation | SweepResult | list[Simulation]) -> Figure:
-    """The picture of a result as a matplotlib Figure (gcs.plot; no pyplot, the backend
+    """The picture of a result as a matplotlib Figure (gcs.ui.plot; no pyplot, the backend
     untouched): a Plan as Fig. 8, a Simulation as Fig. 9, several Simulations of one mission
     as Fig. 10, a SweepResult as gcs sweep's picture."""
-    from gcs import plot
+    from gcs.ui import plot
 
     if isinstance(what, Plan):
         return plot.plan_fig(what.mission, {what.mode: what.leader})

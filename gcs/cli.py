@@ -145,8 +145,8 @@ def _view(args) -> int:
     import asyncio
     from pathlib import Path
 
-    from gcs.web import run as web_run
-    from gcs.web.address import parse_address
+    from gcs.ui.web import run as web_run
+    from gcs.ui.web.address import parse_address
 
     address = parse_address(args.web or "127.0.0.1:8765")
     try:
@@ -168,7 +168,7 @@ def _add_sitl(sub) -> None:
                                                           "(default: MISSION_px4.json beside it)")
     sitl.add_argument("--first-instance", type=int, default=0, metavar="N",
                       help="PX4 instance of the first vehicle (default 0: ports 14540 + i)")
-    sitl.set_defaults(run=lambda a: __import__("gcs.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
+    sitl.set_defaults(run=lambda a: __import__("gcs.flight.sitl", fromlist=["run"]).run(a.mission, a.px4, a.out,
                                                                                   a.first_instance))
 
 
@@ -249,7 +249,7 @@ def _emit(summary, as_json: bool, table) -> None:
         json.dump(summary, sys.stdout, indent=2)
         sys.stdout.write("\n")
         return
-    from gcs import report
+    from gcs.ui import report
 
     table(report.console())
 
@@ -269,10 +269,11 @@ def _read_json(path, what: str):
 def _export(args) -> int:
     from pathlib import Path
 
-    from gcs import geo, mission
+    from gcs import mission
+    from gcs.io import geo
 
     if args.qgc:
-        from gcs import qgc
+        from gcs.io import qgc
         from gcs.planning import plan_leader_path
 
         m = mission.load(args.source)
@@ -302,9 +303,9 @@ def _export(args) -> int:
 def _import(args) -> int:
     from pathlib import Path
 
-    from gcs import drawn as drawing
     from gcs import mission
     from gcs.errors import PlanningError
+    from gcs.io import drawn as drawing
     from gcs.planning import plan_leader_path
     from gcs.planning.leader import WaypointTurnError
 
@@ -342,8 +343,8 @@ def _import(args) -> int:
 
 
 def _read_drawing(path):
-    """A .plan, .kml or .geojson file as a gcs.drawn.Drawn, by its suffix (a .json by its content)."""
-    from gcs import mapfiles, qgc
+    """A .plan, .kml or .geojson file as a gcs.io.drawn.Drawn, by its suffix (a .json by its content)."""
+    from gcs.io import mapfiles, qgc
 
     suffix = path.suffix.lower()
     if suffix == ".kml":
@@ -389,15 +390,16 @@ def _check(args) -> int:
 
 
 def _plan(args) -> int:
-    from gcs import mission, report
+    from gcs import mission
     from gcs.planning import plan_leader_path
+    from gcs.ui import report
 
     m = mission.load(args.mission)
     modes = ("plain", "paper", "cost") if args.mode == "all" else (args.mode,)
     plans = {mode: plan_leader_path(m, mode=mode) for mode in modes}
     summary = report.plan_summary(plans)
     if args.plot:
-        from gcs import plot
+        from gcs.ui import plot
 
         plot.plan_figure(m, plans, args.plot)
     def table(console):
@@ -410,8 +412,9 @@ def _plan(args) -> int:
 
 
 def _sim(args) -> int:
-    from gcs import metrics, mission, report
-    from gcs.sim import simulate
+    from gcs import mission
+    from gcs.sim import metrics, simulate
+    from gcs.ui import report
 
     m = mission.load(args.mission)
     if args.control_rate is not None and args.control_rate <= 0:
@@ -428,7 +431,7 @@ def _sim(args) -> int:
                                                                  summary["methods"]["traditional"])
     pictures = []
     if args.plot:
-        from gcs import plot
+        from gcs.ui import plot
 
         pictures = plot.sim_figures(m, results, args.plot)
     def table(console):
@@ -443,7 +446,8 @@ def _sim(args) -> int:
 def _sweep(args) -> int:
     from pathlib import Path
 
-    from gcs import report, sweep, sweep_dask
+    from gcs.sim import sweep, sweep_dask
+    from gcs.ui import report
 
     if args.seeds < 1 or args.workers < 1:
         raise GcsError("--seeds and --workers: must be at least 1")
@@ -464,7 +468,7 @@ def _sweep(args) -> int:
         print(f"{skipped} of {len(specs)} runs were already in {out / 'runs.csv'}: skipped", file=sys.stderr)
     summary = sweep.summarise(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    from gcs import plot
+    from gcs.ui import plot
 
     picture = plot.sweep_figure(summary, out / "sweep.png")
     def table(console):
@@ -482,9 +486,10 @@ def _fly(args) -> int:
     import time as _time
     from pathlib import Path
 
-    from gcs import mission, report
-    from gcs.fly import Flight
-    from gcs.web.address import parse_address
+    from gcs import mission
+    from gcs.flight.fly import Flight
+    from gcs.ui import report
+    from gcs.ui.web.address import parse_address
 
     m = mission.load(args.mission)
     # a bad --web stops here, before a run folder exists
@@ -511,7 +516,7 @@ def _fly(args) -> int:
         raise GcsError(f"{out}: cannot write the run folder ({e.strerror or e})") from None
     web = None
     if address is not None:                         # aiohttp only with --web
-        from gcs.web.server import MapServer
+        from gcs.ui.web.server import MapServer
 
         web = MapServer("live")
     flight = Flight(m, out, args.speed_factor, "hold" if args.hold else None, args.quiet,
@@ -523,7 +528,7 @@ def _fly(args) -> int:
         asyncio.get_running_loop().add_signal_handler(signal.SIGINT, task.cancel)
         if address is None:
             return await flight.run()
-        from gcs.web import run as web_run  # aiohttp only with --web
+        from gcs.ui.web import run as web_run  # aiohttp only with --web
 
         return await web_run.fly_with_map(flight, address, args.web_linger)
 

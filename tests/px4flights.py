@@ -17,7 +17,7 @@ import time
 from pymavlink import mavutil
 
 from gcs import mission
-from gcs.sitl import Px4Swarm
+from gcs.flight.sitl import Px4Swarm
 from px4wire import px4
 from tests.conftest import PAPER, ROOT, low
 

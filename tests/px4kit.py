@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import pytest
 from pymavlink import mavutil
 
-from gcs.stubproc import free_udp_port
+from gcs.flight.stubproc import free_udp_port
 from px4wire import px4
 from tests.conftest import ROOT
 
@@ -32,9 +32,9 @@ def px4_path() -> str | None:
 
 
 def require_px4():
-    """The PX4 build (gcs.sitl.Px4Build), or skip the test with the reason."""
+    """The PX4 build (gcs.flight.sitl.Px4Build), or skip the test with the reason."""
     from gcs.errors import GcsError
-    from gcs.sitl import find_px4
+    from gcs.flight.sitl import find_px4
 
     path = px4_path()
     if path is None:
@@ -49,7 +49,7 @@ ORIGIN = SimpleNamespace(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
 
 
 def one_vehicle_mission(north_m: float = 0.0, east_m: float = 0.0):
-    """The smallest thing gcs.sitl.Px4Swarm needs: one vehicle and an origin."""
+    """The smallest thing gcs.flight.sitl.Px4Swarm needs: one vehicle and an origin."""
     return SimpleNamespace(geodetic_origin=ORIGIN, vehicles=[SimpleNamespace(id="V1", position_m=(north_m, east_m))])
 
 
@@ -90,7 +90,7 @@ def start_stub() -> Target:
 
 
 def start_px4(instance: int) -> Target:
-    from gcs.sitl import Px4Swarm
+    from gcs.flight.sitl import Px4Swarm
 
     swarm = Px4Swarm(one_vehicle_mission(), require_px4(), first_instance=instance)
     swarm.start()

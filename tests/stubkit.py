@@ -14,7 +14,7 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")              # pymavlink's mavutil speaks MAVLink 1 otherwise
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.stubproc import free_udp_port  # noqa: E402,F401  (re-exported for the tests)
+from gcs.flight.stubproc import free_udp_port  # noqa: E402,F401  (re-exported for the tests)
 from sitl_stub.server import StubConfig, StubServer  # noqa: E402
 
 ORIGIN = StubConfig.origin_lla                 # the stub's default geodetic origin (lat, lon, alt)

@@ -7,7 +7,7 @@ from gcs.control import avoid
 from gcs.control.coordinate import coordinate, sigmoid
 from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step, initial_state
-from gcs.formation import follower_tables, formation_error, from_sf, to_sf
+from gcs.planning.formation import follower_tables, formation_error, from_sf, to_sf
 from gcs.planning.hermite import HermitePath
 
 
@@ -537,7 +537,7 @@ def test_a_hairpin_is_bridged_near_its_corner_not_across_the_whole_route(turn_de
     it widened to the path's ends, and the inside follower of an imported zigzag flew a
     bridge from start to goal, the formation stalled for 900 s). Away from the corner the
     inside path is the rigid offset again, and the bridge does not run backwards."""
-    from gcs.formation import FOLD_REACH_OFFSETS
+    from gcs.planning.formation import FOLD_REACH_OFFSETS
 
     h = np.radians(180.0 - turn_deg)
     corner = np.array([100.0, 0.0])

@@ -1,4 +1,4 @@
-"""gcs.fly.Flight carrying out the supervisor's decisions on links, without a vehicle: a
+"""gcs.flight.fly.Flight carrying out the supervisor's decisions on links, without a vehicle: a
 lost vehicle heard again (landed under policy land, brought back under rejoin, left out
 when the switch fails) and the end of a flight under on_finish hold. Fake links record
 what they were told; the whole flights through the stub are in tests/test_fly.py."""
@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from gcs import vehicle_actions
 from gcs.errors import CommandRejected, GcsError, LinkTimeout
-from gcs.fly import Flight
+from gcs.flight import vehicle_actions
+from gcs.flight.fly import Flight
+from gcs.flight.supervisor import Abort, Phase
 from gcs.link.vehicle import VehicleState
-from gcs.supervisor import Abort, Phase
 from px4wire import px4
 
 

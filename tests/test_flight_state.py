@@ -1,4 +1,4 @@
-"""How gcs fly turns link state into the control step's input (gcs.flight_tick.FlightTick): each position moved on by
+"""How gcs fly turns link state into the control step's input (gcs.flight.tick.FlightTick): each position moved on by
 its age (arrival time plus the link's latency), and stale followers out of the consensus."""
 
 import time
@@ -6,7 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from gcs.fly import Flight
+from gcs.flight.fly import Flight
 from gcs.link.vehicle import VehicleState
 
 

@@ -6,8 +6,8 @@ and says when the formation has arrived."""
 import numpy as np
 
 from gcs.control import formation_level as fl
-from gcs.formation import follower_tables
 from gcs.mission import Obstacle
+from gcs.planning.formation import follower_tables
 from gcs.planning.grid import ObstacleArrays
 from gcs.planning.hermite import HermitePath
 

@@ -96,9 +96,9 @@ def test_gcs_fly_on_a_broken_mission_exits_2_with_one_line_before_any_link(case,
         return                                        # a valid variant: not this test's business
     except MissionError:
         pass
-    import gcs.fly
+    import gcs.flight.fly
 
-    monkeypatch.setattr(gcs.fly.Flight, "run", lambda self: pytest.fail("a flight was started"))
+    monkeypatch.setattr(gcs.flight.fly.Flight, "run", lambda self: pytest.fail("a flight was started"))
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     assert cli.main(["fly", str(path), "--quiet", "--out", str(tmp_path / "run")]) == 2

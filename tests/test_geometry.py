@@ -1,4 +1,4 @@
-"""The shapes every layer measures (gcs.geometry), against brute force on random polygons,
+"""The shapes every layer measures (gcs.mission.geometry), against brute force on random polygons,
 convex and concave: the signed distance, the nearest point, inside, the circle the
 controller sees, the outline drawn on maps, and the validation of a polygon."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs import geometry
+from gcs.mission import geometry
 
 
 def brute_distance(p, poly):

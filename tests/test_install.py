@@ -31,11 +31,12 @@ def test_the_wheel_carries_the_missions_and_the_page_and_installs_both_commands(
     names = set(zipfile.ZipFile(wheel).namelist())
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert wheel.name.startswith(f"formation_gcs-{version}-")
-    scenarios = len(list((ROOT / "gcs" / "missions" / "scenarios").glob("*.json")))
-    assert "gcs/missions/paper.json" in names and len([n for n in names if n.startswith("gcs/missions/scenarios/")
-                                                       and n.endswith(".json")]) == scenarios
-    assert {"gcs/web/static/index.html", "gcs/web/static/map.js", "gcs/web/static/map.css",
-            "gcs/mission.schema.json"} <= names
+    scenarios = len(list((ROOT / "gcs" / "mission" / "bundled" / "scenarios").glob("*.json")))
+    bundled = "gcs/mission/bundled/"
+    assert bundled + "paper.json" in names and len([n for n in names if n.startswith(bundled + "scenarios/")
+                                                    and n.endswith(".json")]) == scenarios
+    assert {"gcs/ui/web/static/index.html", "gcs/ui/web/static/map.js", "gcs/ui/web/static/map.css",
+            "gcs/mission/mission.schema.json"} <= names
 
     env = tmp_path / "env"
     subprocess.run([sys.executable, "-m", "venv", str(env)], check=True, timeout=120)

@@ -13,10 +13,10 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from gcs import geometry
 from gcs.control import avoid, coordinate, pathfollow, step
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step
-from gcs.formation import follower_tables
+from gcs.mission import geometry
+from gcs.planning.formation import follower_tables
 from gcs.planning.hermite import HermitePath
 
 ATOL = 1e-9

@@ -1,11 +1,11 @@
-"""gcs.metrics on hand-made runs: convergence that holds, clearance to safe radii
+"""gcs.sim.metrics on hand-made runs: convergence that holds, clearance to safe radii
 (negative inside), violations named, accelerations before any cap."""
 
 from types import SimpleNamespace
 
 import numpy as np
 
-from gcs import metrics
+from gcs.sim import metrics
 from tests.conftest import PAPER
 
 
@@ -63,8 +63,7 @@ def test_a_flight_shorter_than_a_second_has_no_steady_leg_and_no_error():
 def test_a_run_that_ends_before_settling_has_no_settled_figures_and_is_not_an_error(paper_mission):
     """A sweep cut short (--duration 5 with the default 10 s settling) used to end in a
     traceback: the max over no samples. The after-settling figures are None, the row is fine."""
-    from gcs import sweep
-    from gcs.sim import simulate
+    from gcs.sim import simulate, sweep
 
     res = simulate(paper_mission, "improved", duration_s=5.0)
     v = metrics.method_metrics(res, paper_mission, settle_s=10.0)["vehicles"]["UAV2"]

@@ -163,7 +163,7 @@ def test_a_schema_pointer_is_accepted_and_must_be_a_string(paper_doc):
     """Editors put "$schema" at the top to validate as you type."""
     from gcs.mission import parse
 
-    paper_doc["$schema"] = "https://example.org/formation-gcs/mission.schema.json"
+    paper_doc["$schema"] = "https://example.org/formation-gcs/mission/mission.schema.json"
     assert parse(paper_doc).name == "paper"
     paper_doc["$schema"] = 3
     with pytest.raises(MissionError, match=r"^\$schema: expected a string"):
@@ -183,7 +183,7 @@ def test_the_published_json_schema_is_what_the_loader_accepts(tmp_path):
     root = Path(__file__).resolve().parents[1]
     docs = [json.loads(f.read_text()) for f in sorted((root / "missions").rglob("*.json"))]
     published = mission.json_schema()
-    assert published == mission.json_schema(docs), "run: gcs schema --from missions > gcs/mission.schema.json"
+    assert published == mission.json_schema(docs), "run: gcs schema --from missions > gcs/mission/mission.schema.json"
     jsonschema.Draft202012Validator.check_schema(published)
     check = jsonschema.Draft202012Validator(published)
     for d in docs:

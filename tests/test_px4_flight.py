@@ -1,4 +1,4 @@
-"""gcs fly on real PX4 1.16 SITL (SIH quadrotors, one per vehicle, started by gcs.sitl at
+"""gcs fly on real PX4 1.16 SITL (SIH quadrotors, one per vehicle, started by gcs.flight.sitl at
 the mission's positions): the paper mission and head_on complete with margins, and a
 ground station killed mid-formation leaves every vehicle landing by itself, and a crossing
 through a V of five keeps the formation's shape (flown_on_px4). Marker px4; skipped with a reason when no PX4
@@ -12,8 +12,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from gcs import metrics
-from gcs.sim import simulate
+from gcs.sim import metrics, simulate
 from px4wire import px4
 from tests import px4flights
 from tests.px4kit import require_px4

@@ -12,8 +12,9 @@ import numpy as np
 import pymap3d
 import pytest
 
-from gcs import mission, qgc
+from gcs import mission
 from gcs.errors import MissionError
+from gcs.io import qgc
 from tests.conftest import ROOT
 
 WRITTEN = ROOT / "tests" / "data" / "qgc_written.plan"

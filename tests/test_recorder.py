@@ -1,10 +1,10 @@
-"""gcs.recorder: the run folder written as the flight goes, and what it hands to metrics."""
+"""gcs.flight.recorder: the run folder written as the flight goes, and what it hands to metrics."""
 
 import numpy as np
 
-from gcs import geo
-from gcs.recorder import SERIES_BATCH, Recorder
-from gcs.result import SimResult
+from gcs.flight.recorder import SERIES_BATCH, Recorder
+from gcs.mission import frames
+from gcs.sim.result import SimResult
 
 
 def test_the_series_is_written_in_batches_and_every_tick_is_there_after_close(paper_mission, tmp_path):
@@ -23,7 +23,7 @@ def test_the_series_is_written_in_batches_and_every_tick_is_there_after_close(pa
     ts = np.genfromtxt(tmp_path / "timeseries.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert len(ts) == ticks and (ts["phase"] == "formation").all()
     for i, v in enumerate(paper_mission.vehicles):
-        lat, lon, _ = geo.ned_to_geodetic(paper_mission.geodetic_origin, pos[:, i])   # one by one, as before
+        lat, lon, _ = frames.ned_to_geodetic(paper_mission.geodetic_origin, pos[:, i])   # one by one, as before
         assert np.allclose(ts[f"{v.id}_lat_deg"], lat, atol=2e-8) and np.allclose(ts[f"{v.id}_lon_deg"], lon, atol=2e-8)
         assert np.allclose(ts[f"{v.id}_n_m"], pos[:, i, 0], atol=1e-4)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs import mission, safety
-from gcs.formation import plan_tables
+from gcs.planning.formation import plan_tables
 from px4wire import px4
 from tests.conftest import cut_short, low
 from tests.test_fly import _fly_doc as _fly
@@ -197,7 +197,7 @@ def test_land_offender_lands_the_one_that_flies_away_and_the_rest_finish(tmp_pat
 def test_acceleration_is_measured_on_the_vehicles_own_sample_times(paper_mission):
     """2 m/s^2 along north, samples arriving late or not at all (the same sample seen on
     several ticks): the estimate stays 2, where ticks' times would read up to 3."""
-    from gcs.safety_watch import SafetyWatch
+    from gcs.safety.watch import SafetyWatch
 
     w = SafetyWatch(paper_mission)
     rng = np.random.default_rng(3)
@@ -214,7 +214,7 @@ def test_acceleration_is_measured_on_the_vehicles_own_sample_times(paper_mission
 def test_the_watch_judges_a_pop_up_obstacle_from_when_it_is_known(paper_mission):
     """A vehicle parked inside P1's safe radius: no obstacle violation while P1 is unknown
     (climb, then formation time before known_at_s), one naming P1 once it is known."""
-    from gcs.safety_watch import SafetyWatch
+    from gcs.safety.watch import SafetyWatch
 
     p1 = paper_mission.popup_obstacles[0]
     w = SafetyWatch(paper_mission)

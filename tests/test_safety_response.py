@@ -1,11 +1,11 @@
-"""gcs.safety_response: a predicted violation is corrected unless the vehicle can no
+"""gcs.safety.response: a predicted violation is corrected unless the vehicle can no
 longer stop short of the limit; an actual one always goes to the policy."""
 
 import numpy as np
 import pytest
 
 from gcs import safety
-from gcs.safety_response import correct, stop_distance_m, unavoidable
+from gcs.safety.response import correct, stop_distance_m, unavoidable
 
 
 @pytest.fixture

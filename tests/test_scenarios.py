@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs import mission, sweep
+from gcs import mission
+from gcs.sim import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "missions" / "scenarios"
@@ -104,7 +105,7 @@ def test_the_formation_holds_its_shape_through_every_encounter(rows):
 
 
 def test_on_steady_straight_legs_the_followers_hold_their_slots_within_a_metre(rows):
-    """gcs.metrics.steady, a secondary figure (the holding phase's is the headline):
+    """gcs.sim.metrics.steady, a secondary figure (the holding phase's is the headline):
     straight, no avoidance acting (outside every influence radius, the avoidance term quiet,
     no predicted conflict), and so for 10 s."""
     judged = {r["mission"] for r in rows if r["follower_err_steady_max_m"] is not None}
@@ -132,8 +133,7 @@ def test_a_steady_leg_excludes_the_start_of_an_evasion():
     """The conflict prediction turns the formation away from M1 before the influence radius
     (cross_90: the followers' error reaches 2.6 m while every vehicle is still 40.5 m from
     it); those samples are not a steady leg, and the ones before them are."""
-    from gcs import metrics
-    from gcs.sim import simulate
+    from gcs.sim import metrics, simulate
 
     m = mission.load(SCENARIOS / "cross_90.json")
     r = simulate(m, "improved", seed=0)

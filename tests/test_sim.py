@@ -10,8 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from gcs import metrics
-from gcs.sim import simulate
+from gcs.sim import metrics, simulate
 from tests.conftest import PAPER
 
 pytestmark = pytest.mark.timeout(600)
@@ -146,7 +145,7 @@ def test_cli_sim_json_and_plots(tmp_path):
 @pytest.mark.parametrize("method, rate, vehicle", [("improved", None, "px4"), ("traditional", None, "px4"),
                                                    ("improved", 1000.0, "px4"), ("improved", None, "paper")])
 def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, vehicle):
-    """gcs._simkernel against the Python loop over px4wire.physics.step and the numpy
+    """gcs.sim._kernel against the Python loop over px4wire.physics.step and the numpy
     control step: the same noise draws, the re-plan at 20 s, every recorded series."""
     # 22 s (past the re-plan) on a 4 ms physics step, or 1 s at a 1 kHz control rate on the paper's 1 ms
     dur, dt = (22.0, 0.004) if rate is None else (1.0, None)
@@ -161,10 +160,10 @@ def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, v
 
 @pytest.mark.parametrize("model", ["px4", "paper"])
 def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
-    """gcs._simkernel.physics_step against px4wire.physics.step on random states: climbs,
+    """gcs.sim._kernel.physics_step against px4wire.physics.step on random states: climbs,
     descents, ground contact, speed, tilt and acceleration limits, the PX4 loop's state,
     a steady wind (SIH's drag on the air-relative velocity)."""
-    from gcs import _simkernel
+    from gcs.sim import _kernel as _simkernel
     from px4wire import physics
 
     rng = np.random.default_rng(1)
@@ -188,18 +187,18 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
             np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)
 
 
-@pytest.mark.parametrize("module", ["gcs._simkernel", "gcs.control._kernel"])
+@pytest.mark.parametrize("module", ["gcs.sim._kernel", "gcs.control._kernel"])
 def test_an_edit_to_a_module_a_kernel_depends_on_empties_its_cache(monkeypatch, module):
     """numba's disk cache checks only a function's own file, and the kernels take constants
     and functions from other modules (a guard edit in gcs.control._kernel once left gcs
-    sim on the old guard): each kernel module keeps a stamp of those files (gcs._jitcache)
+    sim on the old guard): each kernel module keeps a stamp of those files (gcs.control._jitcache)
     and empties its own cache, every function of it, when the stamp differs."""
     import importlib
     from pathlib import Path
 
     from numba.core.registry import CPUDispatcher
 
-    from gcs import _jitcache
+    from gcs.control import _jitcache
 
     mod = importlib.import_module(module)
     funcs = [f for f in vars(mod).values() if isinstance(f, CPUDispatcher) and f.py_func.__module__ == module]

@@ -13,7 +13,7 @@ import pymap3d
 import pytest
 
 from gcs.errors import GcsError
-from gcs.sitl import Px4Swarm, find_px4, homes_lla
+from gcs.flight.sitl import Px4Swarm, find_px4, homes_lla
 from tests.conftest import PAPER
 
 

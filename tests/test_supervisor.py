@@ -1,11 +1,11 @@
-"""gcs.supervisor case by case, as a state machine: loss, return, mode switches by others,
+"""gcs.flight.supervisor case by case, as a state machine: loss, return, mode switches by others,
 stale state and the safety policy, each from a state and an input to the actions and the
 next state. No links, no clock: what once needed a whole subprocess flight."""
 
 import numpy as np
 import pytest
 
-from gcs.supervisor import Abort, Event, Land, Phase, Rejoin, Supervisor
+from gcs.flight.supervisor import Abort, Event, Land, Phase, Rejoin, Supervisor
 from px4wire import px4
 
 NAMES = ["UAV1", "UAV2", "UAV3"]

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from gcs import sweep, sweep_dask
+from gcs.sim import sweep, sweep_dask
 from tests.conftest import ROOT
 
 pytestmark = pytest.mark.timeout(300)

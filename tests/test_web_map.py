@@ -170,7 +170,7 @@ def test_the_live_map_follows_the_flight_in_a_browser_and_replays_it(mission_doc
 # ---------------------------------------------------------------- without a browser
 def test_web_address_parsing_and_a_bad_one_is_one_line_naming_the_option(tmp_path):
     from gcs.errors import GcsError
-    from gcs.web.address import parse_address
+    from gcs.ui.web.address import parse_address
 
     assert parse_address("8080") == ("127.0.0.1", 8080)                 # loopback unless a host is given
     assert parse_address("0.0.0.0:0") == ("0.0.0.0", 0)
@@ -199,8 +199,8 @@ def test_the_server_serves_the_page_its_scripts_and_frames_on_loopback(paper_mis
 
     import aiohttp
 
-    from gcs.web import scene
-    from gcs.web.server import MapServer
+    from gcs.ui.web import scene
+    from gcs.ui.web.server import MapServer
 
     async def go() -> None:
         server = MapServer("live")
@@ -236,8 +236,8 @@ def test_a_failing_map_is_one_event_and_never_an_exception_in_the_flight():
     import asyncio
     from types import SimpleNamespace
 
-    from gcs.web.live import serve_flight
-    from gcs.web.server import MapServer
+    from gcs.ui.web.live import serve_flight
+    from gcs.ui.web.server import MapServer
 
     events: list[str] = []
     broken = SimpleNamespace(record=SimpleNamespace(tables=[]), done=asyncio.Event(), event=events.append)  # no .m
@@ -251,11 +251,11 @@ def test_a_failing_map_is_one_event_and_never_an_exception_in_the_flight():
 
 def test_replay_reads_a_run_killed_mid_write_and_names_a_damaged_series(tmp_path, paper_doc):
     """timeseries.csv's last line cut short (the flight killed mid-write) is left out, as
-    gcs export's reader (the same one, gcs.geo.read_tracks) does; any other bad cell is a
+    gcs export's reader (the same one, gcs.io.geo.read_tracks) does; any other bad cell is a
     one-line error naming the file."""
     from gcs.errors import GcsError
-    from gcs.recorder import SERIES_FIELDS
-    from gcs.web import replay
+    from gcs.flight.recorder import SERIES_FIELDS
+    from gcs.ui.web import replay
 
     (tmp_path / "mission.json").write_text(json.dumps(paper_doc))
     ids = [v["id"] for v in paper_doc["vehicles"]]

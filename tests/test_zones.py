@@ -11,15 +11,17 @@ import numpy as np
 import pytest
 from matplotlib.path import Path as MplPath
 
-from gcs import geo, mission, safety
+from gcs import mission, safety
 from gcs.control import avoid
 from gcs.control.step import Obstacles
 from gcs.errors import MissionError
-from gcs.formation import plan_tables
-from gcs.metrics import clearances
+from gcs.io import geo
+from gcs.mission import frames
 from gcs.planning import plan_leader_path
+from gcs.planning.formation import plan_tables
 from gcs.planning.grid import build_grid
-from gcs.web.scene import scene
+from gcs.sim.metrics import clearances
+from gcs.ui.web.scene import scene
 from tests.conftest import ROOT
 from tests.test_geometry import brute_distance, random_polygon
 
@@ -73,7 +75,7 @@ def test_a_bad_polygon_is_one_line_naming_it(change, message):
 def test_a_polygon_in_degrees_is_the_same_polygon_in_metres(city):
     d = _doc()
     metres = np.array(d["obstacles"][0]["polygon_m"])
-    lat, lon, _ = geo.ned_to_geodetic(city.geodetic_origin, np.column_stack([metres, np.zeros(len(metres))]))
+    lat, lon, _ = frames.ned_to_geodetic(city.geodetic_origin, np.column_stack([metres, np.zeros(len(metres))]))
     d["obstacles"][0] = {**{k: v for k, v in d["obstacles"][0].items() if k != "polygon_m"},
                          "polygon_deg": [[float(a), float(b)] for a, b in zip(lat, lon)] + [[float(lat[0]),
                                                                                               float(lon[0])]]}
@@ -175,7 +177,7 @@ def test_the_run_folders_geojson_and_the_live_map_draw_the_polygons(city):
             continue
         ring = np.array(bodies[ob.id]["geometry"]["coordinates"][0])
         assert np.allclose(ring[0], ring[-1])                               # closed, as RFC 7946 asks
-        back = geo.geodetic_to_ned(o, ring[:-1, ::-1])
+        back = frames.geodetic_to_ned(o, ring[:-1, ::-1])
         assert min(np.abs(np.roll(back, k, axis=0) - np.array(ob.polygon_m)).max()
                    for k in range(len(back))) < 0.01 or min(
             np.abs(np.roll(back[::-1], k, axis=0) - np.array(ob.polygon_m)).max() for k in range(len(back))) < 0.01
@@ -211,7 +213,7 @@ def test_the_metrics_count_a_vehicle_beyond_the_fence_polygons(city):
     monitor's margin, 6 m past it a violation."""
     from types import SimpleNamespace
 
-    from gcs.metrics import fence_clearance
+    from gcs.sim.metrics import fence_clearance
 
     pos = np.array([[[100.0, 100.0], [150.0, 150.0], [187.0, 60.0]],
                     [[100.0, 100.0], [150.0, 150.0], [188.0, 60.0]]])   # (T, n, 2): UAV3 6 m into the notch

@@ -17,8 +17,9 @@ import pytest
 import simplekml
 from matplotlib.path import Path as MplPath
 
-from gcs import geo, mission
-from gcs.formation import plan_tables
+from gcs import mission
+from gcs.mission import frames
+from gcs.planning.formation import plan_tables
 from tests.conftest import ROOT
 
 PLANS = ROOT / "tests" / "data" / "plans"
@@ -62,7 +63,7 @@ def _check_paths(m, files):
     inc, exc, circ = _zones(files)
     tables = plan_tables(m, m.offsets_sf_m)
     pts = tables.points_m.reshape(-1, 2)
-    lat, lon, _ = geo.ned_to_geodetic(m.geodetic_origin, np.column_stack([pts, np.zeros(len(pts))]))
+    lat, lon, _ = frames.ned_to_geodetic(m.geodetic_origin, np.column_stack([pts, np.zeros(len(pts))]))
     ll = np.column_stack([lat, lon])
     if inc:
         ok = np.zeros(len(ll), bool)
@@ -225,10 +226,9 @@ def test_the_imported_zigzag_is_flown_to_its_goal_round_every_hairpin(tmp_path):
     """ArduPilot's zigzag (QGC-written, 16 waypoints, hairpins of 130-175 degrees) with a slow
     line abreast: the formation arrives, with no safety violation, within 1.25x the
     baseline's time. Before, the inside followers' fold bridges spanned the whole route and
-    the formation waited on them for 900 s without arriving (gcs.formation._smooth_folds;
+    the formation waited on them for 900 s without arriving (gcs.planning.formation._smooth_folds;
     the lag and eq. 15 now measure against each path's own slot)."""
-    from gcs import metrics
-    from gcs.sim import simulate
+    from gcs.sim import metrics, simulate
 
     out, m_f = _import(tmp_path, [PLANS / "ardupilot_zigzag.plan"], SLOW)
     assert out.returncode == 0, out.stderr

@@ -1,7 +1,7 @@
 """gcs.control.step compiled (numba, cached on disk), function for function.
 
 Each function here has the name of the numpy function it mirrors (gcs.control.step,
-.pathfollow, .avoid, .coordinate, gcs.formation) and works on one vehicle (scalars) where
+.pathfollow, .avoid, .coordinate, gcs.planning.formation) and works on one vehicle (scalars) where
 the numpy one works on all of them (arrays); every constant is the numpy module's, imported,
 never written twice (the annotations are for readers and mypy; numba types the
 functions itself). The kernels take typed records: the gains as a (1,) record of
@@ -11,7 +11,7 @@ gcs.control.step is the one to read against the paper; tests/test_kernel_equival
 holds the two together, and shows that it catches a change to one side.
 
 A per-tick call from Python costs about as much as numpy's dispatch on one array, so
-gcs fly runs the compiled step too; gcs._simkernel calls it from compiled code.
+gcs fly runs the compiled step too; gcs.sim._kernel calls it from compiled code.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from gcs._jitcache import drop_stale_cache
+from gcs.control._jitcache import drop_stale_cache
 from gcs.control.avoid import (
     EPS,
     EVADE_LAG,
@@ -46,8 +46,8 @@ from gcs.control.step import (
     KernelPaths,
     Obstacles,
 )
-from gcs.formation import DEGREE_FLOOR
-from gcs.geometry import VIRTUAL_MIN_M
+from gcs.mission.geometry import VIRTUAL_MIN_M
+from gcs.planning.formation import DEGREE_FLOOR
 
 # --- gcs.control.avoid ---------------------------------------------------------------
 
@@ -94,7 +94,7 @@ def static_count(obs: Obstacles) -> int:
 @njit(cache=True)
 def static_seen(px: float, py: float, obs: Obstacles, k: int) -> tuple[float, float, float]:
     """Static obstacle k seen from (px, py) as a circle: its centre and the shift to add to
-    its radii (Obstacles.static_seen_from, gcs.geometry.virtual_centres)."""
+    its radii (Obstacles.static_seen_from, gcs.mission.geometry.virtual_centres)."""
     if obs.static_first.shape[0] == 0:
         return obs.static_centre_m[k, 0], obs.static_centre_m[k, 1], 0.0
     s, e = obs.static_first[k], obs.static_first[k + 1]
@@ -274,13 +274,13 @@ def l1_course_rate(course: float, speed: float, px: float, py: float, rx: float,
     return a / v
 
 
-# --- gcs.formation and gcs.control.coordinate --------------------------------------------
+# --- gcs.planning.formation and gcs.control.coordinate --------------------------------------------
 
 
 @njit(cache=True)
 def planned_offsets(points_m: np.ndarray, k: int, leader: int, tx: float, ty: float) -> np.ndarray:
     """(n, 2) every path's sample k relative to the leader's, in the SF frame of (tx, ty)
-    (gcs.formation.planned_offsets)."""
+    (gcs.planning.formation.planned_offsets)."""
     n = points_m.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
@@ -293,7 +293,7 @@ def planned_offsets(points_m: np.ndarray, k: int, leader: int, tx: float, ty: fl
 def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets: np.ndarray, adjacency: np.ndarray,
                     out_zeta: np.ndarray) -> None:
     """zeta (n, 2) into out_zeta, in the SF frame of the leader's tangent (tx, ty) (eq. 15-16,
-    gcs.formation.formation_error)."""
+    gcs.planning.formation.formation_error)."""
     n = pos.shape[0]
     e = np.empty((n, 2))
     for i in range(n):
@@ -509,7 +509,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
                                                               g.a_max * dt)
 
 
-# the modules whose constants and functions these kernels take (gcs._jitcache)
-DEPENDS_ON = ("gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step", "gcs.formation",
-              "gcs.control.coordinate", "gcs.geometry")
+# the modules whose constants and functions these kernels take (gcs.control._jitcache)
+DEPENDS_ON = ("gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step", "gcs.planning.formation",
+              "gcs.control.coordinate", "gcs.mission.geometry")
 drop_stale_cache(__name__, DEPENDS_ON)

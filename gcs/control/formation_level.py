@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.formation import PathTables, from_sf, normal_of
+from gcs.planning.formation import PathTables, from_sf, normal_of
 from gcs.planning.grid import ObstacleArrays, clearance
 
 if TYPE_CHECKING:

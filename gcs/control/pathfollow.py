@@ -1,6 +1,6 @@
 """L1 path following on tabulated paths (eq. 17-18, docs/paper-reading.md §7), vectorised over vehicles.
 
-Each vehicle follows its own table (gcs.formation.PathTables); `idx` is its progress
+Each vehicle follows its own table (gcs.planning.formation.PathTables); `idx` is its progress
 on the shared leader arc-length grid, searched in a window so that a vehicle keeps its
 place where a path comes back near itself.
 """

@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from gcs import geometry
 from gcs.control import avoid
 from gcs.control.coordinate import coordinate
 from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
-from gcs.formation import PathTables, formation_error, from_sf, planned_offsets
+from gcs.mission import geometry
+from gcs.planning.formation import PathTables, formation_error, from_sf, planned_offsets
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, MovingObstacle, Obstacle
@@ -128,7 +128,7 @@ _POINTS = np.zeros(0, np.int64)     # Obstacles.static_first when every static c
 
 class Obstacles(NamedTuple):
     """What the controller avoids: static obstacles (k,), each a core (a point, a circle's
-    centre, or a polygon: gcs.geometry) with radii from it, and constant-velocity movers
+    centre, or a polygon: gcs.mission.geometry) with radii from it, and constant-velocity movers
     (m,). A named tuple, so that the compiled kernels take it as it is."""
     static_centre_m: np.ndarray    # (V, 2) the cores' vertices; with static_first empty, (k, 2) points
     static_r_min_m: np.ndarray     # (k,) safe radius
@@ -155,7 +155,7 @@ class Obstacles(NamedTuple):
 
     def static_seen_from(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every static obstacle as a circle seen from each vehicle at pos (n, 2)
-        (gcs.geometry.virtual_centres): centres (k, 2) when every core is a point, else
+        (gcs.mission.geometry.virtual_centres): centres (k, 2) when every core is a point, else
         (n, k, 2); and the radius shift (k,) or (n, k) to add to its radii."""
         if len(self.static_first) == 0:
             return self.static_centre_m, np.zeros(len(self.static_centre_m))
@@ -193,7 +193,7 @@ class Diag(NamedTuple):
 
 
 class KernelPaths(NamedTuple):
-    """PathTables as the compiled kernels take them (gcs.formation.PathTables's arrays)."""
+    """PathTables as the compiled kernels take them (gcs.planning.formation.PathTables's arrays)."""
     points_m: np.ndarray           # (n, N, 2)
     tangents: np.ndarray           # (n, N, 2)
     s_m: np.ndarray                # (N,)

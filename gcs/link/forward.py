@@ -7,7 +7,7 @@ frame by frame and each frame goes, unchanged, to the vehicle it is addressed to
 (MAVLink routing: its target_system, or every vehicle when it has none, e.g. a
 HEARTBEAT). gcs's own commands are not forwarded, and nothing from the endpoint changes
 what gcs does: a vehicle switched out of OFFBOARD from there is noticed like any other
-mode switch and ends the flight under flight.on_abort (gcs.fly). A signed link is not
+mode switch and ends the flight under flight.on_abort (gcs.flight.fly). A signed link is not
 re-signed for the endpoint's frames: a vehicle that requires signing refuses them.
 """
 

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs import geometry
 from gcs.errors import PlanningError
+from gcs.mission import geometry
 
 if TYPE_CHECKING:
     from gcs.mission import Area, Obstacle
@@ -23,9 +23,9 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class ObstacleArrays:
     """Static obstacles as arrays, what the numeric code works on: each a core (a circle's
-    centre or a polygon, gcs.geometry) with a safe radius and an influence distance from
+    centre or a polygon, gcs.mission.geometry) with a safe radius and an influence distance from
     it; and the geofence's inclusion polygons, if any (a point must be inside one)."""
-    vert_m: np.ndarray         # (V, 2) NED north, east: the cores' vertices (gcs.geometry.cores)
+    vert_m: np.ndarray         # (V, 2) NED north, east: the cores' vertices (gcs.mission.geometry.cores)
     first: np.ndarray          # (k + 1,) int: core j is vert_m[first[j]:first[j + 1]]
     safe_radius_m: np.ndarray  # (k,)
     influence_m: np.ndarray    # (k,)
@@ -57,7 +57,7 @@ class ObstacleArrays:
         return len(self.weight) > 0 or len(self.fence_first) > 1
 
     def distance(self, points_m: np.ndarray) -> np.ndarray:
-        """(..., k) signed distance from points (..., 2) to every core (gcs.geometry)."""
+        """(..., k) signed distance from points (..., 2) to every core (gcs.mission.geometry)."""
         return geometry.signed_distance(points_m, self.vert_m, self.first)
 
     def inside_fence(self, points_m: np.ndarray) -> np.ndarray:

@@ -1,0 +1,2 @@
+"""Interchange with other tools: geodetic conversion and map files, QGroundControl plans,
+KML and GeoJSON drawings."""

@@ -1,0 +1,1 @@
+"""Presentation: terminal tables (report), figures (plot) and the live map (web)."""
