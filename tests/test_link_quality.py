@@ -101,3 +101,37 @@ def test_an_unanswered_rate_request_for_a_needed_stream_that_is_missing_refuses_
                                           r"under the 0\.5 Hz the flight needs") as e:
         asyncio.run(go())
     assert str(e.value).startswith("vehicle UAV7: ")
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.4, 0.6])
+def test_a_one_way_stream_is_waited_for_long_enough_that_one_frame_gets_through(loss):
+    from gcs.link.quality import heartbeats_for
+
+    n = heartbeats_for(loss)
+    assert n == 0 if loss == 0 else (loss ** n <= FAIL_P < loss ** (n - 1))
+
+
+def test_a_mode_accepted_but_never_confirmed_says_so_after_waiting_for_the_measured_loss():
+    """PX4's ACK arrives, no HEARTBEAT shows the mode (all lost): the error says the command
+    was accepted (it said "rejected (ACCEPTED)"), and the wait grew with the measured loss."""
+    from types import SimpleNamespace
+
+    from gcs.link.quality import HEARTBEAT_PERIOD_S, heartbeats_for
+    from px4wire import px4
+
+    class Acks(_Silent):
+        def send(self, m):
+            super().send(m)
+            ack = SimpleNamespace(command=m.command, result=mav.MAV_RESULT_ACCEPTED)
+            asyncio.get_running_loop().call_soon(self._deliver, "COMMAND_ACK", ack)
+
+    lk = Acks()
+    for k in range(300):                                         # 40 % of the vehicle's frames lost
+        if k % 5 < 3:
+            lk.quality.seen(1, k % 256, "GLOBAL_POSITION_INT", 0.0)
+    wait = heartbeats_for(lk.quality.loss_fraction()) * HEARTBEAT_PERIOD_S
+    t0 = time.monotonic()
+    with pytest.raises(LinkTimeout, match=rf"^vehicle UAV7: switch to OFFBOARD accepted, but no HEARTBEAT "
+                                          rf"showed OFFBOARD within {wait:g} s"):
+        asyncio.run(lk.set_mode(px4.OFFBOARD_MODE, 5.0))
+    assert wait > 5.0 and time.monotonic() - t0 >= wait / lk.time_scale * 0.9

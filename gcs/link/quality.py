@@ -16,6 +16,7 @@ WINDOW = 1000                 # frames over which the loss fraction is measured
 RATE_SAMPLES = 64             # arrivals per message type kept for its rate
 FAIL_P = 1e-4                 # a command's retries are chosen so it fails at most this often on a working link
 MAX_TRIES = 60                # and never more than this many (at 0.5 s each: half a minute)
+HEARTBEAT_PERIOD_S = 1.0      # PX4 sends HEARTBEAT at 1 Hz (vehicle time)
 
 
 class LinkQuality:
@@ -55,3 +56,12 @@ def tries_for(loss_fraction: float, base: int) -> int:
         return base
     need = math.ceil(math.log(FAIL_P) / math.log(1.0 - through))
     return int(min(max(base, need), MAX_TRIES))
+
+
+def heartbeats_for(loss_fraction: float) -> int:
+    """Periods of a one-way stream to wait so that at least one gets through with
+    probability 1 - FAIL_P at this loss (0 on a clean link), at most MAX_TRIES."""
+    p = min(max(loss_fraction, 0.0), 0.99)
+    if p <= 0.0:
+        return 0
+    return int(min(math.ceil(math.log(FAIL_P) / math.log(p)), MAX_TRIES))

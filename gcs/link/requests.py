@@ -20,7 +20,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import CommandRejected, LinkLost, LinkTimeout
-from gcs.link.quality import LinkQuality, tries_for
+from gcs.link.quality import HEARTBEAT_PERIOD_S, LinkQuality, heartbeats_for, tries_for
 from px4wire import px4
 
 ACCEPTED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)   # what command() returns; else it raises
@@ -172,18 +172,25 @@ class Requests:
 
     async def set_mode(self, custom: int, timeout_s: float) -> None:
         """DO_SET_MODE, then trust the HEARTBEAT (docs/px4-behaviour.md), not the ACK alone:
-        CommandRejected unless a HEARTBEAT shows the mode within timeout_s."""
+        CommandRejected when refused, LinkTimeout when accepted but no HEARTBEAT shows the
+        mode within timeout_s, or longer on a link measured lossy (enough heartbeat periods
+        that one gets through at the loss measured, gcs.link.quality.heartbeats_for: at 60 %
+        each way a 5 s wait missed every heartbeat 8 % of the time)."""
         main, sub = px4.decode_mode(custom)
         since = len(self.state.texts)
         result = await self.command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
                                     accept=None)
         if self.state.custom_mode == custom:
             return
+        wait_s = max(timeout_s, heartbeats_for(self.quality.loss_fraction()) * HEARTBEAT_PERIOD_S)
         try:
-            await self.expect("HEARTBEAT", lambda m: m.custom_mode == custom, timeout_s)
+            await self.expect("HEARTBEAT", lambda m: m.custom_mode == custom, wait_s)
         except LinkTimeout:
-            raise CommandRejected(self.name, f"switch to {px4.mode_name(custom)}", result,
-                                  self._reason(result, since)) from None
+            what = f"switch to {px4.mode_name(custom)}"
+            if result in ACCEPTED:
+                raise LinkTimeout(self.name, "HEARTBEAT", 1, wait_s, f"{what} accepted, but no HEARTBEAT "
+                                  f"showed {px4.mode_name(custom)} within {wait_s:g} s") from None
+            raise CommandRejected(self.name, what, result, self._reason(result, since)) from None
 
     async def param(self, name: str, timeout_s: float = 0.5, tries: int | None = None) -> float:
         """A parameter's value (int32 ones reinterpreted bytewise); LinkTimeout when it never answers."""
