@@ -362,13 +362,13 @@ def test_the_run_folder_has_the_flight_in_geodetic_form(flown, paper_mission, tm
 
 
 def test_a_city_of_polygons_and_a_notched_fence_flies_over_the_stub(tmp_path):
-    """city_crossing over the stub, cut to 45 s of formation: the L-shaped building, the
-    courtyard, the fence's notch and the crosser; no safety violation (the monitor judges
-    the polygons and the fence in flight), every vehicle outside every safe margin by the
+    """city_crossing over the stub, cut to 44 s of formation (past the L-shaped building,
+    closest at 42 s in sim, and the first waypoint's turn): no safety violation (the monitor judges the
+    polygons and the fence in flight), every vehicle outside every safe margin by the
     polygons' own distance, and the run folder's GeoJSON draws the polygons."""
     doc = json.loads((PAPER.parent / "scenarios" / "city_crossing.json").read_text())
-    doc["sim"]["duration_s"] = 45
-    proc, out = _fly_doc(tmp_path, low(doc))
+    doc["sim"]["duration_s"] = 44
+    proc, out = _fly_doc(tmp_path, low(doc), k=5.0)
     assert cut_short(proc), proc.stderr
     from gcs import mission
 

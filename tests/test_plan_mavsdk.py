@@ -5,14 +5,12 @@ import reads from MAVSDK's own sample plans, MAVSDK's importer reads as the same
 
 import asyncio
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pymap3d
 import pytest
 
-from gcs import mission
+from gcs import cli, mission
 from sitl_stub.server import StubConfig, StubServer
 from tests.conftest import ROOT
 from tests.stubkit import free_udp_port
@@ -53,9 +51,7 @@ def _e7(lat_lon) -> tuple[int, int]:
 def test_mavsdk_reads_our_plan_as_the_same_zones_and_route(tmp_path):
     src = ROOT / "missions" / "scenarios" / "city_block.json"
     plan_f = tmp_path / "city.plan"
-    out = subprocess.run([sys.executable, "-m", "gcs", "export", str(src), "--qgc", str(plan_f)],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
+    assert cli.main(["export", str(src), "--qgc", str(plan_f)]) == 0          # in process: the suite's time
     plan = json.loads(plan_f.read_text())
     (data,) = asyncio.run(_mavsdk_reads([plan_f.read_text()]))
     fence = data.geofence_items
@@ -97,9 +93,7 @@ def test_mavsdk_and_gcs_read_the_same_route_from_mavsdks_own_plans(tmp_path):
                                                "a_max_m_s2": 4, "delta_v_m_s": 0.5}}))
     for name, data in zip(names, reads):
         out_f = tmp_path / f"{name}.json"
-        out = subprocess.run([sys.executable, "-m", "gcs", "import", str(PLANS / name), "--out", str(out_f),
-                              "--template", str(template)], capture_output=True, text=True, timeout=120)
-        assert out.returncode == 0, out.stderr
+        assert cli.main(["import", str(PLANS / name), "--out", str(out_f), "--template", str(template)]) == 0
         m = mission.load(out_f)
         o = m.geodetic_origin
 
