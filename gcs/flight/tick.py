@@ -79,13 +79,18 @@ class FlightTick:
         pos, vel = self.state()
         vz = np.clip(CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -CLIMB_MAX_UP_M_S, CLIMB_MAX_DOWN_M_S)
         zeta = np.zeros((self.n, 2))
+        climbing = np.zeros(self.n, bool)
         if phase == Phase.STREAM:
-            self.v_cmd = np.zeros((self.n, 3))
+            # a vehicle already armed and in OFFBOARD climbs while the others are armed and
+            # switched: held on the ground by zero setpoints it is disarmed by PX4 after
+            # COM_DISARM_PRFLT (10 s), as one was at 40 % loss and 250 ms, waiting on another
+            climbing = np.array([lk.state.armed and lk.state.custom_mode == px4.OFFBOARD_MODE for lk in self.links])
+            self.v_cmd = np.column_stack([np.zeros((self.n, 2)), np.where(climbing, vz, 0.0)])
         elif phase == Phase.CLIMB:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         elif phase in (Phase.FORMATION, Phase.ARRIVED):
             zeta = self._formation(t - self.t_formation, pos, vel, vz)
-        if self.sup.phase in (Phase.CLIMB, Phase.FORMATION, Phase.ARRIVED):
+        if self.sup.phase in (Phase.CLIMB, Phase.FORMATION, Phase.ARRIVED) or climbing.any():
             self._monitor(t, pos, vel)
         self.rec.series_row(t, self.sup.phase.value, pos, vel, self.v_cmd, zeta)
 
@@ -133,7 +138,7 @@ class FlightTick:
         this tick's setpoints; an actual one, or a predicted one inside the stopping
         distance, goes to the supervisor's safety policy (docs/safety.md)."""
         active = self._active()
-        tob = t - self.t_formation if self.sup.phase != Phase.CLIMB else None
+        tob = t - self.t_formation if self.sup.phase not in (Phase.STREAM, Phase.CLIMB) else None
         names = [lk.name for lk in self.links]
         stamps = np.array([lk.state.pos_time_s for lk in self.links])
         reported = self.watch.step(t, tob, pos, vel, self.v_cmd, active, stamps)
