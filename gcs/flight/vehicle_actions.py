@@ -22,15 +22,17 @@ Log = Callable[[str], None]
 
 
 async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, event: Log) -> None:
-    """Arm every vehicle at once, and each into OFFBOARD as soon as it is armed (its
-    setpoints already streaming): PX4 disarms a vehicle left armed on the ground past
-    COM_DISARM_PRFLT (10 s), and on a 60 % lossy link with 250 ms latency arming all, then
-    switching all, took 10.6 s for the first one armed ("Disarmed by auto preflight
-    disarming"). A refusal is a GcsError naming the vehicle and what it said."""
+    """Every vehicle, all at once: into OFFBOARD while still disarmed (its setpoints already
+    streaming: PX4 then takes the switch and the arming), then armed, so that from the
+    moment it is armed it climbs (gcs.flight.tick, phase STREAM). Armed first and switched
+    after, a vehicle waited on the ground for its switch, and on a lossy link PX4 disarmed
+    it after COM_DISARM_PRFLT ("Disarmed by auto preflight disarming": at 60 % loss and 250
+    ms the switch took over 10 s). A refusal is a GcsError naming the vehicle and what it said."""
     armed = 0
 
     async def one(lk: VehicleLink) -> None:
         nonlocal armed
+        await lk.set_mode(px4.OFFBOARD_MODE, mode_timeout_s)
         try:
             await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         except CommandRejected as e:
@@ -38,7 +40,6 @@ async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, 
         armed += 1
         if armed == len(links):
             event("armed: all")
-        await lk.set_mode(px4.OFFBOARD_MODE, mode_timeout_s)
 
     results = await asyncio.gather(*(one(lk) for lk in links), return_exceptions=True)
     for result in results:
