@@ -209,7 +209,6 @@ class Flight:
         self.sup.phase = Phase.STREAM                    # setpoints first (docs/px4-behaviour.md)
         await self._sleep_mission(1.2)
         await vehicle_actions.arm_and_offboard_all(links, 5.0, self.event)
-        self.event("OFFBOARD: all")
         self.sup.phase = Phase.CLIMB
         def at_alt() -> list[bool]:
             return [lk.state.pos_ned_m is not None and abs(lk.state.pos_ned_m[2] + a) < 0.5

@@ -81,9 +81,9 @@ class FlightTick:
         zeta = np.zeros((self.n, 2))
         climbing = np.zeros(self.n, bool)
         if phase == Phase.STREAM:
-            # a vehicle already armed and in OFFBOARD climbs while the others are armed and
-            # switched: held on the ground by zero setpoints it is disarmed by PX4 after
-            # COM_DISARM_PRFLT (10 s), as one was at 40 % loss and 250 ms, waiting on another
+            # a vehicle already in OFFBOARD and armed climbs while the others are still being
+            # switched and armed: held on the ground by zero setpoints it is disarmed by PX4
+            # after COM_DISARM_PRFLT (10 s), as one was at 40 % loss and 250 ms, waiting on another
             climbing = np.array([lk.state.armed and lk.state.custom_mode == px4.OFFBOARD_MODE for lk in self.links])
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), np.where(climbing, vz, 0.0)])
         elif phase == Phase.CLIMB:

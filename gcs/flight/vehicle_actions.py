@@ -28,11 +28,14 @@ async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, 
     after, a vehicle waited on the ground for its switch, and on a lossy link PX4 disarmed
     it after COM_DISARM_PRFLT ("Disarmed by auto preflight disarming": at 60 % loss and 250
     ms the switch took over 10 s). A refusal is a GcsError naming the vehicle and what it said."""
-    armed = 0
+    switched = armed = 0
 
     async def one(lk: VehicleLink) -> None:
-        nonlocal armed
+        nonlocal switched, armed
         await lk.set_mode(px4.OFFBOARD_MODE, mode_timeout_s)
+        switched += 1
+        if switched == len(links):
+            event("OFFBOARD: all")
         try:
             await lk.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         except CommandRejected as e:

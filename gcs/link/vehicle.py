@@ -146,7 +146,6 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
                     self.tlog.write(frame)
                 for f in self.forwards:               # gcs.link.forward: another ground station watching
                     f.from_vehicle(frame)
-            self.quality.seen(m.get_srcComponent(), m.get_seq(), m.get_type(), time.monotonic())
             self._handle(m)
 
     def _ignore(self, sysid: int, flies: int) -> None:
@@ -160,10 +159,12 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
                 "STATUSTEXT": "_on_statustext", "TIMESYNC": "_on_timesync"}
 
     def _handle(self, m) -> None:
-        """One message of this link's vehicle: its handler (HANDLERS), then every request awaiting its type."""
+        """One message of this link's vehicle: counted (self.quality), its handler (HANDLERS), then every
+        request awaiting its type."""
         t = m.get_type()
         now = time.monotonic()
         self.state.rx_s = now
+        self.quality.seen(m.get_srcComponent(), m.get_seq(), t, now)
         handler = self._handlers.get(t)
         if handler is not None:
             handler(m, now)
