@@ -101,6 +101,7 @@ CASES = [
     ("ardupilot_zigzag.plan", None, "mission.items[6]: "),
     ("ardupilot_zigzag.plan", SLOW, None),
     ("../qgc_written.plan", SLOW, None),
+    ("air_router_sim_quad.plan", None, None),        # a concave fence, a no-fly polygon, 36 waypoints
     ("qgc_polygon_good.kml", None, "no route"),
 ]
 
@@ -238,3 +239,29 @@ def test_the_imported_zigzag_is_flown_to_its_goal_round_every_hairpin(tmp_path):
     assert all(r.arrived_s is not None for r in runs.values()), {k: r.arrived_s for k, r in runs.items()}
     assert runs["improved"].arrived_s < 1.25 * runs["traditional"].arrived_s
     assert metrics.violations(runs["improved"], m) == []
+
+
+def test_a_real_plan_with_a_no_fly_polygon_is_flown_round_it_inside_its_concave_fence(tmp_path):
+    """KumarRobotics' QGC-written PX4 plan: a ten-vertex concave inclusion fence, a no-fly
+    polygon in the middle of a 36-waypoint route. The import keeps both as polygons (the fence
+    not as its box), every waypoint in order, and the flown formation arrives with no safety
+    violation: no vehicle in the no-fly zone's safe margin or past the fence's."""
+    from gcs.sim import metrics, simulate
+
+    f = PLANS / "air_router_sim_quad.plan"
+    out, m_f = _import(tmp_path, [f])
+    assert out.returncode == 0, out.stderr
+    m = mission.load(m_f)
+    raw = json.loads(f.read_text())
+    items = raw["mission"]["items"]
+    assert len(m.waypoints_m) == len(items) - 2                       # the takeoff starts, the last item ends
+    wp_lat, wp_lon, _ = frames.ned_to_geodetic(m.geodetic_origin,
+                                               np.column_stack([m.waypoints_m, np.zeros(len(m.waypoints_m))]))
+    assert np.allclose(np.column_stack([wp_lat, wp_lon]), [it["params"][4:6] for it in items[1:-1]], atol=1e-7)
+    (fence,) = m.fence_m
+    assert len(fence) == 10
+    (zone,) = [o for o in m.obstacles if o.polygon_m]
+    assert len(zone.polygon_m) == 4
+    run = simulate(m, "improved", seed=0)
+    assert run.arrived_s is not None
+    assert metrics.violations(run, m) == []
