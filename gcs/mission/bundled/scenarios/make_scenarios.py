@@ -144,7 +144,7 @@ def scenarios() -> dict[str, dict]:
         obstacles=[_static("O1", (160, 112))], moving_obstacles=[_mover("M1", 270, 24)])
     # real shapes: concave buildings, a fence that is not convex, a route through waypoints
     city = dict(route={"start_m": [30.0, 40.0], "goal_m": [270.0, 262.0],
-                       "waypoints_m": [[120.0, 60.0], [200.0, 122.0], [232.0, 222.0]]},
+                       "waypoints_m": [[75.0, 40.0], [120.0, 60.0], [200.0, 122.0], [232.0, 222.0]]},
                 geofence={"polygons_m": [[[8, 8], [182, 8], [182, 92], [292, 92], [292, 292], [8, 292]]]},
                 obstacles=[_polygon("L1", [(135, 70), (175, 70), (175, 86), (151, 86), (151, 110), (135, 110)]),
                            _polygon("U1", [(205, 150), (245, 150), (245, 196), (205, 196), (205, 184), (233, 184),
@@ -155,7 +155,7 @@ def scenarios() -> dict[str, dict]:
     for v, (n, e) in zip(city_vehicles, city_start):
         v["position_m"] = [round(n, 2), round(e, 2)]
     city["sim"] = {"duration_s": 300}
-    add("city_block", "A route through three waypoints round an L-shaped building and a U-shaped one with a "
+    add("city_block", "A route through four waypoints round an L-shaped building and a U-shaped one with a "
         "courtyard, inside a fence with a notch cut out of it: concave shapes at every turn.", city_vehicles,
         **city)
     add("city_crossing", "The city block with a moving obstacle crossing the first leg from the west at 12 s, "
