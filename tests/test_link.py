@@ -175,6 +175,23 @@ def test_a_fix_that_waited_in_a_queue_is_as_old_as_the_vehicles_clock_says():
         assert fresh.age_s(101.1) == pytest.approx(0.12)          # no clock evidence: since arrival + latency
 
 
+def test_the_boot_clocks_running_maximum_is_the_scan_of_its_window():
+    """BootClock keeps max(tb - rx * rate) over its last samples incrementally: on random
+    jittered samples, with the rate changed now and then, it equals the plain scan."""
+    import numpy as np
+
+    from gcs.link.state import BootClock
+
+    rng = np.random.default_rng(3)
+    c, rate = BootClock(window=7), 1.0
+    for k in range(400):
+        c.append((0.02 * k, 100.0 + 0.02 * k + rng.exponential(0.01)))
+        if k % 97 == 0:
+            rate = float(rng.choice([1.0, 2.0, 5.0]))
+        scan = max(tb - rx * rate for tb, rx in c.samples)
+        assert c.best(rate) == scan and len(c) == min(k + 1, 7)
+
+
 def test_the_reason_for_a_failure_is_the_newest_warning_not_an_info_text():
     """PX4 says "Armed by external command" (info) on every arm: a later refusal must be
     explained by the newest warning or worse, and by nothing when there is none."""

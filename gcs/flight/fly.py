@@ -43,10 +43,12 @@ if TYPE_CHECKING:
 
 STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as stopped before it is told to land or hold
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
-# default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link
+# default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link, and what
+# the flight does not read is stopped (rate 0): ATTITUDE, LOCAL_POSITION_NED, GPS_RAW_INT
 STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-              mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 5.0,
-              mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0}
+              mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 0.0,
+              mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0}
+TICK_EARLY_S = 0.003     # the control loop's wake-up before each tick, real s (_control_loop)
 # what the flight cannot do without when a rate request goes unanswered (a lossy radio): the
 # position for the controller (at a quarter of what it asks; a fix is stale after
 # flight.stale_state_s), the landed state and the health flags; the rest only warn
@@ -282,7 +284,15 @@ class Flight:
                     if self.sup.commanded(i):
                         lk.velocity(v)
             next_t += period
-            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+            # the tick before the telemetry: asyncio runs every ready datagram callback before a
+            # due timer, and at 100 vehicles a burst of them made ticks late by 5-25 ms. So the
+            # loop wakes `early` before the tick and sleeps the rest blocking; what arrives
+            # meanwhile waits in the socket buffers, and its age is measured (docs/performance.md)
+            early = min(TICK_EARLY_S, period / 4)
+            await asyncio.sleep(max(0.0, next_t - early - time.monotonic()))
+            rest = next_t - time.monotonic()
+            if rest > 0:
+                time.sleep(rest)
 
     def _drain_notices(self) -> None:
         """Every link's notices (what a vehicle said, traffic ignored) into the event log."""

@@ -114,16 +114,22 @@ class Recorder:
             self._write_rows()
 
     def _write_rows(self) -> None:
+        """The batch as CSV: each row's numbers formatted by one %-operation over the whole
+        row (per-number f-strings were most of the recorder's time at 100 vehicles)."""
         if not self._rows or self._series is None:
             return
         n = len(self._rows[0][2])
         lat, lon, _ = frames.ned_to_geodetic(self.m.geodetic_origin, np.concatenate([r[2] for r in self._rows]))
-        for j, (t_s, phase, pos, vel, cmd, zeta) in enumerate(self._rows):
-            self._writer.writerow([f"{t_s:.4f}", phase] + [
-                y for i in range(n) for y in [f"{x:.4f}" for x in (*pos[i], *vel[i], *cmd[i], *zeta[i])]
-                + [f"{lat[j * n + i]:.8f}", f"{lon[j * n + i]:.8f}"]])
+        rows = len(self._rows)
+        block = np.concatenate([np.stack([r[k] for r in self._rows]).reshape(rows, n, -1) for k in (2, 3, 4, 5)]
+                               + [lat.reshape(rows, n, 1), lon.reshape(rows, n, 1)], axis=2)   # (rows, n, 12)
+        fmt = ",".join(["%.4f"] * (block.shape[2] - 2) + ["%.8f", "%.8f"])
+        fmt = ",".join([fmt] * n)
+        out = self._series
+        for (t_s, phase, *_), values in zip(self._rows, block.reshape(rows, -1).tolist()):
+            out.write(f"{t_s:.4f},{phase},{fmt % tuple(values)}\r\n")
         self._rows.clear()
-        self._series.flush()
+        out.flush()
 
     def sample(self, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_m_s: np.ndarray, zeta_m: np.ndarray,
                cross_m: np.ndarray, moving_m: np.ndarray, avoid_m_s: np.ndarray) -> None:

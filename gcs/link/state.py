@@ -13,6 +13,46 @@ import numpy as np
 import pymap3d
 
 
+class BootClock:
+    """The last `window` (vehicle boot s, monotonic receive s) samples of a link, and the
+    running maximum of tb - rx * rate over them for VehicleState.vehicle_time_s: a
+    monotonic queue, so each sample costs O(1) amortised instead of a scan of the window
+    (at 100 vehicles x 50 Hz the scan was a tenth of the ground station's time)."""
+
+    def __init__(self, window: int = 100):
+        self.samples: deque = deque(maxlen=window)
+        self._n = 0                             # samples ever added: the queue's index
+        self._rate: float | None = None
+        self._best: deque = deque()             # (index, tb - rx * rate), values decreasing
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def append(self, sample: tuple[float, float]) -> None:
+        self.samples.append(sample)
+        self._n += 1
+        if self._rate is not None:
+            self._push(self._n - 1, sample)
+
+    def _push(self, k: int, sample: tuple[float, float]) -> None:
+        v = sample[0] - sample[1] * self._rate  # type: ignore[operator]
+        best = self._best
+        while best and best[-1][1] <= v:
+            best.pop()
+        best.append((k, v))
+        while best[0][0] <= k - self.samples.maxlen:  # type: ignore[operator]
+            best.popleft()
+
+    def best(self, rate: float) -> float:
+        """max(tb - rx * rate) over the window (rebuilt when the rate changes)."""
+        if rate != self._rate:
+            self._rate, self._best = rate, deque()
+            first = self._n - len(self.samples)
+            for k, sample in enumerate(self.samples, first):
+                self._push(k, sample)
+        return self._best[0][1]
+
+
 @dataclass
 class VehicleState:
     sysid: int | None = None
@@ -27,13 +67,11 @@ class VehicleState:
     pos_time_s: float = math.nan              # the vehicle's timestamp of pos (its boot clock), s
     lla: tuple | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
     fresh: bool = False                       # lla newer than pos_ned_m
-    clock: deque = field(default_factory=lambda: deque(maxlen=100))   # (vehicle s, monotonic s) samples
+    clock: BootClock = field(default_factory=BootClock)   # (vehicle s, monotonic s) samples
     heartbeat_rx_s: float = -math.inf
     rx_s: float = -math.inf                   # monotonic time of the last frame of any kind
     latency_s: float = 0.0                    # one-way transport delay, real s (half the best TIMESYNC round trip)
     texts: list = field(default_factory=list)
-    _clock_key: tuple | None = field(default=None, repr=False, compare=False)
-    _clock_best: float = field(default=0.0, repr=False, compare=False)
 
     def age_s(self, now: float, rate: float = 1.0) -> float:
         """How old the position is, real seconds: time since it arrived plus the time it
@@ -53,13 +91,8 @@ class VehicleState:
         vehicle seconds per real second (the stub's speed factor, 1 for a real vehicle)."""
         if not self.clock:
             return None
-        # max(tb + (now - rx) * rate) = now * rate + max(tb - rx * rate): the max is redone only
-        # when a sample arrives (50 Hz), not on every call (the flight asks each tick, often)
-        key = (len(self.clock), self.clock[-1], rate)
-        if key != self._clock_key:
-            self._clock_best = max(tb - rx * rate for tb, rx in self.clock)
-            self._clock_key = key
-        return self._clock_best + now * rate
+        # max(tb + (now - rx) * rate) = now * rate + max(tb - rx * rate), the max kept as samples arrive
+        return self.clock.best(rate) + now * rate
 
 
 def to_ned(links: Iterable[Any]) -> None:

@@ -19,6 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import LinkTimeout
+from gcs.link import wire
 from gcs.link.quality import LinkQuality
 from gcs.link.requests import Requests, enum_name
 from gcs.link.state import VehicleState, to_ned
@@ -31,6 +32,7 @@ from px4wire.frames import parse_datagram
 __all__ = ["VehicleLink", "VehicleState", "to_ned", "GCS_SYSID"]
 
 GCS_SYSID, GCS_COMPID = 255, mav.MAV_COMP_ID_MISSIONPLANNER
+_HEARTBEAT_ID = mav.MAVLINK_MSG_ID_HEARTBEAT
 
 
 def _severity_name(severity: int) -> str:
@@ -116,7 +118,13 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         self._on_bytes(data, addr=addr)
 
     def _on_bytes(self, data: bytes, stream: bool = False, addr=None) -> None:
-        """Parse what arrived: a datagram on its own, stream bytes (TCP, serial) in order."""
+        """Parse what arrived: a datagram on its own, stream bytes (TCP, serial) in order.
+        An unsigned datagram takes the fast path (gcs.link.wire: frames split and checked
+        without decoding, and only the frames this link reads decoded); a signed link and a
+        stream keep pymavlink's parser, which checks signatures and reassembles."""
+        if not stream and not self.signed:
+            self._on_datagram(bytes(data), addr)
+            return
         if stream:
             try:
                 msgs = [m for m in (self._rx.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
@@ -127,26 +135,72 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             msgs, bad = parse_datagram(self._rx, data)    # garbage never takes the link down
         self.rx_bad += bad
         for m in msgs:
-            sysid = m.get_srcSystem()
-            if self.state.sysid is None:
-                if self.expect_sysid is not None and sysid != self.expect_sysid:
-                    self._ignore(sysid, self.expect_sysid)
-                    continue
-                if m.get_type() != "HEARTBEAT" or m.type == mav.MAV_TYPE_GCS:
-                    continue
-                self.state.sysid = sysid
-            if sysid != self.state.sysid:                # traffic from systems this link does not fly
-                self._ignore(sysid, self.state.sysid)
+            sysid, t = m.get_srcSystem(), m.get_type()
+            if not self._flies(sysid, t == "HEARTBEAT" and m.type != mav.MAV_TYPE_GCS, addr):
                 continue
-            if addr is not None and (self._peer is None or self.endpoint.kind == "udpin"):
-                self._peer = addr
             if self.tlog is not None or self.forwards:
-                frame = bytes(m.get_msgbuf())
-                if self.tlog is not None:
-                    self.tlog.write(frame)
-                for f in self.forwards:               # gcs.link.forward: another ground station watching
-                    f.from_vehicle(frame)
-            self._handle(m)
+                self._keep(bytes(m.get_msgbuf()))
+            now = time.monotonic()
+            self._seen(m.get_srcComponent(), m.get_seq(), t, now)
+            self._handle(t, m, now)
+
+    def _on_datagram(self, data: bytes, addr) -> None:
+        """The fast path: every frame counted and kept, only those with a handler or a
+        request waiting decoded; GLOBAL_POSITION_INT (most of the traffic) read with struct."""
+        frames, bad = wire.split(data)
+        self.rx_bad += bad
+        now = time.monotonic()
+        for msgid, sysid, compid, seq, a, b in frames:
+            m = None
+            if self.state.sysid is None and msgid == _HEARTBEAT_ID:
+                m = self._decode(data, a, b)
+            if not self._flies(sysid, m is not None and m.type != mav.MAV_TYPE_GCS, addr):
+                continue
+            if self.tlog is not None or self.forwards:
+                self._keep(data[a:b])
+            t = wire.name(msgid)
+            self._seen(compid, seq, t, now)
+            if msgid == wire.GPI_ID and not self._listeners.get(t):
+                self._position(wire.global_position_int(data, a, b), now)
+            elif t in self._handlers or self._listeners.get(t):
+                if m is None:
+                    m = self._decode(data, a, b)
+                if m is None:
+                    self.rx_bad += 1
+                    continue
+                self._handle(t, m, now)
+
+    def _decode(self, data: bytes, a: int, b: int):
+        """pymavlink's message of one checked frame (None if it will not decode)."""
+        try:
+            return self._rx.decode(bytearray(data[a:b]))
+        except Exception:                              # pymavlink raises several types
+            return None
+
+    def _flies(self, sysid: int, vehicle_heartbeat: bool, addr) -> bool:
+        """Whether a frame from sysid is this link's vehicle's: the first heartbeat of an
+        autopilot (of expect_sysid, if set) picks the vehicle; frames from other systems are
+        counted and ignored. The peer is whoever sends the vehicle's frames (udpin)."""
+        if self.state.sysid is None:
+            if self.expect_sysid is not None and sysid != self.expect_sysid:
+                self._ignore(sysid, self.expect_sysid)
+                return False
+            if not vehicle_heartbeat:
+                return False
+            self.state.sysid = sysid
+        if sysid != self.state.sysid:                # traffic from systems this link does not fly
+            self._ignore(sysid, self.state.sysid)
+            return False
+        if addr is not None and (self._peer is None or self.endpoint.kind == "udpin"):
+            self._peer = addr
+        return True
+
+    def _keep(self, frame: bytes) -> None:
+        """A frame of the vehicle's as it came: into the tlog, and to every forward."""
+        if self.tlog is not None:
+            self.tlog.write(frame)
+        for f in self.forwards:               # gcs.link.forward: another ground station watching
+            f.from_vehicle(frame)
 
     def _ignore(self, sysid: int, flies: int) -> None:
         if sysid not in self.ignored and sysid != GCS_SYSID and sysid not in self.siblings:
@@ -158,13 +212,14 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
                 "EXTENDED_SYS_STATE": "_on_extended_sys_state", "SYS_STATUS": "_on_sys_status",
                 "STATUSTEXT": "_on_statustext", "TIMESYNC": "_on_timesync"}
 
-    def _handle(self, m) -> None:
-        """One message of this link's vehicle: counted (self.quality), its handler (HANDLERS), then every
-        request awaiting its type."""
-        t = m.get_type()
-        now = time.monotonic()
+    def _seen(self, compid: int, seq: int, t: str, now: float) -> None:
+        """Any frame of this link's vehicle, decoded or not: counted (self.quality)."""
         self.state.rx_s = now
-        self.quality.seen(m.get_srcComponent(), m.get_seq(), t, now)
+        self.quality.seen(compid, seq, t, now)
+
+    def _handle(self, t: str, m, now: float) -> None:
+        """One decoded message of this link's vehicle: its handler (HANDLERS), then every
+        request awaiting its type."""
         handler = self._handlers.get(t)
         if handler is not None:
             handler(m, now)
@@ -179,12 +234,17 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             self._first_heartbeat.set_result(m)
 
     def _on_position(self, m, now: float) -> None:
+        self._position((m.time_boot_ms, m.lat, m.lon, m.alt, m.relative_alt, m.vx, m.vy, m.vz, m.hdg), now)
+
+    def _position(self, fields: tuple, now: float) -> None:
+        """GLOBAL_POSITION_INT's fields in its order (ms, degE7, mm, cm/s) into the state."""
+        time_boot_ms, lat, lon, alt, _, vx, vy, vz, _ = fields
         s = self.state
-        s.lla = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)       # converted in to_ned(), once per tick
-        s.clock.append((m.time_boot_ms * 1e-3, now))
-        s.vel_ned_m_s = np.array([m.vx, m.vy, m.vz]) * 0.01
+        s.lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)       # converted in to_ned(), once per tick
+        s.clock.append((time_boot_ms * 1e-3, now))
+        s.vel_ned_m_s = np.array([vx, vy, vz]) * 0.01
         s.pos_rx_s = now
-        s.pos_time_s = m.time_boot_ms * 1e-3
+        s.pos_time_s = time_boot_ms * 1e-3
         s.fresh = True
         if s.pos_ned_m is None:
             to_ned([self])
@@ -252,9 +312,20 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         """An offboard velocity setpoint (docs/px4-behaviour.md: type_mask 0x0DC7, LOCAL_NED)."""
         v = vel_ned_m_s
         t_ms = int((time.monotonic() - self.t0) * 1e3) & 0xFFFFFFFF
-        self.send(mav.MAVLink_set_position_target_local_ned_message(
-            t_ms, self.state.sysid or 1, 1, mav.MAV_FRAME_LOCAL_NED, px4.TYPE_MASK_VELOCITY,
-            0, 0, 0, float(v[0]), float(v[1]), float(v[2]), 0, 0, 0, 0, 0))
+        if self.signed:
+            self.send(mav.MAVLink_set_position_target_local_ned_message(
+                t_ms, self.state.sysid or 1, 1, mav.MAV_FRAME_LOCAL_NED, px4.TYPE_MASK_VELOCITY,
+                0, 0, 0, float(v[0]), float(v[1]), float(v[2]), 0, 0, 0, 0, 0))
+            return
+        # unsigned: packed with struct (gcs.link.wire), the same bytes pymavlink packs, at a
+        # tenth of the cost (50 Hz to each of 100 vehicles)
+        if self._transport is None or self._peer is None:
+            return
+        payload = wire.velocity_setpoint(t_ms, self.state.sysid or 1, 1, mav.MAV_FRAME_LOCAL_NED,
+                                         px4.TYPE_MASK_VELOCITY, float(v[0]), float(v[1]), float(v[2]))
+        frame = wire.pack_v2(wire.SPTLN_ID, payload, self._tx.seq, GCS_SYSID, GCS_COMPID)
+        self._tx.seq = (self._tx.seq + 1) % 256
+        self.send_raw(frame)
 
     async def wait_heartbeat(self, timeout_s: float) -> None:
         try:

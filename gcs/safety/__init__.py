@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.mission import geometry
+from gcs.mission import geometry, neighbours
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, Obstacle
@@ -144,13 +144,10 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
     out = []
     idx = np.flatnonzero(active)
     xy = p[:, :2]
-    # separation, every active pair at once
-    d = np.linalg.norm(xy[idx, None, :] - xy[None, idx, :], axis=-1)
-    iu = np.triu_indices(len(idx), 1)
-    for a, b in zip(*iu):
-        if d[a, b] < lim.min_separation_m:
-            out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d[a, b]), lim.min_separation_m,
-                                 predicted))
+    # separation: only the pairs the neighbour tree finds within it (gcs.mission.neighbours)
+    pa, pb = neighbours.pairs_within(xy[idx], lim.min_separation_m)
+    for a, b, d in zip(pa, pb, np.linalg.norm(xy[idx[pa]] - xy[idx[pb]], axis=1)):
+        out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d), lim.min_separation_m, predicted))
     # static and moving obstacles: the safe radius
     dists = [(lim.static_distance(xy[idx]), lim.static_safe_m, lim.static_ids)]
     if t_s is not None:
