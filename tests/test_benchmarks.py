@@ -17,6 +17,8 @@ SMOKE = {
     # the clean run only: test_fly flies the whole mission through 20 % loss and 100 ms
     "faults.py": ["--loss", "0", "--latency", "0", "--speed-factor", "4", "--duration", "3"],
     "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],
+    "profile_fly.py": ["--vehicles", "3", "--seconds", "4", "--wait", "5", "--sample", "2", "--speed-factor", "4",
+                       "--top", "5"],
     "first_run.py": ["--here"],
     "sweep.py": ["--missions", "missions/scenarios/head_on.json", "--seeds", "2", "--duration", "5"],
     "web.py": ["--vehicles", "2", "--seconds", "2", "--speed-factor", "4", "--repeats", "1", "--client", "ws",

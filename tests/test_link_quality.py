@@ -135,3 +135,20 @@ def test_a_mode_accepted_but_never_confirmed_says_so_after_waiting_for_the_measu
                                           rf"showed OFFBOARD within {wait:g} s"):
         asyncio.run(lk.set_mode(px4.OFFBOARD_MODE, 5.0))
     assert wait > 5.0 and time.monotonic() - t0 >= wait / lk.time_scale * 0.9
+
+
+def test_the_receive_lag_histogram_gives_the_percentiles_of_what_it_was_given():
+    import numpy as np
+
+    from gcs.link.quality import LAG_BIN_S, ReceiveLag
+
+    rng = np.random.default_rng(1)
+    lags = rng.exponential(0.004, 20000)
+    a, b = ReceiveLag(), ReceiveLag()
+    for k, x in enumerate(lags):
+        (a if k % 2 else b).add(float(x))
+    a.merge(b)
+    assert a.n == len(lags) and a.max_s == lags.max()
+    for q in (50, 99):
+        assert abs(a.percentile_s(q) - np.percentile(lags, q)) <= LAG_BIN_S
+    assert ReceiveLag().summary_ms() == {"p50": 0.0, "p99": 0.0, "max": 0.0, "fixes": 0}

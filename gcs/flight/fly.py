@@ -32,6 +32,7 @@ from gcs.flight.links import FlightLinks, open_links
 from gcs.flight.recorder import Recorder
 from gcs.flight.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
 from gcs.flight.tick import FlightTick
+from gcs.link.quality import ReceiveLag
 from gcs.link.vehicle import VehicleLink
 from gcs.mission import Mission
 from gcs.safety.watch import SafetyWatch
@@ -50,7 +51,7 @@ STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_E
               mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0}
 TICK_EARLY_S = 0.003     # the control loop's wake-up before each tick, real s (_control_loop)
 # what the flight cannot do without when a rate request goes unanswered (a lossy radio): the
-# position for the controller (at a quarter of what it asks; a fix is stale after
+# position for the controller (at a fifth of what it asks; a fix is stale after
 # flight.stale_state_s), the landed state and the health flags; the rest only warn
 STREAMS_NEED_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
                    mav.MAVLINK_MSG_ID_SYS_STATUS: 0.5}
@@ -195,7 +196,10 @@ class Flight:
         await self._wait_for(lambda: all(ready(lk) for lk in links), 20.0,
                              lambda: "preflight: " + ", ".join(lk.name for lk in links if not ready(lk))
                              + " never reported a valid position")
-        await asyncio.gather(*(lk.request_streams(STREAMS_HZ, STREAMS_NEED_HZ) for lk in links))
+        # the position at the control rate (a faster stream only feeds the backlog), needed at a fifth of it
+        pos_id = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+        rates, need = {**STREAMS_HZ, pos_id: self.rate}, {**STREAMS_NEED_HZ, pos_id: self.rate / 5}
+        await asyncio.gather(*(lk.request_streams(rates, need) for lk in links))
         await asyncio.gather(*(vehicle_actions.offboard_loss_action(lk, m.flight.offboard_loss, self.event)
                                for lk in links))
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
@@ -307,28 +311,41 @@ class Flight:
     # -------------------------------------------------------------- outputs
     def _write_outputs(self) -> None:
         self._drain_notices()                      # what the vehicles said after the last tick
-        summary = run_summary(self.m, self.sup, self.tick, self.lateness_s, self.out)
+        summary = run_summary(self.m, self.sup, self.tick, self.lateness_s, self.out, self.rate * self.k)
+        lag = ReceiveLag()
+        for lk in self.links:
+            lag.merge(lk.lag)
+        summary["receive_lag_ms"] = lag.summary_ms()
         summary.update(gcs_cpu_s=round(time.process_time() - self._cpu0, 3),     # this process only
                        wall_s=round(time.monotonic() - self._wall0, 3))
         self.summary = self.rec.finish(summary, self.tick.t_formation, self.plots)
 
 
-def run_summary(mission: Mission, sup: Supervisor, tick: FlightTick, lateness_s: list[float], out: Path) -> dict:
+def run_summary(mission: Mission, sup: Supervisor, tick: FlightTick, lateness_s: list[float], out: Path,
+                ticks_per_s: float) -> dict:
     """The run's summary.json fields that the flight's state gives (names, not indices)."""
     names = [v.id for v in mission.vehicles]
     return {"completed": sup.phase == Phase.DONE, "arrived": tick.arrived_s is not None,
             "arrival_s": None if tick.arrived_s is None else round(tick.arrived_s, 2), "run_dir": str(out),
             "lost": [names[i] for i in sorted(sup.lost)], "landed_by_safety": [names[i] for i in sorted(sup.grounded)],
             "safety_violations": tick.violations, "safety_warnings": tick.warnings,
-            "tick_lateness_ms": lateness_summary_ms(lateness_s), "velocity_response_s": tick.response.summary(),
+            "tick_lateness_ms": lateness_summary_ms(lateness_s, ticks_per_s),
+            "velocity_response_s": tick.response.summary(),
             "formation_start_s": round(tick.t_formation, 4) if tick.control is not None else None}
 
 
-def lateness_summary_ms(lateness_s: list[float]) -> dict:
-    """p50, p99 and max of the control ticks' lateness, ms, and how many ticks there were."""
+def lateness_summary_ms(lateness_s: list[float], ticks_per_s: float = 50.0) -> dict:
+    """p50, p99 and max of the control ticks' lateness, ms, and how many ticks there were;
+    with a minute of ticks or more, the p99 of the first and of the last 30 s (real) too,
+    so a flight that falls behind as it goes shows it."""
     late = np.array(lateness_s or [0.0]) * 1e3
-    return {"p50": round(float(np.percentile(late, 50)), 3), "p99": round(float(np.percentile(late, 99)), 3),
-            "max": round(float(late.max()), 3), "ticks": int(len(late))}
+    out = {"p50": round(float(np.percentile(late, 50)), 3), "p99": round(float(np.percentile(late, 99)), 3),
+           "max": round(float(late.max()), 3), "ticks": int(len(late))}
+    span = int(30 * ticks_per_s)
+    if len(late) >= 2 * span > 0:
+        out["first_30s_p99"] = round(float(np.percentile(late[:span], 99)), 3)
+        out["last_30s_p99"] = round(float(np.percentile(late[-span:], 99)), 3)
+    return out
 
 
 def _unwrap(e: BaseException) -> BaseException:

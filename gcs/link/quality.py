@@ -65,3 +65,45 @@ def heartbeats_for(loss_fraction: float) -> int:
     if p <= 0.0:
         return 0
     return int(min(math.ceil(math.log(FAIL_P) / math.log(p)), MAX_TRIES))
+
+
+LAG_BIN_S = 0.0005            # the receive lag's histogram: half-millisecond bins ...
+LAG_BINS = 4000               # ... up to 2 s (the last bin holds everything longer)
+
+
+class ReceiveLag:
+    """How long each position fix waited before the ground station read it, beyond the
+    least delayed fix of the last two seconds (gcs.link.state.BootClock): a backlog in the
+    socket buffers or a radio's queue shows here. Kept as a histogram, O(1) per fix."""
+
+    def __init__(self) -> None:
+        self.counts = [0] * LAG_BINS
+        self.n = 0
+        self.max_s = 0.0
+
+    def add(self, lag_s: float) -> None:
+        lag_s = max(lag_s, 0.0)
+        self.counts[min(int(lag_s / LAG_BIN_S), LAG_BINS - 1)] += 1
+        self.n += 1
+        if lag_s > self.max_s:
+            self.max_s = lag_s
+
+    def merge(self, other: ReceiveLag) -> None:
+        self.counts = [a + b for a, b in zip(self.counts, other.counts)]
+        self.n += other.n
+        self.max_s = max(self.max_s, other.max_s)
+
+    def percentile_s(self, q: float) -> float:
+        """The q-th percentile (0-100), to the bin's upper edge; 0 with no fix."""
+        if self.n == 0:
+            return 0.0
+        want, seen = q / 100 * self.n, 0
+        for k, c in enumerate(self.counts):
+            seen += c
+            if seen >= want and c:
+                return min((k + 1) * LAG_BIN_S, self.max_s)
+        return self.max_s
+
+    def summary_ms(self) -> dict:
+        return {"p50": round(1e3 * self.percentile_s(50), 2), "p99": round(1e3 * self.percentile_s(99), 2),
+                "max": round(1e3 * self.max_s, 2), "fixes": self.n}

@@ -7,6 +7,7 @@ apart by system id). Whatever fails below a link is reported to it with its caus
 from __future__ import annotations
 
 import asyncio
+import socket
 import threading
 
 from gcs.errors import GcsError
@@ -28,6 +29,80 @@ class StreamTransport:
                 self._close()
             except OSError:                   # closing a port already gone: nothing left to do
                 pass
+
+
+class UdpTransport:
+    """A UDP socket on the event loop that reads every datagram waiting when it becomes
+    readable, up to DRAIN_MAX, not one per wake-up as asyncio's datagram transport does:
+    at 100 vehicles (6000 datagrams a second) the loop's iterations were a tenth of the
+    ground station's time (docs/performance.md). The protocol is asyncio's
+    (datagram_received, error_received, connection_made); a send that would block is
+    dropped, as the network drops a datagram."""
+
+    DRAIN_MAX = 64
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol, connected: bool):
+        self._loop, self._sock, self._protocol, self._connected = loop, sock, protocol, connected
+        self._closed = False
+        loop.add_reader(sock.fileno(), self._read_ready)
+        protocol.connection_made(self)
+
+    def _read_ready(self) -> None:
+        recv, proto = self._sock.recvfrom, self._protocol
+        for _ in range(self.DRAIN_MAX):
+            try:
+                data, addr = recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as e:                        # an ICMP port unreachable on a connected socket
+                proto.error_received(e)
+                return
+            proto.datagram_received(data, addr)
+
+    def sendto(self, data: bytes, addr=None) -> None:
+        if self._closed:
+            return
+        try:
+            if self._connected:
+                self._sock.send(data)
+            else:
+                self._sock.sendto(data, addr)
+        except (BlockingIOError, InterruptedError):
+            pass                                       # the socket buffer is full: the datagram is lost
+        except OSError as e:
+            self._protocol.error_received(e)
+
+    def get_extra_info(self, name: str, default=None):
+        if name == "sockname":
+            return self._sock.getsockname()
+        if name == "socket":
+            return self._sock
+        return default
+
+    def is_closing(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
+
+
+def _udp(loop: asyncio.AbstractEventLoop, proto, local=None, remote=None) -> UdpTransport:
+    """A UdpTransport bound to local (host, port) or connected to remote (host, port)."""
+    family = socket.AF_INET6 if ":" in (local or remote)[0] else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        if local is not None:
+            sock.bind(local)
+        else:
+            sock.connect(remote)
+    except OSError:
+        sock.close()
+        raise
+    return UdpTransport(loop, sock, proto, connected=remote is not None)
 
 
 class Demux(asyncio.DatagramProtocol):
@@ -58,10 +133,10 @@ async def open_transport(links: list) -> asyncio.Task | None:
     lead, ep = links[0], links[0].endpoint
     proto = lead if len(links) == 1 else Demux(links)
     if ep.kind == "udpin":
-        await loop.create_datagram_endpoint(lambda: proto, local_addr=(ep.host, ep.port))
+        _udp(loop, proto, local=(ep.host, ep.port))
         return None
     if ep.kind == "udpout":
-        await loop.create_datagram_endpoint(lambda: proto, remote_addr=(ep.host, ep.port))
+        _udp(loop, proto, remote=(ep.host, ep.port))
         return None
     if ep.kind == "tcp":
         try:

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import LinkTimeout
 from gcs.link import wire
-from gcs.link.quality import LinkQuality
+from gcs.link.quality import LinkQuality, ReceiveLag
 from gcs.link.requests import Requests, enum_name
 from gcs.link.state import VehicleState, to_ned
 from gcs.link.tlog import TlogWriter
@@ -63,6 +63,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         self.siblings: set = set()                          # system ids of the links sharing this one's connection
         self.notices: list[str] = []                        # for the flight's event log
         self.quality = LinkQuality()                        # loss and rates, measured from what arrives
+        self.lag = ReceiveLag()                             # how long fixes waited to be read
         self._transport: Any = None                      # asyncio's datagram transport, or a StreamTransport
         self._peer: tuple[str, int] | str | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
         self._chunks: dict[int, dict] = {}
@@ -242,7 +243,9 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         s = self.state
         s.lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)       # converted in to_ned(), once per tick
         s.clock.append((time_boot_ms * 1e-3, now))
-        s.vel_ned_m_s = np.array([vx, vy, vz]) * 0.01
+        # how long this fix waited beyond the least delayed of the recent ones (a backlog)
+        self.lag.add((s.clock.best(self.time_scale) + now * self.time_scale - time_boot_ms * 1e-3) / self.time_scale)
+        s.vel_ned_m_s = np.array((vx * 0.01, vy * 0.01, vz * 0.01))
         s.pos_rx_s = now
         s.pos_time_s = time_boot_ms * 1e-3
         s.fresh = True
