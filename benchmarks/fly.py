@@ -34,9 +34,10 @@ def mission(n: int, seconds: float, rate_hz: float = 50.0) -> dict:
     from gcs.planning.formation import from_sf
 
     base = json.loads((ROOT / "missions" / "paper.json").read_text())
-    start, goal = np.array([220.0, 220.0]), np.array([480.0, 480.0])
-    tangent = (goal - start) / np.linalg.norm(goal - start)
     side = int(np.ceil(np.sqrt(max(n - 1, 1))))
+    pad = max(0.0, 22.0 * side - 220.0)            # a bigger grid (over 100): the area grows round it
+    start, goal = np.array([220.0, 220.0]) + pad, np.array([480.0, 480.0]) + pad
+    tangent = (goal - start) / np.linalg.norm(goal - start)
     vehicles = []
     for k in range(n):
         row, col = divmod(k - 1, side)
@@ -45,7 +46,8 @@ def mission(n: int, seconds: float, rate_hz: float = 50.0) -> dict:
         vehicles.append({"id": f"V{k}", "role": "leader" if k == 0 else "follower", "position_m": pos.round(3).tolist(),
                          "velocity_m_s": [0, 0], "altitude_m": 10 + (k % 5) * 2, "offset_m": [*off.tolist(), 0.0],
                          "connection": "stub"})
-    base.update(area={"size_m": [600, 600], "cells": [240, 240]}, route={"start_m": start.tolist(),
+    size = 600 + 2 * pad
+    base.update(area={"size_m": [size, size], "cells": [int(size / 2.5)] * 2}, route={"start_m": start.tolist(),
                                                                          "goal_m": goal.tolist()},
                 obstacles=[], popup_obstacles=[], moving_obstacles=[], vehicles=vehicles)
     base["sim"]["duration_s"] = seconds

@@ -1,7 +1,8 @@
-"""Simulation speed: the paper mission (50 s, three vehicles) with control and physics
-both at the paper's 1 ms step, against real time; and one control step's time against
-the number of vehicles; each for the compiled kernels and, as the baseline in the same
-run, the numpy reference. Prints a table; asserts nothing.
+"""Simulation speed: the paper mission (three vehicles) with control and physics both
+at a 1 ms step, against real time; one control step's time against the number of
+vehicles; each for the compiled kernels and, as the baseline in the same run, the numpy
+reference; and `gcs sim` of a 1000-vehicle formation against real time. Prints a table;
+asserts nothing.
 
     .venv/bin/python benchmarks/sim.py [--quick]
 """
@@ -47,6 +48,20 @@ def step_time(m, n: int, repeat: int, backend: str) -> float:
     return float(np.median(times))
 
 
+def large_formation(n: int, seconds: float):
+    """benchmarks/fly.py's mission of n vehicles as a loaded Mission."""
+    import json
+    import tempfile
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from fly import mission as fly_mission
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "m.json"
+        path.write_text(json.dumps(fly_mission(n, seconds)))
+        return mission.load(path)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="1 s of flight and small swarms (a smoke run)")
@@ -66,11 +81,20 @@ def main() -> None:
               f"   {el['numpy']:6.2f} s {dur / el['numpy']:6.1f}x real {el['numpy'] / el['compiled']:6.0f}x")
     print("(target for 1 ms, compiled: >= 20x real time, < 2.5 s)")
     print("\n## One control step (L1, coordination, avoidance, V_out) against vehicle count")
-    print(f"{'n':>6} {'compiled ms':>12} {'numpy ms':>10} {'ratio':>7}   (target: under 1 ms at n = 100)")
+    print(f"{'n':>6} {'compiled ms':>12} {'numpy ms':>10} {'ratio':>7}")
     for n in (3, 10) if a.quick else (3, 10, 100, 1000):
         rep = 5 if a.quick else 200 if n <= 100 else 20
         c, p = step_time(m, n, rep, "compiled"), step_time(m, n, rep, "numpy")
         print(f"{n:>6} {c:>12.3f} {p:>10.3f} {p / c:>7.0f}x")
+    print("(target, compiled: under 0.1 ms at n = 100 and under 1 ms at n = 1000)")
+    n, dur = (50, 2.0) if a.quick else (1000, 10.0)
+    big = large_formation(n, dur)
+    simulate(big, "improved", duration_s=0.5)        # its planning and warm-up are not what is timed
+    t0 = time.perf_counter()
+    simulate(big, "improved", duration_s=dur)
+    el = time.perf_counter() - t0
+    print(f"\n## gcs sim of a {n}-vehicle formation (benchmarks/fly.py's grid, 20 m apart, 50 Hz control)")
+    print(f"{dur:g} s simulated in {el:.2f} s: {dur / el:.2f}x real time (target: at least 1x)")
 
 
 if __name__ == "__main__":

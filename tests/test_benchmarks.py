@@ -14,6 +14,7 @@ SMOKE = {
     "plan.py": ["--quick"],
     "stub.py": ["--seconds", "1", "--counts", "1"],
     "sim.py": ["--quick"],
+    "receive.py": ["--seconds", "1", "--repeats", "1"],
     # the clean run only: test_fly flies the whole mission through 20 % loss and 100 ms
     "faults.py": ["--loss", "0", "--latency", "0", "--speed-factor", "4", "--duration", "3"],
     "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],

@@ -162,6 +162,33 @@ def _random_cases():
     return cases
 
 
+def _large_cases():
+    """Swarms past the kernel's GRID_FROM, where its pairwise terms visit only grid
+    neighbours: a grid formation with vehicles jittered into each other's repulsion and
+    guard reach, and a crowd packed inside each other's safe radii (every brake acting)."""
+    cases = []
+    for seed, n, jitter in ((0, 60, 6.0), (1, 200, 9.0), (2, 48, 0.0)):
+        rng = np.random.default_rng(200 + seed)
+        side = int(np.ceil(np.sqrt(n)))
+        offsets = np.array([[-12.0 * (k // side), 12.0 * (k % side - side / 2)] for k in range(n)])
+        offsets[0] = 0.0
+        tables = follower_tables(LEADER, offsets)
+        at = int(rng.integers(20, 200))
+        pos = tables.points_m[:, at] + rng.normal(0, jitter, (n, 2))
+        vel = 5.0 * tables.tangents[:, at] + rng.normal(0, 2, (n, 2))
+        if n == 200:                                                 # slow: the guard's reach under the swarm's size
+            vel = 0.5 * tables.tangents[:, at] + rng.normal(0, 0.2, (n, 2))
+        if jitter == 0.0:                                            # the crowd: 48 vehicles within 3 m
+            pos = pos[0] + rng.normal(0, 1.5, (n, 2))
+            vel = rng.normal(0, 4, (n, 2))
+        st = CtrlState(np.full(n, at), rng.uniform(-np.pi, np.pi, n), rng.normal(0, 1, (n, 2)),
+                       rng.normal(0, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n))
+        case = _case(f"large swarm {seed}, n = {n}", pos, vel, st, NO_OBSTACLES, tables, offsets)
+        case["adj"] = (rng.random((n, n)) < 0.5).astype(float) * (1.0 - np.eye(n))
+        cases.append(case)
+    return cases
+
+
 def _star(rng, centre, n_vert):
     """A random star-shaped polygon about centre: concave, never self-crossing."""
     th = np.sort(rng.uniform(0, 2 * np.pi, n_vert))
@@ -193,7 +220,7 @@ def _polygon_cases():
     return cases
 
 
-CASES = _aimed_cases() + _random_cases() + _polygon_cases()
+CASES = _aimed_cases() + _random_cases() + _polygon_cases() + _large_cases()
 
 
 def _gains(config, extra):
@@ -300,3 +327,23 @@ def _mutated(name):
 @pytest.mark.parametrize("name", [f.name for f in fields(Gains) if f.name not in TRACKING_ONLY])
 def test_a_gain_changed_on_one_side_is_caught(name):
     assert first_mismatch(_mutated(name)) is not None, f"{name} changed in the kernel only went unnoticed"
+
+
+def test_the_kernels_near_lists_hold_every_vehicle_within_reach_and_fewer_than_all():
+    from gcs.control._kernel import GRID_CELLS_PER_VEHICLE, GRID_FROM, near_lists
+
+    rng = np.random.default_rng(5)
+    for n, side, reach in ((GRID_FROM - 1, 50.0, 10.0), (GRID_FROM, 100.0, 10.0), (500, 400.0, 25.0),
+                           (300, 1e5, 1.0), (100, 5.0, 40.0)):
+        pos = rng.uniform(0, side, (n, 2))
+        pos[1] = pos[0] + [reach, 0.0]
+        start, near = near_lists(pos, reach)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        for i in range(n):
+            got = near[start[i]:start[i + 1]]
+            assert np.all(np.diff(got) > 0) and i in got
+            assert set(np.flatnonzero(d[i] < reach)) <= set(got)
+        if n >= GRID_FROM and side > 4 * reach and (side / reach) ** 2 <= GRID_CELLS_PER_VEHICLE * n:
+            assert len(near) < n * n / 4                             # a real neighbourhood, not all pairs
+        elif (side / reach) ** 2 > 4 * GRID_CELLS_PER_VEHICLE * n:
+            assert len(near) == n * n                                # too spread for a grid: every pair

@@ -72,10 +72,14 @@ def repulsion(dx: float, dy: float, r_min: float, r_max: float, b: float, c: flo
 
 
 @njit(cache=True)
-def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, cap: float) -> tuple[float, float]:
-    """eq. 22 on vehicle i: its neighbours' forces, each capped (avoid.vehicle_repulsion)."""
+def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, cap: float, near_start: np.ndarray,
+                      near: np.ndarray) -> tuple[float, float]:
+    """eq. 22 on vehicle i: its neighbours' forces, each capped (avoid.vehicle_repulsion),
+    over the vehicles near it (near[near_start[i]:near_start[i + 1]], ascending: every one
+    within rep_r_max, beyond which the force is exactly 0, so the sum is the all-pairs one)."""
     fx, fy = 0.0, 0.0
-    for j in range(pos.shape[0]):
+    for jj in range(near_start[i], near_start[i + 1]):
+        j = near[jj]
         if adjacency[i, j] != 0.0:
             ux, uy = repulsion(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], g.rep_r_min_m, g.rep_r_max_m, g.rep_b,
                                g.rep_c_m)
@@ -83,6 +87,116 @@ def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, ca
             fx += adjacency[i, j] * ux
             fy += adjacency[i, j] * uy
     return fx, fy
+
+
+GRID_FROM = 32          # from this many vehicles the pairwise terms look only at grid neighbours
+GRID_CELLS_PER_VEHICLE = 16   # a swarm more spread than this many cells a vehicle is scanned pair by pair
+
+
+@njit(cache=True)
+def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """(start (n + 1,), near (m,)): for each vehicle i, near[start[i]:start[i + 1]] in
+    ascending order holds every vehicle within `reach` of it (and some beyond: the 3 x 3
+    cells of a uniform grid of cell `reach` round its own), i included. Under GRID_FROM
+    vehicles, for a reach that is not finite and positive, or for a swarm so spread that
+    its grid would have more than GRID_CELLS_PER_VEHICLE cells a vehicle, every vehicle
+    (all pairs)."""
+    n = pos.shape[0]
+    cell = reach * (1.0 + 1e-9) + 1e-9      # so rounding never puts two points under reach apart two cells apart
+    ok = n >= GRID_FROM and reach > 0.0 and reach < np.inf
+    if ok:
+        x0, y0 = pos[:, 0].min(), pos[:, 1].min()
+        ncx = int((pos[:, 0].max() - x0) / cell) + 1
+        ncy = int((pos[:, 1].max() - y0) / cell) + 1
+        ok = ncx * ncy <= GRID_CELLS_PER_VEHICLE * n
+    if not ok:
+        start = np.arange(n + 1) * n
+        near = np.empty(n * n, np.int64)
+        for i in range(n):
+            near[i * n:(i + 1) * n] = np.arange(n)
+        return start, near
+    cid = np.empty(n, np.int64)                               # counting sort by cell: each cell's vehicles ascending
+    head = np.zeros(ncx * ncy + 1, np.int64)
+    for i in range(n):
+        cid[i] = min(int((pos[i, 0] - x0) / cell), ncx - 1) * ncy + min(int((pos[i, 1] - y0) / cell), ncy - 1)
+        head[cid[i] + 1] += 1
+    for c in range(ncx * ncy):
+        head[c + 1] += head[c]
+    fill = head[:-1].copy()
+    members = np.empty(n, np.int64)
+    for i in range(n):
+        members[fill[cid[i]]] = i
+        fill[cid[i]] += 1
+    start = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        a, b = cid[i] // ncy, cid[i] % ncy
+        k = 0
+        for ca in range(max(a - 1, 0), min(a + 2, ncx)):
+            for cb in range(max(b - 1, 0), min(b + 2, ncy)):
+                k += head[ca * ncy + cb + 1] - head[ca * ncy + cb]
+        start[i + 1] = start[i] + k
+    near = np.empty(start[n], np.int64)
+    for i in range(n):
+        a, b = cid[i] // ncy, cid[i] % ncy
+        w = start[i]
+        for ca in range(max(a - 1, 0), min(a + 2, ncx)):
+            for cb in range(max(b - 1, 0), min(b + 2, ncy)):
+                for q in range(head[ca * ncy + cb], head[ca * ncy + cb + 1]):
+                    near[w] = members[q]
+                    w += 1
+        near[start[i]:w].sort()
+    return start, near
+
+
+@njit(cache=True)
+def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response: np.ndarray) -> tuple[float, float, float, float]:
+    """(reach, bound, u0x, u0y): beyond reach the separation guard (braking_guard between
+    two vehicles) is exactly the identity for any command u within `bound` of the swarm's
+    mean velocity u0, whatever the two vehicles' velocities (avoid.braking_guard): the
+    closing speed |u - vel_j| is at most bound + dj, dj the largest velocity's distance
+    from u0, and the gap shrinks over the response time by at most 2 dj; so past the
+    safe radius, that shrink and the stopping distance at bound + dj, braking allows
+    more than any closing speed. In a formation flying together dj and bound are small,
+    and so is the reach. The bound is the farthest command from u0 plus RECOVER_MAX_M_S."""
+    n = vel.shape[0]
+    u0x, u0y = vel[:, 0].sum() / n, vel[:, 1].sum() / n
+    dj, dc = 0.0, 0.0
+    for i in range(n):
+        dj = max(dj, math.sqrt((vel[i, 0] - u0x) ** 2 + (vel[i, 1] - u0y) ** 2))
+        dc = max(dc, math.sqrt((v[i, 0] - u0x) ** 2 + (v[i, 1] - u0y) ** 2))
+    bound = dc + RECOVER_MAX_M_S
+    a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
+    reach = g.separation_m + GUARD_MARGIN_M + 2.0 * response.max() * dj + (bound + dj) ** 2 / (2.0 * a_sep)
+    return reach, bound, u0x, u0y
+
+
+@njit(cache=True)
+def separation_guard(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g: Any, response: float,
+                     near_start: np.ndarray, near: np.ndarray, bound: float, u0x: float,
+                     u0y: float) -> tuple[float, float]:
+    """The separation part of step.guard for vehicle i, over the vehicles near it in
+    ascending order (near_lists at separation_reach): the all-pairs result, since those
+    not visited are beyond the reach where the guard is the identity, while the command
+    stays within the bound of u0 (separation_reach); should it not (each brake can add
+    speed along its normal), every vehicle is visited, from the command as it was."""
+    a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
+    ux, uy = vx, vy
+    within = True
+    for jj in range(near_start[i], near_start[i + 1]):
+        j = near[jj]
+        if j != i:
+            ux, uy = braking_guard(ux, uy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                   vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
+            if (ux - u0x) ** 2 + (uy - u0y) ** 2 > bound * bound:
+                within = False
+                break
+    if within:
+        return ux, uy
+    for j in range(pos.shape[0]):                                  # the bound passed: all pairs
+        if j != i:
+            vx, vy = braking_guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                   vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
+    return vx, vy
 
 
 @njit(cache=True)
@@ -393,10 +507,10 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
 
 @njit(cache=True)
 def avoidance_acc(i: int, t: float, pos: np.ndarray, vr: np.ndarray, ref: np.ndarray, taper: float, obs: Obstacles,
-                  g: Any, adjacency: np.ndarray) -> tuple[float, float]:
+                  g: Any, adjacency: np.ndarray, near_start: np.ndarray, near: np.ndarray) -> tuple[float, float]:
     """Vehicle i's avoidance acceleration (eq. 20-25, step.avoidance_acc)."""
     cap = g.a_max * g.mass_factor
-    fx, fy = vehicle_repulsion(i, pos, adjacency, g, cap)                 # eq. 22
+    fx, fy = vehicle_repulsion(i, pos, adjacency, g, cap, near_start, near)   # eq. 22
     ox, oy = obstacle_repulsion(pos[i, 0], pos[i, 1], obs, g, cap)
     fx += taper * ox                                                       # faded on arrival
     fy += taper * oy
@@ -423,12 +537,12 @@ def speed_band(vx: float, vy: float, v_min: float, v_max: float) -> tuple[float,
 
 
 @njit(cache=True)
-def guard(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Any,
-          response: float) -> tuple[float, float]:
-    """step.guard for vehicle i commanding (vx, vy), whose velocity response time is
-    response: every static obstacle, every moving one relative to its velocity, every
-    other vehicle (separation_m > 0)."""
-    a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
+def guard_world(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Any,
+                response: float) -> tuple[float, float]:
+    """step.guard's first part for vehicle i commanding (vx, vy), whose velocity response
+    time is response: every static obstacle, every moving one relative to its velocity
+    (separation_guard does the other vehicles)."""
+    a_obs = OBSTACLE_BRAKE_FRACTION * g.a_max
     for k in range(static_count(obs)):
         cx, cy, shift = static_seen(pos[i, 0], pos[i, 1], obs, k)
         vx, vy = braking_guard(vx, vy, pos[i, 0] - cx, pos[i, 1] - cy, 0.0, 0.0, vel[i, 0], vel[i, 1],
@@ -438,11 +552,6 @@ def guard(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarr
         vx, vy = braking_guard(vx, vy, pos[i, 0] - (obs.moving_start_m[k, 0] + t * bx),
                                pos[i, 1] - (obs.moving_start_m[k, 1] + t * by), bx, by, vel[i, 0], vel[i, 1],
                                obs.moving_r_min_m[k], a_obs, response, g.guard_recover_1_s)
-    if g.separation_m > 0.0:
-        for j in range(pos.shape[0]):
-            if j != i:
-                vx, vy = braking_guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                       vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
     return vx, vy
 
 
@@ -453,7 +562,13 @@ def guard_kernel(t: float, pos: np.ndarray, vel: np.ndarray, v: np.ndarray, obs:
     caller checks the guard switch)."""
     g = gains[0]
     for i in range(v.shape[0]):
-        v[i, 0], v[i, 1] = guard(i, v[i, 0], v[i, 1], t, pos, vel, obs, g, response[i])
+        v[i, 0], v[i, 1] = guard_world(i, v[i, 0], v[i, 1], t, pos, vel, obs, g, response[i])
+    if g.separation_m > 0.0:
+        reach, bound, u0x, u0y = separation_reach(vel, v, g, response)
+        start, near = near_lists(pos, reach)
+        for i in range(v.shape[0]):
+            v[i, 0], v[i, 1] = separation_guard(i, v[i, 0], v[i, 1], pos, vel, g, response[i], start, near, bound,
+                                                u0x, u0y)
 
 
 @njit(cache=True, inline="always")
@@ -490,8 +605,10 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
                     diag.zeta_sf_m)                                           # eq. 15-16
     reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, state.lead_heading_rad,
                        diag.cross_track_m, rem, paths, kl, vr, out.lead_heading_rad)
+    rep_start, rep_near = near_lists(pos, g.rep_r_max_m)                     # eq. 22's reach
+    v = np.empty((n, 2))
     for i in range(n):
-        ax, ay = avoidance_acc(i, t, pos, vr, diag.ref_m, taper[i], obs, g, adjacency)
+        ax, ay = avoidance_acc(i, t, pos, vr, diag.ref_m, taper[i], obs, g, adjacency, rep_start, rep_near)
         wx = state.w_avoid_m_s[i, 0] + (ax - state.w_avoid_m_s[i, 0] / g.leak_tau_s) * dt   # eq. 25's integral
         wy = state.w_avoid_m_s[i, 1] + (ay - state.w_avoid_m_s[i, 1] / g.leak_tau_s) * dt
         out.w_avoid_m_s[i, 0], out.w_avoid_m_s[i, 1] = wx, wy
@@ -504,9 +621,18 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
                                       g.a_max, g.response_s)
         vx, vy = speed_band(vx, vy, g.v_min, g.v_max)
         if g.guard:
-            vx, vy = guard(i, vx, vy, t, pos, vel, obs, g, g.response_s)
-        out.v_out_m_s[i, 0], out.v_out_m_s[i, 1] = rate_limit(vx, vy, state.v_out_m_s[i, 0], state.v_out_m_s[i, 1],
-                                                              g.a_max * dt)
+            vx, vy = guard_world(i, vx, vy, t, pos, vel, obs, g, g.response_s)
+        v[i, 0], v[i, 1] = vx, vy
+    if g.guard and g.separation_m > 0.0:                                      # step.guard's vehicles
+        response = np.full(n, g.response_s)
+        reach, bound, u0x, u0y = separation_reach(vel, v, g, response)
+        sep_start, sep_near = near_lists(pos, reach)
+        for i in range(n):
+            v[i, 0], v[i, 1] = separation_guard(i, v[i, 0], v[i, 1], pos, vel, g, g.response_s, sep_start, sep_near,
+                                                bound, u0x, u0y)
+    for i in range(n):
+        out.v_out_m_s[i, 0], out.v_out_m_s[i, 1] = rate_limit(v[i, 0], v[i, 1], state.v_out_m_s[i, 0],
+                                                              state.v_out_m_s[i, 1], g.a_max * dt)
 
 
 # the modules whose constants and functions these kernels take (gcs.control._jitcache)
