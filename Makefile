@@ -39,6 +39,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/sim.py
 	$(BIN)/python benchmarks/faults.py
 	$(BIN)/python benchmarks/fly.py
+	$(BIN)/python benchmarks/receive.py
+	$(BIN)/python benchmarks/profile_fly.py
 	$(BIN)/python benchmarks/sweep.py --seeds 10
 	$(BIN)/python benchmarks/web.py
 
