@@ -121,16 +121,17 @@ def _safe_and_rms(out, m):
 
 
 def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, tmp_path):
-    """20 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
-    completes, inside every safety limit, with formation error RMS within 2x the clean run's."""
+    """40 % loss each way and 100 ms latency each way (stub fault wrappers): the mission
+    completes, inside every safety limit, with formation error RMS within 1.3x the clean
+    run's (the faults table's bar; benchmarks/faults.py measures the whole grid)."""
     out = tmp_path / "lossy"
     # at 4x, as the faults benchmark flies them: the control periods are not measured here
-    proc = _fly(PAPER, out, "--stub-arg=--loss=0.2", "--stub-arg=--latency-ms=100", k=4.0, timeout=280)
+    proc = _fly(PAPER, out, "--stub-arg=--loss=0.4", "--stub-arg=--latency-ms=100", k=4.0, timeout=280)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     clean = _safe_and_rms(flown[1], paper_mission)
     lossy = _safe_and_rms(out, paper_mission)
     for vid in clean:
-        assert lossy[vid] <= 2.0 * clean[vid], (vid, lossy[vid], clean[vid])
+        assert lossy[vid] <= 1.3 * clean[vid], (vid, lossy[vid], clean[vid])
 
 
 def test_tlog_setpoint_stream_offboard_and_landed_disarmed(flown, paper_mission):

@@ -229,3 +229,21 @@ def test_the_watch_judges_a_pop_up_obstacle_from_when_it_is_known(paper_mission)
     assert p1_violations(10.0, p1.known_at_s - 1.0) == []
     hits = p1_violations(30.0, p1.known_at_s + 1.0)
     assert hits and all(v.vehicles == (2,) for v in hits)
+
+
+def test_a_vehicle_told_to_land_is_not_judged_below_the_altitude_band(paper_mission):
+    """The band's floor holds for a vehicle once it is above it, until the flight tells it
+    to land (SafetyWatch.landing): then its descent through the floor is no violation,
+    while the others' still are. At 60 % loss and 250 ms one vehicle was in LAND while
+    another's land command was still being retried, and the flight aborted on its descent."""
+    from gcs.safety.watch import SafetyWatch
+
+    w = SafetyWatch(paper_mission)
+    zero = np.zeros((3, 3))
+    up = np.array([[30.0, 30.0, -10.0], [60.0, 30.0, -12.0], [90.0, 30.0, -14.0]])
+    assert [v for v in w.step(1.0, None, up, zero, zero, np.ones(3, bool)) if v.kind == "altitude"] == []
+    low = up.copy()
+    low[:, 2] = -1.0                                            # all three under the 2 m floor
+    w.landing[[0, 2]] = True
+    hits = [v for v in w.step(2.0, None, low, zero, zero, np.ones(3, bool)) if v.kind == "altitude"]
+    assert {v.vehicles for v in hits} == {(1,)}

@@ -256,7 +256,11 @@ class Flight:
             await asyncio.gather(*(lk.set_mode(px4.HOLD_MODE, 5.0) for lk in live))
             self.event("finished: holding")
         else:
-            # all at once, as in _abort: on a lossy link one vehicle's retries must not hold up the rest
+            # all at once, as in _abort: on a lossy link one vehicle's retries must not hold up the rest.
+            # The floor of the altitude band goes first: at 60 % loss and 250 ms one vehicle was
+            # descending in LAND while another's command was still being retried, and the monitor,
+            # still on, judged the first below the band
+            self.tick.watch.landing[[i for i in range(len(self.links)) if sup.live(i)]] = True
             await asyncio.gather(*(lk.command(mav.MAV_CMD_NAV_LAND) for lk in live))
             sup.phase = Phase.LANDING
             down = live + [self.links[i] for i in sup.grounded]

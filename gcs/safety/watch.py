@@ -33,6 +33,7 @@ class SafetyWatch:
         self._v = np.zeros((HISTORY, self.n, 2))
         self._k = 0
         self.at_altitude = np.zeros(self.n, bool)
+        self.landing = np.zeros(self.n, bool)                 # told to land: the band's floor no longer applies
         self._known = mission.obstacles                       # the static obstacles self.limits holds
         self._reported: dict[tuple, float] = {}
         self.found: list[safety.Violation] = []
@@ -78,7 +79,7 @@ class SafetyWatch:
         # a vehicle not flying its commands: its prediction holds its own velocity
         flown = np.where(disobeying[:, None], vel_ned_m_s, cmd_ned_m_s)
         found = safety.check(t_obstacles_s, pos_ned_m, vel_ned_m_s, flown, accel, self.limits, active,
-                             self.at_altitude)
+                             self.at_altitude & ~self.landing)
         self.found = found                                    # all of this tick's, reported or not
         out = []
         for v in found:
