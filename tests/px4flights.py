@@ -46,7 +46,9 @@ def fly_all(tmp_path_factory, build) -> dict:
     when it returns."""
     paper_doc = json.loads(PAPER.read_text())
     paper_mission = mission.load(PAPER)
-    docs = {"paper": paper_doc, "head_on": json.loads(HEAD_ON.read_text())}
+    # low (4-6 m, not 10-14; tests.conftest.low): about 14 s less climb and landing in PX4's
+    # real time for each of the two stages; the horizontal flight, which is judged, is the same
+    docs = {"paper": low(paper_doc), "head_on": low(json.loads(HEAD_ON.read_text()))}
     missions = {"paper": paper_mission, "head_on": mission.load(HEAD_ON)}
     runs, procs, results = {}, {}, {}
     with contextlib.ExitStack() as stack:
@@ -72,7 +74,7 @@ def fly_all(tmp_path_factory, build) -> dict:
     with contextlib.ExitStack() as stack:
         swarm = stack.enter_context(Px4Swarm(v5, build, first_instance=0))
         folder = tmp_path_factory.mktemp("px4_v_of_5")
-        (folder / "mission.json").write_text(json.dumps(swarm.mission_json(json.loads(V_OF_5.read_text()))))
+        (folder / "mission.json").write_text(json.dumps(swarm.mission_json(low(json.loads(V_OF_5.read_text())))))
         proc = _fly(folder / "mission.json", folder / "run")
         stack.callback(proc.kill)
         _, stderr = proc.communicate(timeout=300)

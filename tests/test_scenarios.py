@@ -28,7 +28,7 @@ HOLD_RMS_M, HOLD_MAX_M = 3.0, 10.0
 # paths are moved round them one by one
 OPEN = {"paper": (5.0, 14.0), "popup_near_static": (3.0, 14.5),
         # the city block's buildings and fence notch leave the 40 m formation gaps of 40-45 m
-        # (10 seeds: RMS 10.8-11.9 m, max 22.8 m): its follower paths are moved round them one
+        # (10 seeds, four waypoints: RMS up to 11.9 m, max 23.9 m): its follower paths are moved round them one
         # by one, and the left follower takes the other side of the L-shaped building
         "city_block": (12.5, 24.0), "city_crossing": (12.5, 24.0)}
 # known to gather slower than the baseline, with why (README), held to its gathering time now
