@@ -149,7 +149,7 @@ def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True)
-def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response: np.ndarray) -> tuple[float, float, float, float]:
+def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response_max: float) -> tuple[float, float, float, float]:
     """(reach, bound, u0x, u0y): beyond reach the separation guard (braking_guard between
     two vehicles) is exactly the identity for any command u within `bound` of the swarm's
     mean velocity u0, whatever the two vehicles' velocities (avoid.braking_guard): the
@@ -166,8 +166,24 @@ def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response: np.ndarra
         dc = max(dc, math.sqrt((v[i, 0] - u0x) ** 2 + (v[i, 1] - u0y) ** 2))
     bound = dc + RECOVER_MAX_M_S
     a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
-    reach = g.separation_m + GUARD_MARGIN_M + 2.0 * response.max() * dj + (bound + dj) ** 2 / (2.0 * a_sep)
+    reach = g.separation_m + GUARD_MARGIN_M + 2.0 * response_max * dj + (bound + dj) ** 2 / (2.0 * a_sep)
     return reach, bound, u0x, u0y
+
+
+@njit(cache=True)
+def brake_over(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g: Any, response: float,
+               idx: np.ndarray, bound: float, u0x: float, u0y: float) -> tuple[float, float, bool]:
+    """braking_guard of vehicle i's command against each vehicle in idx in turn (i skipped);
+    False as the third value, and where it stopped, as soon as the command leaves `bound`
+    of (u0x, u0y)."""
+    a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
+    for j in idx:
+        if j != i:
+            vx, vy = braking_guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
+                                   vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
+            if (vx - u0x) ** 2 + (vy - u0y) ** 2 > bound * bound:
+                return vx, vy, False
+    return vx, vy, True
 
 
 @njit(cache=True)
@@ -179,24 +195,12 @@ def separation_guard(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndar
     not visited are beyond the reach where the guard is the identity, while the command
     stays within the bound of u0 (separation_reach); should it not (each brake can add
     speed along its normal), every vehicle is visited, from the command as it was."""
-    a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
-    ux, uy = vx, vy
-    within = True
-    for jj in range(near_start[i], near_start[i + 1]):
-        j = near[jj]
-        if j != i:
-            ux, uy = braking_guard(ux, uy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                   vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
-            if (ux - u0x) ** 2 + (uy - u0y) ** 2 > bound * bound:
-                within = False
-                break
+    ux, uy, within = brake_over(i, vx, vy, pos, vel, g, response, near[near_start[i]:near_start[i + 1]], bound,
+                                u0x, u0y)
     if within:
         return ux, uy
-    for j in range(pos.shape[0]):                                  # the bound passed: all pairs
-        if j != i:
-            vx, vy = braking_guard(vx, vy, pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], vel[j, 0], vel[j, 1],
-                                   vel[i, 0], vel[i, 1], g.separation_m, a_sep, response, g.guard_recover_1_s)
-    return vx, vy
+    ux, uy, _ = brake_over(i, vx, vy, pos, vel, g, response, np.arange(pos.shape[0]), np.inf, u0x, u0y)
+    return ux, uy
 
 
 @njit(cache=True)
@@ -564,7 +568,7 @@ def guard_kernel(t: float, pos: np.ndarray, vel: np.ndarray, v: np.ndarray, obs:
     for i in range(v.shape[0]):
         v[i, 0], v[i, 1] = guard_world(i, v[i, 0], v[i, 1], t, pos, vel, obs, g, response[i])
     if g.separation_m > 0.0:
-        reach, bound, u0x, u0y = separation_reach(vel, v, g, response)
+        reach, bound, u0x, u0y = separation_reach(vel, v, g, response.max())
         start, near = near_lists(pos, reach)
         for i in range(v.shape[0]):
             v[i, 0], v[i, 1] = separation_guard(i, v[i, 0], v[i, 1], pos, vel, g, response[i], start, near, bound,
@@ -624,8 +628,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
             vx, vy = guard_world(i, vx, vy, t, pos, vel, obs, g, g.response_s)
         v[i, 0], v[i, 1] = vx, vy
     if g.guard and g.separation_m > 0.0:                                      # step.guard's vehicles
-        response = np.full(n, g.response_s)
-        reach, bound, u0x, u0y = separation_reach(vel, v, g, response)
+        reach, bound, u0x, u0y = separation_reach(vel, v, g, g.response_s)
         sep_start, sep_near = near_lists(pos, reach)
         for i in range(n):
             v[i, 0], v[i, 1] = separation_guard(i, v[i, 0], v[i, 1], pos, vel, g, g.response_s, sep_start, sep_near,

@@ -46,14 +46,15 @@ STOPPED_M_S = 0.5         # horizontal speed under which a vehicle counts as sto
 # what the ground station uses from each vehicle, Hz (<= 0: stop); the rest of PX4's
 # default telemetry (ATTITUDE at 100 Hz above all) is turned down on this link, and what
 # the flight does not read is stopped (rate 0): ATTITUDE, LOCAL_POSITION_NED, GPS_RAW_INT
-STREAMS_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+# (GLOBAL_POSITION_INT, asked for first, at the control rate: Flight._sequence)
+STREAMS_HZ = {mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
               mav.MAVLINK_MSG_ID_SYS_STATUS: 2.0, mav.MAVLINK_MSG_ID_ATTITUDE: 0.0,
               mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.0, mav.MAVLINK_MSG_ID_GPS_RAW_INT: 0.0}
 TICK_EARLY_S = 0.003     # the control loop's wake-up before each tick, real s (_control_loop)
 # what the flight cannot do without when a rate request goes unanswered (a lossy radio): the
 # position for the controller (at a fifth of what it asks; a fix is stale after
 # flight.stale_state_s), the landed state and the health flags; the rest only warn
-STREAMS_NEED_HZ = {mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0, mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
+STREAMS_NEED_HZ = {mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.5,
                    mav.MAVLINK_MSG_ID_SYS_STATUS: 0.5}
 
 
@@ -198,7 +199,7 @@ class Flight:
                              + " never reported a valid position")
         # the position at the control rate (a faster stream only feeds the backlog), needed at a fifth of it
         pos_id = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-        rates, need = {**STREAMS_HZ, pos_id: self.rate}, {**STREAMS_NEED_HZ, pos_id: self.rate / 5}
+        rates, need = {pos_id: self.rate, **STREAMS_HZ}, {pos_id: self.rate / 5, **STREAMS_NEED_HZ}
         await asyncio.gather(*(lk.request_streams(rates, need) for lk in links))
         await asyncio.gather(*(vehicle_actions.offboard_loss_action(lk, m.flight.offboard_loss, self.event)
                                for lk in links))

@@ -244,7 +244,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         s.lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)       # converted in to_ned(), once per tick
         s.clock.append((time_boot_ms * 1e-3, now))
         # how long this fix waited beyond the least delayed of the recent ones (a backlog)
-        self.lag.add((s.clock.best(self.time_scale) + now * self.time_scale - time_boot_ms * 1e-3) / self.time_scale)
+        self.lag.add((s.vehicle_time_s(now, self.time_scale) - time_boot_ms * 1e-3) / self.time_scale)  # type: ignore[operator]
         s.vel_ned_m_s = np.array((vx * 0.01, vy * 0.01, vz * 0.01))
         s.pos_rx_s = now
         s.pos_time_s = time_boot_ms * 1e-3
@@ -289,8 +289,14 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         if self._transport is None or self._peer is None:
             return
         frame = msg.pack(self._tx)
-        self._tx.seq = (self._tx.seq + 1) % 256
+        self._next_seq()
         self.send_raw(frame)
+
+    def _next_seq(self) -> int:
+        """The sequence number of the frame being sent, and the next one set (MAVLink's seq)."""
+        seq = self._tx.seq
+        self._tx.seq = (seq + 1) % 256
+        return seq
 
     def send_raw(self, frame: bytes) -> None:
         """A frame packed elsewhere (another ground station's, gcs.link.forward), as it is."""
@@ -326,9 +332,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             return
         payload = wire.velocity_setpoint(t_ms, self.state.sysid or 1, 1, mav.MAV_FRAME_LOCAL_NED,
                                          px4.TYPE_MASK_VELOCITY, float(v[0]), float(v[1]), float(v[2]))
-        frame = wire.pack_v2(wire.SPTLN_ID, payload, self._tx.seq, GCS_SYSID, GCS_COMPID)
-        self._tx.seq = (self._tx.seq + 1) % 256
-        self.send_raw(frame)
+        self.send_raw(wire.pack_v2(wire.SPTLN_ID, payload, self._next_seq(), GCS_SYSID, GCS_COMPID))
 
     async def wait_heartbeat(self, timeout_s: float) -> None:
         try:
