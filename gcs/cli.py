@@ -223,15 +223,9 @@ def _add_warm(sub) -> None:
 
 
 def _warm(args) -> int:
-    import time
+    from gcs.sim import warm
 
-    from gcs import mission
-    from gcs.sim import simulate
-
-    t0 = time.perf_counter()
-    m = mission.load("paper")
-    simulate(m, "improved", control_rate_hz=50.0, duration_s=5.0)       # plans first: every kernel is used
-    print(f"kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    print(f"kernels compiled and cached in {warm(5.0):.1f} s")
     return 0
 
 

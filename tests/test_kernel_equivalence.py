@@ -3,17 +3,21 @@ and proof that the comparison catches a change to either side.
 
 The states are random swarms plus cases aimed at every branch: the progress search's
 window edges, the path's end, far off the path, each obstacle kind near and inside its
-radii, two vehicles closing, every cap binding. Then each constant the laws use is
+radii, two vehicles closing, every cap binding, and the degenerate states where a floor
+decides. Then every constant the kernel imports (found from its source) is
 changed on the numpy side only, and each gain and switch on the compiled side only, and
 the comparison must fail for every one of them (a mutation test of the equivalence test).
 """
 
+import ast
+import importlib
 from dataclasses import fields, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gcs.control import avoid, coordinate, pathfollow, step
+from gcs.control import _kernel, avoid, pathfollow, step
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step
 from gcs.mission import geometry
 from gcs.planning.formation import follower_tables
@@ -134,6 +138,33 @@ def _aimed_cases():
     near[0] = TABLES.points_m[0, 180]
     cases.append(_case("the formation waits: followers just beside their paths, a little ahead", near,
                        1.0 * t180, _state([180, 184, 184], 1.0 * t180, rng), gains=dict(pace=0.2)))
+    cases += _degenerate_cases(rng)
+    return cases
+
+
+def _degenerate_cases(rng):
+    """States where the laws' floors decide: a vehicle exactly at its path's end at rest (a
+    zero L1 vector, zero velocities), one with no neighbours (degree 0), a moving obstacle
+    flying with a vehicle (no relative motion), a vehicle half a metre outside a polygon."""
+    cases = []
+    pos = TABLES.points_m[:, -1].copy()
+    st = CtrlState(np.full(3, N_S - 1), np.zeros(3), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3))
+    case = _case("degenerate: at the end at rest, one vehicle with no neighbours", pos, np.zeros((3, 2)), st)
+    case["adj"][2, :] = case["adj"][:, 2] = 0.0
+    cases.append(case)
+    pos, vel = _on_paths(150, rng, 0.2)
+    w = np.array([1e-4, 0.0])                   # |w|^2 = 1e-8: still, though its closest approach is 1 s away
+    along = (pos[1] - w - 5.0 * (vel[1] + w), vel[1] + w, 8.0, 35.0)
+    cases.append(_case("degenerate: an obstacle on a vehicle, flying with it", pos, vel,
+                       _state([150] * 3, vel, rng), _obstacles(moving=[along])))
+    square = pos[2] + np.array([[0.5, -5.0], [10.5, -5.0], [10.5, 5.0], [0.5, 5.0]])   # its edge 0.5 m off
+    vert, first = geometry.cores([square])
+    obs = Obstacles(vert, np.array([0.2]), np.array([25.0]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                    np.zeros(0), first)
+    vel = vel.copy()
+    vel[2] = [6.0, 0.5]                         # heading into it
+    cases.append(_case("degenerate: half a metre outside a polygon, heading in", pos, vel,
+                       _state([150] * 3, vel, rng), obs))
     return cases
 
 
@@ -270,19 +301,50 @@ def test_the_aimed_cases_reach_their_branches():
     assert (TABLES.s_m[-1] - TABLES.s_m[c["st"].idx] < 10.0).all()
 
 
-# each constant of the numpy laws, changed on the numpy side only: the comparison must fail
-CONSTANTS = [(pathfollow, "AHEAD_SAMPLES", 200), (pathfollow, "BACK_SAMPLES", 10),
-             (pathfollow, "TURN_SPEED_FLOOR_M_S", 1.5), (avoid, "EVADE_LAG", 0.6), (avoid, "EVADE_TIE", 0.05),
-             (avoid, "RECOVER_MAX_M_S", 0.5), (avoid, "GUARD_MARGIN_M", 0.7), (avoid, "EVADE_MIN_CLOSING_M_S", 4.5),
-             (step, "OBSTACLE_BRAKE_FRACTION", 0.6), (step, "SEPARATION_BRAKE_FRACTION", 0.3),
-             (step, "TRADITIONAL_HEADING_MIN_M_S", 0.2), (coordinate, "CROSS_FLOOR_1_S", 0.6),
-             (coordinate, "CATCH_FREE_M", 3.0), (step, "JOIN_FREE_M", 1.5), (step, "JOIN_SPAN_M", 2.0)]
+def kernel_constants() -> list[tuple[object, str]]:
+    """(module, name) of every module-level numeric constant gcs.control._kernel imports,
+    read from its source: a constant added to the laws is mutated below without an edit here."""
+    out = []
+    for node in ast.parse(Path(_kernel.__file__).read_text()).body:
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("gcs."):
+            module = importlib.import_module(node.module)
+            for alias in node.names:
+                value = getattr(module, alias.name)
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    out.append((module, alias.name))
+    return out
 
 
-@pytest.mark.parametrize("module, name, value", CONSTANTS, ids=[c[1] for c in CONSTANTS])
-def test_a_constant_changed_on_one_side_is_caught(monkeypatch, module, name, value):
-    monkeypatch.setattr(module, name, value)
-    assert first_mismatch() is not None, f"{module.__name__}.{name} = {value} went unnoticed"
+def mutations(value):
+    """The values a constant is changed to, in turn, until the comparison notices: a floor
+    under a division (at most 1e-3) removed, then raised 1e3 and 1e6 fold; any other doubled,
+    halved, then x10 and x100 (a constant that acts only past a threshold, such as a
+    polygon's virtual-centre distance, is seen only there). Integers stay integers."""
+    steps = (0.0, 1e3, 1e6) if 0 < value <= 1e-3 else (2.0, 0.5, 10.0, 100.0)
+    out = [type(value)(value * f) if isinstance(value, float) else int(round(value * f)) for f in steps]
+    return [v for i, v in enumerate(out) if v != value and v not in out[:i]]
+
+
+SMALL_CASES = [c for c in CASES if not c["name"].startswith("large swarm")]   # the constants act on 3-8 vehicles
+
+
+def test_the_mutation_test_finds_every_constant_the_kernel_imports():
+    found = {name for _, name in kernel_constants()}
+    assert {"EPS", "REPULSION_X_FLOOR", "L1_MIN_M", "DEGREE_FLOOR", "VIRTUAL_MIN_M", "AHEAD_SAMPLES"} <= found
+    assert len(found) >= 20 and mutations(240) == [480, 120, 2400, 24000]
+    assert mutations(1e-9) == pytest.approx([0.0, 1e-6, 1e-3])
+
+
+@pytest.mark.parametrize("module, name", kernel_constants(), ids=[n for _, n in kernel_constants()])
+def test_a_constant_changed_on_one_side_is_caught(monkeypatch, module, name):
+    tried = []
+    for value in mutations(getattr(module, name)):
+        monkeypatch.setattr(module, name, value)
+        with np.errstate(all="ignore"):               # a floor removed divides by zero: that is the point
+            if first_mismatch(cases=SMALL_CASES) is not None:
+                return
+        tried.append(value)
+    pytest.fail(f"{module.__name__}.{name} changed to each of {tried} went unnoticed: add a case that reaches it")
 
 
 # branches of the numpy step, changed: the arrival taper scaled, a cap dropped, a rule's turn reversed

@@ -40,7 +40,7 @@ def test_the_check_sees_a_lazy_import_inside_a_function():
 # (docs/architecture.md, "Layout"); the root's entry points (api, cli, the package's
 # __init__ and __main__) may import any. Imports under `if TYPE_CHECKING:` are for the
 # type checker only and do not count.
-LAYERS = ["errors", "mission", "planning", "control", "safety", "sim", "link", "io", "ui", "flight"]
+LAYERS = ["errors", "_jitcache", "mission", "planning", "control", "safety", "sim", "link", "io", "ui", "flight"]
 TOP = {"api", "cli", "__init__", "__main__"}
 
 

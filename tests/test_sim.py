@@ -187,31 +187,56 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
             np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)
 
 
-@pytest.mark.parametrize("module", ["gcs.sim._kernel", "gcs.control._kernel"])
-def test_an_edit_to_a_module_a_kernel_depends_on_empties_its_cache(monkeypatch, module):
+def test_an_edit_to_any_file_a_kernel_is_made_of_moves_the_cache_to_a_new_folder(tmp_path):
     """numba's disk cache checks only a function's own file, and the kernels take constants
     and functions from other modules (a guard edit in gcs.control._kernel once left gcs
-    sim on the old guard): each kernel module keeps a stamp of those files (gcs.control._jitcache)
-    and empties its own cache, every function of it, when the stamp differs."""
-    import importlib
-    from pathlib import Path
+    sim on the old guard): the kernels are cached in a folder named by a hash of every
+    file they are made of (gcs._jitcache), so an edit to one is a fresh compile, and the
+    older folders are removed."""
+    import shutil
 
-    from numba.core.registry import CPUDispatcher
+    import numba
 
-    from gcs.control import _jitcache
+    from gcs import _jitcache
+    from gcs.control import _kernel  # noqa: F401  (defines its kernels: the cache folder is chosen)
 
-    mod = importlib.import_module(module)
-    funcs = [f for f in vars(mod).values() if isinstance(f, CPUDispatcher) and f.py_func.__module__ == module]
-    flushed = []
-    monkeypatch.setattr(type(funcs[0]._cache), "flush", lambda self: flushed.append(self))
-    mark = Path(funcs[0]._cache._cache_path) / f"{module.rsplit('.', 1)[-1]}.deps"
-    assert not _jitcache.drop_stale_cache(module, mod.DEPENDS_ON)   # stamp up to date (written at import)
-    assert flushed == [] and mark.exists()
-    stamp = mark.read_text()
-    mark.write_text("an older gcs.control.avoid")
-    assert _jitcache.drop_stale_cache(module, mod.DEPENDS_ON)
-    assert len(flushed) == len(funcs) > 3 and mark.read_text() == stamp
-    assert {"gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step"} <= set(mod.DEPENDS_ON)
+    root = _jitcache.cache_root()
+    here = _jitcache.versioned_folder(root)
+    assert numba.config.CACHE_DIR == str(here) and here.parent == root
+    _kernel.cap_norm(3.0, 4.0, 1.0)
+    assert any(here.rglob("_kernel*.nbi")), "the kernels' cache is not in the versioned folder"
+    src = tmp_path / "src"
+    for f in _jitcache.KERNEL_SOURCES:
+        (src / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(_jitcache.SRC_ROOT / f, src / f)
+    assert _jitcache.versioned_folder(root, src) == here
+    for f in ("gcs/control/avoid.py", "px4wire/physics.py"):
+        before = _jitcache.versioned_folder(root, src)
+        (src / f).write_text((src / f).read_text().replace("0", "1", 1))
+        assert _jitcache.versioned_folder(root, src) != before, f"an edit to {f} kept the cache folder"
+    cache = tmp_path / "cache"
+    old, keep = cache / "kernels-0123", cache / "kernels-4567"
+    for d in (old, keep, cache / "other"):
+        d.mkdir(parents=True)
+    assert _jitcache.prune(cache, keep) == [old] and keep.exists() and (cache / "other").exists()
+
+
+def test_the_cache_stamp_covers_every_module_a_kernel_imports():
+    """Every gcs or px4wire module a kernel module imports from is in KERNEL_SOURCES, so a
+    new dependency cannot be left out of the stamp."""
+    import ast
+
+    from gcs import _jitcache
+
+    kernels = [f for f in _jitcache.KERNEL_SOURCES if f.endswith("_kernel.py")]
+    assert len(kernels) == 3
+    for k in kernels:
+        for node in ast.walk(ast.parse((_jitcache.SRC_ROOT / k).read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in ("gcs", "px4wire"):
+                mods = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+                files = [m.replace(".", "/") + ".py" for m in mods]
+                files = [f for f in files if (_jitcache.SRC_ROOT / f).exists()]
+                assert files and set(files) <= set(_jitcache.KERNEL_SOURCES) | {"gcs/_jitcache.py"}, (k, node.module)
 
 
 def test_start_hover_starts_at_rest_like_gcs_fly(paper_mission):

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from gcs.control._jitcache import drop_stale_cache
+from gcs._jitcache import use_versioned_cache
 from gcs.control.avoid import (
     EPS,
     EVADE_LAG,
@@ -48,6 +48,8 @@ from gcs.control.step import (
 )
 from gcs.mission.geometry import VIRTUAL_MIN_M
 from gcs.planning.formation import DEGREE_FLOOR
+
+use_versioned_cache()          # before the first @njit: a cache folder per version of the kernels' sources
 
 # --- gcs.control.avoid ---------------------------------------------------------------
 
@@ -637,8 +639,3 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
         out.v_out_m_s[i, 0], out.v_out_m_s[i, 1] = rate_limit(v[i, 0], v[i, 1], state.v_out_m_s[i, 0],
                                                               state.v_out_m_s[i, 1], g.a_max * dt)
 
-
-# the modules whose constants and functions these kernels take (gcs.control._jitcache)
-DEPENDS_ON = ("gcs.control.avoid", "gcs.control.pathfollow", "gcs.control.step", "gcs.planning.formation",
-              "gcs.control.coordinate", "gcs.mission.geometry")
-drop_stale_cache(__name__, DEPENDS_ON)

@@ -30,6 +30,19 @@ from gcs.sim.result import SimResult
 from px4wire import physics
 
 
+def warm(duration_s: float = 1.0) -> float:
+    """Plan and fly the bundled paper mission for duration_s, so that every kernel (the
+    planner's, the control law's, the simulation's) is compiled, or loaded from numba's disk
+    cache, in this process; the seconds it took."""
+    import time
+
+    from gcs import mission
+
+    t0 = time.perf_counter()
+    simulate(mission.load("paper"), "improved", control_rate_hz=50.0, duration_s=duration_s)
+    return time.perf_counter() - t0
+
+
 def simulate(mission: Mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
              dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
              vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
@@ -245,7 +258,7 @@ def _loop_compiled(r: _Run) -> None:
     ctrl = _ctrl_arrays(r.cst, r.v_out)
     scratch = empty_state(n)
     diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
-    phys = _simkernel.phys_record(r.vp)
+    plant = _simkernel.Plant(r.steps, r.every, r.dt, _simkernel.phys_record(r.vp), r.wind)
     adjacency, offsets = np.ascontiguousarray(m.adjacency, float), np.ascontiguousarray(r.offsets, float)
     k, decided, period = 0, -1, r.every * r.level_every
     while k <= r.steps:
@@ -269,9 +282,9 @@ def _loop_compiled(r: _Run) -> None:
                 res.truncate(k // r.every)
                 break
         k_end = min(k_end, (k // period + 1) * period)
-        k = _simkernel.run(k, k_end, r.steps, r.every, r.dt, body, noise, ctrl, scratch, diag,  # type: ignore[call-arg]
-                           *kernel_inputs(r.tables, r.obs, r.g), r.method == "traditional", adjacency, offsets,
-                           r.leader, phys, r.wind, trace)
+        paths, obs, gains = kernel_inputs(r.tables, r.obs, r.g)
+        law = _simkernel.Law(paths, obs, gains, r.method == "traditional", adjacency, offsets, r.leader)
+        k = _simkernel.run(k, k_end, plant, law, body, noise, ctrl, scratch, diag, trace)
     r.state = physics.State(body.pos_ned_m, body.vel_ned_m_s, body.thrust_m_s2, body.vel_int_m_s2)
 
 

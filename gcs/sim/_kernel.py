@@ -15,8 +15,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numba import njit
 
-from gcs.control import _kernel
-from gcs.control._jitcache import drop_stale_cache
+from gcs._jitcache import use_versioned_cache
 from gcs.control._kernel import cap_norm, control_kernel, formation_error, guard_kernel
 from gcs.control.avoid import EPS
 from gcs.control.step import CtrlState, Diag, KernelPaths, Obstacles
@@ -25,6 +24,8 @@ from px4wire.physics import G_M_S2
 
 if TYPE_CHECKING:
     from px4wire import physics
+
+use_versioned_cache()          # before the first @njit (gcs._jitcache)
 
 # the vehicle model as physics_step takes it (px4wire.physics.VehicleParams; px4: the PX4 model, else the paper's)
 PHYS_DTYPE = np.dtype([("px4", np.bool_)] + [(f, np.float64) for f in (
@@ -56,6 +57,26 @@ class Noise(NamedTuple):
     draws: np.ndarray
     sigma_pos_m: float
     sigma_vel_m_s: float
+
+
+class Plant(NamedTuple):
+    """The simulated vehicles' model and the loop's clock: physics every dt_s, control every `every` steps."""
+    steps: int                     # the run's last physics step
+    every: int                     # physics steps per control tick
+    dt: float                      # physics step, s
+    phys: np.ndarray               # (1,) record of PHYS_DTYPE
+    wind: np.ndarray               # (2,) steady wind, NED m/s
+
+
+class Law(NamedTuple):
+    """What the control step reads that no tick changes (re-planning makes a new one)."""
+    paths: KernelPaths
+    obs: Obstacles
+    gains: np.ndarray              # (1,) record of gcs.control.step.GAINS_DTYPE
+    traditional: bool              # the baseline's law instead of the improved one
+    adjacency: np.ndarray          # (n, n) who hears whom (eq. 3)
+    offsets: np.ndarray            # (n, 2) slots in the leader's SF frame, m
+    leader: int
 
 
 class Trace(NamedTuple):
@@ -191,14 +212,15 @@ def _measure(body: Bodies, noise: Noise, tick: int, meas_p: np.ndarray, meas_v: 
 
 
 @njit(cache=True)
-def run(k0: int, k_end: int, steps: int, every: int, dt: float, body: Bodies, noise: Noise, ctrl: CtrlState,
-        scratch: CtrlState, diag: Diag, paths: KernelPaths, obs: Obstacles, gains: np.ndarray, traditional: bool,
-        adjacency: np.ndarray,
-        offsets: np.ndarray, leader: int, phys: np.ndarray, wind: np.ndarray, trace: Trace) -> int:
-    """Physics steps k0 .. k_end - 1 (control and a trace row at every `every`-th; the
-    last step, `steps`, only records), updating body, ctrl (a CtrlState) and trace in
+def run(k0: int, k_end: int, plant: Plant, law: Law, body: Bodies, noise: Noise, ctrl: CtrlState,
+        scratch: CtrlState, diag: Diag, trace: Trace) -> int:
+    """Physics steps k0 .. k_end - 1 (control and a trace row at every plant.every-th; the
+    last step, plant.steps, only records), updating body, ctrl (a CtrlState) and trace in
     place; scratch (a CtrlState) and diag (a Diag) are the control tick's outputs. Returns
     the next step."""
+    steps, every, dt, phys, wind = plant.steps, plant.every, plant.dt, plant.phys, plant.wind
+    paths, obs, gains, traditional = law.paths, law.obs, law.gains, law.traditional
+    adjacency, offsets, leader = law.adjacency, law.offsets, law.leader
     n = body.pos_ned_m.shape[0]
     g = gains[0]
     meas_p, meas_v, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
@@ -234,5 +256,3 @@ def run(k0: int, k_end: int, steps: int, every: int, dt: float, body: Bodies, no
     return k
 
 
-DEPENDS_ON = (*_kernel.DEPENDS_ON, "gcs.control._kernel", "gcs.control.track", "px4wire.physics")
-drop_stale_cache(__name__, DEPENDS_ON)
