@@ -13,28 +13,8 @@ from gcs.errors import CommandRejected, GcsError, LinkTimeout
 from gcs.flight import vehicle_actions
 from gcs.flight.fly import Flight
 from gcs.flight.supervisor import Abort, Phase
-from gcs.link.vehicle import VehicleState
 from px4wire import px4
-
-
-class FakeLink:
-    def __init__(self, name: str, sysid: int, armed: bool = True, alt_m: float = 10.0, refuse_mode: bool = False):
-        self.name, self.refuse_mode = name, refuse_mode
-        self.state = VehicleState(sysid=sysid, armed=armed, landed_state=mav.MAV_LANDED_STATE_IN_AIR,
-                                  pos_ned_m=np.array([0.0, 0.0, -alt_m]), vel_ned_m_s=np.zeros(3),
-                                  custom_mode=px4.OFFBOARD_MODE)
-        self.told: list = []
-
-    async def command(self, command: int, *params, **kw) -> int:
-        self.told.append(("command", command))
-        return mav.MAV_RESULT_ACCEPTED
-
-    async def set_mode(self, custom: int, timeout_s: float) -> None:
-        self.told.append(("mode", custom))
-        if self.refuse_mode:
-            raise CommandRejected(self.name, "switch to OFFBOARD", mav.MAV_RESULT_TEMPORARILY_REJECTED,
-                                  "Switching to Offboard is currently not available (TEMPORARILY_REJECTED)")
-        self.state.custom_mode = custom
+from tests.fakes import FakeLink
 
 
 def _flight(mission, tmp_path, **links_kw) -> Flight:

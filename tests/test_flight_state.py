@@ -2,12 +2,12 @@
 its age (arrival time plus the link's latency), and stale followers out of the consensus."""
 
 import time
-from types import SimpleNamespace
 
 import numpy as np
 
 from gcs.flight.fly import Flight
 from gcs.link.vehicle import VehicleState
+from tests.fakes import FakeLink
 
 
 def _flight(paper_mission, tmp_path, ages_s, latency_s=0.0, k=1.0):
@@ -19,7 +19,7 @@ def _flight(paper_mission, tmp_path, ages_s, latency_s=0.0, k=1.0):
         st = VehicleState(sysid=i + 1, pos_ned_m=np.array([10.0 * i, 0.0, -10.0]), vel_ned_m_s=np.array([2.0, 1.0,
                                                                                                          0.0]),
                           pos_rx_s=now - age, latency_s=latency_s)
-        f.links.append(SimpleNamespace(name=f"V{i}", state=st))
+        f.links.append(FakeLink(f"V{i}", i + 1, state=st))
     return f
 
 
@@ -50,3 +50,29 @@ def test_a_stale_follower_leaves_the_consensus_and_comes_back(paper_mission, tmp
     f.tick.state()
     assert (f.tick.adjacency() == paper_mission.adjacency).all()
     assert any("back in the consensus" in e for _, e in f.record.events)
+
+
+def test_the_views_read_one_read_only_snapshot(paper_mission, tmp_path):
+    """Flight.snapshot: the terminal view and the live map's frame are made from it alone,
+    and its arrays cannot be written (a view cannot change the flight through them)."""
+    import io
+
+    import pytest
+    from rich.console import Console
+
+    from gcs.ui.report import flight_status
+    from gcs.ui.web.live import live_frame
+
+    f = _flight(paper_mission, tmp_path, [0.0, 0.2, 5.0], k=2.0)
+    snap = f.snapshot()
+    assert snap.ids == ("UAV1", "UAV2", "UAV3") and snap.phase == f.phase.value and snap.error_m is None
+    assert snap.links == ("ok", "ok", "stale")                     # 5 s old at 2x: past stale_state_s
+    np.testing.assert_allclose(snap.pos_ned_m[:, 0], [0.0, 10.0, 20.0])
+    with pytest.raises(ValueError):
+        snap.pos_ned_m[0, 0] = 1.0
+    console = Console(width=200, file=io.StringIO())
+    console.print(flight_status(snap))
+    rows = {line.split()[1]: line for line in console.file.getvalue().splitlines() if "UAV" in line}
+    assert " 20.0 " in rows["UAV3"] and " 10.00 " in rows["UAV3"]       # north; its age, 5 s at 2x, mission s
+    frame = live_frame(snap)
+    assert [v["link"] for v in frame["vehicles"]] == ["ok", "ok", "stale"]

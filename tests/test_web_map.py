@@ -240,10 +240,10 @@ def test_a_failing_map_is_one_event_and_never_an_exception_in_the_flight():
     from gcs.ui.web.server import MapServer
 
     events: list[str] = []
-    broken = SimpleNamespace(record=SimpleNamespace(tables=[]), done=asyncio.Event(), event=events.append)  # no .m
+    broken = SimpleNamespace(plans=())                   # a snapshot with no mission
 
     async def go() -> None:
-        await asyncio.wait_for(serve_flight(MapServer("live"), broken), 5.0)
+        await asyncio.wait_for(serve_flight(MapServer("live"), lambda: broken, asyncio.Event(), events.append), 5.0)
 
     asyncio.run(go())
     assert len(events) == 1 and events[0].startswith("map: stopped (AttributeError") and "goes on" in events[0]

@@ -9,11 +9,11 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from gcs.link.vehicle import VehicleLink
+from gcs.link.protocol import Link
 
 
 class MissionClock:
-    def __init__(self, speed_factor: float, leader_link: Callable[[], VehicleLink | None]):
+    def __init__(self, speed_factor: float, leader_link: Callable[[], Link | None]):
         """leader_link() gives the leader's link, or None before the links are open."""
         self.k = speed_factor
         self._leader_link = leader_link

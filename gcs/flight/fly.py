@@ -30,10 +30,11 @@ from gcs.flight.clock import MissionClock
 from gcs.flight.formation_control import FormationControl, plan_and_warm
 from gcs.flight.links import FlightLinks, open_links
 from gcs.flight.recorder import Recorder
+from gcs.flight.snapshot import Snapshot, frozen
 from gcs.flight.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
 from gcs.flight.tick import FlightTick
+from gcs.link.protocol import Link
 from gcs.link.quality import ReceiveLag
-from gcs.link.vehicle import VehicleLink
 from gcs.mission import Mission
 from gcs.safety.watch import SafetyWatch
 from gcs.ui.report import live_status
@@ -76,7 +77,7 @@ class Flight:
         self.rec = Recorder(self.out, mission, self.rate, log=None if quiet else (lambda text: self.log(text)))
         self.record = self.rec.record
         self.gains = Gains.of(mission)
-        self.links: list[VehicleLink] = []
+        self.links: list[Link] = []
         self.clock = MissionClock(speed_factor, lambda: self.links[self.leader] if self.links else None)
         self.now = self.clock.now                      # mission time, s (gcs.flight.clock)
         self.tick = FlightTick(mission, self.gains, self.sup, self.rec, lambda: self.links, self.now, self.event,
@@ -103,6 +104,34 @@ class Flight:
 
     def event(self, text: str) -> None:
         self.rec.event(self.now(), text)
+
+    def snapshot(self) -> Snapshot:
+        """This moment of the flight, read-only: all the terminal view and the live map read."""
+        wall = time.monotonic()
+        n, states = self.n, [lk.state for lk in self.links]     # no links before they are open
+        pos, vel, age = np.full((n, 3), np.nan), np.full((n, 2), np.nan), np.full(n, np.nan)
+        for i, s in enumerate(states):
+            if s.pos_ned_m is not None and s.vel_ned_m_s is not None:
+                pos[i], vel[i] = s.pos_ned_m[:3], s.vel_ned_m_s[:2]
+            if s.pos_rx_s > 0:
+                age[i] = s.age_s(wall, self.k) * self.k
+        stale_s = self.m.flight.stale_state_s
+        link = tuple("lost" if i in self.sup.lost else "stale" if age[i] > stale_s else "ok"
+                     for i in range(len(states)))
+        control, zeta = self.tick.control, self.record.zeta
+        err = np.linalg.norm(np.asarray(zeta[-1], float), axis=1) if control is not None and zeta else None
+        return Snapshot(self.m, self.now(), self.sup.phase.value, self.done.is_set() or self.sup.phase == Phase.DONE,
+                        self.now() - self.tick.t_formation if control is not None else None,
+                        control.progress_m() if control is not None else None, tuple(self.record.tables),
+                        tuple(v.id for v in self.m.vehicles), self.leader, frozen(pos), frozen(vel),
+                        None if err is None else frozen(err),
+                        tuple("-" if s.custom_mode is None else px4.mode_name(s.custom_mode) for s in states)
+                        or ("-",) * n, tuple(s.armed for s in states) or (False,) * n, link or ("lost",) * n,
+                        frozen(age))
+
+    def print_through(self, log) -> None:
+        """Print the flight's log lines through `log` (a live view's console) from now on."""
+        self.log = log
 
     def _apply(self, actions: list[Action]) -> None:
         """Carry out the supervisor's actions; an Abort is raised, so every task stops and
@@ -142,11 +171,11 @@ class Flight:
                 tg.create_task(self._control_loop())
                 tg.create_task(self._sequence())
                 if not self.quiet:
-                    tg.create_task(live_status(self))
+                    tg.create_task(live_status(self.snapshot, self.done, self.print_through))
                 if self.web is not None:
                     from gcs.ui.web.live import serve_flight
 
-                    tg.create_task(serve_flight(self.web, self))
+                    tg.create_task(serve_flight(self.web, self.snapshot, self.done, self.event))
         except BaseException as e:
             await self._abort(e)
             raise _unwrap(e) from None
@@ -158,7 +187,7 @@ class Flight:
 
     async def _connect(self) -> None:
         self.fl = await open_links(self.m, self.k, self.rec.tlog, self.forward_urls, self.stub_args)
-        self.links = self.fl.links
+        self.links = list(self.fl.links)
         if self.fl.forwarders:
             self.event("forwarding every vehicle's frames to " + ", ".join(self.forward_urls))
         self.clock.restart()
@@ -191,7 +220,7 @@ class Flight:
     # -------------------------------------------------------------- sequence
     async def _sequence(self) -> None:
         m, links = self.m, self.links
-        def ready(lk: VehicleLink) -> bool:
+        def ready(lk: Link) -> bool:
             return lk.state.pos_ned_m is not None and lk.state.prearm_ok
 
         await self._wait_for(lambda: all(ready(lk) for lk in links), 20.0,

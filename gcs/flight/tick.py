@@ -17,7 +17,8 @@ from gcs.flight.formation_control import FormationControl
 from gcs.flight.recorder import Recorder
 from gcs.flight.replan_worker import ReplanWorker
 from gcs.flight.supervisor import Action, Phase, Supervisor
-from gcs.link.vehicle import VehicleLink, to_ned
+from gcs.link.protocol import Link
+from gcs.link.vehicle import to_ned
 from gcs.mission import Mission
 from gcs.planning.formation import PathTables
 from gcs.safety import response as safety_response
@@ -34,7 +35,7 @@ class FlightTick:
     factor (mission s per real s)."""
 
     def __init__(self, mission: Mission, gains: Gains, sup: Supervisor, rec: Recorder,
-                 links: Callable[[], list[VehicleLink]], clock: Callable[[], float], event: Callable[[str], None],
+                 links: Callable[[], list[Link]], clock: Callable[[], float], event: Callable[[str], None],
                  apply: Callable[[list[Action]], None], k: float):
         self.m, self.gains, self.sup, self.rec, self._links, self.k = mission, gains, sup, rec, links, k
         self.clock, self.event, self.apply = clock, event, apply
@@ -53,7 +54,7 @@ class FlightTick:
         self.warnings: list[str] = []          # predicted violations corrected (gcs.safety.response)
 
     @property
-    def links(self) -> list[VehicleLink]:
+    def links(self) -> list[Link]:
         return self._links()
 
     def start_formation(self, tables: PathTables) -> None:

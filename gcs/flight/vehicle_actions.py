@@ -14,14 +14,14 @@ from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import CommandRejected, GcsError, LinkError, LinkTimeout
 from gcs.flight.supervisor import Action, Event, Land, Supervisor
-from gcs.link.vehicle import VehicleLink
+from gcs.link.protocol import Link
 from gcs.safety.watch import SafetyWatch
 from px4wire import px4
 
 Log = Callable[[str], None]
 
 
-async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, event: Log) -> None:
+async def arm_and_offboard_all(links: list[Link], mode_timeout_s: float, event: Log) -> None:
     """Every vehicle, all at once: into OFFBOARD while still disarmed (its setpoints already
     streaming: PX4 then takes the switch and the arming), then armed, so that from the
     moment it is armed it climbs (gcs.flight.tick, phase STREAM). Armed first and switched
@@ -30,7 +30,7 @@ async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, 
     ms the switch took over 10 s). A refusal is a GcsError naming the vehicle and what it said."""
     switched = armed = 0
 
-    async def one(lk: VehicleLink) -> None:
+    async def one(lk: Link) -> None:
         nonlocal switched, armed
         await lk.set_mode(px4.OFFBOARD_MODE, mode_timeout_s)
         switched += 1
@@ -50,14 +50,14 @@ async def arm_and_offboard_all(links: list[VehicleLink], mode_timeout_s: float, 
             raise result
 
 
-async def make_safe(links: list[VehicleLink], sup: Supervisor, event: Log, confirm_s: float = 3.0) -> None:
+async def make_safe(links: list[Link], sup: Supervisor, event: Log, confirm_s: float = 3.0) -> None:
     """Every armed vehicle holds or lands (sup.abort_action()), one on the ground disarms,
     all at once (on lossy links each command may take several tries); one the safety policy
     already lands, or a person switched out of OFFBOARD, is left as it is. Then each
     outcome is confirmed from HEARTBEAT within confirm_s, not from the ACK alone."""
     wanted: dict = {}
 
-    async def one(i: int, lk: VehicleLink) -> None:
+    async def one(i: int, lk: Link) -> None:
         if not lk.state.armed or (i in sup.grounded and lk.state.custom_mode == px4.LAND_MODE):
             return                                       # disarmed, or already landing by the safety policy
         if i in sup.left_offboard:
@@ -89,7 +89,7 @@ async def make_safe(links: list[VehicleLink], sup: Supervisor, event: Log, confi
         event(f"abort: {name} NOT confirmed {what}")
 
 
-async def rejoin(i: int, lk: VehicleLink, sup: Supervisor, watch: SafetyWatch,
+async def rejoin(i: int, lk: Link, sup: Supervisor, watch: SafetyWatch,
                  sleep: Callable[[float], Awaitable[None]], apply: Callable[[list[Action]], None]) -> None:
     """Vehicle i, lost, is heard again (gcs.flight.supervisor.Supervisor.heard_again decides):
     landed and left out, or streamed setpoints (the flight streams to it again), switched
@@ -118,7 +118,7 @@ async def rejoin(i: int, lk: VehicleLink, sup: Supervisor, watch: SafetyWatch,
         apply(sup.rejoin_over(i, error))
 
 
-async def offboard_loss_action(lk: VehicleLink, policy: str, event: Log) -> None:
+async def offboard_loss_action(lk: Link, policy: str, event: Log) -> None:
     """What the vehicle does when our setpoints stop (this process killed, the link cut):
     COM_OBL_RC_ACT set to `policy` (flight.offboard_loss: hold or land), or, with
     "vehicle", left as it is with a warning unless it already holds or lands. A vehicle
@@ -135,7 +135,7 @@ async def offboard_loss_action(lk: VehicleLink, policy: str, event: Log) -> None
         event(f"warning: {lk.name} COM_OF_LOSS_T = {loss_t:g} s is long for a formation")
 
 
-async def try_land_lost(lk: VehicleLink, policy: str, event: Log) -> None:
+async def try_land_lost(lk: Link, policy: str, event: Log) -> None:
     """A lost vehicle at the end of the flight: told to land if it still hears us, else
     left to its failsafe (offboard loss `policy`, then PX4's data link loss action)."""
     try:
@@ -147,7 +147,7 @@ async def try_land_lost(lk: VehicleLink, policy: str, event: Log) -> None:
               f"(COM_OBL_RC_ACT: {policy}, then PX4's data link loss action)")
 
 
-async def land(lk: VehicleLink, event: Log) -> None:
+async def land(lk: Link, event: Log) -> None:
     """The safety policy's land (land_offender), in a side task: a refusal or silence into the log."""
     try:
         await lk.command(mav.MAV_CMD_NAV_LAND)
@@ -155,7 +155,7 @@ async def land(lk: VehicleLink, event: Log) -> None:
         event(f"{lk.name} could not be told to land: {e}")
 
 
-async def _param_or_none(lk: VehicleLink, name: str) -> float | None:
+async def _param_or_none(lk: Link, name: str) -> float | None:
     """A parameter the flight can do without (it warns, or sets it, which raises): None when unanswered."""
     try:
         return await lk.param(name)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import asyncio
 import sys
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
 if TYPE_CHECKING:
-    from gcs.flight.fly import Flight
+    from gcs.flight.snapshot import Snapshot
     from gcs.mission import Mission
 
 PIPED_WIDTH = 400          # columns a table may take when stdout is not a terminal
@@ -121,49 +124,40 @@ def _f1(x: float | None) -> str:
     return "-" if x is None else f"{x:.1f}"
 
 
-async def live_status(flight: Flight) -> None:
-    """The live view of `gcs fly` (rich) until the flight is done: per vehicle mode,
-    armed, position, speed, formation error and link age, and the phase and progress; the
-    flight's log goes through it meanwhile."""
-    import asyncio
-
+async def live_status(snapshot: Callable[[], Snapshot], done: asyncio.Event,
+                      print_through: Callable[[Callable], None]) -> None:
+    """The live view of `gcs fly` (rich) until done: per vehicle mode, armed, position,
+    speed, formation error and link age, and the phase and progress, from the flight's
+    snapshots (gcs.flight.fly.Flight.snapshot); print_through(console.print) routes the
+    flight's log through the view meanwhile."""
     from rich.live import Live
 
-    with Live(flight_status(flight), refresh_per_second=4, transient=True) as live:
-        flight.log = live.console.print
-        while not flight.done.is_set():
-            live.update(flight_status(flight))
+    with Live(flight_status(snapshot()), refresh_per_second=4, transient=True) as live:
+        print_through(live.console.print)
+        while not done.is_set():
+            live.update(flight_status(snapshot()))
             try:
-                await asyncio.wait_for(flight.done.wait(), 0.25)
+                await asyncio.wait_for(done.wait(), 0.25)
             except asyncio.TimeoutError:
                 pass
 
 
-def flight_status(flight: Flight) -> Table:
-    """The live table of `gcs fly` (reads the flight's state; computes nothing)."""
-    import time
-
-    from px4wire import px4
-
-    now = time.monotonic()
-    progress = ""
-    if flight.control is not None:
-        done_m, length_m = flight.control.progress_m()
-        progress = f", {done_m:.0f} of {length_m:.0f} m"
-    t = Table(title=f"{flight.m.name}: {flight.phase.value} at {flight.now():.1f} s{progress}", title_justify="left")
+def flight_status(snap: Snapshot) -> Table:
+    """The live table of `gcs fly` (reads a snapshot; computes nothing)."""
+    progress = "" if snap.progress_m is None else f", {snap.progress_m[0]:.0f} of {snap.progress_m[1]:.0f} m"
+    t = Table(title=f"{snap.mission.name}: {snap.phase} at {snap.t_s:.1f} s{progress}", title_justify="left")
     for col in ("vehicle", "mode", "armed", "north (m)", "east (m)", "alt (m)", "speed (m/s)", "form. err (m)",
                 "link age (s)"):
         t.add_column(col, justify="left" if col in ("vehicle", "mode") else "right")
-    zeta = flight.record.zeta[-1] if flight.record.zeta else None
-    for i, lk in enumerate(flight.links):
-        s = lk.state
-        pos = s.pos_ned_m
-        t.add_row(lk.name + (" *" if i == flight.leader else ""),
-                  "-" if s.custom_mode is None else px4.mode_name(s.custom_mode), "yes" if s.armed else "no",
-                  *(("-",) * 3 if pos is None else (f"{pos[0]:.1f}", f"{pos[1]:.1f}", f"{-pos[2]:.1f}")),
-                  "-" if s.vel_ned_m_s is None else f"{(s.vel_ned_m_s[0] ** 2 + s.vel_ned_m_s[1] ** 2) ** 0.5:.1f}",
-                  "-" if zeta is None else f"{(zeta[i][0] ** 2 + zeta[i][1] ** 2) ** 0.5:.1f}",
-                  f"{(now - s.pos_rx_s) * flight.k:.2f}" if s.pos_rx_s > 0 else "-")
+    for i, vid in enumerate(snap.ids):
+        pos, vel = snap.pos_ned_m[i], snap.vel_ned_m_s[i]
+        heard = not np.isnan(pos).any()
+        t.add_row(vid + (" *" if i == snap.leader else ""), snap.modes[i] if i < len(snap.modes) else "-",
+                  "yes" if i < len(snap.armed) and snap.armed[i] else "no",
+                  *((f"{pos[0]:.1f}", f"{pos[1]:.1f}", f"{-pos[2]:.1f}") if heard else ("-",) * 3),
+                  f"{np.hypot(vel[0], vel[1]):.1f}" if heard else "-",
+                  "-" if snap.error_m is None else f"{snap.error_m[i]:.1f}",
+                  "-" if np.isnan(snap.link_age_s[i]) else f"{snap.link_age_s[i]:.2f}")
     return t
 
 

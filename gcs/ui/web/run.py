@@ -50,7 +50,7 @@ async def fly_with_map(flight: Flight, addr: tuple[str, int], linger_s: float | 
 
 
 async def _final(server: MapServer, flight: Flight, linger_s: float | None) -> None:
-    await server.publish(dict(current_frame(server, flight), done=True))
+    await server.publish(dict(current_frame(server, flight.snapshot()), done=True))
     await linger(server, linger_s)
     await server.stop()
 
