@@ -48,14 +48,29 @@ COMPUTE_MODULES = {"test_cli", "test_control", "test_fuzz", "test_hermite", "tes
                    "test_stub_physics"}
 
 
+# modules that fly: the bundled stub, real PX4 or gcs fly (marker `flight`), and modules of
+# long computations or installs (marker `slow`); `make check` runs neither, `make test` both
+FLIGHT_MODULES = {"test_fly", "test_forward", "test_kill", "test_link", "test_link_contract", "test_plan_mavsdk",
+                  "test_px4_flight", "test_px4_parity", "test_safety", "test_security", "test_stub_faults_cli",
+                  "test_stub_link", "test_stub_mavsdk", "test_stub_px4", "test_web_map"}
+SLOW_MODULES = {"test_scenarios", "test_benchmarks", "test_sweep_dask", "test_install", "test_notebook",
+                "test_zones_import"}
+
+
 def pytest_collection_modifyitems(config, items):
-    """Groups for pytest-xdist (`pytest -n 2 --dist loadgroup`, a developer's shortcut; `make
+    """Markers `flight` and `slow` by module (FLIGHT_MODULES, SLOW_MODULES); then groups
+    for pytest-xdist (`pytest -n 2 --dist loadgroup`, a developer's shortcut; `make
     test` runs serially): the real-PX4 tests with the computation-only modules, and every
     test that flies the stub, so a module-scoped flight runs once and two sped-up stub
     flights never share the CPU. Even so, a stub flight at 4x (1.1 cores) beside a PX4
     flight or a computation test starves on two cores: CI-like runs failed one to seven
     timing-sensitive flights that way, and at nice 10 the PX4 flights aborted instead."""
     for item in items:
+        name = item.module.__name__.rsplit(".", 1)[-1]
+        if name in FLIGHT_MODULES:
+            item.add_marker(pytest.mark.flight)
+        if name in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
         item.add_marker(pytest.mark.xdist_group("px4+compute" if _px4_or_compute(item) else "stub flights"))
 
 

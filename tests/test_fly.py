@@ -18,22 +18,23 @@ from tests.conftest import PAPER, cut_short, low  # noqa: E402
 from tests.stubkit import free_udp_port  # noqa: E402
 
 K = 4.0                  # speed factor of the Ctrl-C test
-K_FLOWN = 3.0            # the measured flight: 6.7 ms real-time control periods (alone, its ticks
-                         # were at most 16 ms late at 2x in a CI-like run: 2.4 periods at 3x)
+K_FLOWN = 4.0            # the measured flight: 5 ms real-time control periods (alone, its ticks
+                         # p99 lateness was 1.8 ms at 4x, and at most 4.8 ms)
+K_FLIGHT = 6.0           # every other stub flight here: none of them is about the control periods
 pytestmark = pytest.mark.timeout(300)
 
 
 LOSE_UAV3 = ("--stub-arg=--dead-at=25", "--stub-arg=--dead-vehicles=2")   # UAV3's link dies at 25 s
 
 
-def _fly(mission, out, *extra, k: float = 4.0, timeout: float = 200, plots: bool = False):
+def _fly(mission, out, *extra, k: float = K_FLIGHT, timeout: float = 200, plots: bool = False):
     """Run `gcs fly --quiet` to completion (figures only when asked: 3 s each); the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", "gcs", "fly", str(mission), "--speed-factor", str(k), "--quiet",
                            "--out", str(out), *extra, *([] if plots else ["--no-plots"])], capture_output=True,
                           text=True, timeout=timeout)
 
 
-def _fly_doc(tmp_path, doc: dict, *extra, k: float = 4.0):
+def _fly_doc(tmp_path, doc: dict, *extra, k: float = K_FLIGHT):
     """Fly a mission document (a variant of the paper's); (CompletedProcess, run folder)."""
     path = tmp_path / "mission.json"
     path.write_text(json.dumps(doc))
@@ -68,8 +69,12 @@ def _tlog(path):
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
+    """The paper mission at 4-6 m (tests.conftest.low: its horizontal flight, which is judged,
+    is the paper's; less climb and landing to wait for)."""
     out = tmp_path_factory.mktemp("run")
-    proc = _fly(PAPER, out, k=K_FLOWN, timeout=280, plots=True)
+    path = out.parent / "paper_low.json"
+    path.write_text(json.dumps(low(json.loads(PAPER.read_text()))))
+    proc = _fly(path, out, k=K_FLOWN, timeout=280, plots=True)
     return proc, out
 
 
@@ -125,8 +130,10 @@ def test_a_lossy_slow_link_still_flies_the_mission_safely(flown, paper_mission, 
     completes, inside every safety limit, with formation error RMS within 1.3x the clean
     run's (the faults table's bar; benchmarks/faults.py measures the whole grid)."""
     out = tmp_path / "lossy"
-    # at 4x, as the faults benchmark flies them: the control periods are not measured here
-    proc = _fly(PAPER, out, "--stub-arg=--loss=0.4", "--stub-arg=--latency-ms=100", k=4.0, timeout=280)
+    # the control periods are not measured here; low, as the clean flight is
+    path = tmp_path / "lossy.json"
+    path.write_text(json.dumps(low(json.loads(PAPER.read_text()))))
+    proc = _fly(path, out, "--stub-arg=--loss=0.4", "--stub-arg=--latency-ms=100", timeout=280)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     clean = _safe_and_rms(flown[1], paper_mission)
     lossy = _safe_and_rms(out, paper_mission)
@@ -369,7 +376,7 @@ def test_a_city_of_polygons_and_a_notched_fence_flies_over_the_stub(tmp_path):
     polygons' own distance, and the run folder's GeoJSON draws the polygons."""
     doc = json.loads((PAPER.parent / "scenarios" / "city_crossing.json").read_text())
     doc["sim"]["duration_s"] = 44
-    proc, out = _fly_doc(tmp_path, low(doc), k=5.0)
+    proc, out = _fly_doc(tmp_path, low(doc))
     assert cut_short(proc), proc.stderr
     from gcs import mission
 

@@ -21,7 +21,7 @@ SCENARIOS = ROOT / "missions" / "scenarios"
 SEEDS = 3                       # CI's subset; the README's table is gcs sweep at 10
 # the holding phase's bars: followers' formation error RMS and maximum, every run
 HOLD_RMS_M, HOLD_MAX_M = 3.0, 10.0
-# known to miss the holding bars, with why (README, "Known limits"), held here to what they do
+# known to miss the holding bars, with why (docs/limits.md), held here to what they do
 # now (10 seeds: paper RMS 4.4-4.5 m, max 13.0 m; popup_near_static RMS 2.8 m, max 13.2 m) so
 # that they cannot get worse: the paper mission's static obstacles (O2, the O3-O4 gap, P1) and
 # popup_near_static's pop-up beside a static one squeeze the 40 m formation, whose follower
@@ -31,13 +31,14 @@ OPEN = {"paper": (5.0, 14.0), "popup_near_static": (3.0, 14.5),
         # (10 seeds, four waypoints: RMS up to 11.9 m, max 23.9 m): its follower paths are moved round them one
         # by one, and the left follower takes the other side of the L-shaped building
         "city_block": (12.5, 24.0), "city_crossing": (12.5, 24.0)}
-# known to gather slower than the baseline, with why (README), held to its gathering time now
+# known to gather slower than the baseline, with why (docs/limits.md), held to its gathering time now
 # (10 seeds: 8.8 s at most against the baseline's 3.3-3.8 s): on the directed ring each
 # follower's consensus error is its neighbour's, not its own
 OPEN_GATHERING_S = {"ring_5": 10.0}
 # the steady legs' secondary bar: ring_5's hold to 4.5 m (its consensus error travels round the ring)
 OPEN_STEADY_M = {"ring_5": 5.0}
 
+BASELINE_WINDOW_S = 30.0       # twice the slowest gathering of ours (the paper mission's 15 s)
 pytestmark = pytest.mark.timeout(600)
 
 
@@ -49,10 +50,11 @@ def rows():
 
 @pytest.fixture(scope="module")
 def baseline_gathering():
-    """{(mission, seed): the fair baseline's gathering time (inf: none)} over the first 45 s
-    of each run (a gathering is decided early; the rest of the baseline's run is not needed)."""
+    """{(mission, seed): the fair baseline's gathering time (inf: none)} over the first
+    BASELINE_WINDOW_S of each run (a gathering is decided early; the rest of the baseline's
+    run is not needed, and the improved method's own gathering must fall inside it)."""
     specs = sweep.grid([str(SCENARIOS), str(ROOT / "missions" / "paper.json")], SEEDS, ("traditional",),
-                       duration_s=45.0)
+                       duration_s=BASELINE_WINDOW_S)
     return {(r["mission"], r["seed"]): np.inf if r["gathering_s"] is None else r["gathering_s"]
             for r in sweep.run(specs, workers=2)}
 
@@ -120,6 +122,8 @@ def test_the_gathering_is_never_slower_than_the_fair_baselines(rows, baseline_ga
         return np.inf if r["gathering_s"] is None else r["gathering_s"]
 
     def too_slow(r: dict) -> bool:
+        if own(r) >= BASELINE_WINDOW_S:                # past the baseline's window: undecided, so failed
+            return True
         if r["mission"] in OPEN_GATHERING_S:
             return own(r) > OPEN_GATHERING_S[r["mission"]]
         return own(r) > baseline_gathering[(r["mission"], r["seed"])] + 0.5       # a tick's jitter over 10 s
