@@ -160,7 +160,7 @@ def violations(res: SimResult, mission: Mission, clear: dict[str, np.ndarray] | 
 
 
 def method_metrics(res: SimResult, mission: Mission, settle_s: float = 10.0) -> dict:
-    """Per-vehicle figures for one SimResult (see README for each key)."""
+    """Per-vehicle figures for one SimResult (docs/commands.md, "gcs sim", names each key)."""
     ids = [v.id for v in mission.vehicles]
     err = np.linalg.norm(res.zeta_m, axis=2)                     # (T, n)
     sel = res.t_s >= settle_s
