@@ -70,3 +70,32 @@ def test_gcs_sweep_resumes_and_a_scheduler_that_is_not_there_is_one_line(tmp_pat
     assert gone.returncode == 2 and "Traceback" not in gone.stderr, gone.stderr
     line = gone.stderr.strip().splitlines()[-1]
     assert line.startswith("gcs: error: --scheduler tcp://127.0.0.1:9: cannot connect"), line
+
+
+def test_batches_cut_the_runs_into_a_few_tasks_per_worker_each_run_in_one():
+    specs = [sweep.RunSpec(str(HEAD_ON), s, "improved") for s in range(300)]
+    cut = sweep_dask.batches(specs, 2)
+    assert [s for b in cut for s in b] == specs                       # every run once, in order
+    assert len(cut) == 38 and max(map(len, cut)) == 8                 # capped at BATCH_MAX_RUNS
+    small = sweep_dask.batches(specs[:10], 2)
+    assert len(small) == 10 and sweep_dask.batches([], 2) == []       # few runs: one a task, streaming per run
+    mid = sweep_dask.batches(specs[:60], 2)
+    assert len(mid) == 12 and {len(b) for b in mid} == {5}            # BATCH_TASKS_PER_WORKER a worker
+
+
+def test_a_worker_has_the_kernels_loaded_before_its_first_task():
+    """The plugin loads the compiled kernels as a worker joins: a task then finds them
+    compiled (their dispatchers have a signature) without having run anything itself."""
+    from distributed import Client, LocalCluster
+
+    def loaded() -> bool:
+        import sys
+
+        kernel = sys.modules.get("gcs.sim._kernel")
+        return kernel is not None and bool(kernel.run.signatures)
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        assert not any(client.run(loaded).values())
+        client.register_plugin(sweep_dask.warm_plugin())
+        assert all(client.run(loaded).values())

@@ -1,9 +1,13 @@
 """`gcs sweep` on dask.distributed: a LocalCluster on this machine by default, or an
 existing cluster (`--scheduler tcp://HOST:8786`, whose workers have this package).
 
-Each run is one task, gcs.sim.sweep.run_one over a RunSpec that carries its mission's text.
-Rows are appended to runs.csv as runs finish, in the order they finish, and flushed, so
-an interrupted sweep keeps what it did. A sweep into a folder that already has a runs.csv
+A task is a batch of runs (gcs.sim.sweep.run_one over RunSpecs that carry their missions'
+text), a few seconds of work: one task per run paid the scheduler's round trip per run
+(a run lasts about 0.1-1 s), and a sweep of a few hundred runs lost to the process pool.
+Every worker loads the compiled kernels when it starts (WarmKernels), not inside the
+first task, so no task waits on it. Rows are appended to runs.csv as their batch
+finishes, in the order batches finish, and flushed, so an interrupted sweep keeps what
+it did. A sweep into a folder that already has a runs.csv
 skips the runs that are in it and succeeded, and runs again the ones that failed. A run
 that fails, whether by an error of its own or by a worker that died under it, is a row
 with the error. It never stops the sweep.
@@ -13,13 +17,19 @@ from __future__ import annotations
 
 import csv
 import logging
+import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 
 from gcs.errors import GcsError
 from gcs.sim import sweep
+
+BATCH_TASKS_PER_WORKER = 6   # batches per worker: few enough to amortise a task's round trip,
+                             # enough that the last batch does not leave the other workers idle long
+BATCH_MAX_RUNS = 8           # a batch of at most this many runs (a few seconds: rows keep streaming, and
+                             # the last batches leave a worker idle for no longer than that)
 
 
 def run_task(spec: sweep.RunSpec) -> dict:
@@ -28,6 +38,64 @@ def run_task(spec: sweep.RunSpec) -> dict:
         return sweep.run_one(spec)
     except Exception as e:                       # a bug in one run must not lose the other rows
         return sweep.base_row(spec, f"{type(e).__name__}: {e}")
+
+
+def run_batch(specs: Sequence[sweep.RunSpec]) -> list[dict]:
+    """run_task over a batch, rows in the batch's order."""
+    return [run_task(s) for s in specs]
+
+
+def batches(specs: Sequence[sweep.RunSpec], workers: int) -> list[list[sweep.RunSpec]]:
+    """specs cut into consecutive batches: about BATCH_TASKS_PER_WORKER per worker, none
+    longer than BATCH_MAX_RUNS runs, every spec in exactly one."""
+    size = max(1, min(BATCH_MAX_RUNS, math.ceil(len(specs) / (BATCH_TASKS_PER_WORKER * max(1, workers)))))
+    return [list(specs[i:i + size]) for i in range(0, len(specs), size)]
+
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3      # glibc's mallopt parameters (malloc.h)
+MALLOC_TRIM_BYTES, MALLOC_MMAP_BYTES = 64 << 20, 32 << 20
+
+
+def keep_freed_memory() -> bool:
+    """Let this process's malloc keep freed memory for reuse (glibc only; False elsewhere).
+
+    Why: dask's nanny starts every worker with MALLOC_TRIM_THRESHOLD_=65536, which also
+    fixes glibc's mmap threshold at 128 KB, so every array of a simulation's size is mapped
+    and unmapped afresh, page faults and all. A run took 12 % longer in a worker than in the
+    process pool's children for that alone (benchmarks/sweep.py). The thresholds set here
+    are glibc's own dynamic ceilings, which a process that started without the variable
+    reaches by itself."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        return bool(libc.mallopt(M_MMAP_THRESHOLD, MALLOC_MMAP_BYTES)) and bool(
+            libc.mallopt(M_TRIM_THRESHOLD, MALLOC_TRIM_BYTES))
+    except (OSError, AttributeError):       # not glibc: its allocator, as it is
+        return False
+
+
+def warm_plugin():
+    """A distributed WorkerPlugin: each worker, as it joins (a later one too), keeps freed
+    memory for reuse (keep_freed_memory) and loads the compiled kernels from numba's disk
+    cache, before it takes a task."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class WarmKernels(WorkerPlugin):
+        name = "gcs-warm-kernels"
+        idempotent = True                # registered again by the next sweep on the same cluster: a no-op
+
+        def setup(self, worker) -> None:
+            from gcs.sim import warm
+
+            keep_freed_memory()
+            warm()
+
+    return WarmKernels()
 
 
 def _client(stack: ExitStack, scheduler: str | None, workers: int):
@@ -67,18 +135,24 @@ def run(specs: list[sweep.RunSpec], out_csv: Path, scheduler: str | None = None,
             return rows, skipped
         with ExitStack() as stack:
             client = _client(stack, scheduler, workers)
-            futures = client.map(run_task, todo, pure=False)
-            spec_of = {fut.key: spec for fut, spec in zip(futures, todo)}
-            for done, fut in enumerate(as_completed(futures), 1):
+            client.register_plugin(warm_plugin())
+            n_workers = len(client.scheduler_info()["workers"]) or workers
+            cut = batches(todo, n_workers)
+            futures = client.map(run_batch, cut, pure=False)
+            batch_of = {fut.key: b for fut, b in zip(futures, cut)}
+            done = 0
+            for fut in as_completed(futures):
                 try:
-                    row = fut.result()
+                    got = fut.result()
                 except Exception as e:           # the worker died (KilledWorker) or the task was lost
-                    row = sweep.base_row(spec_of[fut.key], f"{type(e).__name__}: {e}")
-                rows.append(row)
-                writer.writerow(sweep.csv_row(row))
+                    got = [sweep.base_row(s, f"{type(e).__name__}: {e}") for s in batch_of[fut.key]]
+                for row in got:
+                    done += 1
+                    rows.append(row)
+                    writer.writerow(sweep.csv_row(row))
+                    if on_row is not None:
+                        on_row(row, done, len(todo))
                 f.flush()
-                if on_row is not None:
-                    on_row(row, done, len(todo))
     return rows, skipped
 
 
