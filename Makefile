@@ -33,11 +33,12 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q --durations=15
 
-# the edit loop's tier: the linters and the tests that fly nothing and compute nothing long
+# the edit loop's tier: the linters and the tests that fly nothing and compute nothing long,
+# on two workers (nothing here is timed, so they may share the cores)
 check: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -m "not flight and not slow and not px4" --durations=5
+	$(BIN)/python -m pytest -q -n 2 --dist load -m "not flight and not slow and not px4" --durations=5
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plan.py

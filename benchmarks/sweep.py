@@ -93,13 +93,27 @@ def _hand_cluster(workers: int) -> Iterator[tuple[str, float]]:
             address = _wait_for_workers(info, workers)
             yield address, time.perf_counter() - t0
         finally:
-            for p in reversed(procs):
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            _stop(procs, info)
+
+
+def _stop(procs: list[subprocess.Popen], info: Path) -> None:
+    """Stop the hand-started cluster: the scheduler shuts its workers down (a SIGTERM to a
+    `dask worker` took some 9 s to end it), then whatever is left is terminated."""
+    from distributed import Client
+
+    try:
+        with Client(json.loads(info.read_text())["address"], timeout="2s") as c:
+            c.shutdown()
+    except Exception:                   # not started, or gone: the processes are stopped below
+        pass
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            p.kill()
 
 
 def _wait_for_workers(info: Path, workers: int, timeout_s: float = 60.0) -> str:

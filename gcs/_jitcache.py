@@ -5,12 +5,12 @@ kernel that takes a constant or inlines a function from another module ran the o
 from the cache after that module was edited (a guard edit in gcs.control._kernel once left
 gcs sim on the old guard). numba offers one supported knob, the cache folder
 (NUMBA_CACHE_DIR, read as numba.config.CACHE_DIR when a cached function is defined). So
-the kernels are cached in a folder named by a hash over every source file they are made
-of: an edit to any of them is a new folder and a fresh compile, never a stale hit, and the
-other versions' folders are removed.
+each kernel is cached in a folder named by a hash over every source file it is made of: an
+edit to any of them is a new folder and a fresh compile, never a stale hit, and the
+kernel's other versions' folders are removed.
 
-The folder is process-wide: any other numba function with cache=True defined after this
-runs is cached there too (none in this project). A NUMBA_CACHE_DIR the user set is kept,
+The setting is process-wide: a numba function with cache=True defined elsewhere after a
+kernel module is cached in that kernel's folder (there is none in this project). A NUMBA_CACHE_DIR the user set is kept,
 as the parent of the versioned folders.
 """
 
@@ -21,23 +21,23 @@ import os
 import shutil
 from pathlib import Path
 
-# every file the compiled kernels are made of, relative to the folder that holds gcs/ and
-# px4wire/: the kernel modules and every module they import constants or functions from
-# (tests/test_sim.py checks the list against the kernels' imports)
-KERNEL_SOURCES = ("gcs/control/_kernel.py", "gcs/control/avoid.py", "gcs/control/coordinate.py",
-                  "gcs/control/pathfollow.py", "gcs/control/step.py", "gcs/control/track.py",
-                  "gcs/mission/geometry.py", "gcs/planning/formation.py", "gcs/planning/_kernel.py",
-                  "gcs/sim/_kernel.py", "px4wire/physics.py")
-PREFIX = "kernels-"
+# every file each compiled kernel is made of, relative to the folder that holds gcs/ and
+# px4wire/: the kernel module and every module it imports constants or functions from, a
+# kernel it calls included (tests/test_sim.py checks the lists against the kernels' imports)
+_CONTROL = ("gcs/control/_kernel.py", "gcs/control/avoid.py", "gcs/control/coordinate.py", "gcs/control/pathfollow.py",
+            "gcs/control/step.py", "gcs/mission/geometry.py", "gcs/planning/formation.py")
+KERNELS = {"planning": ("gcs/planning/_kernel.py",),
+           "control": _CONTROL,
+           "sim": (*_CONTROL, "gcs/sim/_kernel.py", "gcs/control/track.py", "px4wire/physics.py")}
 SRC_ROOT = Path(__file__).resolve().parents[1]
 
 
-def stamp(texts: list[bytes]) -> str:
-    """The versioned folder's name for these source texts (in KERNEL_SOURCES' order)."""
+def stamp(kernel: str, texts: list[bytes]) -> str:
+    """The versioned folder's name for one kernel's source texts (in KERNELS' order)."""
     h = hashlib.sha256()
     for t in texts:
         h.update(len(t).to_bytes(8, "little") + t)
-    return PREFIX + h.hexdigest()[:20]
+    return f"{kernel}-{h.hexdigest()[:20]}"
 
 
 def cache_root() -> Path:
@@ -52,38 +52,39 @@ def cache_root() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gcs" / "numba"
 
 
-def versioned_folder(root: Path, src_root: Path = SRC_ROOT) -> Path:
-    """root / the stamp of KERNEL_SOURCES under src_root as they are now."""
-    return root / stamp([(src_root / f).read_bytes() for f in KERNEL_SOURCES])
+def versioned_folder(root: Path, kernel: str, src_root: Path = SRC_ROOT) -> Path:
+    """root / the stamp of the kernel's sources (KERNELS) under src_root as they are now."""
+    return root / stamp(kernel, [(src_root / f).read_bytes() for f in KERNELS[kernel]])
 
 
-def prune(root: Path, keep: Path) -> list[Path]:
-    """Remove root's other versioned folders (best effort: one in use elsewhere may stay);
-    the ones removed."""
+def prune(root: Path, kernel: str, keep: Path) -> list[Path]:
+    """Remove the kernel's other versioned folders in root (best effort: one in use
+    elsewhere may stay); the ones removed."""
     gone = []
-    for old in root.glob(PREFIX + "*"):
+    for old in root.glob(f"{kernel}-*"):
         if old != keep and old.is_dir():
             shutil.rmtree(old, ignore_errors=True)
             gone.append(old)
     return gone
 
 
-_chosen: Path | None = None
+_chosen: dict[str, Path] = {}
 
 
-def use_versioned_cache() -> Path:
-    """Point numba's cache at this version's folder (once per process; later calls return
-    it). Every kernel module calls it after its imports, before its first @njit."""
-    global _chosen
-    if _chosen is None:
-        from numba import config
-
+def use_versioned_cache(kernel: str) -> Path:
+    """Point numba's cache at this version of the kernel's folder. Each kernel module calls
+    it after its imports, before its first @njit: numba reads the folder as each function is
+    defined, so each kernel keeps its own (an edit to the control law does not recompile the
+    planner's)."""
+    if kernel not in _chosen:
         root = cache_root()
-        _chosen = versioned_folder(root)
+        _chosen[kernel] = versioned_folder(root, kernel)
         try:
-            _chosen.mkdir(parents=True, exist_ok=True)
-            prune(root, _chosen)
+            _chosen[kernel].mkdir(parents=True, exist_ok=True)
+            prune(root, kernel, _chosen[kernel])
         except OSError:                 # unwritable: numba skips the folder for its own default places
             pass
-        config.CACHE_DIR = str(_chosen)  # type: ignore[attr-defined]  # set by numba.config from the environment
-    return _chosen
+    from numba import config
+
+    config.CACHE_DIR = str(_chosen[kernel])  # type: ignore[attr-defined]  # set by numba.config from the environment
+    return _chosen[kernel]

@@ -187,56 +187,61 @@ def test_the_compiled_vehicle_model_is_the_stubs(paper_mission, model):
             np.testing.assert_allclose(vint, want.vel_int_m_s2, atol=1e-12)
 
 
-def test_an_edit_to_any_file_a_kernel_is_made_of_moves_the_cache_to_a_new_folder(tmp_path):
+def test_an_edit_to_any_file_a_kernel_is_made_of_moves_its_cache_to_a_new_folder(tmp_path):
     """numba's disk cache checks only a function's own file, and the kernels take constants
     and functions from other modules (a guard edit in gcs.control._kernel once left gcs
-    sim on the old guard): the kernels are cached in a folder named by a hash of every
-    file they are made of (gcs._jitcache), so an edit to one is a fresh compile, and the
-    older folders are removed."""
+    sim on the old guard): each kernel is cached in a folder named by a hash of every file
+    it is made of (gcs._jitcache), so an edit to one is a fresh compile of the kernels made
+    of it, and only of those; older folders are removed."""
     import shutil
 
-    import numba
-
     from gcs import _jitcache
-    from gcs.control import _kernel  # noqa: F401  (defines its kernels: the cache folder is chosen)
+    from gcs.control import _kernel
+    from gcs.sim import _kernel as sim_kernel
 
     root = _jitcache.cache_root()
-    here = _jitcache.versioned_folder(root)
-    assert numba.config.CACHE_DIR == str(here) and here.parent == root
-    _kernel.cap_norm(3.0, 4.0, 1.0)
-    assert any(here.rglob("_kernel*.nbi")), "the kernels' cache is not in the versioned folder"
+    _kernel.cap_norm(3.0, 4.0, 1.0)                       # compiled (or loaded) into its kernel's folder
+    here = _jitcache.versioned_folder(root, "control")
+    assert here.parent == root and any(here.rglob("_kernel.cap_norm*.nbi")), f"the control kernel is not in {here}"
+    assert _jitcache.versioned_folder(root, "sim").is_dir() and sim_kernel.Law is not None
     src = tmp_path / "src"
-    for f in _jitcache.KERNEL_SOURCES:
+    files = {f for fs in _jitcache.KERNELS.values() for f in fs}
+    for f in files:
         (src / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(_jitcache.SRC_ROOT / f, src / f)
-    assert _jitcache.versioned_folder(root, src) == here
-    for f in ("gcs/control/avoid.py", "px4wire/physics.py"):
-        before = _jitcache.versioned_folder(root, src)
-        (src / f).write_text((src / f).read_text().replace("0", "1", 1))
-        assert _jitcache.versioned_folder(root, src) != before, f"an edit to {f} kept the cache folder"
+    before = {k: _jitcache.versioned_folder(root, k, src) for k in _jitcache.KERNELS}
+    assert before == {k: _jitcache.versioned_folder(root, k) for k in _jitcache.KERNELS}
+    (src / "gcs/control/avoid.py").write_text((src / "gcs/control/avoid.py").read_text().replace("0", "1", 1))
+    after = {k: _jitcache.versioned_folder(root, k, src) for k in _jitcache.KERNELS}
+    assert after["control"] != before["control"] and after["sim"] != before["sim"]       # the sim inlines control's
+    assert after["planning"] == before["planning"]                                      # not made of avoid.py
     cache = tmp_path / "cache"
-    old, keep = cache / "kernels-0123", cache / "kernels-4567"
-    for d in (old, keep, cache / "other"):
+    old, keep, other = cache / "sim-0123", cache / "sim-4567", cache / "control-0123"
+    for d in (old, keep, other):
         d.mkdir(parents=True)
-    assert _jitcache.prune(cache, keep) == [old] and keep.exists() and (cache / "other").exists()
+    assert _jitcache.prune(cache, "sim", keep) == [old] and keep.exists() and other.exists()
 
 
-def test_the_cache_stamp_covers_every_module_a_kernel_imports():
-    """Every gcs or px4wire module a kernel module imports from is in KERNEL_SOURCES, so a
-    new dependency cannot be left out of the stamp."""
+def test_each_kernels_cache_stamp_covers_every_module_it_imports():
+    """Every gcs or px4wire module a kernel module imports from is among its KERNELS files,
+    and so is every file of a kernel it imports: a new dependency cannot be left out."""
     import ast
 
     from gcs import _jitcache
 
-    kernels = [f for f in _jitcache.KERNEL_SOURCES if f.endswith("_kernel.py")]
-    assert len(kernels) == 3
-    for k in kernels:
-        for node in ast.walk(ast.parse((_jitcache.SRC_ROOT / k).read_text())):
+    module_of = {fs[0] if k != "sim" else "gcs/sim/_kernel.py": k for k, fs in _jitcache.KERNELS.items()}
+    assert set(module_of) == {"gcs/planning/_kernel.py", "gcs/control/_kernel.py", "gcs/sim/_kernel.py"}
+    for path, kernel in module_of.items():
+        own = set(_jitcache.KERNELS[kernel]) | {"gcs/_jitcache.py"}
+        assert path in own
+        for node in ast.walk(ast.parse((_jitcache.SRC_ROOT / path).read_text())):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in ("gcs", "px4wire"):
                 mods = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
-                files = [m.replace(".", "/") + ".py" for m in mods]
-                files = [f for f in files if (_jitcache.SRC_ROOT / f).exists()]
-                assert files and set(files) <= set(_jitcache.KERNEL_SOURCES) | {"gcs/_jitcache.py"}, (k, node.module)
+                files = [f for f in (m.replace(".", "/") + ".py" for m in mods) if (_jitcache.SRC_ROOT / f).exists()]
+                assert files and set(files) <= own, (path, node.module)
+                for f in files:
+                    if f in module_of and f != path:
+                        assert set(_jitcache.KERNELS[module_of[f]]) <= own, (path, "imports the kernel", f)
 
 
 def test_start_hover_starts_at_rest_like_gcs_fly(paper_mission):

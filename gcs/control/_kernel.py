@@ -49,7 +49,7 @@ from gcs.control.step import (
 from gcs.mission.geometry import VIRTUAL_MIN_M
 from gcs.planning.formation import DEGREE_FLOOR
 
-use_versioned_cache()          # before the first @njit: a cache folder per version of the kernels' sources
+use_versioned_cache("control")          # before the first @njit: a cache folder per version of the kernels' sources
 
 # --- gcs.control.avoid ---------------------------------------------------------------
 

@@ -28,7 +28,7 @@ from numba import njit
 
 from gcs._jitcache import use_versioned_cache
 
-use_versioned_cache()          # before the first @njit: one cache folder for every kernel (gcs._jitcache)
+use_versioned_cache("planning")          # before the first @njit: one cache folder for every kernel (gcs._jitcache)
 
 _SQRT2 = np.sqrt(2.0)
 MANHATTAN, OCTILE, CHEBYSHEV = 0, 1, 2   # heuristic kinds (Chebyshev: benchmarks against

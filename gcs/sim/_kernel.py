@@ -25,7 +25,7 @@ from px4wire.physics import G_M_S2
 if TYPE_CHECKING:
     from px4wire import physics
 
-use_versioned_cache()          # before the first @njit (gcs._jitcache)
+use_versioned_cache("sim")          # before the first @njit (gcs._jitcache)
 
 # the vehicle model as physics_step takes it (px4wire.physics.VehicleParams; px4: the PX4 model, else the paper's)
 PHYS_DTYPE = np.dtype([("px4", np.bool_)] + [(f, np.float64) for f in (
