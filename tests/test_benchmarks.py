@@ -16,8 +16,8 @@ SMOKE = {
     "sim.py": ["--quick"],
     "receive.py": ["--seconds", "1", "--repeats", "1"],
     # the clean run only: test_fly flies the whole mission through 20 % loss and 100 ms
-    "faults.py": ["--loss", "0", "--latency", "0", "--speed-factor", "4", "--duration", "3"],
-    "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "4"],
+    "faults.py": ["--loss", "0", "--latency", "0", "--speed-factor", "8", "--duration", "3"],
+    "fly.py": ["--counts", "3", "--seconds", "3", "--speed-factor", "8"],
     "profile_fly.py": ["--vehicles", "3", "--seconds", "4", "--wait", "5", "--sample", "2", "--speed-factor", "4",
                        "--top", "5"],
     "first_run.py": ["--here"],
