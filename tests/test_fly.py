@@ -50,9 +50,9 @@ def _short(doc: dict) -> dict:
     return low(doc)
 
 
-def _flown_ok(tmp_path, doc: dict, *extra):
+def _flown_ok(tmp_path, doc: dict, *extra, k: float = K_FLIGHT):
     """_fly_doc that must complete, cut short by its time limit (_short); (run folder, events.log text)."""
-    proc, out = _fly_doc(tmp_path, doc, *extra)
+    proc, out = _fly_doc(tmp_path, doc, *extra, k=k)
     assert cut_short(proc), proc.stderr
     return out, (out / "events.log").read_text()
 
@@ -314,7 +314,8 @@ def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, 
     count longer; the flight completes with every vehicle 1 m outside every safe radius
     (2.5 m measured), where with the nominal response_s UAV1 entered O1's safe radius and
     the monitor aborted (the fit comes 6 s into the formation, UAV1 meets O1 at 12 s)."""
-    out, events = _flown_ok(tmp_path, _short(paper_doc), "--stub-arg=--param=MPC_XY_VEL_P_ACC=0.4")
+    # at 4x: the fit is a measurement of the response in time (at 6x one fit came out 3.00 s, not 2.8)
+    out, events = _flown_ok(tmp_path, _short(paper_doc), "--stub-arg=--param=MPC_XY_VEL_P_ACC=0.4", k=4.0)
     for v in paper_mission.vehicles:
         assert f"{v.id}: velocity response fitted at 2." in events, events
     fitted = json.loads((out / "summary.json").read_text())["velocity_response_s"]
