@@ -3,8 +3,8 @@ this process, one run after the other: the baseline), of the local process pool 
 before, of Dask on a LocalCluster (gcs.sim.sweep_dask, what `gcs sweep` runs on; its
 start-up counted), and of Dask on a cluster started by hand (`dask scheduler` and two
 `dask worker` processes on loopback, as a user would start one; the sweep's own wall
-time, and with the cluster's start-up), over the same grid in the same command. Asserts
-nothing.
+time, the cluster's start-up printed beside it), over the same grid in the same command.
+Asserts nothing.
 
     .venv/bin/python benchmarks/sweep.py [--missions missions/scenarios] [--seeds 2] [--workers 2]
                                          [--runs 300] [--no-hand-cluster]
@@ -45,10 +45,10 @@ def main() -> None:
     print(f"{'executor':<48} {'wall s':>8} {'runs/min':>9} {'x serial':>9} {'/ pool':>7} {'errors':>7}")
     rates: dict[str, float] = {}
 
-    def row(name: str, go: Callable[[], list[dict]], extra_s: float = 0.0, key: str = "") -> None:
+    def row(name: str, go: Callable[[], list[dict]], key: str = "") -> None:
         t0 = time.perf_counter()
         rows = go()
-        wall = time.perf_counter() - t0 + extra_s
+        wall = time.perf_counter() - t0
         rate = 60.0 * len(rows) / wall
         rates.setdefault("serial", rate)
         if key:

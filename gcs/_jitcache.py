@@ -10,8 +10,8 @@ edit to any of them is a new folder and a fresh compile, never a stale hit, and 
 kernel's other versions' folders are removed.
 
 The setting is process-wide: a numba function with cache=True defined elsewhere after a
-kernel module is cached in that kernel's folder (there is none in this project). A NUMBA_CACHE_DIR the user set is kept,
-as the parent of the versioned folders.
+kernel module is cached in that kernel's folder (there is none in this project). A
+NUMBA_CACHE_DIR the user set is kept, as the parent of the versioned folders.
 """
 
 from __future__ import annotations

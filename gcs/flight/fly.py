@@ -32,7 +32,7 @@ from gcs.flight.links import FlightLinks, open_links
 from gcs.flight.recorder import Recorder
 from gcs.flight.snapshot import Snapshot, frozen
 from gcs.flight.supervisor import Abort, Action, Event, Land, Phase, Rejoin, Supervisor
-from gcs.flight.tick import FlightTick
+from gcs.flight.tick import FlightTick, mission_ages_s
 from gcs.link.protocol import Link
 from gcs.link.quality import ReceiveLag
 from gcs.mission import Mission
@@ -107,21 +107,20 @@ class Flight:
 
     def snapshot(self) -> Snapshot:
         """This moment of the flight, read-only: all the terminal view and the live map read."""
-        wall = time.monotonic()
         n, states = self.n, [lk.state for lk in self.links]     # no links before they are open
         pos, vel, age = np.full((n, 3), np.nan), np.full((n, 2), np.nan), np.full(n, np.nan)
         for i, s in enumerate(states):
             if s.pos_ned_m is not None and s.vel_ned_m_s is not None:
                 pos[i], vel[i] = s.pos_ned_m[:3], s.vel_ned_m_s[:2]
-            if s.pos_rx_s > 0:
-                age[i] = s.age_s(wall, self.k) * self.k
-        stale_s = self.m.flight.stale_state_s
+        heard = np.array([s.pos_rx_s > 0 for s in states], bool)
+        age[:len(states)][heard] = mission_ages_s(states, time.monotonic(), self.k)[heard]
+        stale_s, now = self.m.flight.stale_state_s, self.now()
         link = tuple("lost" if i in self.sup.lost else "stale" if age[i] > stale_s else "ok"
                      for i in range(len(states)))
         control, zeta = self.tick.control, self.record.zeta
         err = np.linalg.norm(np.asarray(zeta[-1], float), axis=1) if control is not None and zeta else None
-        return Snapshot(self.m, self.now(), self.sup.phase.value, self.done.is_set() or self.sup.phase == Phase.DONE,
-                        self.now() - self.tick.t_formation if control is not None else None,
+        return Snapshot(self.m, now, self.sup.phase.value, self.done.is_set() or self.sup.phase == Phase.DONE,
+                        now - self.tick.t_formation if control is not None else None,
                         control.progress_m() if control is not None else None, tuple(self.record.tables),
                         tuple(v.id for v in self.m.vehicles), self.leader, frozen(pos), frozen(vel),
                         None if err is None else frozen(err),

@@ -29,6 +29,12 @@ CLIMB_GAIN_1_S, CLIMB_MAX_UP_M_S, CLIMB_MAX_DOWN_M_S = 1.0, 2.0, 1.0
 TRACK_FRESH_S = 0.1       # mission seconds: an older velocity sample gets no tracking correction
 
 
+def mission_ages_s(states: list, now: float, k: float) -> np.ndarray:
+    """(n,) each state's position age (VehicleState.age_s at time.monotonic() `now`) in
+    mission s: real s times the speed factor k."""
+    return np.array([s.age_s(now, k) for s in states], float).reshape(-1) * k
+
+
 class FlightTick:
     """links(): the flight's links now; clock(): mission time now; event(text): the event
     log; apply(actions): the flight carries out the supervisor's actions; k: the speed
@@ -69,7 +75,7 @@ class FlightTick:
         standing still. Sets self.ages_s (mission s)."""
         to_ned(self.links)
         now = time.monotonic()
-        self.ages_s = np.array([lk.state.age_s(now, self.k) for lk in self.links]) * self.k
+        self.ages_s = mission_ages_s([lk.state for lk in self.links], now, self.k)
         pos = np.array([lk.state.pos_ned_m for lk in self.links])
         vel = np.array([lk.state.vel_ned_m_s for lk in self.links])
         return pos + vel * np.minimum(self.ages_s, self.m.flight.stale_state_s)[:, None], vel
