@@ -28,10 +28,15 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(BIN)/gcs fly missions/paper.json
 
+# the whole suite, in two parts: the tests that fly nothing on two workers (nothing in them
+# is timed), then every flight (stub, real PX4, benchmarks) one after the other, alone on the
+# cores; both parts run, and either failing fails the target
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q -n 2 --dist load -m "not flight and not px4" --durations=10; first=$$?; \
+	$(BIN)/python -m pytest -q -m "flight or px4" --durations=15; second=$$?; \
+	test $$first -eq 0 -a $$second -eq 0
 
 # the edit loop's tier: the linters and the tests that fly nothing and compute nothing long,
 # on two workers (nothing here is timed, so they may share the cores)
