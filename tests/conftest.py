@@ -52,9 +52,9 @@ COMPUTE_MODULES = {"test_cli", "test_control", "test_fuzz", "test_hermite", "tes
 # smokes fly the stub too), and modules of long computations or installs (marker `slow`);
 # `make check` runs neither; `make test` runs everything but the flights on two workers, then
 # the flights one after the other
-FLIGHT_MODULES = {"test_benchmarks", "test_fly", "test_forward", "test_kill", "test_link", "test_link_contract", "test_plan_mavsdk",
-                  "test_px4_flight", "test_px4_parity", "test_safety", "test_security", "test_stub_faults_cli",
-                  "test_stub_link", "test_stub_mavsdk", "test_stub_px4", "test_web_map"}
+FLIGHT_MODULES = {"test_benchmarks", "test_fly", "test_forward", "test_kill", "test_link", "test_link_contract",
+                  "test_plan_mavsdk", "test_px4_flight", "test_px4_parity", "test_safety", "test_security",
+                  "test_stub_faults_cli", "test_stub_link", "test_stub_mavsdk", "test_stub_px4", "test_web_map"}
 SLOW_MODULES = {"test_scenarios", "test_benchmarks", "test_sweep_dask", "test_install", "test_notebook",
                 "test_zones_import"}
 
