@@ -1,8 +1,8 @@
 """Simulation speed: the paper mission (three vehicles) with control and physics both
 at a 1 ms step, against real time; one control step's time against the number of
 vehicles; each for the compiled kernels and, as the baseline in the same run, the numpy
-reference; and `gcs sim` of a 1000-vehicle formation against real time. Prints a table;
-asserts nothing.
+oracle the tests hold them to (tests/oracle/); and `gcs sim` of a 1000-vehicle formation
+against real time. Prints a table; asserts nothing.
 
     .venv/bin/python benchmarks/sim.py [--quick]
 """
@@ -24,6 +24,12 @@ from gcs.control.step import Gains, Obstacles, control_step, initial_state  # no
 from gcs.planning import plan_leader_path  # noqa: E402
 from gcs.planning.formation import follower_tables  # noqa: E402
 from gcs.sim import simulate  # noqa: E402
+from tests.oracle import control as oracle  # noqa: E402
+from tests.oracle import sim as oracle_sim  # noqa: E402
+
+# the baseline: the numpy oracle the tests hold the compiled laws to (tests/oracle/)
+STEP = {"compiled": control_step, "numpy": oracle.step}
+SIMULATE = {"compiled": simulate, "numpy": oracle_sim.simulate}
 
 
 def step_time(m, n: int, repeat: int, backend: str) -> float:
@@ -43,7 +49,7 @@ def step_time(m, n: int, repeat: int, backend: str) -> float:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        control_step(5.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02, backend=backend)
+        STEP[backend](5.0, pos, vel, st, tables, obs, g, adj, offsets, 0, 0.02)
         times.append((time.perf_counter() - t0) * 1e3)
     return float(np.median(times))
 
@@ -70,18 +76,18 @@ def main() -> None:
     simulate(m, duration_s=1.0)                     # warm caches (and the compiled kernels' disk cache)
     dur = 1.0 if a.quick else m.sim.duration_s
     print(f"## The paper mission: {dur:g} s of flight, three vehicles")
-    print(f"{'':<32} {'compiled':>20} {'numpy (baseline)':>24} {'ratio':>7}")
+    print(f"{'':<32} {'compiled':>20} {'numpy oracle (baseline)':>24} {'ratio':>7}")
     for label, rate in (("control at the mission's rate", None), ("control and physics at 1 ms", 1000.0)):
         el = {}
         for backend in ("compiled", "numpy"):
             t0 = time.perf_counter()
-            simulate(m, "improved", control_rate_hz=rate, backend=backend, duration_s=dur)
+            SIMULATE[backend](m, "improved", control_rate_hz=rate, duration_s=dur)
             el[backend] = time.perf_counter() - t0
         print(f"{label:<32} {el['compiled']:6.2f} s {dur / el['compiled']:6.0f}x real"
               f"   {el['numpy']:6.2f} s {dur / el['numpy']:6.1f}x real {el['numpy'] / el['compiled']:6.0f}x")
     print("(target for 1 ms, compiled: >= 20x real time, < 2.5 s)")
     print("\n## One control step (L1, coordination, avoidance, V_out) against vehicle count")
-    print(f"{'n':>6} {'compiled ms':>12} {'numpy ms':>10} {'ratio':>7}")
+    print(f"{'n':>6} {'compiled ms':>12} {'oracle ms':>10} {'ratio':>7}")
     for n in (3, 10) if a.quick else (3, 10, 100, 1000):
         rep = 5 if a.quick else 200 if n <= 100 else 20
         c, p = step_time(m, n, rep, "compiled"), step_time(m, n, rep, "numpy")

@@ -25,10 +25,10 @@ from pathlib import Path
 # px4wire/: the kernel module and every module it imports constants or functions from, a
 # kernel it calls included (tests/test_sim.py checks the lists against the kernels' imports)
 _CONTROL = ("gcs/control/_kernel.py", "gcs/control/avoid.py", "gcs/control/coordinate.py", "gcs/control/pathfollow.py",
-            "gcs/control/step.py", "gcs/mission/geometry.py", "gcs/planning/formation.py")
+            "gcs/control/step.py", "gcs/control/track.py", "gcs/mission/geometry.py", "gcs/planning/formation.py")
 KERNELS = {"planning": ("gcs/planning/_kernel.py",),
            "control": _CONTROL,
-           "sim": (*_CONTROL, "gcs/sim/_kernel.py", "gcs/control/track.py", "px4wire/physics.py")}
+           "sim": (*_CONTROL, "gcs/sim/_kernel.py", "px4wire/physics.py")}
 SRC_ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -113,7 +113,7 @@ def plan(mission: Mission, mode: str | None = None) -> Plan:
 def simulate(mission: Mission, method: str = "improved", seed: int | None = None, settle_s: float = 10.0,
              **options: Any) -> Simulation:
     """Fly the mission in simulation (gcs.sim.simulate: `options` are its keywords, e.g.
-    control_rate_hz, backend, vehicle, start, duration_s) and measure it."""
+    control_rate_hz, vehicle, start, duration_s) and measure it."""
     from gcs.sim import metrics
     from gcs.sim import simulate as run
 

@@ -67,8 +67,6 @@ def _add_sim(sub) -> None:
     sim.add_argument("--start", choices=("mission", "hover"), default="mission",
                      help="the vehicles' velocities at the start: the mission's (default, the paper's initial "
                           "conditions) or at rest, as gcs fly starts the formation")
-    sim.add_argument("--backend", choices=("compiled", "numpy"), default="compiled",
-                     help="compiled kernels (default) or the numpy reference (same result, ~100x slower)")
     sim.add_argument("--plot", metavar="DIR", help="write Fig. 9 and Fig. 10 style pictures here")
     sim.set_defaults(run=_sim)
 
@@ -416,7 +414,7 @@ def _sim(args) -> int:
     methods = ("improved", "traditional") if args.method == "both" else (args.method,)
     if args.duration is not None and args.duration <= 0:
         raise GcsError(f"--duration: must be > 0, got {args.duration:g}")
-    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate, backend=args.backend,
+    results = {k: simulate(m, k, seed=args.seed, control_rate_hz=args.control_rate,
                             vehicle=args.vehicle, start=args.start, formation_level=args.formation_level,
                             laws=args.laws, duration_s=args.duration) for k in methods}
     summary = {"methods": {k: metrics.method_metrics(r, m, args.settle) for k, r in results.items()}}

@@ -1,14 +1,15 @@
-"""Each control law on its own (eq. 17-25), and the vectorised step against per-vehicle loops."""
+"""Each control law on its own (eq. 17-25): the laws' properties on the numpy oracle
+(tests/oracle/control.py, held to the compiled kernel by tests/test_kernel_equivalence.py),
+and the product's step, guard and tracking stage where they are called whole."""
 
 import numpy as np
 import pytest
 
 from gcs.control import avoid
-from gcs.control.coordinate import coordinate, sigmoid
-from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step, initial_state
 from gcs.planning.formation import follower_tables, formation_error, from_sf, to_sf
 from gcs.planning.hermite import HermitePath
+from tests.oracle import control as oracle
 
 
 def fly_l1(points, pos, course, speed=5.0, l1=15.0, a_max=5.0, dt=0.02, seconds=40.0):
@@ -19,9 +20,9 @@ def fly_l1(points, pos, course, speed=5.0, l1=15.0, a_max=5.0, dt=0.02, seconds=
     course = np.array([course], float)
     track = []
     for _ in range(int(seconds / dt)):
-        idx, cross = nearest(tab, pos, idx)
-        ref = l1_reference(tab, pos, idx, cross, l1)
-        course = course + l1_course_rate(course, np.array([speed]), pos, ref, a_max) * dt
+        idx, cross = oracle.progress(tab, pos, idx)
+        ref = oracle.l1_point(tab, pos, idx, cross, l1)
+        course = course + oracle.course_rate(course, np.array([speed]), pos, ref, a_max) * dt
         pos = pos + speed * dt * np.stack([np.cos(course), np.sin(course)], axis=1)
         track.append((pos[0].copy(), cross[0]))
     return track
@@ -46,12 +47,12 @@ def test_l1_converges_onto_a_circle_from_an_offset():
 
 def test_coordinator_slows_a_vehicle_ahead_and_speeds_one_behind():
     v_d = np.array([[5.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
-    v_r = coordinate(v_d, np.array([3.0, -3.0, 0.0]), delta_v=2.0)
+    v_r = oracle.coordinated(v_d, np.array([3.0, -3.0, 0.0]), 2.0)
     speeds = np.linalg.norm(v_r, axis=1)
     assert speeds[0] < 5.0 < speeds[1] and speeds[2] == pytest.approx(5.0)
     assert 3.0 < speeds[0] and speeds[1] < 7.0                             # within (v - dv, v + dv), eq. 19
     np.testing.assert_allclose(v_r[:, 0] * v_d[:, 1] - v_r[:, 1] * v_d[:, 0], 0.0)   # along V_d
-    f = sigmoid(np.array([-50.0, -1.0, 0.0, 1.0, 50.0]))
+    f = oracle.sigmoid(np.array([-50.0, -1.0, 0.0, 1.0, 50.0]))
     assert f[2] == 0.0 and np.all(np.diff(f) > 0) and np.all(np.abs(f) <= 1.0)
 
 
@@ -62,13 +63,13 @@ def test_repulsion_is_the_negative_gradient_of_eq20():
         d = np.linalg.norm(delta)
         if not 5.3 < d < 14.7:
             continue
-        f = avoid.repulsion(delta, 5.0, 15.0, 1.5, 4.0)
+        f = oracle.field(delta, 5.0, 15.0, 1.5, 4.0)
         h = 1e-6
-        grad = np.array([(avoid.potential(delta + e, 5.0, 15.0, 1.5, 4.0) - avoid.potential(delta - e, 5.0, 15.0, 1.5,
+        grad = np.array([(oracle.potential(delta + e, 5.0, 15.0, 1.5, 4.0) - oracle.potential(delta - e, 5.0, 15.0, 1.5,
                                                                                             4.0))
                          / (2 * h) for e in (np.array([h, 0]), np.array([0, h]))])
         np.testing.assert_allclose(f, -grad, rtol=1e-5, atol=1e-9)
-    assert np.all(avoid.repulsion(np.array([16.0, 0.0]), 5.0, 15.0, 1.0, 4.0) == 0)
+    assert np.all(oracle.field(np.array([16.0, 0.0]), 5.0, 15.0, 1.0, 4.0) == 0)
 
 
 def test_ninety_degree_rule_crossing_sends_the_vehicle_behind():
@@ -76,14 +77,14 @@ def test_ninety_degree_rule_crossing_sends_the_vehicle_behind():
     heading north for a target far north."""
     v_b = np.array([0.0, 4.0])
     rel = np.array([[-30.0, 5.0]])                                        # vehicle - obstacle
-    u = avoid.repulsion(rel, 25.0, 40.0, 1.0, 10.0)
+    u = oracle.field(rel, 25.0, 40.0, 1.0, 10.0)
     assert u[0] @ v_b > 0                                                  # plain: pushed along the track
     for rule in ("front", "printed"):
-        un = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), rule, "behind")
+        un = oracle.rule_of_90_degrees(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), rule, "behind")
         assert un[0] @ v_b < 0, rule                                      # behind the obstacle
         assert np.linalg.norm(un) == pytest.approx(np.linalg.norm(u))
     # eq. 24's own angle test turns it the other way here: along the track, in front
-    printed = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "printed")
+    printed = oracle.rule_of_90_degrees(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "printed")
     assert printed[0] @ v_b > 0
 
 
@@ -91,13 +92,13 @@ def test_ninety_degree_rule_head_on_sidesteps_where_the_printed_test_does_not():
     v_b = np.array([-4.0, 0.0])                                           # coming south, at the vehicle
     for side in (3.0, -3.0):
         rel = np.array([[-35.0, side]])
-        u = avoid.repulsion(rel, 25.0, 40.0, 1.0, 10.0)
+        u = oracle.field(rel, 25.0, 40.0, 1.0, 10.0)
         along = u[0] @ v_b / (np.linalg.norm(u) * 4.0)
         assert along > 0.99                                                # plain: shoved back along the track
-        un = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "behind")
+        un = oracle.rule_of_90_degrees(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "front", "behind")
         assert abs(un[0] @ v_b) / (np.linalg.norm(un) * 4.0) < 0.1          # sideways ...
         assert np.sign(un[0, 1]) == np.sign(side)                          # ... away from the track
-        printed = avoid.moving_obstacle_rule(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "printed")
+        printed = oracle.rule_of_90_degrees(u, np.array([[5.0, 0.0]]), v_b, np.array([[1.0, 0.0]]), "printed")
         np.testing.assert_allclose(printed, u)                             # eq. 23 as printed never acts here
 
 
@@ -119,17 +120,6 @@ def test_sf_frame_and_formation_error_match_a_per_vehicle_reference():
         s = sum(a[i, j] * (D(j) - (offsets[j] - offsets[i])) for j in range(n))
         np.testing.assert_allclose(zeta[i], D(i) - s / a[i].sum(), atol=1e-9)
     np.testing.assert_allclose(from_sf(to_sf(pos, t), t), pos, atol=1e-9)
-
-
-def test_vehicle_repulsion_matches_pairwise_loop():
-    rng = np.random.default_rng(1)
-    pos = rng.uniform(0, 30, (6, 2))
-    adj = (rng.random((6, 6)) < 0.7).astype(float)
-    np.fill_diagonal(adj, 0)
-    f = avoid.vehicle_repulsion(pos, adj, 5.0, 15.0, 1.0, 5.0)
-    for i in range(6):
-        ref = sum(adj[i, j] * avoid.repulsion(pos[i] - pos[j], 5.0, 15.0, 1.0, 5.0) for j in range(6) if j != i)
-        np.testing.assert_allclose(f[i], ref, atol=1e-12)
 
 
 def _gains(**kw):
@@ -206,17 +196,17 @@ def test_braking_guard_stops_a_vehicle_at_v_max_before_the_safe_radius():
     cmd_prev = np.array([[10.0, 0.0]])
     closest = np.inf
     for _ in range(400):                                   # 8 s at 50 Hz
-        v = avoid.braking_guard(np.array([[10.0, 0.0]]), st.pos_ned_m[:, :2], st.vel_ned_m_s[:, :2], centre, r_safe,
+        v = oracle.brake(np.array([[10.0, 0.0]]), st.pos_ned_m[:, :2], st.vel_ned_m_s[:, :2], centre, r_safe,
                                 2.5, 0.8)
-        cmd_prev = cmd_prev + avoid.cap_norm(v - cmd_prev, 5.0 * 0.02)
+        cmd_prev = cmd_prev + oracle.cap(v - cmd_prev, 5.0 * 0.02)
         for _ in range(20):
             st = physics.step(st, physics.Command.velocity(np.column_stack([cmd_prev, [0.0]])), 0.001, vp)
         closest = min(closest, np.linalg.norm(st.pos_ned_m[0, :2] - centre[0]))
     assert 7.0 < closest < 9.0, closest                   # stopped outside, and not far off
-    side = avoid.braking_guard(np.array([[0.0, -10.0]]), np.array([[50.0, -8.0]]), np.array([[0.0, -10.0]]), centre,
+    side = oracle.brake(np.array([[0.0, -10.0]]), np.array([[50.0, -8.0]]), np.array([[0.0, -10.0]]), centre,
                                r_safe, 2.5, 0.8)
     assert np.allclose(side, [[0.0, -10.0]])             # moving away: untouched
-    graze = avoid.braking_guard(np.array([[10.0, 0.0]]), np.array([[42.0, -9.0]]), np.array([[10.0, 0.0]]), centre,
+    graze = oracle.brake(np.array([[10.0, 0.0]]), np.array([[42.0, -9.0]]), np.array([[10.0, 0.0]]), centre,
                                 r_safe, 2.5, 0.8)
     assert np.linalg.norm(graze) > 5.0 and graze[0, 1] < 0.0     # slides round, not stopped
 
@@ -258,7 +248,7 @@ def test_a_fold_near_the_end_is_bridged_forward_without_a_hook(tail_m):
 def test_the_guard_on_the_setpoint_takes_out_the_approach_the_tracking_stage_adds(paper_mission):
     """A vehicle sliding past an obstacle, slower than V_out: the tracking stage's speed
     correction along V_out scales V_out's (guarded) approach up with it; the guard on
-    the setpoint (gcs.control.step.guard, compiled and numpy alike) takes it back to what
+    the setpoint (gcs.control.step.guard, and the oracle's alike) takes it back to what
     the braking distance allows, and leaves the part along the obstacle's edge."""
     from dataclasses import replace
 
@@ -269,16 +259,16 @@ def test_the_guard_on_the_setpoint_takes_out_the_approach_the_tracking_stage_add
     obs = Obstacles(np.array([[0.0, 11.0]]), np.array([9.0]), np.array([30.0]), np.zeros((0, 2)), np.zeros((0, 2)),
                     np.zeros(0), np.zeros(0))
     pos, vel = np.array([[0.0, 0.0]]), np.array([[3.0, 0.5]])        # the obstacle's centre is east, 11 m
-    v_out = guard(0.0, np.array([[6.0, 3.0]]), pos, vel, obs, g, backend="numpy")
+    v_out = guard(0.0, np.array([[6.0, 3.0]]), pos, vel, obs, g)
     allowed = v_out[0, 1]                                           # the approach the guard allows here
     assert 0.0 < allowed < 3.0
     sp, integ = v_out.copy(), np.zeros(1)
     for _ in range(25):                                             # 0.5 s of a vehicle that lags
         sp, integ = track(v_out, vel, integ, sp, g, 0.02)
     assert sp[0, 1] > allowed + 0.3                                  # tracking adds approach
-    for backend in ("numpy", "compiled"):
-        out = guard(0.0, sp, pos, vel, obs, g, backend=backend)
-        assert out[0, 1] <= allowed + 1e-9 and out[0, 0] == pytest.approx(sp[0, 0]), backend
+    for which in (guard, oracle.guard):
+        out = which(0.0, sp, pos, vel, obs, g)
+        assert out[0, 1] <= allowed + 1e-9 and out[0, 0] == pytest.approx(sp[0, 0]), which
 
 
 def test_inside_its_gap_the_guard_commands_the_way_out():
@@ -291,19 +281,19 @@ def test_inside_its_gap_the_guard_commands_the_way_out():
     along = np.array([[0.0, 4.0]])                                 # square to the radius
     pos = np.array([[-9.0, 0.0]])                                  # 9 m south: 0.5 m inside the gap
     for k in (0.0, 2.0):
-        out = avoid.braking_guard(along, pos, np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=k)
+        out = oracle.brake(along, pos, np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=k)
         assert out[0] == pytest.approx([-0.5 * k, 4.0])             # outward is -north here
-    deep = avoid.braking_guard(along, np.array([[-4.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    deep = oracle.brake(along, np.array([[-4.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
     assert deep[0] == pytest.approx([-avoid.RECOVER_MAX_M_S, 4.0])
-    sliding = avoid.braking_guard(along, pos, np.array([[0.0, 6.0]]), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    sliding = oracle.brake(along, pos, np.array([[0.0, 6.0]]), centre, r, 2.5, 0.8, recover_1_s=2.0)
     assert sliding[0] == pytest.approx([-1.0, 4.0])                 # its tangent point is 10.2 m out: the edge counts
-    clear = avoid.braking_guard(along, np.array([[-12.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
+    clear = oracle.brake(along, np.array([[-12.0, 0.0]]), np.zeros((1, 2)), centre, r, 2.5, 0.8, recover_1_s=2.0)
     assert clear[0] == pytest.approx(along[0])
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_the_compiled_guard_equals_the_numpy_guard(seed):
-    """gcs.control.step.guard, compiled against numpy: random swarms among static and
+def test_the_compiled_guard_equals_the_oracles(seed):
+    """gcs.control.step.guard (compiled) against the oracle's: random swarms among static and
     moving obstacles, separation on and off, guard off a no-op."""
     from dataclasses import replace
 
@@ -316,17 +306,16 @@ def test_the_compiled_guard_equals_the_numpy_guard(seed):
                     rng.normal(0, 3, (2, 2)), np.array([25.0, 10.0]), np.array([40.0, 30.0]))
     for sep, on, recover in ((6.0, True, 2.0), (0.0, True, 0.0), (6.0, False, 2.0), (6.0, True, 50.0)):
         g = replace(_gains(), separation_m=sep, guard=on, guard_recover_1_s=recover)
-        a = guard(3.0, v, pos, vel, obs, g, backend="numpy")
-        b = guard(3.0, v, pos, vel, obs, g, backend="compiled")
+        a = oracle.guard(3.0, v, pos, vel, obs, g)
+        b = guard(3.0, v, pos, vel, obs, g)
         np.testing.assert_allclose(b, a, atol=1e-9)
         assert on or np.array_equal(a, v)
     assert not np.allclose(guard(3.0, v, pos, vel, obs, replace(_gains(), separation_m=6.0)), v)   # it acts
     resp = rng.uniform(0.5, 2.5, n)                       # one response time per vehicle (gcs.control.response)
-    a = guard(3.0, v, pos, vel, obs, _gains(), backend="numpy", response_s=resp)
-    np.testing.assert_allclose(guard(3.0, v, pos, vel, obs, _gains(), backend="compiled", response_s=resp), a,
-                               atol=1e-9)
+    a = oracle.guard(3.0, v, pos, vel, obs, _gains(), response_s=resp)
+    np.testing.assert_allclose(guard(3.0, v, pos, vel, obs, _gains(), response_s=resp), a, atol=1e-9)
     for i in range(n):                                    # each vehicle's row is the guard at its own time
-        one = guard(3.0, v, pos, vel, obs, replace(_gains(), response_s=float(resp[i])), backend="numpy")
+        one = oracle.guard(3.0, v, pos, vel, obs, replace(_gains(), response_s=float(resp[i])))
         np.testing.assert_allclose(a[i], one[i], atol=1e-9)
 
 
@@ -394,7 +383,7 @@ def _fly_px4(command, pos0, vel0, seconds: float, obstacle=None):
         t = k * dt
         if k % every == 0:
             p, v = st.pos_ned_m[:, :2], st.vel_ned_m_s[:, :2]
-            v_out = v_out + avoid.cap_norm(command(t, p, v) - v_out, 5.0 * dt * every)
+            v_out = v_out + oracle.cap(command(t, p, v) - v_out, 5.0 * dt * every)
             sp, integ = track(v_out, v, integ, sp, g, dt * every)
             track_p.append(p.copy())
             track_o.append(np.zeros(2) if obstacle is None else obstacle[0] + t * obstacle[1])
@@ -413,7 +402,7 @@ ENCOUNTERS = {                   # obstacle (start, velocity) against a vehicle 
 
 @pytest.mark.parametrize("name", sorted(ENCOUNTERS))
 def test_evasion_keeps_a_lagging_px4_vehicle_outside_the_safe_radius(name):
-    """avoid.evade_moving on the PX4-like vehicle: the conflict is seen early enough for
+    """The conflict prediction (docs/avoidance.md §1) on the PX4-like vehicle: the conflict is seen early enough for
     a_max to clear R_min (25 m + the 2 m clearance); without it the vehicle flies through."""
     start, v_b = ENCOUNTERS[name]
     r_safe = 25.0
@@ -422,7 +411,7 @@ def test_evasion_keeps_a_lagging_px4_vehicle_outside_the_safe_radius(name):
         return np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]])
 
     def evading(t, p, v):
-        return avoid.evade_moving(path(t, p, v), p, start + t * v_b, v_b, r_safe + 2.0, 5.0, 0.8)
+        return oracle.evade(path(t, p, v), p, start + t * v_b, v_b, r_safe + 2.0, 5.0, 0.8)
 
     for cmd, inside in ((path, True), (evading, False)):
         pos, obs = _fly_px4(cmd, np.zeros((1, 2)), np.array([[5.0, 0.0]]), 30.0, (start, v_b))
@@ -436,7 +425,7 @@ def test_evasion_passes_behind_a_crossing_obstacle_and_right_of_a_head_on_one():
     head-on, where neither edge is behind, it turns right (east, flying north)."""
     def run(name):
         start, v_b = ENCOUNTERS[name]
-        return _fly_px4(lambda t, p, v: avoid.evade_moving(np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]]),
+        return _fly_px4(lambda t, p, v: oracle.evade(np.column_stack([np.full(len(p), 5.0), -0.3 * p[:, 1]]),
                                                            p, start + t * v_b, v_b, 27.0, 5.0, 0.8),
                         np.zeros((1, 2)), np.array([[5.0, 0.0]]), 30.0, (start, v_b))
 
@@ -456,7 +445,7 @@ def test_the_separation_guard_stops_two_vehicles_that_are_not_neighbours():
             want = np.array([[5.0, 0.0], [-5.0, 0.0]])
             if not guard:
                 return want
-            return avoid.braking_guard(want, p, v, p, np.full(2, 6.0), 0.25 * 5.0, 0.8, obs_vel=v)
+            return oracle.brake(want, p, v, p, np.full(2, 6.0), 0.25 * 5.0, 0.8, obs_vel=v)
         return c
 
     for guard in (False, True):
@@ -475,7 +464,7 @@ def test_the_separation_guard_stops_two_vehicles_that_are_not_neighbours():
 def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenario, field, value, gain, expect):
     """The paper's printed readings (docs/paper-reading.md §8) and the layers added to it are chosen in the
     mission's control section; each reaches Gains, and with it the compiled simulation
-    (test_the_compiled_step_equals_the_numpy_step_on_random_states covers the numpy twin)."""
+    (tests/test_kernel_equivalence.py holds the compiled laws to the oracle under each)."""
     import json
     from pathlib import Path
 

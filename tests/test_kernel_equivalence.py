@@ -1,11 +1,12 @@
-"""The compiled control step (gcs.control._kernel) against the numpy one (gcs.control.step),
-and proof that the comparison catches a change to either side.
+"""The compiled control step and tracking stage (gcs.control._kernel, the product's only
+implementation) against the numpy oracle written from the paper and docs
+(tests/oracle/control.py), and proof that the comparison catches a change to either side.
 
 The states are random swarms plus cases aimed at every branch: the progress search's
 window edges, the path's end, far off the path, each obstacle kind near and inside its
 radii, two vehicles closing, every cap binding, and the degenerate states where a floor
 decides. Then every constant the kernel imports (found from its source) is
-changed on the numpy side only, and each gain and switch on the compiled side only, and
+changed on the oracle's side only, and each gain and switch on the compiled side only, and
 the comparison must fail for every one of them (a mutation test of the equivalence test).
 """
 
@@ -17,11 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.control import _kernel, avoid, pathfollow, step
+from gcs.control import _kernel, avoid, pathfollow
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step
+from gcs.control.track import track
 from gcs.mission import geometry
 from gcs.planning.formation import follower_tables
 from gcs.planning.hermite import HermitePath
+from tests.oracle import control as oracle
 
 ATOL = 1e-9
 LEADER = HermitePath.through(np.array([[0.0, 0.0], [60.0, 40.0], [150.0, 60.0], [220.0, 160.0]]))
@@ -30,7 +33,8 @@ TABLES = follower_tables(LEADER, OFFSETS)
 N_S = TABLES.points_m.shape[1]
 BASE = dict(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, coord_gain_1_m=1.0, rep_b=1.0,
             rep_c_m=5.0, rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=50.0, mov_c_m=10.0,
-            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5, catch_up_1_s=0.5, join_kp=0.5)
+            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5, catch_up_1_s=0.5, join_kp=0.5, track_kp=0.8,
+            track_ki_1_s=0.4)
 # the settings each case runs under: (method, rule, turn, guard, evade, speed rule, separation)
 CONFIGS = (("improved", "front", "behind", True, True, "shared_rate", 6.0),
            ("improved", "printed", "printed", False, False, "shared_rate", 0.0),
@@ -267,22 +271,42 @@ def _differs(a, b) -> bool:
     return not np.array_equal(a[1].idx, b[1].idx) or any(not np.allclose(x, y, atol=ATOL, rtol=0) for x, y in pairs)
 
 
+def _tracking_calls(v_out, case):
+    """The tracking stage's inputs from a case and its V_out: on the last command at a 50 Hz
+    tick (the slew binds), on V_out itself at 1 s (it does not: the integral moves), and on a
+    stop (V_out under MIN_SPEED_M_S: the whole velocity tracked), every third sample stale."""
+    n = len(v_out)
+    integ, fresh = np.linspace(-0.6, 0.6, n), np.arange(n) % 3 != 2
+    vel = case["vel"]
+    return [(v_out, vel, integ, case["st"].v_out_m_s, 0.02, fresh), (v_out, vel, integ, v_out, 1.0, fresh),
+            (0.01 * v_out, vel, integ, 0.01 * v_out, 1.0, fresh)]
+
+
+def _tracking_differs(v_out, case, g, g_kernel) -> bool:
+    for v, vel, integ, sp_prev, dt, fresh in _tracking_calls(v_out, case):
+        want = oracle.track(v, vel, integ, sp_prev, g, dt, fresh)
+        got = track(v, vel, integ, sp_prev, g_kernel, dt, fresh)
+        if any(not np.allclose(x, y, atol=ATOL, rtol=0) for x, y in zip(want, got, strict=True)):
+            return True
+    return False
+
+
 def first_mismatch(kernel_gains=lambda g: g, cases=CASES):
-    """The first (case, config) where the compiled step differs from the numpy one, or
-    None. kernel_gains maps the numpy step's gains to the compiled step's."""
+    """The first (case, config) where the compiled step or tracking stage differs from the
+    oracle, or None. kernel_gains maps the oracle's gains to the compiled side's."""
     for case in cases:
         for config in CONFIGS:
             method, g = _gains(config, case["gains"])
             args = (case["t_s"], case["pos"], case["vel"], case["st"], case["tables"], case["obs"])
             rest = (case["adj"], case["offsets"], case["leader"], 0.02, method)
-            want = control_step(*args, g, *rest, backend="numpy")
-            got = control_step(*args, kernel_gains(g), *rest, backend="compiled")
-            if _differs(got, want):
+            want = oracle.step(*args, g, *rest)
+            got = control_step(*args, kernel_gains(g), *rest)
+            if _differs(got, want) or _tracking_differs(want[0], case, g, kernel_gains(g)):
                 return case["name"], config
     return None
 
 
-def test_the_compiled_step_equals_the_numpy_step_on_every_case():
+def test_the_compiled_step_equals_the_oracle_on_every_case():
     assert first_mismatch() is None
 
 
@@ -290,7 +314,7 @@ def test_the_aimed_cases_reach_their_branches():
     """Each aimed case puts the state where its name says (else a mutation test could pass by luck)."""
     by = {c["name"]: c for c in CASES}
     c = by["window ahead: found 220 samples on"]
-    idx, _ = pathfollow.nearest(TABLES.points_m, c["pos"], c["st"].idx)
+    idx, _ = oracle.progress(TABLES.points_m, c["pos"], c["st"].idx)
     assert 200 < idx[0] - c["st"].idx[0] < pathfollow.AHEAD_SAMPLES
     c = by["static obstacle: inside the gap"]
     gap = np.linalg.norm(c["pos"][1] - c["obs"].static_centre_m[0]) - c["obs"].static_r_min_m[0]
@@ -347,18 +371,22 @@ def test_a_constant_changed_on_one_side_is_caught(monkeypatch, module, name):
     pytest.fail(f"{module.__name__}.{name} changed to each of {tried} went unnoticed: add a case that reaches it")
 
 
-# branches of the numpy step, changed: the arrival taper scaled, a cap dropped, a rule's turn reversed
-def _scaled_taper(tables, pos, remaining, v_d, g, f=step.arrival):
+# branches of the oracle, changed: the arrival taper scaled, a cap dropped, a rule's turn reversed
+def _scaled_taper(tables, pos, remaining, v_d, g, f=oracle.home_in):
     v, taper = f(tables, pos, remaining, v_d, g)
     return v, np.minimum(1.5 * taper, 1.0)
 
 
-BRANCHES = {"the arrival taper x 1.5": (step, "arrival", _scaled_taper),
-            "no speed band": (step, "speed_band", lambda v, lo, hi: v),
-            "no rate limit": (step, "rate_limit", lambda v, prev, dv: v),
-            "the 90-degree turn reversed": (avoid, "rotate", lambda v, deg, f=avoid.rotate: f(v, -deg)),
-            "no evasion": (avoid, "evade_moving", lambda v, *a: v),
-            "traditional: the slot 1 % farther": (step, "from_sf", lambda d, t, f=step.from_sf: f(d, t) * 1.01)}
+def _farther_slots(v_d, pos, vel, offsets, *rest, f=oracle.traditional_reference):
+    return f(v_d, pos, vel, offsets * 1.01, *rest)
+
+
+BRANCHES = {"the arrival taper x 1.5": (oracle, "home_in", _scaled_taper),
+            "no speed band": (oracle, "band", lambda v, lo, hi: v),
+            "no rate limit": (oracle, "rate_limit", lambda v, prev, dv: v),
+            "the 90-degree turn reversed": (oracle, "turned", lambda v, deg, f=oracle.turned: f(v, -deg)),
+            "no evasion": (oracle, "evade", lambda v, *a: v),
+            "traditional: the slot 1 % farther": (oracle, "traditional_reference", _farther_slots)}
 
 
 @pytest.mark.parametrize("what", BRANCHES)
@@ -368,8 +396,7 @@ def test_a_branch_changed_on_one_side_is_caught(monkeypatch, what):
     assert first_mismatch() is not None, f"{what} went unnoticed"
 
 
-# every gain and switch the step reads, changed for the compiled side only
-TRACKING_ONLY = {"track_kp", "track_ki_1_s", "track_slew_m_s2", "track_max_m_s"}   # gcs.control.track's (test_sim)
+# every gain and switch the step and the tracking stage read, changed for the compiled side only
 SWAPS = {"moving_rule": {"front": "printed", "printed": "front"},
          "moving_turn": {"behind": "printed", "printed": "behind"},
          "speed_rule": {"shared_rate": "constant", "constant": "shared_rate"}}
@@ -386,7 +413,7 @@ def _mutated(name):
     return change
 
 
-@pytest.mark.parametrize("name", [f.name for f in fields(Gains) if f.name not in TRACKING_ONLY])
+@pytest.mark.parametrize("name", [f.name for f in fields(Gains)])
 def test_a_gain_changed_on_one_side_is_caught(name):
     assert first_mismatch(_mutated(name)) is not None, f"{name} changed in the kernel only went unnoticed"
 

@@ -144,13 +144,15 @@ def test_cli_sim_json_and_plots(tmp_path):
 
 @pytest.mark.parametrize("method, rate, vehicle", [("improved", None, "px4"), ("traditional", None, "px4"),
                                                    ("improved", 1000.0, "px4"), ("improved", None, "paper")])
-def test_the_compiled_simulation_is_the_numpy_one(paper_mission, method, rate, vehicle):
-    """gcs.sim._kernel against the Python loop over px4wire.physics.step and the numpy
-    control step: the same noise draws, the re-plan at 20 s, every recorded series."""
+def test_the_compiled_simulation_is_the_numpy_oracles(paper_mission, method, rate, vehicle):
+    """gcs.sim._kernel against the oracle's loop (tests/oracle/sim.py: px4wire.physics.step
+    and the numpy control tick): the same noise draws, the re-plan at 20 s, every recorded series."""
+    from tests.oracle import sim as oracle_sim
+
     # 22 s (past the re-plan) on a 4 ms physics step, or 1 s at a 1 kHz control rate on the paper's 1 ms
     dur, dt = (22.0, 0.004) if rate is None else (1.0, None)
-    a = simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur, backend="numpy",
-                 vehicle=vehicle)
+    a = oracle_sim.simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur,
+                            vehicle=vehicle)
     b = simulate(paper_mission, method, seed=5, control_rate_hz=rate, dt_s=dt, duration_s=dur, vehicle=vehicle)
     assert a.events == b.events and len(a.tables) == len(b.tables)
     for key in ("t_s", "pos_m", "vel_m_s", "cmd_m_s", "zeta_m", "cross_m", "moving_m", "avoid_m_s",

@@ -12,8 +12,8 @@ import pytest
 from matplotlib.path import Path as MplPath
 
 from gcs import mission, safety
-from gcs.control import avoid
-from gcs.control.step import Obstacles
+from gcs.control import _kernel
+from gcs.control.step import Gains, Obstacles
 from gcs.errors import MissionError
 from gcs.io import geo
 from gcs.mission import frames
@@ -23,6 +23,7 @@ from gcs.planning.grid import build_grid
 from gcs.sim.metrics import clearances
 from gcs.ui.web.scene import scene
 from tests.conftest import ROOT
+from tests.oracle import control as oracle
 from tests.test_geometry import brute_distance, random_polygon
 
 CITY = ROOT / "missions" / "scenarios" / "city_block.json"
@@ -119,13 +120,16 @@ def test_the_controller_feels_a_polygon_as_eq21_at_its_boundary_distance():
                           threat_weight=1.0, polygon_m=tuple(map(tuple, poly)))
     obs = Obstacles.of([ob], [], clearance_m=2.0)
     pos = np.random.default_rng(1).uniform(-50, 50, (200, 2))
-    centre, shift = obs.static_seen_from(pos)
-    force = avoid.obstacle_repulsion(pos, centre, obs.static_r_min_m + shift, obs.static_r_max_m + shift, 1.0, 10.0)
+    g = Gains(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, rep_b=1.0, rep_c_m=5.0,
+              rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=1.0, mov_c_m=10.0, leak_tau_s=1.0,
+              mass_factor=1.0, kp_traditional=0.5)
+    k = obs.contiguous()
+    force = np.array([_kernel.obstacle_repulsion(float(p[0]), float(p[1]), k, g.record[0], np.inf) for p in pos])
     for p, f in zip(pos, force):
         b, inside, q = brute_distance(tuple(p), [tuple(v) for v in poly])
         d = -b if inside else b
         way = (np.subtract(p, q) / max(b, 1e-12)) * (-1.0 if inside else 1.0)
-        expect = avoid.repulsion(way[None] * 100.0, 100.0 - d + 4.0, 100.0 - d + 25.0, 1.0, 10.0)[0]   # eq. 21
+        expect = oracle.field(way[None] * 100.0, 100.0 - d + 4.0, 100.0 - d + 25.0, 1.0, 10.0)[0]   # eq. 21
         np.testing.assert_allclose(f, expect, rtol=1e-6, atol=1e-9)
         if 4.0 < d < 25.0:
             assert f @ way > 0                                               # pushed out, the right way

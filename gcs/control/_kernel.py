@@ -1,17 +1,18 @@
-"""gcs.control.step compiled (numba, cached on disk), function for function.
+"""The control laws, compiled (numba, cached on disk): the only implementation the product
+runs (gcs fly through gcs.control.step and .track, gcs sim from gcs.sim._kernel).
 
-Each function here has the name of the numpy function it mirrors (gcs.control.step,
-.pathfollow, .avoid, .coordinate, gcs.planning.formation) and works on one vehicle (scalars) where
-the numpy one works on all of them (arrays); every constant is the numpy module's, imported,
-never written twice (the annotations are for readers and mypy; numba types the
-functions itself). The kernels take typed records: the gains as a (1,) record of
-step.GAINS_DTYPE (fields by name), the paths as step.KernelPaths, the obstacles as
-step.Obstacles, the controller state and diagnostics as step.CtrlState and step.Diag.
-gcs.control.step is the one to read against the paper; tests/test_kernel_equivalence.py
-holds the two together, and shows that it catches a change to one side.
+Each function works on one vehicle (scalars) or loops over them, and cites the equation or
+docs section it implements. The constants are imported from the modules that document
+them (gcs.control.avoid, .pathfollow, .coordinate, .step, .track, gcs.mission.geometry,
+gcs.planning.formation), never written here (the annotations are for readers and mypy;
+numba types the functions itself). The kernels take typed records: the gains as a (1,)
+record of step.GAINS_DTYPE (fields by name), the paths as step.KernelPaths, the
+obstacles as step.Obstacles, the controller state and diagnostics as step.CtrlState and
+step.Diag.
 
-A per-tick call from Python costs about as much as numpy's dispatch on one array, so
-gcs fly runs the compiled step too; gcs.sim._kernel calls it from compiled code.
+tests/oracle/control.py is the same tick in numpy, written from the paper and the docs for
+reading; tests/test_kernel_equivalence.py holds the two together, and shows that it catches
+a change to any constant, branch or gain on one side.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from gcs.control.step import (
     KernelPaths,
     Obstacles,
 )
+from gcs.control.track import MIN_SPEED_M_S as TRACK_MIN_SPEED_M_S
 from gcs.mission.geometry import VIRTUAL_MIN_M
 from gcs.planning.formation import DEGREE_FLOOR
 
@@ -56,7 +58,7 @@ use_versioned_cache("control")          # before the first @njit: a cache folder
 
 @njit(cache=True, inline="always")
 def cap_norm(x: float, y: float, limit: float) -> tuple[float, float]:
-    """(x, y) scaled down to a norm of at most limit (avoid.cap_norm)."""
+    """(x, y) scaled down to a norm of at most limit."""
     n = math.sqrt(x * x + y * y)
     s = min(1.0, limit / max(n, EPS))
     return x * s, y * s
@@ -64,7 +66,7 @@ def cap_norm(x: float, y: float, limit: float) -> tuple[float, float]:
 
 @njit(cache=True, inline="always")
 def repulsion(dx: float, dy: float, r_min: float, r_max: float, b: float, c: float) -> tuple[float, float]:
-    """eq. 21's force on a vehicle at offset (dx, dy) from a source (avoid.repulsion)."""
+    """eq. 21's force on a vehicle at offset (dx, dy) from a source (docs/paper-reading.md §8)."""
     d = math.sqrt(dx * dx + dy * dy)
     if d >= r_max:
         return 0.0, 0.0
@@ -76,7 +78,7 @@ def repulsion(dx: float, dy: float, r_min: float, r_max: float, b: float, c: flo
 @njit(cache=True)
 def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, cap: float, near_start: np.ndarray,
                       near: np.ndarray) -> tuple[float, float]:
-    """eq. 22 on vehicle i: its neighbours' forces, each capped (avoid.vehicle_repulsion),
+    """eq. 22 on vehicle i: its neighbours' forces, each capped (docs/paper-reading.md §8),
     over the vehicles near it (near[near_start[i]:near_start[i + 1]], ascending: every one
     within rep_r_max, beyond which the force is exactly 0, so the sum is the all-pairs one)."""
     fx, fy = 0.0, 0.0
@@ -154,7 +156,7 @@ def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
 def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response_max: float) -> tuple[float, float, float, float]:
     """(reach, bound, u0x, u0y): beyond reach the separation guard (braking_guard between
     two vehicles) is exactly the identity for any command u within `bound` of the swarm's
-    mean velocity u0, whatever the two vehicles' velocities (avoid.braking_guard): the
+    mean velocity u0, whatever the two vehicles' velocities (docs/avoidance.md §2): the
     closing speed |u - vel_j| is at most bound + dj, dj the largest velocity's distance
     from u0, and the gap shrinks over the response time by at most 2 dj; so past the
     safe radius, that shrink and the stopping distance at bound + dj, braking allows
@@ -192,7 +194,7 @@ def brake_over(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g
 def separation_guard(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g: Any, response: float,
                      near_start: np.ndarray, near: np.ndarray, bound: float, u0x: float,
                      u0y: float) -> tuple[float, float]:
-    """The separation part of step.guard for vehicle i, over the vehicles near it in
+    """The separation part of the guard (docs/avoidance.md §3) for vehicle i, over the vehicles near it in
     ascending order (near_lists at separation_reach): the all-pairs result, since those
     not visited are beyond the reach where the guard is the identity, while the command
     stays within the bound of u0 (separation_reach); should it not (each brake can add
@@ -244,7 +246,7 @@ def static_seen(px: float, py: float, obs: Obstacles, k: int) -> tuple[float, fl
 
 @njit(cache=True)
 def obstacle_repulsion(px: float, py: float, obs: Obstacles, g: Any, cap: float) -> tuple[float, float]:
-    """The static obstacles' forces on a vehicle at (px, py), each capped (avoid.obstacle_repulsion)."""
+    """The static obstacles' forces on a vehicle at (px, py), each capped (eq. 21-22)."""
     fx, fy = 0.0, 0.0
     for k in range(static_count(obs)):
         cx, cy, shift = static_seen(px, py, obs, k)
@@ -259,7 +261,7 @@ def obstacle_repulsion(px: float, py: float, obs: Obstacles, g: Any, cap: float)
 @njit(cache=True, inline="always")
 def predicted_offset(dx: float, dy: float, wx: float, wy: float, horizon_s: float) -> tuple[float, float]:
     """The offset (dx, dy) at closest approach within horizon_s, relative velocity (wx, wy)
-    (avoid.predicted_offset)."""
+    (section 3.2's path prediction)."""
     if horizon_s <= 0:
         return dx, dy
     tc = min(max(-(dx * wx + dy * wy) / max(wx * wx + wy * wy, EPS), 0.0), horizon_s)
@@ -270,7 +272,7 @@ def predicted_offset(dx: float, dy: float, wx: float, wy: float, horizon_s: floa
 def moving_obstacle_rule(ux: float, uy: float, vrx: float, vry: float, bx: float, by: float, tx: float, ty: float,
                          g: Any) -> tuple[float, float]:
     """eq. 23-24 on the repulsion (ux, uy) of an obstacle moving at (bx, by), for a vehicle
-    commanding (vrx, vry) whose target lies along (tx, ty) from the obstacle (avoid.moving_obstacle_rule)."""
+    commanding (vrx, vry) whose target lies along (tx, ty) from the obstacle (eq. 23-24, docs/paper-reading.md §8)."""
     c2 = ux * by - uy * bx
     if g.printed_rule:
         apply = (vrx * uy - vry * ux) * c2 <= 0.0
@@ -289,7 +291,7 @@ def moving_obstacle_rule(ux: float, uy: float, vrx: float, vry: float, bx: float
 @njit(cache=True, inline="always")
 def braking_guard(vx: float, vy: float, dx: float, dy: float, ox: float, oy: float, vlx: float, vly: float, r: float,
                   a_b: float, response: float, recover: float) -> tuple[float, float]:
-    """avoid.braking_guard for one vehicle commanding (vx, vy), flying (vlx, vly), at
+    """The braking guard (docs/avoidance.md §2) for one vehicle commanding (vx, vy), flying (vlx, vly), at
     offset (dx, dy) from one source moving at (ox, oy) with safe radius r."""
     d = max(math.sqrt(dx * dx + dy * dy), EPS)
     nx, ny = dx / d, dy / d
@@ -300,22 +302,47 @@ def braking_guard(vx: float, vy: float, dx: float, dy: float, ox: float, oy: flo
     return vx + ex * nx, vy + ex * ny
 
 
-@njit(cache=True)
-def evade_moving(vx: float, vy: float, dx: float, dy: float, bx: float, by: float, r_m: float, a_max: float,
-                 response: float) -> tuple[float, float]:
-    """avoid.evade_moving for one vehicle commanding (vx, vy) at offset (dx, dy) from a
-    moving obstacle with velocity (bx, by) and safe radius r_m."""
+@njit(cache=True, inline="always")
+def conflict(vx: float, vy: float, dx: float, dy: float, bx: float, by: float, r_m: float, a_max: float,
+             response: float) -> tuple[bool, float]:
+    """(whether a conflict is predicted, the radius r it is judged on) for one vehicle
+    commanding (vx, vy) at offset (dx, dy) from a moving obstacle with velocity (bx, by) and
+    safe radius r_m: the relative track's closest approach passes inside r = r_m + EVADE_LAG
+    response |w| within the horizon response + 2 |w| / a_max + r / |w| (docs/avoidance.md §1)."""
     wx, wy = vx - bx, vy - by
     ww = wx * wx + wy * wy
     if ww <= EVADE_STILL_M2_S2:
-        return vx, vy
+        return False, r_m
     wn = math.sqrt(ww)
     r = r_m + EVADE_LAG * response * wn
     t = max(-(dx * wx + dy * wy) / max(ww, EPS), 0.0)
     mx, my = dx + t * wx, dy + t * wy
     wc = max(wn, EVADE_MIN_CLOSING_M_S)
-    if math.sqrt(mx * mx + my * my) >= r or t > response + 2.0 * wc / a_max + r / wc:   # avoid.evasion_horizon_s
+    return not (math.sqrt(mx * mx + my * my) >= r or t > response + 2.0 * wc / a_max + r / wc), r
+
+
+@njit(cache=True)
+def conflicts(vel: np.ndarray, pos: np.ndarray, centre: np.ndarray, bx: float, by: float, r_m: float, a_max: float,
+              response: float) -> np.ndarray:
+    """(N,) bool: conflict() for each of N vehicles flying vel (N, 2) from pos (N, 2)
+    against an obstacle at centre (N, 2) moving at (bx, by); gcs.sim.metrics's encounters."""
+    out = np.zeros(vel.shape[0], np.bool_)
+    for i in range(vel.shape[0]):
+        out[i] = conflict(vel[i, 0], vel[i, 1], pos[i, 0] - centre[i, 0], pos[i, 1] - centre[i, 1], bx, by, r_m, a_max,
+                          response)[0]
+    return out
+
+
+@njit(cache=True)
+def evade_moving(vx: float, vy: float, dx: float, dy: float, bx: float, by: float, r_m: float, a_max: float,
+                 response: float) -> tuple[float, float]:
+    """One vehicle commanding (vx, vy) at offset (dx, dy) from a moving obstacle with
+    velocity (bx, by) and safe radius r_m: on a predicted conflict, its relative velocity
+    put on the collision cone's edge that passes behind (docs/avoidance.md §1)."""
+    hit, r = conflict(vx, vy, dx, dy, bx, by, r_m, a_max, response)
+    if not hit:
         return vx, vy
+    wx, wy = vx - bx, vy - by
     dist = max(math.sqrt(dx * dx + dy * dy), EPS)
     if dist <= r:                                             # inside: the approach taken out
         ox, oy = dx / dist, dy / dist
@@ -351,7 +378,7 @@ def evade_moving(vx: float, vy: float, dx: float, dy: float, bx: float, by: floa
 @njit(cache=True)
 def nearest(points: np.ndarray, i: int, px: float, py: float, idx0: int) -> tuple[int, float]:
     """(sample, distance m) of vehicle i's path nearest (px, py), searched from idx0
-    BACK_SAMPLES back to AHEAD_SAMPLES ahead (pathfollow.nearest)."""
+    BACK_SAMPLES back to AHEAD_SAMPLES ahead (docs/paper-reading.md §7)."""
     n_s = points.shape[1]
     best, bk = np.inf, 0
     for j in range(-BACK_SAMPLES, AHEAD_SAMPLES):
@@ -366,7 +393,7 @@ def nearest(points: np.ndarray, i: int, px: float, py: float, idx0: int) -> tupl
 @njit(cache=True)
 def l1_reference(points: np.ndarray, i: int, px: float, py: float, k0: int, cross: float,
                  l1_m: float) -> tuple[float, float]:
-    """Vehicle i's L1 reference point (pathfollow.l1_reference)."""
+    """Vehicle i's L1 reference point (docs/paper-reading.md §7)."""
     n_s = points.shape[1]
     kref = min(k0 + AHEAD_SAMPLES - 1, n_s - 1)
     for j in range(AHEAD_SAMPLES):
@@ -382,7 +409,7 @@ def l1_reference(points: np.ndarray, i: int, px: float, py: float, k0: int, cros
 
 @njit(cache=True)
 def l1_course_rate(course: float, speed: float, px: float, py: float, rx: float, ry: float, a_max: float) -> float:
-    """d(course)/dt from the L1 law (eq. 17, pathfollow.l1_course_rate)."""
+    """d(course)/dt from the L1 law (eq. 17, docs/paper-reading.md §7)."""
     lx, ly = rx - px, ry - py
     l1_len = max(math.sqrt(lx * lx + ly * ly), L1_MIN_M)
     x = math.atan2(ly, lx) - course
@@ -434,10 +461,10 @@ def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets:
 def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, g: Any, leader: bool,
                cross: float, catch_up: float) -> tuple[float, float]:
     """V_r along V_d: eq. 19 at the formation's pace with the catch-up term, the leader's
-    speed-up scaled by the pace, a floor off the path (coordinate.coordinate)."""
+    speed-up scaled by the pace, a floor off the path (eq. 19, docs/paper-reading.md §7)."""
     sp = math.sqrt(vdx * vdx + vdy * vdy)
     pace = g.pace
-    f = 2.0 / (1.0 + math.exp(-g.coord_gain_1_m * along_error_m)) - 1.0   # coordinate.sigmoid
+    f = 2.0 / (1.0 + math.exp(-g.coord_gain_1_m * along_error_m)) - 1.0   # eq. 19's f
     extra = catch_up * max(abs(along_error_m) - CATCH_FREE_M, 0.0)
     if f > 0.0:
         change = -(delta_v * f + extra)
@@ -455,7 +482,7 @@ def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, g: 
 
 @njit(cache=True)
 def desired_speed(paths: KernelPaths, i: int, k: int, g: Any) -> tuple[float, float]:
-    """(|V_d| m/s, path remaining m) of vehicle i at sample k (step.desired_speed)."""
+    """(|V_d| m/s, path remaining m) of vehicle i at sample k (eq. 18, docs/paper-reading.md §5)."""
     n_s = paths.s_m.shape[0]
     remaining = paths.s_m[n_s - 1] - paths.s_m[k]
     speed = g.v_des * g.speed_scale * min(max(remaining / g.arrive_m, 0.0), 1.0)
@@ -468,7 +495,7 @@ def desired_speed(paths: KernelPaths, i: int, k: int, g: Any) -> tuple[float, fl
 @njit(cache=True)
 def arrival(paths: KernelPaths, i: int, px: float, py: float, remaining: float, vdx: float, vdy: float,
             g: Any) -> tuple[float, float, float]:
-    """(V_d north, east, taper) of vehicle i (step.arrival)."""
+    """(V_d north, east, taper) of vehicle i (the arrival, docs/paper-reading.md §7)."""
     if remaining >= g.arrive_m:
         return vdx, vdy, 1.0
     n_s = paths.points_m.shape[1]
@@ -485,7 +512,7 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
                        cross: np.ndarray, remaining: np.ndarray, paths: KernelPaths, kl: int, out_vr: np.ndarray,
                        out_heading: np.ndarray) -> None:
     """V_r (n, 2) into out_vr, the held leader heading (n,) into out_heading: eq. 19's
-    coordinator or the traditional baseline (step.reference_velocity)."""
+    coordinator or the traditional baseline (eq. 19; the baseline, docs/paper-reading.md §10)."""
     n = pos.shape[0]
     vlx, vly = vel[leader, 0], vel[leader, 1]
     held = math.atan2(vly, vlx) if math.sqrt(vlx * vlx + vly * vly) > TRADITIONAL_HEADING_MIN_M_S else heading[leader]
@@ -514,7 +541,7 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
 @njit(cache=True)
 def avoidance_acc(i: int, t: float, pos: np.ndarray, vr: np.ndarray, ref: np.ndarray, taper: float, obs: Obstacles,
                   g: Any, adjacency: np.ndarray, near_start: np.ndarray, near: np.ndarray) -> tuple[float, float]:
-    """Vehicle i's avoidance acceleration (eq. 20-25, step.avoidance_acc)."""
+    """Vehicle i's avoidance acceleration (eq. 20-25)."""
     cap = g.a_max * g.mass_factor
     fx, fy = vehicle_repulsion(i, pos, adjacency, g, cap, near_start, near)   # eq. 22
     ox, oy = obstacle_repulsion(pos[i, 0], pos[i, 1], obs, g, cap)
@@ -534,7 +561,7 @@ def avoidance_acc(i: int, t: float, pos: np.ndarray, vr: np.ndarray, ref: np.nda
 
 @njit(cache=True, inline="always")
 def speed_band(vx: float, vy: float, v_min: float, v_max: float) -> tuple[float, float]:
-    """(vx, vy) scaled into v_min <= |v| <= v_max (eq. 25, step.speed_band)."""
+    """(vx, vy) scaled into v_min <= |v| <= v_max (eq. 25)."""
     s = math.sqrt(vx * vx + vy * vy)
     scale = v_max / max(s, EPS) if s > v_max else 1.0
     if s < v_min and s > EPS:
@@ -545,7 +572,7 @@ def speed_band(vx: float, vy: float, v_min: float, v_max: float) -> tuple[float,
 @njit(cache=True)
 def guard_world(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Any,
                 response: float) -> tuple[float, float]:
-    """step.guard's first part for vehicle i commanding (vx, vy), whose velocity response
+    """The guard's first part (docs/avoidance.md §2) for vehicle i commanding (vx, vy), whose velocity response
     time is response: every static obstacle, every moving one relative to its velocity
     (separation_guard does the other vehicles)."""
     a_obs = OBSTACLE_BRAKE_FRACTION * g.a_max
@@ -562,9 +589,44 @@ def guard_world(i: int, vx: float, vy: float, t: float, pos: np.ndarray, vel: np
 
 
 @njit(cache=True)
+def track_kernel(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, gains: np.ndarray, dt: float,
+                 fresh: np.ndarray, sp: np.ndarray) -> None:
+    """gcs.control.track's PI loop on the speed along V_out, in place: sp (n, 2) the last
+    setpoint, then the new one; integ (n,) updated; fresh (n,) bool, whose velocity sample
+    is fresh (a stale one gets no correction and holds its integral)."""
+    g = gains[0]
+    kp, ki, v_max, slew, c_max = g.track_kp, g.track_ki_1_s, g.v_max, g.track_slew_m_s2, g.track_max_m_s
+    for i in range(v_out.shape[0]):
+        speed = math.sqrt(v_out[i, 0] ** 2 + v_out[i, 1] ** 2)
+        moving = speed > TRACK_MIN_SPEED_M_S
+        ux, uy = (v_out[i, 0] / speed, v_out[i, 1] / speed) if moving else (0.0, 0.0)
+        err = speed - (vel[i, 0] * ux + vel[i, 1] * uy) if moving else 0.0
+        raw = kp * err + integ[i]
+        corr = min(max(raw, -c_max), c_max)
+        held = raw != corr or not moving
+        if not fresh[i]:                                               # an old velocity winds the loop up
+            corr, held = 0.0, True
+        x, y = v_out[i, 0] + corr * ux, v_out[i, 1] + corr * uy
+        if not moving and fresh[i]:                                    # a stop: the whole vector, P only
+            ex, ey = cap_norm(kp * (v_out[i, 0] - vel[i, 0]), kp * (v_out[i, 1] - vel[i, 1]), c_max)
+            x, y = v_out[i, 0] + ex, v_out[i, 1] + ey
+        s = math.sqrt(x * x + y * y)
+        over = s > v_max
+        if over:
+            x, y = x * (v_max / s), y * (v_max / s)
+        sx, sy = x - sp[i, 0], y - sp[i, 1]
+        step = math.sqrt(sx * sx + sy * sy)
+        f = min(1.0, slew * dt / max(step, EPS))
+        if not (held or over or step > slew * dt):                    # held while any limit binds
+            integ[i] += ki * err * dt
+        sp[i, 0] += sx * f
+        sp[i, 1] += sy * f
+
+
+@njit(cache=True)
 def guard_kernel(t: float, pos: np.ndarray, vel: np.ndarray, v: np.ndarray, obs: Obstacles, gains: np.ndarray,
                  response: np.ndarray) -> None:
-    """step.guard on v (n, 2) in place, response (n,) each vehicle's response time (the
+    """The braking guards (docs/avoidance.md §2-3) on v (n, 2) in place, response (n,) each vehicle's response time (the
     caller checks the guard switch)."""
     g = gains[0]
     for i in range(v.shape[0]):
@@ -579,7 +641,7 @@ def guard_kernel(t: float, pos: np.ndarray, vel: np.ndarray, v: np.ndarray, obs:
 
 @njit(cache=True, inline="always")
 def rate_limit(vx: float, vy: float, px: float, py: float, dv_max: float) -> tuple[float, float]:
-    """(vx, vy) moved from the last command (px, py) by at most dv_max (step.rate_limit)."""
+    """(vx, vy) moved from the last command (px, py) by at most dv_max (|dV_out/dt| <= a_max)."""
     dx, dy = cap_norm(vx - px, vy - py, dv_max)
     return px + dx, py + dy
 
@@ -629,7 +691,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
         if g.guard:
             vx, vy = guard_world(i, vx, vy, t, pos, vel, obs, g, g.response_s)
         v[i, 0], v[i, 1] = vx, vy
-    if g.guard and g.separation_m > 0.0:                                      # step.guard's vehicles
+    if g.guard and g.separation_m > 0.0:                                      # the separation guard
         reach, bound, u0x, u0y = separation_reach(vel, v, g, g.response_s)
         sep_start, sep_near = near_lists(pos, reach)
         for i in range(n):

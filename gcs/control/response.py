@@ -1,6 +1,6 @@
 """Each vehicle's velocity response, fitted in flight (not in the paper).
 
-The braking guard (gcs.control.avoid.braking_guard) looks one response time ahead:
+The braking guard (docs/avoidance.md §2) looks one response time ahead:
 control.response_s, 0.8 s, what the controller was tuned with on the PX4-like model. A
 real vehicle can be slower (a heavier airframe, a payload, lower MPC_XY_VEL_P_ACC), and
 then the guard brakes late. So gcs fly fits each vehicle's response while it flies, as

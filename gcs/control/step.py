@@ -1,8 +1,12 @@
 """One control tick for the whole swarm: V_out for every vehicle (eq. 17-25, docs/paper-reading.md §7-10).
 
-control_step is a pure function of (time, measured state arrays, controller state, path
-tables, obstacles, gains) with no per-vehicle Python loop; gcs.sim and gcs fly both call
-it. Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED frame.
+The laws' inputs (Gains, Obstacles, the controller state CtrlState, the path tables as
+KernelPaths) and the calls into their one implementation, the compiled kernel
+(gcs.control._kernel): control_step is a pure function of (time, measured state arrays,
+controller state, path tables, obstacles, gains); gcs.sim and gcs fly both call it.
+Shapes: n vehicles, positions and velocities (n, 2) in the mission's NED frame.
+tests/oracle/control.py is the same tick written in numpy from the paper and docs, which
+the kernel is held to.
 """
 
 from __future__ import annotations
@@ -14,11 +18,8 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from gcs.control import avoid
-from gcs.control.coordinate import coordinate
-from gcs.control.pathfollow import l1_course_rate, l1_reference, nearest
 from gcs.mission import geometry
-from gcs.planning.formation import PathTables, formation_error, from_sf, planned_offsets
+from gcs.planning.formation import PathTables
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, MovingObstacle, Obstacle
@@ -28,7 +29,7 @@ METHODS = ("improved", "traditional")
 # (5 m/s2 at 5 m/s) add to a ramp, and the safety monitor judges a_max (docs/safety.md)
 TRACK_SLEW_FRACTION = 0.8
 SEPARATION_MARGIN_M = 1.0      # the separation guard stops this far outside safety.min_separation_m
-OBSTACLE_BRAKE_FRACTION = 0.5  # the guard brakes for an obstacle at this fraction of a_max (avoid.braking_guard)
+OBSTACLE_BRAKE_FRACTION = 0.5  # the guard brakes for an obstacle at this fraction of a_max (docs/avoidance.md §2)
 SEPARATION_BRAKE_FRACTION = 0.25  # and for another vehicle at this: both brake, each half of it
 
 
@@ -54,18 +55,18 @@ class Gains:
     kp_traditional: float          # the baseline's position gain (docs/paper-reading.md §10)
     predict_s: float = 2.0         # path prediction for moving obstacles (section 3.2), s; 0: none
     arrive_m: float = 10.0         # speed tapers to zero over the last arrive_m of the path
-    moving_rule: str = "front"     # eq. 23 reading, see avoid.moving_obstacle_rule
-    guard: bool = True             # braking guard on static obstacles (avoid.braking_guard)
+    moving_rule: str = "front"     # eq. 23 reading, docs/paper-reading.md §8
+    guard: bool = True             # braking guard on static obstacles (docs/avoidance.md §2)
     speed_rule: str = "shared_rate"  # |V_d| before the coordinator: v_des * ds_i/ds ("shared_rate"), or v_des
     response_s: float = 0.8        # the vehicles' velocity response time, for the guard
     track_kp: float = 0.0          # velocity tracking around the vehicle's loop (gcs.control.track)
     track_ki_1_s: float = 0.0
     track_slew_m_s2: float = 4.0   # the setpoint's slew limit: a margin under a_max, which the monitor checks
     track_max_m_s: float = 3.0     # the tracking correction's authority
-    evade: bool = True             # predicted conflicts with moving obstacles evaded (avoid.evade_moving)
-    moving_turn: str = "behind"    # eq. 24 reading, see avoid.moving_obstacle_rule
+    evade: bool = True             # predicted conflicts with moving obstacles evaded (docs/avoidance.md §1)
+    moving_turn: str = "behind"    # eq. 24 reading, docs/paper-reading.md §8
     separation_m: float = 6.0      # the braking guard between every pair of vehicles (0: off)
-    guard_recover_1_s: float = 2.0  # the guard's outward command per m inside its gap (avoid.braking_guard)
+    guard_recover_1_s: float = 2.0  # the guard's outward command per m inside its gap (docs/avoidance.md §2)
     speed_scale: float = 1.0       # the formation's speed (V_d and the coordinator's dv) as a fraction of
                                    # the plan's: gcs fly ramps it to zero to stop on the paths, avoidance on
     catch_up_1_s: float = 0.0      # the coordinator's proportional term beyond coordinate.CATCH_FREE_M (0: eq. 19)
@@ -214,7 +215,12 @@ def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray, l1_m: fl
     d2 = np.sum((tables.points_m - pos[:, None, :]) ** 2, axis=-1)
     idx = np.argmin(d2, axis=1)
     cross = np.sqrt(d2[np.arange(len(pos)), idx])
-    to_ref = l1_reference(tables.points_m, pos, idx, cross, l1_m) - pos
+    from gcs.control._kernel import l1_reference
+
+    points = np.ascontiguousarray(tables.points_m, float)
+    ref = np.array([l1_reference(points, i, float(pos[i, 0]), float(pos[i, 1]), int(idx[i]), float(cross[i]), l1_m)
+                    for i in range(len(pos))]).reshape(-1, 2)
+    to_ref = ref - pos
     moving = np.linalg.norm(vel, axis=1) > MOVING_START_M_S
     course = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(to_ref[:, 1], to_ref[:, 0]))
     t_plan = tables.leader.tangent(tables.leader.u_at(tables.s_m[idx]))   # (n, 2) the route's at each progress
@@ -230,67 +236,25 @@ def resync(tables: PathTables, pos: np.ndarray, st: CtrlState) -> CtrlState:
 
 def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: PathTables,
                  obs: Obstacles, g: Gains, adjacency: np.ndarray, offsets_sf_m: np.ndarray, leader: int,
-                 dt_s: float, method: str = "improved",
-                 backend: str = "compiled") -> tuple[np.ndarray, CtrlState, Diag]:
-    """V_out (n, 2) for every vehicle, the next controller state and diagnostics.
-    backend "compiled" runs gcs.control._kernel (the same laws, compiled, function for
-    function); "numpy" runs the expression below, which is the one to read against the paper."""
+                 dt_s: float, method: str = "improved") -> tuple[np.ndarray, CtrlState, Diag]:
+    """V_out (n, 2) for every vehicle, the next controller state and diagnostics, from the
+    compiled laws (gcs.control._kernel.control_kernel; tests/oracle/control.py is the same
+    tick in numpy, written from the paper and docs, that the kernel is tested against).
+    The tick: L1 path following (eq. 17-18), the formation error (eq. 15-16), the
+    coordinator (eq. 19), the avoidance field with the 90-degree rule (eq. 20-24), eq. 25's
+    leaky integral, the conflict prediction and braking guards (docs/avoidance.md), eq. 25's
+    speed band and the acceleration limit."""
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r} (expected one of {', '.join(METHODS)})")
-    if backend == "compiled":
-        return _compiled_step(t_s, pos, vel, st, tables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method)
-    idx, cross_m = nearest(tables.points_m, pos, st.idx)
-    speed, remaining = desired_speed(tables, idx, g)
-    ref = l1_reference(tables.points_m, pos, idx, cross_m, g.l1_m)
-    course = st.course_rad + l1_course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s   # eq. 17-18
-    v_d = speed[:, None] * np.stack([np.cos(course), np.sin(course)], axis=1)
-    v_d, taper = arrival(tables, pos, remaining, v_d, g)
-    t_lead = tables.tangents[leader, idx[leader]]
-    slot = tables.points_m[np.arange(len(pos)), idx[leader]]               # each path's point at the leader's s
-    zeta = formation_error(pos, pos[leader], t_lead, planned_offsets(slot, leader, t_lead), adjacency)  # eq. 15-16
-    v_r, heading = reference_velocity(v_d, zeta, pos, vel, offsets_sf_m, leader, taper, g, method == "traditional",
-                                      st.lead_heading_rad, cross_m, remaining, slot)
-    acc = avoidance_acc(t_s, pos, v_r, ref, taper, obs, g, adjacency)
-    w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s      # eq. 25's integral, with a leak
-    v_out = v_r + w                                                         # eq. 25
-    if g.evade:                 # predicted conflicts with moving obstacles, each in turn (not in the paper)
-        centres = obs.moving_at(t_s)
-        for j in range(len(centres)):
-            v_out = avoid.evade_moving(v_out, pos, centres[j], obs.moving_vel_m_s[j], obs.moving_r_min_m[j],
-                                       g.a_max, g.response_s)
-    v_out = speed_band(v_out, g.v_min, g.v_max)                             # eq. 25: |V_out| in (v_min, v_max)
-    v_out = guard(t_s, v_out, pos, vel, obs, g, backend="numpy")
-    v_out = rate_limit(v_out, st.v_out_m_s, g.a_max * dt_s)                 # |dV_out/dt| <= a_max
-    return v_out, CtrlState(idx, course, w, v_out, heading), Diag(zeta, cross_m, ref)
+    from gcs.control._kernel import control_kernel
 
-
-def desired_speed(tables: PathTables, idx: np.ndarray, g: Gains) -> tuple[np.ndarray, np.ndarray]:
-    """(|V_d| (n,) m/s, path remaining (n,) m) at progress idx (n,): v_des, tapered to zero
-    over the last arrive_m; under speed_rule "shared_rate" times each path's rate, the
-    speed that moves the shared parameter with the leader's (docs/paper-reading.md §5,
-    eq. 13: an outside follower runs faster through a turn, an inside one slower), in eq. 18's band."""
-    remaining = tables.s_m[-1] - tables.s_m[idx]
-    speed = g.v_des * g.speed_scale * np.clip(remaining / g.arrive_m, 0.0, 1.0)   # stop at the goal
-    if g.speed_rule == "shared_rate":
-        band = np.clip(tables.rate[np.arange(len(idx)), idx], (g.v_min + g.delta_v) / g.v_des,
-                       (g.v_max - g.delta_v) / g.v_des)
-        speed = speed * band
-    return speed, remaining
-
-
-def arrival(tables: PathTables, pos: np.ndarray, remaining: np.ndarray, v_d: np.ndarray,
-            g: Gains) -> tuple[np.ndarray, np.ndarray]:
-    """(V_d (n, 2), taper (n,) in [0, 1]). Not in the paper: within arrive_m of its path's
-    end each vehicle flies straight at the end point, speed in proportion to the distance,
-    so an overshoot (PX4's lag stopped the leader 9 m past the goal) is flown back; the
-    taper fades the coordinator and the static fields with it, since every path's end is
-    that vehicle's slot at the goal."""
-    to_end = tables.points_m[:, -1] - pos
-    d_end = np.linalg.norm(to_end, axis=1)
-    arriving = remaining < g.arrive_m
-    taper = np.where(arriving, np.clip(d_end / g.arrive_m, 0.0, 1.0), 1.0)
-    home = (g.v_des * g.speed_scale * taper / np.maximum(d_end, avoid.EPS))[:, None] * to_end
-    return np.where(arriving[:, None], home, v_d), taper
+    n = len(pos)
+    out = empty_state(n)
+    diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
+    control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), typed_state(st),
+                   *kernel_inputs(tables, obs, g), method == "traditional", np.ascontiguousarray(adjacency, float),
+                   np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s), out, diag)
+    return out.v_out_m_s, out, diag
 
 
 # the baseline reads the leader's heading from its velocity only above this speed, and holds the
@@ -298,110 +262,30 @@ def arrival(tables: PathTables, pos: np.ndarray, remaining: np.ndarray, v_d: np.
 # from it spun the baseline's followers round a leader hovering at the goal (26-55 m "error at the end")
 TRADITIONAL_HEADING_MIN_M_S = 1.0
 JOIN_FREE_M = 1.0         # a follower this close to its slot flies eq. 19 alone;
-JOIN_SPAN_M = 3.0         # this much farther it flies at its slot (reference_velocity)
-
-
-def reference_velocity(v_d: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets_sf_m: np.ndarray,
-                       leader: int, taper: np.ndarray, g: Gains, traditional: bool,
-                       heading_rad: np.ndarray, cross_m: np.ndarray, remaining_m: np.ndarray,
-                       slot_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(V_r (n, 2), the held leader heading (n,)): the coordinator on the along-track
-    formation error at the formation's pace (eq. 19), or the traditional baseline
-    (docs/paper-reading.md §10): followers chase the leader's position plus the offset
-    rotated by the leader's heading (its velocity's, held while it is slow); no shared path,
-    no consensus; its leader flies V_d at the same pace. cross_m (n,): each vehicle's distance
-    to its path; remaining_m (n,): its path left: the catch-up term is off within arrive_m of
-    the end, where V_d flies at the slot itself (arrival) and can point back along the path;
-    slot_m (n, 2): each vehicle's path point at the leader's path parameter. Joining (not in
-    the paper): a follower more than JOIN_FREE_M from that slot blends, over JOIN_SPAN_M, to
-    pace V_d + join_kp (slot - p), flying at its slot as the baseline flies at its own, so
-    that a formation that starts apart gathers as fast (g.join_kp = 0: eq. 19 alone)."""
-    speed_l = np.linalg.norm(vel[leader])
-    held = np.arctan2(vel[leader, 1], vel[leader, 0]) if speed_l > TRADITIONAL_HEADING_MIN_M_S else heading_rad[leader]
-    heading = np.full(len(pos), held)
-    if not traditional:
-        v_r = coordinate(v_d, zeta[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m, g.pace,  # eq. 19
-                         leader, cross_m, g.catch_up_1_s * (remaining_m >= g.arrive_m), g.v_max)
-        to_slot = slot_m - pos
-        w = np.clip((np.linalg.norm(to_slot, axis=1) - JOIN_FREE_M) / JOIN_SPAN_M, 0.0, 1.0) * (g.join_kp > 0.0)
-        w[leader] = 0.0
-        join = g.pace * v_d + g.join_kp * to_slot
-        return (1.0 - w)[:, None] * v_r + w[:, None] * join, heading
-    lam = np.array([np.cos(held), np.sin(held)])
-    slot = pos[leader] + from_sf(offsets_sf_m[:, :2], lam[None])
-    v_r = vel[leader][None] + g.kp_traditional * (slot - pos)
-    v_r[leader] = g.pace * v_d[leader]
-    return v_r, heading
-
-
-def avoidance_acc(t_s: float, pos: np.ndarray, v_r: np.ndarray, ref: np.ndarray, taper: np.ndarray, obs: Obstacles,
-                  g: Gains, adjacency: np.ndarray) -> np.ndarray:
-    """The avoidance acceleration (n, 2) of eq. 20-25: each source's force capped at a_max
-    f_m before the sum (docs/paper-reading.md §8), the sum over f_m capped at a_max."""
-    cap = g.a_max * g.mass_factor
-    force = avoid.vehicle_repulsion(pos, adjacency, g.rep_r_min_m, g.rep_r_max_m, g.rep_b, g.rep_c_m, cap)   # eq. 22
-    # a static obstacle's field fades with the arrival taper (not in the paper): a slot at the
-    # goal inside P1's influence circle held UAV1 1.2 m off it, the field against the arrival
-    # pull; the planned slot is outside every safe radius (pre-arm check) and the guard stays
-    centre, shift = obs.static_seen_from(pos)
-    force += taper[:, None] * avoid.obstacle_repulsion(pos, centre, obs.static_r_min_m + shift,
-                                                       obs.static_r_max_m + shift, g.obs_b, g.obs_c_m, cap)
-    centres = obs.moving_at(t_s)
-    for j in range(len(centres)):                 # a loop over moving obstacles, not vehicles
-        rel = avoid.predicted_offset(pos - centres[j], v_r - obs.moving_vel_m_s[j], g.predict_s)
-        u = avoid.repulsion(rel, obs.moving_r_min_m[j], obs.moving_r_max_m[j], g.mov_b, g.mov_c_m)
-        to_target = ref - centres[j]
-        to_target /= np.maximum(np.linalg.norm(to_target, axis=1, keepdims=True), avoid.EPS)
-        force += avoid.cap_norm(avoid.moving_obstacle_rule(u, v_r, obs.moving_vel_m_s[j], to_target,
-                                                           g.moving_rule, g.moving_turn), cap)  # eq. 23-24
-    return avoid.cap_norm(force / g.mass_factor, g.a_max)
-
-
-def rate_limit(v: np.ndarray, v_prev: np.ndarray, dv_max: float) -> np.ndarray:
-    """v (n, 2) moved from v_prev by at most dv_max (m/s): |dV_out/dt| <= a_max."""
-    return v_prev + avoid.cap_norm(v - v_prev, dv_max)
+JOIN_SPAN_M = 3.0         # this much farther it flies at its slot (the coordinator's joining, §7)
 
 
 def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Gains,
-          backend: str = "compiled", response_s: np.ndarray | None = None) -> np.ndarray:
-    """The braking guards (avoid.braking_guard, docs/avoidance.md; not in the paper) on
-    velocities v (n, 2) of vehicles at pos, flying vel (n, 2): every static obstacle, every
-    moving one (relative to its velocity) and, when g.separation_m > 0, every other vehicle.
-    No-op when g.guard is off. control_step applies it to V_out; gcs fly and gcs sim apply
-    it again to the setpoint after the tracking stage (gcs.control.track), whose speed
-    correction along V_out scales V_out's approach component with it (UAV1 came to 1.4 m
-    of O1's safe radius in sim, 0.6 m on PX4, against the 2.5 m the guard aims at).
-    response_s (n,): each vehicle's response time, s (default g.response_s for all;
-    gcs fly gives a vehicle slower than the model its fitted one, gcs.control.response)."""
+          response_s: np.ndarray | None = None) -> np.ndarray:
+    """The braking guards (docs/avoidance.md §2-3; not in the paper), compiled
+    (gcs.control._kernel.guard_kernel), on velocities v (n, 2) of vehicles at pos, flying
+    vel (n, 2): every static obstacle, every moving one (relative to its velocity) and, when
+    g.separation_m > 0, every other vehicle. No-op when g.guard is off. control_step applies
+    it to V_out; gcs fly and gcs sim apply it again to the setpoint after the tracking stage
+    (gcs.control.track), whose speed correction along V_out scales V_out's approach
+    component with it (UAV1 came to 1.4 m of O1's safe radius in sim, 0.6 m on PX4, against
+    the 2.5 m the guard aims at). response_s (n,): each vehicle's response time, s (default
+    g.response_s for all; gcs fly gives a vehicle slower than the model its fitted one,
+    gcs.control.response)."""
     if not g.guard:
         return v
-    resp = np.full(len(v), g.response_s) if response_s is None else np.asarray(response_s, float)
-    if backend == "compiled":
-        from gcs.control._kernel import guard_kernel
+    from gcs.control._kernel import guard_kernel
 
-        out = np.array(v, float, order="C")
-        guard_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), out,
-                     obs.contiguous(), g.record, resp)
-        return out
-    centres = obs.moving_at(t_s)
-    k = g.guard_recover_1_s
-    a_obs, a_sep = OBSTACLE_BRAKE_FRACTION * g.a_max, SEPARATION_BRAKE_FRACTION * g.a_max
-    centre, shift = obs.static_seen_from(pos)
-    v = avoid.braking_guard(v, pos, vel, centre, obs.static_r_min_m + shift, a_obs, resp, recover_1_s=k)
-    v = avoid.braking_guard(v, pos, vel, centres, obs.moving_r_min_m, a_obs, resp, obs_vel=obs.moving_vel_m_s,
-                            recover_1_s=k)
-    if g.separation_m > 0:      # every pair, neighbours or not (eq. 22 repels neighbours only); each brakes half
-        v = avoid.braking_guard(v, pos, vel, pos, np.full(len(pos), g.separation_m), a_sep, resp, obs_vel=vel,
-                                recover_1_s=k)
-    return v
-
-
-def speed_band(v: np.ndarray, v_min: float, v_max: float) -> np.ndarray:
-    """v (n, 2) scaled into v_min <= |v| <= v_max (eq. 25); a zero vector stays zero."""
-    s = np.linalg.norm(v, axis=1, keepdims=True)
-    scale = np.where(s > v_max, v_max / np.maximum(s, avoid.EPS), 1.0)
-    scale = np.where((s < v_min) & (s > avoid.EPS), v_min / np.maximum(s, avoid.EPS), scale)
-    return v * scale
+    resp = np.full(len(v), g.response_s) if response_s is None else np.ascontiguousarray(response_s, float)
+    out = np.array(v, float, order="C")
+    guard_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), out,
+                 obs.contiguous(), g.record, resp)
+    return out
 
 
 def empty_state(n: int) -> CtrlState:
@@ -420,16 +304,3 @@ def typed_state(st: CtrlState) -> CtrlState:
 def kernel_inputs(tables: PathTables, obs: Obstacles, g: Gains) -> tuple[KernelPaths, Obstacles, np.ndarray]:
     """The paths, obstacles and gains as the compiled kernels take them (typed records)."""
     return KernelPaths.of(tables), obs.contiguous(), g.record
-
-
-def _compiled_step(t_s, pos, vel, st, tables: PathTables, obs, g, adjacency, offsets_sf_m, leader, dt_s, method):
-    from gcs.control._kernel import control_kernel
-
-    n = len(pos)
-    out = empty_state(n)
-    diag = Diag(np.empty((n, 2)), np.empty(n), np.empty((n, 2)))
-    state = typed_state(st)
-    control_kernel(float(t_s), np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float), state,
-                   *kernel_inputs(tables, obs, g), method == "traditional", np.ascontiguousarray(adjacency, float),
-                   np.ascontiguousarray(offsets_sf_m[:, :2], float), leader, float(dt_s), out, diag)
-    return out.v_out_m_s, out, diag

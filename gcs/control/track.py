@@ -24,8 +24,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gcs.control.avoid import EPS, cap_norm
-
 if TYPE_CHECKING:
     from gcs.control.step import Gains
 
@@ -37,30 +35,14 @@ def track(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, sp_prev: np.nda
     """(setpoint (n, 2), next integral (n,)) for V_out (n, 2), measured velocity vel
     (n, 2) and the last setpoint sp_prev (n, 2); gains g.track_kp, g.track_ki_1_s, caps
     g.track_max_m_s and g.v_max, slew g.track_slew_m_s2 (gcs.control.step.Gains); fresh
-    (n,) bool: whose velocity sample is fresh (default all). Gains of zero send V_out, slewed."""
-    speed = np.linalg.norm(v_out, axis=1)
-    moving = speed > MIN_SPEED_M_S
-    u = np.where(moving[:, None], v_out / np.where(moving, speed, 1.0)[:, None], 0.0)
-    err = np.where(moving, speed - np.sum(vel * u, axis=1), 0.0)
-    raw = g.track_kp * err + integ
-    corr = np.clip(raw, -g.track_max_m_s, g.track_max_m_s)
-    held = (raw != corr) | ~moving
-    if fresh is not None:
-        stale = ~np.asarray(fresh, bool)
-        corr, held = np.where(stale, 0.0, corr), held | stale
-    sp = v_out + corr[:, None] * u
-    # V_out too small to give a direction (a stop): the whole velocity is tracked, P only;
-    # else PX4's integrator, wound up against drag, creeps the vehicle on for seconds
-    still = ~moving if fresh is None else ~moving & ~stale
-    stop = cap_norm(g.track_kp * (v_out - vel), g.track_max_m_s)
-    sp = np.where(still[:, None], v_out + stop, sp)
-    s = np.linalg.norm(sp, axis=1)
-    over = s > g.v_max
-    sp = np.where(over[:, None], sp * (g.v_max / np.maximum(s, EPS))[:, None], sp)
-    step = sp - sp_prev
-    n = np.linalg.norm(step, axis=1)
-    slewed = n > g.track_slew_m_s2 * dt_s
-    sp = sp_prev + step * np.minimum(1.0, g.track_slew_m_s2 * dt_s / np.maximum(n, EPS))[:, None]
-    integ = np.where(held | over | slewed, integ, integ + g.track_ki_1_s * err * dt_s)
-    return sp, integ
+    (n,) bool: whose velocity sample is fresh (default all). Gains of zero send V_out,
+    slewed. Compiled (gcs.control._kernel.track_kernel), the loop gcs.sim runs too."""
+    from gcs.control._kernel import track_kernel
 
+    n = len(v_out)
+    sp = np.array(sp_prev, float, order="C")
+    out_i = np.array(integ, float, order="C")
+    ok = np.ones(n, np.bool_) if fresh is None else np.ascontiguousarray(fresh, np.bool_)
+    track_kernel(np.ascontiguousarray(v_out, float), np.ascontiguousarray(vel, float), out_i, g.record, float(dt_s),
+                 ok, sp)
+    return sp, out_i

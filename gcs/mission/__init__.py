@@ -140,7 +140,7 @@ class ControlParams:
     leak_tau_s: float
     mass_factor: float
     traditional_kp: float
-    obstacle_guard: bool               # braking guard on static obstacles (gcs.control.avoid.braking_guard)
+    obstacle_guard: bool               # braking guard on static obstacles (docs/avoidance.md §2)
     response_s: float                  # the vehicles' velocity response time, s (for the guard)
     speed_rule: str = "shared_rate"    # |V_d|: v_des * ds_i/ds (shared_rate) or v_des (constant), gcs.control.step
     # the controller aims this far outside every safe radius (gcs.control.step.Obstacles)
@@ -148,12 +148,12 @@ class ControlParams:
     track_kp: float = 1.0              # velocity tracking PI around the vehicle's own loop (gcs.control.track)
     track_ki_1_s: float = 1.0
     track_max_m_s: float = 3.0         # the tracking correction's authority, m/s
-    # when eq. 23's 90-degree rule acts: "front" or "printed" (avoid.moving_obstacle_rule)
+    # when eq. 23's 90-degree rule acts: "front" or "printed" (docs/paper-reading.md §8)
     moving_rule: str = "front"
     moving_turn: str = "behind"        # which way it turns: "behind" or "printed" (eq. 24)
-    moving_evasion: bool = True        # predicted conflicts with moving obstacles evaded early (avoid.evade_moving)
+    moving_evasion: bool = True        # predicted conflicts with moving obstacles evaded early (docs/avoidance.md §1)
     separation_guard: bool = True      # braking guard between every pair of vehicles, not only neighbours
-    # outward command per m inside the guard's gap, 1/s (gcs.control.avoid.braking_guard)
+    # outward command per m inside the guard's gap, 1/s (docs/avoidance.md §2)
     guard_recover_1_s: float = 2.0
     # the formation evades as one body (gcs.control.formation_level): "sidestep", "timing" or "off"
     formation_level: str = "sidestep"

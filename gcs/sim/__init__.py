@@ -14,18 +14,15 @@ from gcs.control.step import (
     Diag,
     Gains,
     Obstacles,
-    control_step,
     empty_state,
-    guard,
     initial_state,
     kernel_inputs,
     resync,
     typed_state,
 )
-from gcs.control.track import track
 from gcs.errors import GcsError
 from gcs.mission import Mission
-from gcs.planning.formation import PathTables, formation_error, plan_tables, replan_tables
+from gcs.planning.formation import PathTables, plan_tables, replan_tables
 from gcs.sim.result import SimResult
 from px4wire import physics
 
@@ -44,13 +41,12 @@ def warm(duration_s: float = 1.0) -> float:
 
 
 def simulate(mission: Mission, method: str = "improved", seed: int | None = None, control_rate_hz: float | None = None,
-             dt_s: float | None = None, duration_s: float | None = None, backend: str = "compiled",
-             vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
-             laws: str = "ours") -> SimResult:
+             dt_s: float | None = None, duration_s: float | None = None, vehicle: str = "px4", start: str = "mission",
+             formation_level: str | None = None, laws: str = "ours") -> SimResult:
     """Fly `mission` in process with `method`; control at control_rate_hz (default the
-    mission's), physics every dt_s (default the mission's sim.dt_s, 1 ms; control at control.rate_hz). backend
-    "compiled" runs the loop in gcs.sim._kernel; "numpy" steps px4wire.physics.step and
-    control_step from Python (the reference: the same draws, the same result). vehicle
+    mission's), physics every dt_s (default the mission's sim.dt_s, 1 ms; control at
+    control.rate_hz), in the compiled loop of gcs.sim._kernel (tests/oracle/sim.py is the
+    same loop in numpy, from the same draws, that it is tested against). vehicle
     "px4" (default) flies px4wire.physics' PX4-like model, so that sim predicts flight;
     "paper" the paper's double integrator (eq. 1-2): x' = v, v' = u, |u| <= a_max, |v| <=
     v_max (the mission's), u driving v to V_out within one control period.
@@ -64,6 +60,17 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
     sim.duration_s) is over, whichever comes first: SimResult.arrived_s says which.
     formation_level: the formation-level layer's mode (default the mission's
     control.formation_level; gcs.control.formation_level.MODES)."""
+    run = prepare_run(mission, method, seed, control_rate_hz, dt_s, duration_s, vehicle, start, formation_level, laws)
+    _loop_compiled(run)
+    return run.res
+
+
+def prepare_run(mission: Mission, method: str = "improved", seed: int | None = None,
+                control_rate_hz: float | None = None, dt_s: float | None = None, duration_s: float | None = None,
+                vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
+                laws: str = "ours") -> "_Run":
+    """simulate's set-up, its arguments checked: the run's plan, gains, draws and initial
+    state, before the first step (also the start of the numpy loop in tests/oracle/sim.py)."""
     if vehicle not in ("px4", "paper"):
         raise ValueError(f"unknown vehicle model {vehicle!r} (px4 or paper)")
     if laws not in ("ours", "printed"):
@@ -96,13 +103,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
                sorted(mission.popup_obstacles, key=lambda o: o.known_at_s), vehicle, clearance,
                fl.of_mission(mission, formation_level), max(1, int(round(fl.UPDATE_S * rate))))
     run.state = physics.cruising(run.state, run.vp)
-    if backend == "compiled":
-        _loop_compiled(run)
-    elif backend == "numpy":
-        _loop_numpy(run)
-    else:
-        raise ValueError(f"unknown backend {backend!r} (compiled or numpy)")
-    return run.res
+    return run
 
 
 @dataclass
@@ -189,60 +190,14 @@ class _Run:
         return cst, arrived
 
 
-def _loop_numpy(r: _Run) -> None:
-    n, leader, m = len(r.alt), r.leader, r.mission
-    rec: dict[str, list] = {k: [] for k in ("t", "pos", "vel", "cmd", "zeta", "cross", "moving", "avoid")}
-    max_acc = np.zeros(n)
-    pos_sp = np.column_stack([np.full((n, 2), np.nan), -r.alt])
-    sig_p, sig_v = r.sigmas
-    vp, wind = r.vp, r.wind
-    sp, integ = r.v_out.copy(), np.zeros(n)
-    for k in range(r.steps + 1):
-        t = k * r.dt
-        if k % r.every == 0:
-            r.events_until(t)
-            if (k // r.every) % r.level_every == 0:
-                r.cst, arrived = r.decide(t, r.state.pos_ned_m[:, :2].copy(), r.state.vel_ned_m_s[:, :2].copy(), r.cst)
-                if arrived:
-                    break
-            meas_p = r.state.pos_ned_m[:, :2] + r.rng.normal(0.0, sig_p, (n, 2))
-            meas_v = r.state.vel_ned_m_s[:, :2] + r.rng.normal(0.0, sig_v, (n, 2))
-            r.v_out, r.cst, diag = control_step(t, meas_p, meas_v, r.cst, r.tables, r.obs, r.g, m.adjacency,
-                                                r.offsets, leader, r.every * r.dt, r.method, backend="numpy")
-            true_p = r.state.pos_ned_m[:, :2]
-            rec["t"].append(t)
-            rec["pos"].append(true_p.copy())
-            rec["vel"].append(r.state.vel_ned_m_s[:, :2].copy())
-            rec["cmd"].append(r.v_out.copy())
-            rec["zeta"].append(formation_error(true_p, true_p[leader], r.tables.tangents[leader, r.cst.idx[leader]],
-                                               r.offsets, m.adjacency))
-            rec["cross"].append(diag.cross_track_m.copy())
-            rec["moving"].append(r.obs.moving_at(t))
-            rec["avoid"].append(np.linalg.norm(r.cst.w_avoid_m_s, axis=1))
-            sp, integ = track(r.v_out, meas_v, integ, sp, r.g, r.every * r.dt)      # the setpoint sent,
-            sp = guard(t, sp, meas_p, meas_v, r.obs, r.g, backend="numpy")          # guarded again
-        if k == r.steps:
-            break
-        vel_sp = np.column_stack([sp, np.zeros(n)])
-        new = physics.step(r.state, physics.Command(pos_sp, vel_sp), r.dt, vp, wind_ned_m_s=wind)
-        max_acc = np.maximum(max_acc, np.linalg.norm(new.vel_ned_m_s[:, :2] - r.state.vel_ned_m_s[:, :2], axis=1)
-                             / r.dt)
-        r.state = new
-    res = r.res
-    res.t_s = np.array(rec["t"])
-    for key, attr in (("pos", "pos_m"), ("vel", "vel_m_s"), ("cmd", "cmd_m_s"), ("zeta", "zeta_m"),
-                      ("cross", "cross_m"), ("moving", "moving_m"), ("avoid", "avoid_m_s")):
-        setattr(res, attr, np.array(rec[key]))
-    res.max_accel_m_s2 = max_acc
-
-
 def _loop_compiled(r: _Run) -> None:
     """The same loop in gcs.sim._kernel.run, called once per stretch between events."""
     from gcs.sim import _kernel as _simkernel
 
     n, m = len(r.alt), r.mission
     ticks = r.steps // r.every + 1
-    noise = _simkernel.Noise(r.rng.standard_normal((ticks, 2, n, 2)), *r.sigmas)   # the numpy loop's draws, in order
+    # the draws in the order tests/oracle/sim.py draws them
+    noise = _simkernel.Noise(r.rng.standard_normal((ticks, 2, n, 2)), *r.sigmas)
     res = r.res
     res.t_s, res.cross_m, res.avoid_m_s = np.empty(ticks), np.empty((ticks, n)), np.empty((ticks, n))
     res.pos_m, res.vel_m_s, res.cmd_m_s, res.zeta_m = (np.empty((ticks, n, 2)) for _ in range(4))
@@ -274,7 +229,7 @@ def _loop_compiled(r: _Run) -> None:
             r.events_until(k * r.dt)
             ctrl = _ctrl_arrays(r.cst, ctrl.v_out_m_s)
             continue
-        if k % period == 0 and decided < k:               # the formation level's decision, as the numpy loop's
+        if k % period == 0 and decided < k:               # the formation level's decision
             decided = k
             cst, arrived = r.decide(k * r.dt, body.pos_ned_m[:, :2].copy(), body.vel_ned_m_s[:, :2].copy(), ctrl)
             ctrl = _ctrl_arrays(cst, ctrl.v_out_m_s)

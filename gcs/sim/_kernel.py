@@ -16,10 +16,8 @@ import numpy as np
 from numba import njit
 
 from gcs._jitcache import use_versioned_cache
-from gcs.control._kernel import cap_norm, control_kernel, formation_error, guard_kernel
-from gcs.control.avoid import EPS
+from gcs.control._kernel import cap_norm, control_kernel, formation_error, guard_kernel, track_kernel
 from gcs.control.step import CtrlState, Diag, KernelPaths, Obstacles
-from gcs.control.track import MIN_SPEED_M_S as MIN_TRACK_SPEED
 from px4wire.physics import G_M_S2
 
 if TYPE_CHECKING:
@@ -145,39 +143,6 @@ def physics_step(pos: np.ndarray, vel: np.ndarray, thrust: np.ndarray, vint: np.
 
 
 @njit(cache=True)
-def track_kernel(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, gains: np.ndarray, dt: float,
-                 sp: np.ndarray) -> None:
-    """gcs.control.track.track in place: sp (n, 2) the last setpoint, then the new one;
-    integ (n,) updated."""
-    g = gains[0]
-    kp, ki, v_max, slew, c_max = g.track_kp, g.track_ki_1_s, g.v_max, g.track_slew_m_s2, g.track_max_m_s
-    for i in range(v_out.shape[0]):
-        speed = math.sqrt(v_out[i, 0] ** 2 + v_out[i, 1] ** 2)
-        moving = speed > MIN_TRACK_SPEED
-        ux, uy = (v_out[i, 0] / speed, v_out[i, 1] / speed) if moving else (0.0, 0.0)
-        err = speed - (vel[i, 0] * ux + vel[i, 1] * uy) if moving else 0.0
-        raw = kp * err + integ[i]
-        corr = min(max(raw, -c_max), c_max)
-        held = raw != corr or not moving
-        x, y = v_out[i, 0] + corr * ux, v_out[i, 1] + corr * uy
-        if not moving:                                                 # a stop: the whole vector, P only
-            ex, ey = cap_norm(kp * (v_out[i, 0] - vel[i, 0]), kp * (v_out[i, 1] - vel[i, 1]), c_max)
-            x, y = v_out[i, 0] + ex, v_out[i, 1] + ey
-        s = math.sqrt(x * x + y * y)
-        over = s > v_max
-        if over:
-            x, y = x * (v_max / s), y * (v_max / s)
-        sx, sy = x - sp[i, 0], y - sp[i, 1]
-        step = math.sqrt(sx * sx + sy * sy)
-        f = min(1.0, slew * dt / max(step, EPS))                   # as track's: the same test, the same scale
-        dx, dy = sx * f, sy * f
-        if not (held or over or step > slew * dt):                    # held while any limit binds
-            integ[i] += ki * err * dt
-        sp[i, 0] += dx
-        sp[i, 1] += dy
-
-
-@njit(cache=True)
 def _record(tick: int, t: float, body: Bodies, ctrl: CtrlState, diag: Diag, paths: KernelPaths, obs: Obstacles,
             adjacency: np.ndarray, offsets: np.ndarray, leader: int, trace: Trace) -> None:
     """One row of the trace: the true positions and velocities, V_out, the formation error
@@ -225,6 +190,7 @@ def run(k0: int, k_end: int, plant: Plant, law: Law, body: Bodies, noise: Noise,
     g = gains[0]
     meas_p, meas_v, vx0 = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
     response = np.full(n, g.response_s)          # every simulated vehicle is the model's (gcs.control.response)
+    fresh = np.ones(n, np.bool_)                 # and every sample is fresh (no link in between)
     k = k0
     while k < k_end:
         t = k * dt
@@ -238,8 +204,8 @@ def run(k0: int, k_end: int, plant: Plant, law: Law, body: Bodies, noise: Noise,
             ctrl.w_avoid_m_s[:, :] = scratch.w_avoid_m_s
             ctrl.v_out_m_s[:, :] = scratch.v_out_m_s
             ctrl.lead_heading_rad[:] = scratch.lead_heading_rad
-            track_kernel(ctrl.v_out_m_s, meas_v, body.track_int_m_s, gains, every * dt, body.setpoint_m_s)
-            if g.guard:                                     # the guards again, on the setpoint (step.guard)
+            track_kernel(ctrl.v_out_m_s, meas_v, body.track_int_m_s, gains, every * dt, fresh, body.setpoint_m_s)
+            if g.guard:                                     # the guards again, on the setpoint (docs/avoidance.md §2)
                 guard_kernel(t, meas_p, meas_v, body.setpoint_m_s, obs, gains, response)
             _record(tick, t, body, ctrl, diag, paths, obs, adjacency, offsets, leader, trace)
         if k == steps:

@@ -50,7 +50,7 @@ def steady(res: SimResult, mission: Mission) -> np.ndarray:
     obstacle's influence radius, with the avoidance term (eq. 25's w: the field reaches
     past the influence radius through section 3.2's path prediction, and in overtake held
     the leader 43 m behind a 40 m radius) under AVOID_QUIET_M_S where it was recorded, on
-    no predicted conflict with a moving obstacle (avoid.predicted_conflict on its measured
+    no predicted conflict with a moving obstacle (gcs.control._kernel.conflict on its measured
     velocity: the conflict prediction starts an evasion up to 65 m out, before the
     influence radius; counted as steady, the start of the evasions in cross_90, large_area
     and overtake read as a 1.3-2.7 m "overshoot"), and all of that for the last
@@ -89,8 +89,8 @@ def steady(res: SimResult, mission: Mission) -> np.ndarray:
 
 def _in_conflict(res: SimResult, mission: Mission) -> np.ndarray:
     """(T,) bool: some vehicle, flying its measured velocity, is on a conflict the
-    controller's prediction would evade (gcs.control.avoid.predicted_conflict)."""
-    from gcs.control import avoid
+    controller's prediction would evade (gcs.control._kernel.conflict)."""
+    from gcs.control._kernel import conflicts
     from gcs.control.step import Gains, Obstacles
 
     g, obs = Gains.of(mission), Obstacles.of([], mission.moving_obstacles, mission.control.clearance_m)
@@ -98,8 +98,10 @@ def _in_conflict(res: SimResult, mission: Mission) -> np.ndarray:
     out = np.zeros(T, bool)
     for j in range(len(mission.moving_obstacles)):
         centre = np.repeat(res.moving_m[:, j], n, axis=0)            # (T n, 2), vehicle-major within a sample
-        hit, _ = avoid.predicted_conflict(res.vel_m_s.reshape(-1, 2), res.pos_m.reshape(-1, 2), centre,
-                                          obs.moving_vel_m_s[j], obs.moving_r_min_m[j], g.a_max, g.response_s)
+        vb = obs.moving_vel_m_s[j]
+        vel, pos = (np.ascontiguousarray(a.reshape(-1, 2)) for a in (res.vel_m_s, res.pos_m))
+        hit = conflicts(vel, pos, np.ascontiguousarray(centre), float(vb[0]), float(vb[1]),
+                        float(obs.moving_r_min_m[j]), g.a_max, g.response_s)
         out |= hit.reshape(T, n).any(axis=1)
     return out
 
