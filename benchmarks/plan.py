@@ -70,10 +70,10 @@ def speed_table(sizes: list[int]) -> None:
                          r.expanded)
         weights = np.where(grid.blocked, np.inf, 1.0).astype(np.float32)
         s, g = grid.cell_of(start, "start"), grid.cell_of(goal, "goal")
-        pya = timed(lambda: pyastar2d.astar_path(weights, s, g, allow_diagonal=True), repeat)
+        pya = timed(lambda weights=weights, s=s, g=g: pyastar2d.astar_path(weights, s, g, allow_diagonal=True), repeat)
         # our core on pyastar2d's own cost model (diagonal step 1, Chebyshev heuristic)
         args = (grid.blocked, grid.threat, np.array(s), np.array(g), 1.0, 1.0, 0.0, 0.0, _kernel.CHEBYSHEV, 1.0)
-        same = timed(lambda: _kernel.trace(_kernel.search(*args)[0], np.array(g), n), repeat)
+        same = timed(lambda args=args, g=g, n=n: _kernel.trace(_kernel.search(*args)[0], np.array(g), n), repeat)
         same_rows.append((n, same, pya, _kernel.search(*args)[1]))
         print(f"{n:>5}x{n:<6} {res['plain'][0]:>9.2f} {res['paper'][0]:>9.2f} {res['cost'][0]:>9.2f} {pya:>10.2f}"
               f" {res['paper'][0] / pya:>10.2f} {res['cost'][0] / pya:>9.2f}"

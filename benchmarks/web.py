@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import queue
@@ -59,10 +60,8 @@ def _watch_ws(urlq: queue.Queue, stop: threading.Event) -> str:
             await (await s.get(url + "api/frames")).text()
             async with s.ws_connect(url.replace("http", "ws") + "ws") as ws:
                 while not stop.is_set():
-                    try:
+                    with contextlib.suppress(TimeoutError):
                         await asyncio.wait_for(ws.receive(), 0.5)
-                    except asyncio.TimeoutError:
-                        pass
     asyncio.run(go())
     return "WebSocket client"
 

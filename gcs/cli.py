@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
@@ -147,10 +148,8 @@ def _view(args) -> int:
     from gcs.ui.web.address import parse_address
 
     address = parse_address(args.web or "127.0.0.1:8765")
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(web_run.view(Path(args.run_dir), address, args.web_linger))
-    except KeyboardInterrupt:
-        pass
     return 0
 
 
@@ -363,7 +362,7 @@ def _schema(args) -> int:
         return 0
     files = [f for src in map(Path, args.sources) for f in (sorted(src.rglob("*.json")) if src.is_dir() else [src])]
     docs = [_read_json(f, "the mission") for f in files]
-    for f, d in zip(files, docs):                       # each valid, or its own one-line error
+    for f, d in zip(files, docs, strict=True):                       # each valid, or its own one-line error
         try:
             mission.parse(d)
         except MissionError as e:
@@ -480,24 +479,11 @@ def _fly(args) -> int:
 
     from gcs import mission
     from gcs.flight.fly import Flight
-    from gcs.ui import report
     from gcs.ui.web.address import parse_address
 
-    m = mission.load(args.mission)
+    m = _fly_mission(args)
     # a bad --web stops here, before a run folder exists
     address = None if args.web is None else parse_address(args.web)
-    if args.signing_key:
-        from dataclasses import replace
-
-        m = replace(m, flight=replace(m.flight, signing_key_file=args.signing_key))
-    if args.speed_factor <= 0:
-        raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
-    if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
-        raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
-    from gcs.link import forward
-
-    for url in args.forward:                       # named before anything starts
-        forward.endpoint(url)
     out = Path(args.out) if args.out else Path("runs") / _time.strftime("%Y%m%d-%H%M%S")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -528,9 +514,34 @@ def _fly(args) -> int:
         summary = asyncio.run(go())
     except asyncio.CancelledError:
         raise GcsError(f"interrupted: vehicles left in {m.flight.on_abort}; run folder {out}") from None
-    if "metrics" in summary:
-        if not args.quiet:
-            report.sim_table({"methods": {"flight": summary["metrics"]}}, report.console(), m)
+    return _fly_outcome(summary, args, m, out)
+
+
+def _fly_mission(args):
+    """gcs fly's mission with its options applied, every option checked before anything starts."""
+    from dataclasses import replace
+
+    from gcs import mission
+    from gcs.link import forward
+
+    m = mission.load(args.mission)
+    if args.signing_key:
+        m = replace(m, flight=replace(m.flight, signing_key_file=args.signing_key))
+    if args.speed_factor <= 0:
+        raise GcsError(f"--speed-factor: must be > 0, got {args.speed_factor:g}")
+    if args.speed_factor != 1.0 and any(v.connection != "stub" for v in m.vehicles):
+        raise GcsError("--speed-factor: only for missions flown entirely on the bundled stub")
+    for url in args.forward:                       # named before anything starts
+        forward.endpoint(url)
+    return m
+
+
+def _fly_outcome(summary: dict, args, m, out) -> int:
+    """gcs fly's report and exit code: 0 arrived, 3 not completed, 4 completed but not arrived."""
+    from gcs.ui import report
+
+    if "metrics" in summary and not args.quiet:
+        report.sim_table({"methods": {"flight": summary["metrics"]}}, report.console(), m)
     print(f"run folder: {out}" + ("" if summary["completed"] else " (flight did not complete)"))
     if not summary["completed"]:
         return 3

@@ -52,7 +52,7 @@ class VehicleParams:
     wind_drag_1_s: float = 0.0       # paper model: how strongly wind pushes the vehicle (0: none)
 
     @classmethod
-    def paper(cls, a_max_m_s2: float = 5.0, v_max_m_s: float = 10.0, **kw) -> "VehicleParams":
+    def paper(cls, a_max_m_s2: float = 5.0, v_max_m_s: float = 10.0, **kw) -> VehicleParams:
         return cls(model="paper", a_max_m_s2=a_max_m_s2, v_max_m_s=v_max_m_s, a_max_z_m_s2=3.0, **kw)
 
     @property
@@ -69,7 +69,7 @@ class State:
     vel_int_m_s2: np.ndarray | None = None   # (n, 3) the velocity loop's integral (px4)
 
     @classmethod
-    def at_rest(cls, n: int) -> "State":
+    def at_rest(cls, n: int) -> State:
         return cls(np.zeros((n, 3)), np.zeros((n, 3)))
 
     @property
@@ -86,7 +86,7 @@ class Command:
     vel_sp_ned_m_s: np.ndarray       # (n, 3)
 
     @classmethod
-    def velocity(cls, vel_ned_m_s: np.ndarray) -> "Command":
+    def velocity(cls, vel_ned_m_s: np.ndarray) -> Command:
         v = np.asarray(vel_ned_m_s, float)
         return cls(np.full_like(v, np.nan), v)
 

@@ -28,7 +28,7 @@ def _vehicle_at(spec: str, flag: str, form: str, n: int) -> tuple[int, float, st
     try:
         i, t = int(who), float(when)
     except ValueError:
-        raise SystemExit(f"sitl-stub: error: {flag} {spec!r}: expected {form}")
+        raise SystemExit(f"sitl-stub: error: {flag} {spec!r}: expected {form}") from None
     if not 0 <= i < n:
         raise SystemExit(f"sitl-stub: error: {flag} {spec!r}: no vehicle {i} (0..{n - 1})")
     return i, t, what
@@ -38,7 +38,7 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     try:
         vals = tuple(float(x) for x in text.split(","))
     except ValueError:
-        raise SystemExit(f"sitl-stub: error: {what}: expected {n} comma-separated numbers, got {text!r}")
+        raise SystemExit(f"sitl-stub: error: {what}: expected {n} comma-separated numbers, got {text!r}") from None
     if len(vals) != n:
         raise SystemExit(f"sitl-stub: error: {what}: expected {n} comma-separated numbers, got {text!r}")
     return vals
@@ -50,7 +50,7 @@ def _ports(text: str | None, n: int, what: str) -> list[int] | None:
     try:
         ports = [int(x) for x in text.split(",")]
     except ValueError:
-        raise SystemExit(f"sitl-stub: error: {what}: expected comma-separated port numbers, got {text!r}")
+        raise SystemExit(f"sitl-stub: error: {what}: expected comma-separated port numbers, got {text!r}") from None
     if len(ports) != n or not all(0 <= p <= 65535 for p in ports):
         raise SystemExit(f"sitl-stub: error: {what}: expected {n} ports in 0..65535, got {text!r}")
     return ports
@@ -146,7 +146,7 @@ def config_from_args(a: argparse.Namespace) -> StubConfig:
         try:
             params[name] = float(value)
         except ValueError:
-            raise SystemExit(f"sitl-stub: error: --param {item!r}: expected NAME=NUMBER")
+            raise SystemExit(f"sitl-stub: error: --param {item!r}: expected NAME=NUMBER") from None
     if a.speed_factor <= 0:
         raise SystemExit("sitl-stub: error: --speed-factor: must be > 0")
     if not 0 <= a.loss <= 1:
@@ -174,7 +174,7 @@ def config_from_args(a: argparse.Namespace) -> StubConfig:
         try:
             cfg.signing_key = signing.load_key(a.signing_key)
         except WireError as e:
-            raise SystemExit(f"sitl-stub: error: {e}")
+            raise SystemExit(f"sitl-stub: error: {e}") from None
     return cfg
 
 
@@ -248,7 +248,7 @@ def _injected_faults(a, n: int) -> tuple[dict, dict]:
         try:
             vn, ve = (float(x) for x in vel.split(","))
         except ValueError:
-            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8")
+            raise SystemExit(f"sitl-stub: error: --flyaway {spec!r}: expected I@T:VN,VE, e.g. 0@20:0,-8") from None
         flyaway[i] = (t, vn, ve)
     switch = {}
     for spec in a.mode_switch:

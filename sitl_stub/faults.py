@@ -5,8 +5,8 @@ logic behind it never knows. Times are simulated seconds from the stub's clock."
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

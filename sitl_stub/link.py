@@ -7,9 +7,10 @@ per link on simulated time, as PX4 keeps rates per link.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -128,10 +129,8 @@ class Link:
         return frame
 
     def flush(self) -> None:
-        try:
+        with contextlib.suppress(OSError):
             self._sink.flush()
-        except OSError:
-            pass
 
     def set_interval(self, msg_id: int, interval_us: float, now: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 stops, 0 restores the default, else the interval."""

@@ -54,7 +54,7 @@ FIT_SCALE = {"MPC_XY_VEL_P_ACC": 2.005 / 1.8, "MPC_XY_VEL_I_ACC": 0.37 / 0.4, "M
              "MPC_TILTMAX_AIR": 41.1 / 45.0}
 
 
-def model_values(table: "ParamTable") -> dict[str, float]:
+def model_values(table: ParamTable) -> dict[str, float]:
     """The VehicleParams fields one vehicle's parameters give (drag from SIH_KDV / SIH_MASS)."""
     out = {f: table[n] * FIT_SCALE.get(n, 1.0) for n, f in MODEL_FIELDS.items()}
     out["drag_1_s"] = table["SIH_KDV"] / max(table["SIH_MASS"], 1e-6)

@@ -57,7 +57,7 @@ class _Endpoint(asyncio.DatagramProtocol):
     later sender, even of garbage, cannot take the telemetry away. Messages from any
     sender are still handled, as PX4 handles them."""
 
-    def __init__(self, server: "StubServer", vehicles: list[Px4Vehicle], peer: tuple[str, int], faults: Faults, rng):
+    def __init__(self, server: StubServer, vehicles: list[Px4Vehicle], peer: tuple[str, int], faults: Faults, rng):
         """vehicles: one, or several on one socket (StubConfig.shared_port: one radio
         carrying several vehicles, each answering what is addressed to it)."""
         self.server, self.vehicles, self.peer = server, vehicles, peer
@@ -67,7 +67,7 @@ class _Endpoint(asyncio.DatagramProtocol):
         self.send_pipe = FaultyPipe(self._sendto, faults, server.now, k, rng) if faults.active else self._sendto
         self.recv_pipe = FaultyPipe(self._deliver, faults, server.now, k, rng) if faults.active else self._deliver
         self.links = [Link(v.sysid, self.send_pipe) for v in vehicles]
-        for v, link in zip(vehicles, self.links):
+        for v, link in zip(vehicles, self.links, strict=True):
             v.links.append(link)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -84,7 +84,7 @@ class _Endpoint(asyncio.DatagramProtocol):
 
     def _deliver(self, data: bytes) -> None:
         now = self.server.now()
-        for vehicle, link in zip(self.vehicles, self.links):   # each takes what is for it (target_system)
+        for vehicle, link in zip(self.vehicles, self.links, strict=True):   # each takes what is for it (target_system)
             for msg in link.feed(data):
                 try:
                     vehicle.on_message(msg, link, now)

@@ -62,6 +62,12 @@ def message(v: Px4Vehicle, mid: int, now: float, frame: TelemetryFrame | None = 
         return mav.MAVLink_global_position_int_message(t_ms, int(ll[0]), int(ll[1]), int(frame.alt_mm[i]),
                                                        int(frame.rel_alt_mm[i]), int(vel[0]), int(vel[1]), int(vel[2]),
                                                        int(frame.heading_cdeg[i]))
+    return _status_message(v, mid, now, frame)
+
+
+def _status_message(v: Px4Vehicle, mid: int, now: float, frame: TelemetryFrame) -> mav.MAVLink_message | None:
+    """message()'s slower streams: GPS, system status, landed state, home, versions."""
+    i, w = v.i, v.world
     if mid == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
         ready = v.ekf_ready(now)
         ll = frame.lat_lon_e7[i]

@@ -115,33 +115,39 @@ def _kill_mid_formation(folder, doc: dict, m, build) -> dict | str:
                 pass
             proc.send_signal(signal.SIGKILL)
             proc.wait(5)
-            t_kill = time.monotonic()
-            left, landed_mode, disarmed, pos = {}, {}, {}, []
-            last_hb = 0.0
-            while time.monotonic() < t_kill + 60 and len(disarmed) < len(m.vehicles):
-                if time.monotonic() - last_hb > 1.0:
-                    watch.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID,
-                                             0, 0, 0)
-                    last_hb = time.monotonic()
-                msg = watch.recv_match(blocking=True, timeout=0.1)
-                if msg is None:
-                    continue
-                s, now = msg.get_srcSystem(), time.monotonic() - t_kill
-                if s not in ids:                              # the other flights' instances share the port
-                    continue
-                kind = msg.get_type()
-                if kind == "HEARTBEAT" and msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
-                    if msg.custom_mode != px4.OFFBOARD_MODE:
-                        left.setdefault(s, now)
-                        landed_mode.setdefault(s, msg.custom_mode)
-                    if not msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
-                        disarmed.setdefault(s, now)
-                elif kind == "STATUSTEXT" and "ailsafe" in msg.text:
-                    left.setdefault(s, now)                   # sent at once; HEARTBEAT only at 1 Hz
-                elif kind == "GLOBAL_POSITION_INT":
-                    pos.append((s, msg.lat * 1e-7, msg.lon * 1e-7))
+            return {"ids": ids, **_after_the_kill(watch, ids, len(m.vehicles))}
         finally:
             if proc.poll() is None:
                 proc.kill()
             watch.close()
-    return {"ids": ids, "left": left, "landed_mode": landed_mode, "disarmed": disarmed, "pos": pos}
+
+
+def _after_the_kill(watch, ids: list[int], n: int) -> dict:
+    """What PX4's GCS link says in the 60 s after the kill (or until all n disarmed): when
+    each of the instances ids left OFFBOARD and for which mode, when it disarmed (s after
+    the kill), and every position heard."""
+    t_kill = time.monotonic()
+    left, landed_mode, disarmed, pos = {}, {}, {}, []
+    last_hb = 0.0
+    while time.monotonic() < t_kill + 60 and len(disarmed) < n:
+        if time.monotonic() - last_hb > 1.0:
+            watch.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            last_hb = time.monotonic()
+        msg = watch.recv_match(blocking=True, timeout=0.1)
+        if msg is None:
+            continue
+        s, now = msg.get_srcSystem(), time.monotonic() - t_kill
+        if s not in ids:                              # the other flights' instances share the port
+            continue
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:
+            if msg.custom_mode != px4.OFFBOARD_MODE:
+                left.setdefault(s, now)
+                landed_mode.setdefault(s, msg.custom_mode)
+            if not msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                disarmed.setdefault(s, now)
+        elif kind == "STATUSTEXT" and "ailsafe" in msg.text:
+            left.setdefault(s, now)                   # sent at once; HEARTBEAT only at 1 Hz
+        elif kind == "GLOBAL_POSITION_INT":
+            pos.append((s, msg.lat * 1e-7, msg.lon * 1e-7))
+    return {"left": left, "landed_mode": landed_mode, "disarmed": disarmed, "pos": pos}

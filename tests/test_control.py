@@ -50,7 +50,7 @@ def test_coordinator_slows_a_vehicle_ahead_and_speeds_one_behind():
     v_r = oracle.coordinated(v_d, np.array([3.0, -3.0, 0.0]), 2.0)
     speeds = np.linalg.norm(v_r, axis=1)
     assert speeds[0] < 5.0 < speeds[1] and speeds[2] == pytest.approx(5.0)
-    assert 3.0 < speeds[0] and speeds[1] < 7.0                             # within (v - dv, v + dv), eq. 19
+    assert speeds[0] > 3.0 and speeds[1] < 7.0                             # within (v - dv, v + dv), eq. 19
     np.testing.assert_allclose(v_r[:, 0] * v_d[:, 1] - v_r[:, 1] * v_d[:, 0], 0.0)   # along V_d
     f = oracle.sigmoid(np.array([-50.0, -1.0, 0.0, 1.0, 50.0]))
     assert f[2] == 0.0 and np.all(np.diff(f) > 0) and np.all(np.abs(f) <= 1.0)

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -246,14 +247,15 @@ def test_the_stub_does_not_outlive_a_killed_ground_station(tmp_path):
         children = subprocess.run(["pgrep", "-f", "sitl_stub.*--exit-with-parent"], capture_output=True,
                                   text=True).stdout.split()
         mine = [int(p) for p in children if os.path.exists(f"/proc/{p}") and
-                open(f"/proc/{p}/stat").read().split()[3] == str(proc.pid)]
+                Path(f"/proc/{p}/stat").read_text().split()[3] == str(proc.pid)]
         assert mine, "no stub child found"
         proc.kill()
         proc.wait(10)
         end = time.monotonic() + 5
         while time.monotonic() < end and any(os.path.exists(f"/proc/{p}") for p in mine):
             time.sleep(0.1)
-        assert not any(os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split()[2] != "Z" for p in mine)
+        assert not any(os.path.exists(f"/proc/{p}") and Path(f"/proc/{p}/stat").read_text().split()[2] != "Z"
+                       for p in mine)
     finally:
         proc.kill()
 

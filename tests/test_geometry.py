@@ -50,7 +50,7 @@ def test_the_signed_distance_and_nearest_point_are_brute_forces(poly):
     vert, first = geometry.cores([poly, np.array([[3.0, -4.0]])])        # a polygon and a point core
     sd = geometry.signed_distance(pts, vert, first)
     q, sd2 = geometry.nearest(pts, vert, first)
-    for p, d, d2, qq in zip(pts, sd, sd2, q):
+    for p, d, d2, qq in zip(pts, sd, sd2, q, strict=True):
         b, inside, q_b = brute_distance(tuple(p), [tuple(v) for v in poly])
         assert d[0] == pytest.approx(-b if inside else b, abs=1e-9)
         assert d2[0] == pytest.approx(d[0], abs=1e-12)
@@ -66,7 +66,7 @@ def test_a_polygon_seen_from_a_vehicle_is_a_circle_with_the_same_distance_and_wa
     vert, first = geometry.cores([poly])
     centre, shift = geometry.virtual_centres(pts, vert, first)
     sd = geometry.signed_distance(pts, vert, first)
-    for p, c, s, d in zip(pts, centre[:, 0], shift[:, 0], sd[:, 0]):
+    for p, c, s, d in zip(pts, centre[:, 0], shift[:, 0], sd[:, 0], strict=True):
         b, inside, q = brute_distance(tuple(p), [tuple(v) for v in poly])
         assert math.hypot(*(p - c)) - s == pytest.approx(d, abs=1e-9)
         out = (p - c) / max(math.hypot(*(p - c)), 1e-12)                   # the circle's way out ...

@@ -28,7 +28,7 @@ def test_sigkill_mid_flight_every_vehicle_leaves_offboard_and_lands_apart(tmp_pa
     ports = [free_udp_port() for _ in range(n)]
     watch_port = free_udp_port()
     watch = mavutil.mavlink_connection(f"udpin:127.0.0.1:{watch_port}", dialect="common")
-    for v, p in zip(paper_doc["vehicles"], ports):
+    for v, p in zip(paper_doc["vehicles"], ports, strict=True):
         v["connection"] = f"udpin:127.0.0.1:{p}"
     mission = tmp_path / "external.json"
     mission.write_text(json.dumps(paper_doc))
@@ -76,7 +76,7 @@ def test_sigkill_mid_flight_every_vehicle_leaves_offboard_and_lands_apart(tmp_pa
         lat0, lon0 = paper_doc["geodetic_origin"]["lat_deg"], paper_doc["geodetic_origin"]["lon_deg"]
         last = {}
         closest = np.inf
-        for t, sysid, lat, lon, alt in pos:
+        for _t, sysid, lat, lon, _alt in pos:
             last[sysid] = np.array(pymap3d.geodetic2ned(lat, lon, 0.0, lat0, lon0, 0.0)[:2])
             if len(last) == n:
                 pts = np.array(list(last.values()))

@@ -17,11 +17,9 @@ POS, SYS = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mav.MAVLINK_MSG_ID_SYS_STATUS
 
 def test_the_loss_is_counted_from_sequence_gaps_across_the_wrap_per_component():
     q = LinkQuality()
-    seq = 0
-    for k in range(500):                     # of every 5 frames the vehicle sends, 2 are lost
-        if k % 5 < 3:
+    for seq in range(500):                   # of every 5 frames the vehicle sends, 2 are lost
+        if seq % 5 < 3:
             q.seen(1, seq % 256, "HEARTBEAT", 0.0)
-        seq += 1
     assert q.loss_fraction() == pytest.approx(0.4, abs=0.01)
     # another component's numbering is its own; a step back (reordered) loses nothing
     q2 = LinkQuality()

@@ -1,5 +1,6 @@
 """gcs.mission: the paper mission loads; every kind of bad input is named by its JSON path."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -23,7 +24,7 @@ def test_paper_mission_loads(paper_mission):
     assert m.sim.dt_s == 0.001 and m.sim.duration_s == 120          # a time limit: the run lasts until it arrives
     assert m.obstacles_known_at(0.0) == m.obstacles
     assert m.obstacles_known_at(1e9)[-1].id == "P1"
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         m.name = "x"  # frozen
 
 

@@ -18,7 +18,7 @@ def test_the_tree_finds_exactly_the_pairs_the_scan_finds(n, side_m, reach_m):
     got, want = neighbours.pairs_within(xy, reach_m), neighbours.all_pairs_within(xy, reach_m)
     assert len(want[0]) > 0 or side_m > 1e3
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
-    assert not any(a == 0 and b == 1 for a, b in zip(*got))
+    assert not any(a == 0 and b == 1 for a, b in zip(*got, strict=True))
 
 
 def test_the_monitor_reports_the_same_separations_as_the_scan_of_every_pair():

@@ -62,7 +62,7 @@ def test_mavsdk_reads_our_plan_as_the_same_zones_and_route(tmp_path):
     want += [(CIRCLE_OUT, c["circle"]["radius"], *_e7(c["circle"]["center"])) for c in plan["geoFence"]["circles"]]
     got = [(f.command, f.param1, f.x, f.y) for f in fence]
     assert len(got) == len(want)
-    for g, w in zip(sorted(got), sorted(want)):
+    for g, w in zip(sorted(got), sorted(want), strict=True):
         # MAVSDK truncates degrees to 1e-7 integers where we round: one unit (1 cm) apart at most
         assert g[:2] == w[:2] and abs(g[2] - w[2]) <= 1 and abs(g[3] - w[3]) <= 1, (g, w)
     m = mission.load(src)
@@ -91,7 +91,7 @@ def test_mavsdk_and_gcs_read_the_same_route_from_mavsdks_own_plans(tmp_path):
     template.write_text(json.dumps({"vehicles": [{"id": "UAV1", "role": "leader", "offset_m": [0, 0, 0]}],
                                     "limits": {"desired_speed_m_s": 1.0, "v_min_m_s": 0, "v_max_m_s": 4,
                                                "a_max_m_s2": 4, "delta_v_m_s": 0.5}}))
-    for name, data in zip(names, reads):
+    for name, data in zip(names, reads, strict=True):
         out_f = tmp_path / f"{name}.json"
         assert cli.main(["import", str(PLANS / name), "--out", str(out_f), "--template", str(template)]) == 0
         m = mission.load(out_f)

@@ -35,7 +35,7 @@ def rise_times_s(v: np.ndarray) -> np.ndarray:
     t, cmd, _ = _trace()
     ch = list(np.flatnonzero(np.any(np.abs(np.diff(cmd, axis=0)) > 1e-6, axis=1)) + 1) + [len(t)]
     out = []
-    for a, b in zip(ch[:-1], ch[1:]):
+    for a, b in zip(ch[:-1], ch[1:], strict=True):
         dv = cmd[a] - cmd[a - 1]
         prog = (v[a:b] - cmd[a - 1]) @ dv / (dv @ dv)
         hit = np.flatnonzero(prog >= 0.632)

@@ -94,7 +94,7 @@ def test_arming_rules_and_auto_disarm(client):
         assert armed and disarmed, f"{c.t.kind}: no arming or disarming text"
         held_s = disarmed[1] - armed[1]
         denied = any(m.text.startswith("Disarming denied") for m in c.since(armed[0], "STATUSTEXT"))
-        assert 4.8 <= held_s and (held_s <= 5.4 or denied), f"{c.t.kind}: disarmed {held_s:.2f} s after arming"
+        assert held_s >= 4.8 and (held_s <= 5.4 or denied), f"{c.t.kind}: disarmed {held_s:.2f} s after arming"
     finally:
         _set_param(c, "COM_DISARM_PRFLT", 10.0)
 
@@ -132,7 +132,7 @@ def test_the_udp_partner_is_latched_from_the_first_datagram(client, target):
         try:
             rogue.recvfrom(65536)
             got += 1
-        except socket.timeout:
+        except TimeoutError:
             pass
     rogue.close()
     assert got == 0, f"{target.kind}: {got} datagrams went to the rogue sender"
@@ -145,7 +145,7 @@ def _param(c: Client, name: str, tries: int = 3):
     for _ in range(tries):
         t0 = time.monotonic()
         c.c.mav.param_request_read_send(c.t.sysid, 1, name.encode(), -1)
-        if c.wait(lambda s: any(p.param_id == name for p in s.since(t0, "PARAM_VALUE")), 1.0):
+        if c.wait(lambda s, t0=t0: any(p.param_id == name for p in s.since(t0, "PARAM_VALUE")), 1.0):
             return [p for p in c.since(t0, "PARAM_VALUE") if p.param_id == name][-1]
     return None
 

@@ -60,16 +60,16 @@ def test_a_mission_round_trips_through_a_qgc_plan(tmp_path, source):
     fence_before = [list(f) for f in m.fence_m] or [[(0, 0), (m.area.size_m[0], 0), m.area.size_m,
                                                      (0, m.area.size_m[1])]]
     assert len(back.fence_m) == len(fence_before)
-    for f0, f1 in zip(fence_before, back.fence_m):
-        for a, b in zip(f0, f1):
+    for f0, f1 in zip(fence_before, back.fence_m, strict=True):
+        for a, b in zip(f0, f1, strict=True):
             assert _metres(_ll(m, a), _ll(back, b)) < 0.01
     before = list(m.obstacles) + list(m.popup_obstacles)
     assert len(back.obstacles) == len(before)
-    for a, b in zip(before, back.obstacles):
+    for a, b in zip(before, back.obstacles, strict=True):
         assert bool(a.polygon_m) == bool(b.polygon_m)
         if a.polygon_m:
             assert len(a.polygon_m) == len(b.polygon_m)
-            assert max(_metres(_ll(m, p), _ll(back, q)) for p, q in zip(a.polygon_m, b.polygon_m)) < 0.01
+            assert max(_metres(_ll(m, p), _ll(back, q)) for p, q in zip(a.polygon_m, b.polygon_m, strict=True)) < 0.01
         else:
             assert _metres(_ll(m, a.center_m), _ll(back, b.center_m)) < 0.01 and b.safe_radius_m == a.safe_radius_m
     assert _metres(_ll(m, m.start_m), _ll(back, back.start_m)) < 0.01
@@ -108,7 +108,7 @@ def test_a_plan_as_qgc_writes_it_imports_into_a_valid_mission(tmp_path):
 
     circles = [c for c in plan["geoFence"]["circles"] if not c["inclusion"]]
     assert len(m.obstacles) == len(circles) == 2
-    for ob, c in zip(m.obstacles, circles):
+    for ob, c in zip(m.obstacles, circles, strict=True):
         np.testing.assert_allclose(ob.center_m, ne(*c["circle"]["center"]), atol=0.01)
         assert ob.safe_radius_m == c["circle"]["radius"]
     assert len(m.fence_m) == 2

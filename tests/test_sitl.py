@@ -53,7 +53,7 @@ def test_swarm_homes_ports_mission_and_stop(tmp_path, paper_mission, paper_doc):
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
     o = paper_mission.geodetic_origin
-    for text, v, (lat, lon, alt) in zip(logs, paper_mission.vehicles, homes_lla(paper_mission)):
+    for text, v, (lat, lon, alt) in zip(logs, paper_mission.vehicles, homes_lla(paper_mission), strict=True):
         got = [float(x) for x in text.split()[1:4]]
         assert got[:2] == pytest.approx([lat, lon], abs=1e-9) and got[2] == pytest.approx(alt, abs=1e-3)  # alt in mm
         n, e, _ = pymap3d.geodetic2ned(got[0], got[1], got[2], o.lat_deg, o.lon_deg, o.alt_m)
@@ -63,9 +63,8 @@ def test_swarm_homes_ports_mission_and_stop(tmp_path, paper_mission, paper_doc):
 def test_an_instance_that_dies_at_start_is_one_error_and_the_rest_are_stopped(tmp_path, paper_mission):
     root = _fake_build(tmp_path, 'if [ "$5" = "1" ]; then echo "boom"; exit 3; fi\nexec sleep 300\n')
     swarm = Px4Swarm(paper_mission, find_px4(str(root)), work_dir=tmp_path / "w", ready_timeout_s=10)
-    with pytest.raises(GcsError, match=r"instance 1 \(UAV2\) died at start \(code 3\): boom"):
-        with swarm:
-            pass
+    with pytest.raises(GcsError, match=r"instance 1 \(UAV2\) died at start \(code 3\): boom"), swarm:
+        pass
     assert not swarm.procs
 
 

@@ -82,7 +82,7 @@ async def _run(n: int, vels):
     await server.start()
     task = asyncio.create_task(server.run())
     try:
-        return await asyncio.gather(*(fly_one(p, *v) for p, v in zip(ports, vels)))
+        return await asyncio.gather(*(fly_one(p, *v) for p, v in zip(ports, vels, strict=True)))
     finally:
         server.stop()
         await task

@@ -17,7 +17,8 @@ def run(state, cmd, seconds, dt=0.004, **kw):
     return state, np.array(speeds), np.array(accs)
 
 
-def airborne(n, alt=10.0, p=VehicleParams()):
+def airborne(n, alt=10.0, p=None):
+    p = VehicleParams() if p is None else p
     s = State.at_rest(n)
     s.pos_ned_m[:, 2] = -alt
     s.vel_ned_m_s[:, 2] = 0.0

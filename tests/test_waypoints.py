@@ -47,7 +47,7 @@ def test_the_route_visits_every_waypoint_in_order_within_the_turn_limit():
     arc, near = _visits(m, plan)
     assert (np.diff(arc) > 0).all()                                   # in order
     stops = np.array([m.start_m] + wps + [m.goal_m])
-    for k, w in enumerate(wps):
+    for k, _w in enumerate(wps):
         a, b = stops[k + 1] - stops[k], stops[k + 2] - stops[k + 1]
         turn = np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b))
         d = min(FLY_BY_RADIUS_FACTOR * m.limits.turn_radius_m * np.tan(turn / 2),

@@ -78,7 +78,7 @@ def test_a_polygon_in_degrees_is_the_same_polygon_in_metres(city):
     metres = np.array(d["obstacles"][0]["polygon_m"])
     lat, lon, _ = frames.ned_to_geodetic(city.geodetic_origin, np.column_stack([metres, np.zeros(len(metres))]))
     d["obstacles"][0] = {**{k: v for k, v in d["obstacles"][0].items() if k != "polygon_m"},
-                         "polygon_deg": [[float(a), float(b)] for a, b in zip(lat, lon)] + [[float(lat[0]),
+                         "polygon_deg": [[float(a), float(b)] for a, b in zip(lat, lon, strict=True)] + [[float(lat[0]),
                                                                                               float(lon[0])]]}
     back = mission.parse(d).obstacles[0]
     assert np.allclose(back.polygon_m, metres, atol=1e-3)                  # the closing vertex dropped
@@ -125,7 +125,7 @@ def test_the_controller_feels_a_polygon_as_eq21_at_its_boundary_distance():
               mass_factor=1.0, kp_traditional=0.5)
     k = obs.contiguous()
     force = np.array([_kernel.obstacle_repulsion(float(p[0]), float(p[1]), k, g.record[0], np.inf) for p in pos])
-    for p, f in zip(pos, force):
+    for p, f in zip(pos, force, strict=True):
         b, inside, q = brute_distance(tuple(p), [tuple(v) for v in poly])
         d = -b if inside else b
         way = (np.subtract(p, q) / max(b, 1e-12)) * (-1.0 if inside else 1.0)

@@ -97,8 +97,9 @@ GRID_FROM = 32          # from this many vehicles the pairwise terms look only a
 GRID_CELLS_PER_VEHICLE = 16   # a swarm more spread than this many cells a vehicle is scanned pair by pair
 
 
+# one compiled pass over the grid: split, it would cost a call per cell on the hot path
 @njit(cache=True)
-def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: C901
     """(start (n + 1,), near (m,)): for each vehicle i, near[start[i]:start[i + 1]] in
     ascending order holds every vehicle within `reach` of it (and some beyond: the 3 x 3
     cells of a uniform grid of cell `reach` round its own), i included. Under GRID_FROM
@@ -274,10 +275,7 @@ def moving_obstacle_rule(ux: float, uy: float, vrx: float, vry: float, bx: float
     """eq. 23-24 on the repulsion (ux, uy) of an obstacle moving at (bx, by), for a vehicle
     commanding (vrx, vry) whose target lies along (tx, ty) from the obstacle (eq. 23-24, docs/paper-reading.md §8)."""
     c2 = ux * by - uy * bx
-    if g.printed_rule:
-        apply = (vrx * uy - vry * ux) * c2 <= 0.0
-    else:
-        apply = ux * bx + uy * by > 0.0
+    apply = (vrx * uy - vry * ux) * c2 <= 0.0 if g.printed_rule else ux * bx + uy * by > 0.0
     if not (apply and math.sqrt(ux * ux + uy * uy) > 0.0):
         return ux, uy
     if g.turn_printed:

@@ -54,7 +54,7 @@ class ResponseFit:
     seen_s: np.ndarray
 
     @classmethod
-    def empty(cls, n: int, rate_hz: float) -> "ResponseFit":
+    def empty(cls, n: int, rate_hz: float) -> ResponseFit:
         h = max(1, int(round(WINDOW_S * rate_hz)))
         z = np.zeros(n)
         return cls(np.zeros((h, n, 2)), np.zeros((h, n, 2)), 0, z, z, z)
@@ -127,4 +127,4 @@ class GuardResponse:
         """{vehicle: {"fitted_s": the fit or None, "guard_s": what its guards count}}."""
         tau = tau_s(self.fit, self.rate_hz)
         return {n: {"fitted_s": None if np.isnan(t) else round(float(t), 3), "guard_s": round(float(g), 3)}
-                for n, t, g in zip(self.names, tau, self.response_s)}
+                for n, t, g in zip(self.names, tau, self.response_s, strict=True)}

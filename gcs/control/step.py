@@ -80,7 +80,7 @@ class Gains:
         if self.moving_turn not in ("behind", "printed"):
             raise ValueError(f"unknown moving-obstacle turn {self.moving_turn!r} (behind or printed)")
 
-    def printed(self) -> "Gains":
+    def printed(self) -> Gains:
         """The paper's laws exactly as printed (docs/paper-reading.md §7-8): no conflict
         prediction, no braking or separation guard, no leak on eq. 25's integral, no arrival
         taper, eq. 23-24 as printed, |V_d| = v_des (eq. 18), eq. 19 with no catch-up term,
@@ -99,7 +99,7 @@ class Gains:
         return rec
 
     @classmethod
-    def of(cls, mission: Mission) -> "Gains":
+    def of(cls, mission: Mission) -> Gains:
         lim, c = mission.limits, mission.control
         r = c.vehicle_repulsion
         return cls(v_des=lim.desired_speed_m_s, v_min=lim.v_min_m_s, v_max=lim.v_max_m_s, a_max=lim.a_max_m_s2,
@@ -141,7 +141,7 @@ class Obstacles(NamedTuple):
     static_first: np.ndarray = _POINTS   # (k + 1,) int: core j is static_centre_m[first[j]:first[j + 1]]
 
     @classmethod
-    def of(cls, static: Iterable[Obstacle], moving: Iterable[MovingObstacle], clearance_m: float = 0.0) -> "Obstacles":
+    def of(cls, static: Iterable[Obstacle], moving: Iterable[MovingObstacle], clearance_m: float = 0.0) -> Obstacles:
         """clearance_m: how far outside every safe radius the controller aims (its R_min is
         the safe radius plus this), so that a lagging vehicle's overshoot stays outside."""
         st, mv = list(static), list(moving)
@@ -166,7 +166,7 @@ class Obstacles(NamedTuple):
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
         return self.moving_start_m + t_s * self.moving_vel_m_s
 
-    def contiguous(self) -> "Obstacles":
+    def contiguous(self) -> Obstacles:
         """Every array C-contiguous float64, as the compiled kernels were compiled for
         (itself when they are, as Obstacles.of makes them)."""
         if all(a.dtype == (np.int64 if k == len(self) - 1 else np.float64) and a.flags.c_contiguous
@@ -201,7 +201,7 @@ class KernelPaths(NamedTuple):
     rate: np.ndarray               # (n, N)
 
     @classmethod
-    def of(cls, tables: PathTables) -> "KernelPaths":
+    def of(cls, tables: PathTables) -> KernelPaths:
         return cls(tables.points_m, tables.tangents, tables.s_m, tables.rate)
 
 

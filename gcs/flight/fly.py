@@ -13,6 +13,7 @@ gcs.flight.vehicle_actions'.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import gc
 import time
 from collections.abc import Callable
@@ -203,10 +204,8 @@ class Flight:
             await self._sleep_mission(1.0)
 
     async def _sleep_mission(self, seconds: float) -> None:
-        try:
+        with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(self.done.wait(), seconds / self.k)
-        except asyncio.TimeoutError:
-            pass
 
     async def _wait_for(self, pred: Callable[[], bool], mission_s: float, what: str | Callable[[], str]) -> None:
         """Until pred() holds, at most mission_s; then GcsError(what), what said at that moment."""
@@ -247,12 +246,13 @@ class Flight:
         self.sup.phase = Phase.CLIMB
         def at_alt() -> list[bool]:
             return [lk.state.pos_ned_m is not None and abs(lk.state.pos_ned_m[2] + a) < 0.5
-                    for lk, a in zip(links, self.alt)]
+                    for lk, a in zip(links, self.alt, strict=True)]
 
         try:
             await self._wait_for(lambda: all(at_alt()), 30.0, "")
         except GcsError:
-            low = [lk.name + ("" if lk.state.armed else " (disarmed)") for lk, ok in zip(links, at_alt()) if not ok]
+            low = [lk.name + ("" if lk.state.armed else " (disarmed)")
+                   for lk, ok in zip(links, at_alt(), strict=True) if not ok]
             raise GcsError(f"climb: {', '.join(low)} did not reach the mission altitude within 30 s") from None
         self.tick.start_formation(tables)
         self.event("formation: flying")
@@ -317,7 +317,7 @@ class Flight:
                 self.lateness_s.append(time.monotonic() - next_t)
                 self._drain_notices()
                 self.tick.tick()
-                for i, (lk, v) in enumerate(zip(self.links, self.tick.v_cmd)):
+                for i, (lk, v) in enumerate(zip(self.links, self.tick.v_cmd, strict=True)):
                     if self.sup.commanded(i):
                         lk.velocity(v)
             next_t += period

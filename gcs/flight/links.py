@@ -60,10 +60,10 @@ async def open_links(mission: Mission, speed_factor: float, tlog: TlogWriter | N
     endpoints = [Endpoint("udpin", "127.0.0.1", 0) if v.connection == "stub" else parse(v.connection)
                  for v in m.vehicles]
     fl = FlightLinks([VehicleLink(v.id, ep, origin, tlog, expect[i], key, link_id=i)
-                      for i, (v, ep) in enumerate(zip(m.vehicles, endpoints))], signed=key is not None)
+                      for i, (v, ep) in enumerate(zip(m.vehicles, endpoints, strict=True))], signed=key is not None)
     try:
         shared: dict[str, list] = {}           # one transport per connection: several vehicles on one radio or port
-        for i, (v, link) in enumerate(zip(m.vehicles, fl.links)):
+        for i, (v, link) in enumerate(zip(m.vehicles, fl.links, strict=True)):
             link.time_scale = speed_factor
             shared.setdefault(v.connection if v.connection != "stub" else f"stub {i}", []).append(link)
         for links in shared.values():

@@ -97,7 +97,8 @@ class Recorder:
 
     # ------------------------------------------------------------ timeseries.csv
     def open_series(self) -> None:
-        series = self._series = open(self.out / "timeseries.csv", "w", newline="")
+        # open for the whole flight, closed by close(): no with-block can span it
+        series = self._series = open(self.out / "timeseries.csv", "w", newline="")  # noqa: SIM115
         self._writer = csv.writer(series)
         self._writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in SERIES_FIELDS])
         series.flush()
@@ -126,7 +127,7 @@ class Recorder:
         fmt = ",".join(["%.4f"] * (block.shape[2] - 2) + ["%.8f", "%.8f"])
         fmt = ",".join([fmt] * n)
         out = self._series
-        for (t_s, phase, *_), values in zip(self._rows, block.reshape(rows, -1).tolist()):
+        for (t_s, phase, *_), values in zip(self._rows, block.reshape(rows, -1).tolist(), strict=True):
             out.write(f"{t_s:.4f},{phase},{fmt % tuple(values)}\r\n")
         self._rows.clear()
         out.flush()

@@ -107,12 +107,12 @@ class Px4Swarm:
     def mission_json(self, source: dict) -> dict:
         """The mission's JSON with every vehicle's connection and sysid filled in."""
         out = json.loads(json.dumps(source))
-        for v, (url, sysid) in zip(out["vehicles"], self.connections()):
+        for v, (url, sysid) in zip(out["vehicles"], self.connections(), strict=True):
             v["connection"], v["sysid"] = url, sysid
         return out
 
     def start(self) -> None:
-        for k, (lat, lon, alt) in zip(self.instances, homes_lla(self.m)):
+        for k, (lat, lon, alt) in zip(self.instances, homes_lla(self.m), strict=True):
             root = self.work / f"instance{k}"
             root.mkdir(parents=True, exist_ok=True)
             env = dict(os.environ, PX4_SYS_AUTOSTART=AIRFRAME_SIH_QUADX, PX4_SIM_MODEL="sihsim_quadx",
@@ -163,7 +163,7 @@ class Px4Swarm:
         if self._tmp is not None:
             self._tmp.cleanup()
 
-    def __enter__(self) -> "Px4Swarm":
+    def __enter__(self) -> Px4Swarm:
         try:
             self.start()
         except BaseException:
@@ -194,7 +194,7 @@ def run(mission_path: str, px4: str | None, out: str | None, first_instance: int
     try:
         with Px4Swarm(m, build, first_instance) as swarm:
             out_path.write_text(json.dumps(swarm.mission_json(src), indent=2) + "\n")
-            for v, (url, sysid), k in zip(m.vehicles, swarm.connections(), swarm.instances):
+            for v, (url, sysid), k in zip(m.vehicles, swarm.connections(), swarm.instances, strict=True):
                 log(f"{v.id}: PX4 instance {k}, sysid {sysid}, {url}")
             log(f"mission for these vehicles: {out_path}  (gcs fly {out_path}); Ctrl-C stops them")
             while stop["why"] is None:

@@ -43,7 +43,7 @@ class StubProcess:
         cmd = [sys.executable, "-m", "sitl_stub", "--spawn", spawn, "--home", ",".join(map(str, self.origin)),
                "--in-ports", ",".join("0" * len(self.spawns)), "--out-ports", ",".join(map(str, self.out_ports)),
                "--speed-factor", str(self.k), "--ready-file", str(ready), "--exit-with-parent", *self.extra]
-        self._log = open(self.log_path, "w")
+        self._log = open(self.log_path, "w")   # noqa: SIM115 - the stub's output for its whole life, closed in stop()
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True)
         loop = asyncio.get_running_loop()
         end = loop.time() + timeout_s

@@ -121,7 +121,7 @@ def to_mission(drawn: Drawn, template: dict | None = None, name: str = "imported
 
     _check_zones(drawn, fence, zones, ne)
     obstacles = []
-    for k, (z, ring) in enumerate(zip(drawn.exclusions, zones)):
+    for k, (z, ring) in enumerate(zip(drawn.exclusions, zones, strict=True)):
         if ring is not None:
             obstacles.append({"id": f"Z{k + 1}", "polygon_m": [local(p) for p in ring], "safe_margin_m": 0.0,
                               "influence_m": IMPORT_INFLUENCE_M})
@@ -181,7 +181,8 @@ def _ring(z: Zone, ne) -> np.ndarray:
 def _check_zones(drawn: Drawn, fence: list, zones: list, ne) -> None:
     """One line naming the drawn zone at fault: too few vertices, crossing itself; and the
     route's points outside the fence or inside an exclusion zone."""
-    for z, ring in list(zip(drawn.fence, fence)) + [(z, r) for z, r in zip(drawn.exclusions, zones) if r is not None]:
+    taken = [(z, r) for z, r in zip(drawn.exclusions, zones, strict=True) if r is not None]
+    for z, ring in list(zip(drawn.fence, fence, strict=True)) + taken:
         if len(ring) < 3:
             raise MissionError(f"{z.where}: a polygon with {len(ring)} vertices (at least 3)")
         crossing = geometry.self_crossing(ring)
@@ -195,7 +196,7 @@ def _check_zones(drawn: Drawn, fence: list, zones: list, ne) -> None:
         q = ne(p)
         if fence and not any(geometry.inside(q, r) for r in fence):
             raise MissionError(f"{where}: at {p[0]:.7f}, {p[1]:.7f}, outside every inclusion zone of the fence")
-        for z, r in zip(drawn.exclusions, zones):
+        for z, r in zip(drawn.exclusions, zones, strict=True):
             inside = geometry.inside(q, r) if r is not None else np.hypot(*(q - ne(z.centre))) < z.radius_m
             if inside:
                 raise MissionError(f"{where}: at {p[0]:.7f}, {p[1]:.7f}, inside the exclusion zone {z.where}")

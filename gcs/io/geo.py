@@ -56,7 +56,7 @@ def _circle(origin, centre_m, radius_m: float) -> list:
     a = np.linspace(0.0, 2 * math.pi, CIRCLE_VERTICES + 1)
     ned = np.stack([centre_m[0] + radius_m * np.cos(a), centre_m[1] + radius_m * np.sin(a), np.zeros_like(a)], axis=1)
     lat, lon, _ = ned_to_geodetic(origin, ned)
-    ring = [[round(float(x), 8), round(float(y), 8)] for x, y in zip(lon, lat)]
+    ring = [[round(float(x), 8), round(float(y), 8)] for x, y in zip(lon, lat, strict=True)]
     ring[-1] = ring[0]                                  # closed exactly (RFC 7946 3.1.6)
     return [ring]
 
@@ -66,7 +66,7 @@ def _ring(origin, polygon_ne_m) -> list:
     clockwise as RFC 7946 asks for an exterior ring."""
     p = np.asarray(polygon_ne_m, float).reshape(-1, 2)
     lat, lon, _ = ned_to_geodetic(origin, np.column_stack([p, np.zeros(len(p))]))
-    ring = [[round(float(b), 8), round(float(a), 8)] for a, b in zip(lat, lon)]
+    ring = [[round(float(b), 8), round(float(a), 8)] for a, b in zip(lat, lon, strict=True)]
     x, y = np.array([r[0] for r in ring]), np.array([r[1] for r in ring])
     if np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) < 0:       # clockwise in lon, lat
         ring = ring[::-1]
@@ -75,7 +75,7 @@ def _ring(origin, polygon_ne_m) -> list:
 
 def _line(origin, ned_m: np.ndarray) -> list:
     lat, lon, alt = ned_to_geodetic(origin, ned_m)
-    return [[round(float(x), 8), round(float(y), 8), round(float(z), 2)] for x, y, z in zip(lon, lat, alt)]
+    return [[round(float(x), 8), round(float(y), 8), round(float(z), 2)] for x, y, z in zip(lon, lat, alt, strict=True)]
 
 
 def tracks_geojson(mission: Mission, t_s: np.ndarray, pos_ned_m: np.ndarray, moving_s: float) -> dict:

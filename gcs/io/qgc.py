@@ -56,7 +56,7 @@ def to_plan(mission: Mission, route_ned_m: np.ndarray) -> dict:
     def ll(points_ne):
         p = np.asarray(points_ne, float).reshape(-1, 2)
         lat, lon, _ = frames.ned_to_geodetic(o, np.column_stack([p, np.zeros(len(p))]))
-        return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lat, lon)]
+        return [[round(float(a), 8), round(float(b), 8)] for a, b in zip(lat, lon, strict=True)]
 
     n, e = mission.area.size_m
     fences = [list(f) for f in mission.fence_m] or [[(0, 0), (n, 0), (n, e), (0, e)]]
@@ -108,7 +108,7 @@ def read_plan(plan: Any, source: str = "a QGroundControl plan") -> Drawn:
         raise MissionError("mission.items: expected a list of mission items")
     for k, it in enumerate(items):
         _take(it, f"mission.items[{k}]", drawn)
-    for k, p in enumerate((plan.get("rallyPoints") or {}).get("points") or []):
+    for k, _p in enumerate((plan.get("rallyPoints") or {}).get("points") or []):
         drawn.skipped.append(f"rallyPoints.points[{k}]: a rally point, not used (the formation holds or lands "
                              f"where it is)")
     if drawn.end is None and not drawn.returns and len(drawn.waypoints) + (drawn.start is not None) < 2:
@@ -165,11 +165,7 @@ def _take(it: Any, where: str, drawn: Drawn) -> None:
     if not isinstance(params, list) or len(params) < 7:
         raise MissionError(f"{where}.params: expected a list of 7 parameters")
     if _missing(params[4]) or _missing(params[5]) or (params[4] == 0 and params[5] == 0):
-        if cmd in TAKEOFFS or cmd in LANDINGS:      # a takeoff or landing where the vehicle is
-            if cmd in LANDINGS:
-                drawn.skipped.append(f"{where}: a {name} with no position: the formation lands at the route's end")
-            return
-        drawn.skipped.append(f"{where}: a {name} with no position, not taken")
+        _no_position(cmd, name, where, drawn)
         return
     p = _latlon(params[4:6], f"{where}.params")
     if drawn.altitude_m is None:
@@ -182,6 +178,15 @@ def _take(it: Any, where: str, drawn: Drawn) -> None:
         _add_waypoint(drawn, where, p)
     if cmd in (17, 18, 19, 31):
         drawn.skipped.append(f"{where}: a {name}: flown through, not loitered at")
+
+
+def _no_position(cmd: Any, name: str, where: str, drawn: Drawn) -> None:
+    """A route item with no position: a takeoff or landing where the vehicle is (a landing
+    noted: the formation lands at the route's end), anything else noted as not taken."""
+    if cmd in LANDINGS:
+        drawn.skipped.append(f"{where}: a {name} with no position: the formation lands at the route's end")
+    elif cmd not in TAKEOFFS:
+        drawn.skipped.append(f"{where}: a {name} with no position, not taken")
 
 
 def _complex(it: dict, where: str, drawn: Drawn) -> None:

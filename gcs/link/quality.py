@@ -89,7 +89,7 @@ class ReceiveLag:
             self.max_s = lag_s
 
     def merge(self, other: ReceiveLag) -> None:
-        self.counts = [a + b for a, b in zip(self.counts, other.counts)]
+        self.counts = [a + b for a, b in zip(self.counts, other.counts, strict=True)]
         self.n += other.n
         self.max_s = max(self.max_s, other.max_s)
 

@@ -104,7 +104,7 @@ class Requests:
         self._pending.add(fut)
         try:
             return await asyncio.wait_for(fut, timeout_s / self.time_scale)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise LinkTimeout(self.name, what, tries, timeout_s) from None
         finally:
             self._pending.discard(fut)

@@ -22,7 +22,7 @@ FLUSH_S = 0.05
 
 class TlogWriter:
     def __init__(self, path: str | Path):
-        self._f = open(path, "ab", buffering=0)
+        self._f = open(path, "ab", buffering=0)   # noqa: SIM115 - open for the flight, closed in close()
         self.error: str | None = None                # why writing stopped, if it did
         self._queue: deque = deque()                 # appended on the loop, popped by the writer thread
         self._stop = threading.Event()

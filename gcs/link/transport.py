@@ -7,6 +7,7 @@ apart by system id). Whatever fails below a link is reported to it with its caus
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
 import threading
 
@@ -25,10 +26,8 @@ class StreamTransport:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            try:
+            with contextlib.suppress(OSError):   # closing a port already gone: nothing left to do
                 self._close()
-            except OSError:                   # closing a port already gone: nothing left to do
-                pass
 
 
 class UdpTransport:

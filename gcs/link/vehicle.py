@@ -80,7 +80,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         self._rtts: deque = deque(maxlen=10)
 
     # ----------------------------------------------------------------- transport
-    async def open(self, shared: list["VehicleLink"] | None = None) -> None:
+    async def open(self, shared: list[VehicleLink] | None = None) -> None:
         """Open the link's transport; shared: every link on this same connection (several
         vehicles on one radio or UDP port, told apart by system id), this one first; they
         all get the one transport and each the bytes that arrive on it (gcs.link.transport)."""
@@ -337,7 +337,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
     async def wait_heartbeat(self, timeout_s: float) -> None:
         try:
             await asyncio.wait_for(asyncio.shield(self._first_heartbeat), timeout_s)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             sg = self._rx.signing
             why = ""
             if self.signed and sg.reject_count + sg.badsig_count:

@@ -391,38 +391,9 @@ def _limits(o: Obj) -> Limits:
 def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
     if not items:
         raise MissionError("vehicles: must list at least one vehicle")
-    out = []
-    for i, item in enumerate(items):
-        o = Obj(item, f"vehicles[{i}]")
-        role = o.str("role", "follower", choices=("leader", "follower"))
-        v = Vehicle(id=o.str("id"), role=role, position_m=o.vec("position_m", 2),
-                    velocity_m_s=o.vec("velocity_m_s", 2, [0.0, 0.0]),
-                    altitude_m=o.pos("altitude_m", 10.0), offset_m=o.vec("offset_m", 3, [0.0, 0.0, 0.0]),
-                    connection=o.str("connection", "stub"))
-        if o.raw("sysid", None, spec={"type": "integer", "minimum": 1, "maximum": 255}) is not None:
-            v = replace(v, sysid=o.int("sysid", lo=1, hi=255))
-        o.done()
-        if not area.contains(v.position_m):
-            raise MissionError(f"vehicles[{i}].position_m: {list(v.position_m)} is outside the area "
-                               f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
-        if v.connection != "stub" and not _URL.match(v.connection):
-            raise MissionError(f"vehicles[{i}].connection: expected \"stub\" or a MAVLink URL such as "
-                               f"udpin:0.0.0.0:14540, udp://:14540, tcp:host:5760 or serial:///dev/ttyUSB0:57600, "
-                               f"got {v.connection!r}")
-        if role == "leader" and any(v.offset_m):
-            raise MissionError(f"vehicles[{i}].offset_m: the leader's offset must be [0, 0, 0], got {list(v.offset_m)}")
-        out.append(v)
+    out = [_vehicle(i, item, area) for i, item in enumerate(items)]
     _unique([v.id for v in out], "vehicle id", ["vehicles"])
-    by_link: dict[str, list[int]] = {}
-    for i, v in enumerate(out):
-        if v.connection != "stub":
-            by_link.setdefault(v.connection, []).append(i)
-    for url, idx in by_link.items():           # one radio or port, several vehicles: told apart by system id
-        ids = [out[i].sysid for i in idx]
-        if len(idx) > 1 and (None in ids or len(set(ids)) < len(ids)):
-            k = next(i for i in idx if out[i].sysid is None or ids.count(out[i].sysid) > 1)
-            raise MissionError(f"vehicles[{k}].sysid: vehicles {', '.join(out[i].id for i in idx)} share connection "
-                               f"{url!r}, so each needs its own sysid")
+    _shared_links(out)
     leaders = [i for i, v in enumerate(out) if v.role == "leader"]
     if not leaders:
         raise MissionError("vehicles: no vehicle has role \"leader\" (exactly one must)")
@@ -437,6 +408,43 @@ def _vehicles(items: list, area: Area) -> tuple[Vehicle, ...]:
                                f"vehicles[{slots[key]}] ({out[slots[key]].id})")
         slots[key] = i
     return tuple(out)
+
+
+def _vehicle(i: int, item, area: Area) -> Vehicle:
+    """vehicles[i], checked on its own."""
+    o = Obj(item, f"vehicles[{i}]")
+    role = o.str("role", "follower", choices=("leader", "follower"))
+    v = Vehicle(id=o.str("id"), role=role, position_m=o.vec("position_m", 2),
+                velocity_m_s=o.vec("velocity_m_s", 2, [0.0, 0.0]),
+                altitude_m=o.pos("altitude_m", 10.0), offset_m=o.vec("offset_m", 3, [0.0, 0.0, 0.0]),
+                connection=o.str("connection", "stub"))
+    if o.raw("sysid", None, spec={"type": "integer", "minimum": 1, "maximum": 255}) is not None:
+        v = replace(v, sysid=o.int("sysid", lo=1, hi=255))
+    o.done()
+    if not area.contains(v.position_m):
+        raise MissionError(f"vehicles[{i}].position_m: {list(v.position_m)} is outside the area "
+                           f"(0..{area.size_m[0]:g}, 0..{area.size_m[1]:g})")
+    if v.connection != "stub" and not _URL.match(v.connection):
+        raise MissionError(f"vehicles[{i}].connection: expected \"stub\" or a MAVLink URL such as "
+                           f"udpin:0.0.0.0:14540, udp://:14540, tcp:host:5760 or serial:///dev/ttyUSB0:57600, "
+                           f"got {v.connection!r}")
+    if role == "leader" and any(v.offset_m):
+        raise MissionError(f"vehicles[{i}].offset_m: the leader's offset must be [0, 0, 0], got {list(v.offset_m)}")
+    return v
+
+
+def _shared_links(out: list[Vehicle]) -> None:
+    """One radio or port, several vehicles: told apart by system id, so each needs its own."""
+    by_link: dict[str, list[int]] = {}
+    for i, v in enumerate(out):
+        if v.connection != "stub":
+            by_link.setdefault(v.connection, []).append(i)
+    for url, idx in by_link.items():
+        ids = [out[i].sysid for i in idx]
+        if len(idx) > 1 and (None in ids or len(set(ids)) < len(ids)):
+            k = next(i for i in idx if out[i].sysid is None or ids.count(out[i].sysid) > 1)
+            raise MissionError(f"vehicles[{k}].sysid: vehicles {', '.join(out[i].id for i in idx)} share connection "
+                               f"{url!r}, so each needs its own sysid")
 
 
 def _obstacles(items: list, where: str, popup: bool, area: Area, geo: GeodeticOrigin) -> tuple[Obstacle, ...]:

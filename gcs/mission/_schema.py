@@ -54,7 +54,7 @@ class Obj:
             return default
         return self.value[key]
 
-    def obj(self, key: str, *, required: bool = True) -> "Obj":
+    def obj(self, key: str, *, required: bool = True) -> Obj:
         self._note(key, {"type": "object"}, ... if required else None)
         v = self.raw(key, None if not required else ..., required=required)
         return Obj({} if v is None else v, self.at(key))

@@ -139,9 +139,11 @@ def _heap_pop(heap, size):
     return node
 
 
+# the A* loop as one compiled function (its heap and neighbour steps inline), as the paper's
+# Fig. 3 draws it: split, each expansion would pay calls in the inner loop
 @njit(cache=True, error_model="numpy")
-def _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind, diag_step, state, g, tpad,
-            head, width, heap_rows, list_rows):
+def _search(blocked, threat, start, goal, cell_m, h_weight, h_threat, g_threat, kind,  # noqa: C901
+            diag_step, state, g, tpad, head, width, heap_rows, list_rows):
     """The search; returns (expanded, found, status). head must be all -1, and is left so."""
     h, w = blocked.shape
     pw = w + 2                                   # padded width

@@ -134,7 +134,7 @@ def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarr
     margin = max(2, int(round(2.0 / step)))
     widest = int(round(reach_m / step))
     runs = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
-    for a, b in zip(runs[::2], runs[1::2]):
+    for a, b in zip(runs[::2], runs[1::2], strict=True):
         a, b = max(0, a - margin), min(n - 1, b + margin)
         # past a fold the offset path comes back behind where it folded: widen the bridge
         # both ways until its chord runs within 60 degrees of both end tangents, so that
@@ -235,7 +235,7 @@ def _one_side_zone(pts: np.ndarray, clear) -> bool:
         return False
     runs = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
     steps = np.arange(0.0, _ZONE_REACH_M, _ZONE_STEP_M)
-    for a, b in zip(runs[::2], runs[1::2]):
+    for a, b in zip(runs[::2], runs[1::2], strict=True):
         lo, hi = max(a - 1, 0), min(b, len(pts) - 1)
         chord = pts[hi] - pts[lo]
         if np.linalg.norm(chord) < 1e-9:
@@ -270,7 +270,7 @@ def _one_side(pts: np.ndarray, c: np.ndarray, r: float) -> bool:
     if not inside.any():
         return False
     runs = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(int), [0]])))
-    for a, b in zip(runs[::2], runs[1::2]):       # samples a .. b-1 inside
+    for a, b in zip(runs[::2], runs[1::2], strict=True):       # samples a .. b-1 inside
         lo, hi = max(a - 1, 0), min(b, len(pts) - 1)
         chord = pts[hi] - pts[lo]
         if np.linalg.norm(chord) < 1e-9:

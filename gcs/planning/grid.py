@@ -34,7 +34,7 @@ class ObstacleArrays:
     fence_first: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
 
     @classmethod
-    def of(cls, obstacles: Iterable[Obstacle], fence: Sequence = ()) -> "ObstacleArrays":
+    def of(cls, obstacles: Iterable[Obstacle], fence: Sequence = ()) -> ObstacleArrays:
         """From any iterable of gcs.mission.Obstacle, and the mission's fence_m."""
         obs = list(obstacles)
         vert, first = geometry.cores([o.core_m for o in obs])
@@ -45,7 +45,7 @@ class ObstacleArrays:
 
     @classmethod
     def circles(cls, centre_m: np.ndarray, safe_radius_m: np.ndarray, influence_m: np.ndarray,
-                weight: np.ndarray) -> "ObstacleArrays":
+                weight: np.ndarray) -> ObstacleArrays:
         """Circular obstacles only: centres (k, 2), the rest (k,)."""
         vert, first = geometry.cores(list(np.asarray(centre_m, float).reshape(-1, 2)[:, None, :]))
         return cls(vert, first, np.asarray(safe_radius_m, float), np.asarray(influence_m, float),

@@ -82,14 +82,14 @@ class HermitePath:
         u = params.u
         n = np.maximum(2, np.ceil(np.diff(u) / _TABLE_STEP_M).astype(int))
         self._u_tab = np.concatenate([np.linspace(a, b, k, endpoint=False)
-                                      for a, b, k in zip(u[:-1], u[1:], n)] + [u[-1:]])
+                                      for a, b, k in zip(u[:-1], u[1:], n, strict=True)] + [u[-1:]])
         self._p_tab = self._p(self._u_tab)
         speed = np.linalg.norm(self._d1(self._u_tab), axis=1)
         self._s_tab = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(self._u_tab))])
 
     @classmethod
     def through(cls, points_m: np.ndarray, tangents: np.ndarray | None = None,
-                rule: str = "bisector") -> "HermitePath":
+                rule: str = "bisector") -> HermitePath:
         """Fit through (m+1, 2) distinct knots over chord length; unit tangents by eq. 7
         (with `rule`) unless given. Unit slopes in a chord-length parameter keep each
         segment from looping (docs/paper-reading.md §4)."""
@@ -168,7 +168,7 @@ class HermitePath:
             best_d = np.minimum(d, best_d)
         return best_u
 
-    def window(self, u: float, length_m: float) -> "HermitePath":
+    def window(self, u: float, length_m: float) -> HermitePath:
         """The exact sub-curve from u to an arc length_m ahead: knots inside plus the two
         cut points with their derivatives (a cubic is fixed by its end values and slopes)."""
         u0 = float(self._clip(u))

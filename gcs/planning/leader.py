@@ -45,7 +45,7 @@ def plan_leader_path(mission: Mission, start_m: Sequence[float] | np.ndarray | N
     mode = mode or mission.planner.mode
     via = mission.waypoints_m if waypoints_m is None else waypoints_m
     stops = [tuple(mission.start_m if start_m is None else start_m)] + [tuple(w) for w in via] + [mission.goal_m]
-    legs = [plan(grid, a, b, mode, mission.planner.m_a) for a, b in zip(stops[:-1], stops[1:])]
+    legs = [plan(grid, a, b, mode, mission.planner.m_a) for a, b in zip(stops[:-1], stops[1:], strict=True)]
     route = legs[0] if len(legs) == 1 else _joined(legs)
     turn = mission.limits.turn_radius_m if mission.planner.check_turn_radius else None
     if len(legs) == 1:

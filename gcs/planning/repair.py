@@ -61,7 +61,7 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
         knot_idx = _reduce(poly, knot_idx, obstacles, pinned)
     kept = list(s_vert[knot_idx])                 # knots as arc positions along the polyline
     pinned_s = set(s_vert[pinned].tolist())
-    tangent_at = {float(s_vert[p]): t for p, t in zip(pinned, given) if np.isfinite(t).all()}
+    tangent_at = {float(s_vert[p]): t for p, t in zip(pinned, given, strict=True) if np.isfinite(t).all()}
     for it in range(max_iterations + 1):
         knots = _on_polyline(poly, s_vert, np.array(kept))
         tan = tangents_eq7(knots)

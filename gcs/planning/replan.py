@@ -74,7 +74,7 @@ def remaining_waypoints(mission: Mission, current: HermitePath, u_from: float) -
     if not mission.waypoints_m:
         return []
     u_w = current.nearest(np.asarray(mission.waypoints_m, float))
-    return [w for w, u in zip(mission.waypoints_m, u_w) if u > u_from + 1e-6]
+    return [w for w, u in zip(mission.waypoints_m, u_w, strict=True) if u > u_from + 1e-6]
 
 
 def _splice(pts: np.ndarray, tan: np.ndarray) -> HermitePath:

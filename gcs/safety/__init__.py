@@ -44,7 +44,7 @@ class Limits:
     fence_first: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
 
     @classmethod
-    def of(cls, mission: Mission, static: Iterable[Obstacle] | None = None) -> "Limits":
+    def of(cls, mission: Mission, static: Iterable[Obstacle] | None = None) -> Limits:
         """From a mission; `static`: the static obstacles known now (default: the fixed ones)."""
         s, m = mission.safety, mission
         st = list(m.obstacles if static is None else static)
@@ -146,7 +146,7 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
     xy = p[:, :2]
     # separation: only the pairs the neighbour tree finds within it (gcs.mission.neighbours)
     pa, pb = neighbours.pairs_within(xy[idx], lim.min_separation_m)
-    for a, b, d in zip(pa, pb, np.linalg.norm(xy[idx[pa]] - xy[idx[pb]], axis=1)):
+    for a, b, d in zip(pa, pb, np.linalg.norm(xy[idx[pa]] - xy[idx[pb]], axis=1), strict=True):
         out.append(Violation("separation", (int(idx[a]), int(idx[b])), float(d), lim.min_separation_m, predicted))
     # static and moving obstacles: the safe radius
     dists = [(lim.static_distance(xy[idx]), lim.static_safe_m, lim.static_ids)]
@@ -154,7 +154,7 @@ def _geometry(p: np.ndarray, t_s: float | None, lim: Limits, active, at_altitude
         c = lim.moving_start_m + t_s * lim.moving_vel_m_s
         dists.append((np.linalg.norm(xy[idx, None, :] - c[None], axis=-1), lim.moving_safe_m, lim.moving_ids))
     for dist, r, ids in dists:                                           # (a, k) from each core
-        for a, k in zip(*np.nonzero(dist < r[None])):
+        for a, k in zip(*np.nonzero(dist < r[None]), strict=True):
             out.append(Violation("obstacle", (int(idx[a]),), float(dist[a, k]), float(r[k]), predicted, ids[k]))
     # geofence: the area plus its margin, and the altitude band
     m = lim.geofence_margin_m

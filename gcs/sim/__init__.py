@@ -68,7 +68,7 @@ def simulate(mission: Mission, method: str = "improved", seed: int | None = None
 def prepare_run(mission: Mission, method: str = "improved", seed: int | None = None,
                 control_rate_hz: float | None = None, dt_s: float | None = None, duration_s: float | None = None,
                 vehicle: str = "px4", start: str = "mission", formation_level: str | None = None,
-                laws: str = "ours") -> "_Run":
+                laws: str = "ours") -> _Run:
     """simulate's set-up, its arguments checked: the run's plan, gains, draws and initial
     state, before the first step (also the start of the numpy loop in tests/oracle/sim.py)."""
     if vehicle not in ("px4", "paper"):

@@ -253,7 +253,7 @@ def phases(res: SimResult, mission: Mission) -> dict:
         near |= d < mv.influence_m + ENCOUNTER_PAD_M
     reform = []
     edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(int), [0]])))
-    for a, b in zip(edges[::2], edges[1::2]):        # samples a .. b-1 in an encounter
+    for _a, b in zip(edges[::2], edges[1::2], strict=True):        # samples a .. b-1 in an encounter
         settled = convergence_time(t[b - 1:], worst[b - 1:], threshold_m=REFORMED_M) if b - 1 < len(t) else None
         reform.append(None if settled is None else round(float(settled - t[b - 1]), 2))
     tables = getattr(res, "tables", None)

@@ -10,6 +10,7 @@ measures Dask against.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from collections.abc import Callable, Iterable
@@ -161,10 +162,8 @@ def missions_in(paths: list[str]) -> list[Path]:
 
     out = []
     for p in map(Path, paths):
-        try:
+        with contextlib.suppress(GcsError):              # not bundled either: named below, as a file or folder
             p = mission.resolve(p)                       # a bundled mission or folder when no such path
-        except GcsError:
-            pass                                         # named below, as a file or folder
         if p.is_dir():
             found = sorted(p.glob("*.json"))
             if not found:
@@ -245,7 +244,7 @@ def summarise(rows: list[dict]) -> list[dict]:
         rs = [r for r in rows if r["mission"] == mission and r["method"] == method]
         ok = [r for r in rs if not r["error"]]
 
-        def pick(key, f):
+        def pick(key, f, ok=ok):
             vals = [r[key] for r in ok if r.get(key) is not None]
             return round(float(f(vals)), 3) if vals else None
 

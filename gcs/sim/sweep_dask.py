@@ -139,7 +139,7 @@ def run(specs: list[sweep.RunSpec], out_csv: Path, scheduler: str | None = None,
             n_workers = len(client.scheduler_info()["workers"]) or workers
             cut = batches(todo, n_workers)
             futures = client.map(run_batch, cut, pure=False)
-            batch_of = {fut.key: b for fut, b in zip(futures, cut)}
+            batch_of = {fut.key: b for fut, b in zip(futures, cut, strict=True)}
             done = 0
             for fut in as_completed(futures):
                 try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -136,10 +137,8 @@ async def live_status(snapshot: Callable[[], Snapshot], done: asyncio.Event,
         print_through(live.console.print)
         while not done.is_set():
             live.update(flight_status(snapshot()))
-            try:
+            with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(done.wait(), 0.25)
-            except asyncio.TimeoutError:
-                pass
 
 
 def flight_status(snap: Snapshot) -> Table:

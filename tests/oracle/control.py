@@ -224,10 +224,7 @@ def rule_of_90_degrees(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_targe
     c2 = cross2(u, v_b)
     acts = (cross2(v_r, u) * c2 <= 0.0) if rule == "printed" else (u @ v_b > 0.0)
     acts &= norm(u) > 0.0
-    if turn == "behind":
-        deg = np.where(c2 < 0.0, 90.0, -90.0)
-    else:
-        deg = np.where(cross2(to_target, v_b) > 0.0, -90.0, 90.0)
+    deg = np.where(c2 < 0.0, 90.0, -90.0) if turn == "behind" else np.where(cross2(to_target, v_b) > 0.0, -90.0, 90.0)
     return np.where(acts[:, None], turned(u, deg), u)
 
 

@@ -36,9 +36,9 @@ def load(run_dir: Path) -> tuple[dict, list[dict]]:
         raise GcsError(f"{run / 'timeseries.csv'}: no rows (the flight never streamed setpoints)")
     t_form = summary.get("formation_start_s")
     if t_form is None:                              # a run folder from before the field existed
-        t_form = next((t for t, phase in zip(t_s, phases) if phase in FORMATION_PHASES), None)
+        t_form = next((t for t, phase in zip(t_s, phases, strict=True) if phase in FORMATION_PHASES), None)
     frames, next_t, n, last = [], -np.inf, len(m.vehicles), len(t_s) - 1
-    for k, (t, phase, v) in enumerate(zip(t_s.tolist(), phases, values)):
+    for k, (t, phase, v) in enumerate(zip(t_s.tolist(), phases, values, strict=True)):
         if t + 1e-9 < next_t and k != last:
             continue
         next_t = t + 1.0 / REPLAY_HZ

@@ -11,6 +11,7 @@ the flight's loop."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from collections import deque
 from collections.abc import Callable
@@ -59,10 +60,8 @@ class MapServer:
         """publish(make_frame()) every period_s (real seconds) until done is set, then once more."""
         while not done.is_set():
             await self.publish(make_frame())
-            try:
+            with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(done.wait(), period_s)
-            except asyncio.TimeoutError:
-                pass
         await self.publish(make_frame())
 
     # ---------------------------------------------------------------- serving

@@ -152,7 +152,7 @@ def scenarios() -> dict[str, dict]:
                            _static("O1", (60, 160))])
     city_start = [(30.0 + dn, 40.0 + de) for dn, de in ((0, 0), (4.3, -19.5), (-4.3, 19.5))]
     city_vehicles = _vehicles(TRIO)
-    for v, (n, e) in zip(city_vehicles, city_start):
+    for v, (n, e) in zip(city_vehicles, city_start, strict=True):
         v["position_m"] = [round(n, 2), round(e, 2)]
     city["sim"] = {"duration_s": 300}
     add("city_block", "A route through four waypoints round an L-shaped building and a U-shaped one with a "
