@@ -17,7 +17,7 @@ def reset_parser(mav: Any) -> None:
     mav.have_prefix_error = False
 
 
-def parse_datagram(mav: Any, data: bytes) -> tuple[list, int]:
+def parse_datagram(mav: Any, data: bytes) -> tuple[list[Any], int]:
     """(valid messages, count of bad frames) of one datagram, parsed on its own."""
     reset_parser(mav)
     try:

@@ -21,8 +21,11 @@ float (all vehicles) or an (n,) array (one per vehicle: the stub's PARAM_SET).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
+
+Gain = float | np.ndarray         # one value for every vehicle, or (n,) one each
 
 G_M_S2 = 9.80665                     # PX4's CONSTANTS_ONE_G
 
@@ -52,13 +55,14 @@ class VehicleParams:
     wind_drag_1_s: float = 0.0       # paper model: how strongly wind pushes the vehicle (0: none)
 
     @classmethod
-    def paper(cls, a_max_m_s2: float = 5.0, v_max_m_s: float = 10.0, **kw) -> VehicleParams:
+    def paper(cls, a_max_m_s2: float = 5.0, v_max_m_s: float = 10.0, **kw: Any) -> VehicleParams:
         return cls(model="paper", a_max_m_s2=a_max_m_s2, v_max_m_s=v_max_m_s, a_max_z_m_s2=3.0, **kw)
 
     @property
     def a_tilt_m_s2(self) -> float | np.ndarray:
         """Horizontal acceleration the tilt limit allows (PositionControl's limitTilt)."""
-        return G_M_S2 * np.tan(np.radians(self.tilt_max_deg))
+        out: float | np.ndarray = G_M_S2 * np.tan(np.radians(self.tilt_max_deg))
+        return out
 
 
 @dataclass(frozen=True)
@@ -107,7 +111,8 @@ def velocity_setpoint(state: State, cmd: Command, p: VehicleParams) -> np.ndarra
     v = cmd.vel_sp_ned_m_s + _col(p.k_pos_1_s) * np.where(np.isnan(err), 0.0, err)
     _limit_xy(v, p.v_max_m_s)
     np.clip(v[:, 2], -np.asarray(p.v_up_max_m_s), np.asarray(p.v_down_max_m_s), out=v[:, 2])
-    return v
+    out: np.ndarray = v
+    return out
 
 
 def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehicleParams(),
@@ -118,6 +123,8 @@ def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehiclePara
     ground, its controller reset). Ground contact stops a vehicle at z = 0.
     """
     vel0 = state.vel_ned_m_s
+    thrust: np.ndarray | None
+    vint: np.ndarray | None
     if p.model == "px4":
         acc, thrust, vint = _px4_acceleration(state, cmd, dt_s, p, wind_ned_m_s)
     else:
@@ -131,7 +138,7 @@ def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehiclePara
         thrust, vint = None, None
     if armed is not None and not armed.all():
         acc[~armed] = (0.0, 0.0, G_M_S2)                                  # unpowered: gravity only
-        if thrust is not None:
+        if thrust is not None and vint is not None:
             thrust[~armed] = 0.0
             vint[~armed] = 0.0
     vel = vel0 + acc * dt_s
@@ -148,10 +155,11 @@ def step(state: State, cmd: Command, dt_s: float, p: VehicleParams = VehiclePara
     return replace(state, pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=thrust, vel_int_m_s2=vint)
 
 
-_GAINS: dict[tuple[int, int], tuple] = {}       # (id(params), n) -> (params, arrays): built once, not per step
+# (id(params), n) -> (params, arrays): built once, not per step
+_GAINS: dict[tuple[int, int], tuple[VehicleParams, tuple[np.ndarray, ...]]] = {}
 
 
-def _gains(p: VehicleParams, n: int) -> tuple:
+def _gains(p: VehicleParams, n: int) -> tuple[np.ndarray, ...]:
     """p's px4-model gains as arrays for n vehicles: kp, ki (n, 3), kd (n, 1), tilt
     acceleration (n,), vertical limit (n,), drag (n, 1), 2 / P (n, 1), attitude tau (n, 1)."""
     hit = _GAINS.get((id(p), n))
@@ -167,7 +175,8 @@ def _gains(p: VehicleParams, n: int) -> tuple:
     return arrays
 
 
-def _px4_acceleration(state: State, cmd: Command, dt_s: float, p: VehicleParams, wind):
+def _px4_acceleration(state: State, cmd: Command, dt_s: float, p: VehicleParams,
+                      wind: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(acceleration, thrust acceleration, integral), each (n, 3): PX4's PID velocity loop
     (PositionControl::_velocityControl), its tilt limit and anti-windup, then the attitude
     lag and SIH's linear drag (docs/px4-behaviour.md, "Velocity response")."""
@@ -204,18 +213,18 @@ def measure(state: State, rng: np.random.Generator, pos_sigma_m: float = 0.2,
                  state.acc_ned_m_s2, state.vel_int_m_s2)
 
 
-def _vec(x, n: int) -> np.ndarray:
+def _vec(x: Gain, n: int) -> np.ndarray:
     """A gain as an (n,) array (a float for all, or one per vehicle)."""
     return np.broadcast_to(np.asarray(x, float), (n,))
 
 
-def _col(x):
+def _col(x: Gain) -> np.ndarray:
     """A gain ready to scale (n, 3) rows: a float stays, an (n,) array becomes (n, 1)."""
     a = np.asarray(x, float)
     return a[:, None] if a.ndim == 1 else a
 
 
-def _limit_xy(v: np.ndarray, limit) -> None:
+def _limit_xy(v: np.ndarray, limit: Gain) -> None:
     """Scale the horizontal part of each row of v (in place) down to a norm of at most limit
     (a float, or one per row)."""
     lim = np.broadcast_to(np.asarray(limit, float), (len(v),))

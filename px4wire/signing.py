@@ -22,7 +22,7 @@ from px4wire.errors import WireError
 _EPOCH_2015 = 1420070400          # MAVLink signing timestamps count 10 us units from 2015-01-01 UTC
 
 
-def load_key(path: str | os.PathLike) -> bytes:
+def load_key(path: str | os.PathLike[str]) -> bytes:
     """The 32-byte secret key from a key file; WireError naming the file when it is missing,
     empty, or readable by other users."""
     p = Path(path)

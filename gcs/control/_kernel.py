@@ -211,7 +211,8 @@ def separation_guard(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndar
 @njit(cache=True)
 def static_count(obs: Obstacles) -> int:
     """How many static obstacles: one per vertex when every core is a point."""
-    return obs.static_centre_m.shape[0] if obs.static_first.shape[0] == 0 else obs.static_first.shape[0] - 1
+    out: int = obs.static_centre_m.shape[0] if obs.static_first.shape[0] == 0 else obs.static_first.shape[0] - 1
+    return out
 
 
 @njit(cache=True)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -144,7 +144,8 @@ def margins(slot_m: np.ndarray, centres_m: np.ndarray, r_need_m: np.ndarray, act
     if centres_m.shape[1] == 0:
         return np.full(slot_m.shape[:2], np.inf)
     d = np.linalg.norm(slot_m[:, :, :, None, :] - centres_m[None, :, None, :, :], axis=-1) - r_need_m
-    return np.where(active[None, None, :, None], d, np.inf).min(axis=(2, 3))
+    out: np.ndarray = np.where(active[None, None, :, None], d, np.inf).min(axis=(2, 3))
+    return out
 
 
 def choose(margin_ct: np.ndarray, deviation: np.ndarray, pace: np.ndarray, pace_pref: float,
@@ -169,7 +170,8 @@ def choose(margin_ct: np.ndarray, deviation: np.ndarray, pace: np.ndarray, pace_
 def obstacle_track(t_s: float, start_m: np.ndarray, vel_m_s: np.ndarray) -> np.ndarray:
     """(T, m, 2) every moving obstacle's centre at each prediction step from t_s."""
     tau = np.arange(0.0, HORIZON_S + 1e-9, STEP_S)
-    return start_m[None] + (t_s + tau)[:, None, None] * vel_m_s[None]
+    out: np.ndarray = start_m[None] + (t_s + tau)[:, None, None] * vel_m_s[None]
+    return out
 
 
 def timing(points_m: np.ndarray, s_m: np.ndarray, s0_m: float, track_m: np.ndarray, r_need_m: np.ndarray,
@@ -204,7 +206,8 @@ def sidestep(s_m: np.ndarray, s_from_m: float, s_b_m: float, y_m: float, up_m: f
     up = np.clip((s_m - s_from_m) / up_len, 0.0, 1.0)
     down = np.clip((s_b_m + down_len - s_m) / down_len, 0.0, 1.0)
     x = np.minimum(up, down)
-    return y_m * x * x * (3.0 - 2.0 * x)
+    out: np.ndarray = y_m * x * x * (3.0 - 2.0 * x)
+    return out
 
 
 def ramp_m(y_m: float, slope: float | None = None) -> float:
@@ -215,7 +218,8 @@ def ramp_m(y_m: float, slope: float | None = None) -> float:
 
 def shifted(points_m: np.ndarray, route_tangent: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Every vehicle's path (n, N, 2) moved y_m (N,) across the route (its tangent (N, 2))."""
-    return points_m + y_m[None, :, None] * normal_of(route_tangent)[None]
+    out: np.ndarray = points_m + y_m[None, :, None] * normal_of(route_tangent)[None]
+    return out
 
 
 def fits(points_m: np.ndarray, moved: np.ndarray, static: ObstacleArrays, area_m: np.ndarray,
@@ -371,7 +375,7 @@ def of_mission(mission: Mission, mode: str | None = None) -> FormationLevel:
                           static_of(mission.obstacles, c.clearance_m, mission.fence_m))
 
 
-def static_of(obstacles: Iterable[Obstacle], clearance_m: float, fence: Sequence = ()) -> ObstacleArrays:
+def static_of(obstacles: Iterable[Obstacle], clearance_m: float, fence: Sequence[Any] = ()) -> ObstacleArrays:
     """Static obstacles (circles or polygons) with their safe radii grown by clearance_m,
     and the fence polygons (gcs.mission.Mission.fence_m), as fits measures them."""
     obs = ObstacleArrays.of(obstacles, fence)

@@ -30,6 +30,7 @@ leaves response_s as it is.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -95,7 +96,8 @@ def guard_response_s(tau: np.ndarray, nominal_s: float) -> np.ndarray:
     a linear blend (no jump for a fit that wanders across REFERENCE_S); NaN: nominal."""
     t = np.nan_to_num(tau, nan=0.0)
     blend = np.clip((t - REFERENCE_S) / RAMP_S, 0.0, 1.0)
-    return nominal_s * (1.0 + blend * np.maximum(t / TYPICAL_S - 1.0, 0.0))
+    out: np.ndarray = nominal_s * (1.0 + blend * np.maximum(t / TYPICAL_S - 1.0, 0.0))
+    return out
 
 
 class GuardResponse:
@@ -123,7 +125,7 @@ class GuardResponse:
                            f"{self.nominal_s:g} s")
         return out
 
-    def summary(self) -> dict:
+    def summary(self) -> dict[str, Any]:
         """{vehicle: {"fitted_s": the fit or None, "guard_s": what its guards count}}."""
         tau = tau_s(self.fit, self.rate_hz)
         return {n: {"fitted_s": None if np.isnan(t) else round(float(t), 3), "guard_s": round(float(g), 3)}

@@ -164,7 +164,8 @@ class Obstacles(NamedTuple):
 
     def moving_at(self, t_s: float) -> np.ndarray:
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""
-        return self.moving_start_m + t_s * self.moving_vel_m_s
+        out: np.ndarray = self.moving_start_m + t_s * self.moving_vel_m_s
+        return out
 
     def contiguous(self) -> Obstacles:
         """Every array C-contiguous float64, as the compiled kernels were compiled for

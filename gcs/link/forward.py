@@ -14,13 +14,17 @@ re-signed for the endpoint's frames: a vehicle that requires signing refuses the
 from __future__ import annotations
 
 import asyncio
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mav
 
 from gcs.errors import GcsError
 from gcs.link.urls import Endpoint, parse
 from px4wire.frames import parse_datagram
+
+if TYPE_CHECKING:
+    from gcs.link.vehicle import VehicleLink
 
 
 def endpoint(url: str) -> Endpoint:
@@ -32,7 +36,7 @@ def endpoint(url: str) -> Endpoint:
 
 
 class Forwarder(asyncio.DatagramProtocol):
-    def __init__(self, url: str, links):
+    def __init__(self, url: str, links: Sequence[VehicleLink]):
         """url: udpout (send to host:port; replies come back to our port) or udpin
         (listen; forward to whoever sent last). links: the flight's VehicleLinks."""
         self.url, self.endpoint, self.links = url, endpoint(url), links

@@ -22,8 +22,8 @@ HEARTBEAT_PERIOD_S = 1.0      # PX4 sends HEARTBEAT at 1 Hz (vehicle time)
 class LinkQuality:
     def __init__(self) -> None:
         self._last_seq: dict[int, int] = {}                  # per source component
-        self._lost: deque = deque(maxlen=WINDOW)             # per frame taken: how many were lost before it
-        self._arrivals: dict[str, deque] = {}                # message type -> monotonic receive times
+        self._lost: deque[int] = deque(maxlen=WINDOW)             # per frame taken: how many were lost before it
+        self._arrivals: dict[str, deque[float]] = {}                # message type -> monotonic receive times
 
     def seen(self, compid: int, seq: int, msg_type: str, now_s: float) -> None:
         """One frame taken: its source component, sequence number (0-255), type, and when (monotonic s)."""
@@ -104,6 +104,6 @@ class ReceiveLag:
                 return min((k + 1) * LAG_BIN_S, self.max_s)
         return self.max_s
 
-    def summary_ms(self) -> dict:
+    def summary_ms(self) -> dict[str, float | None]:
         return {"p50": round(1e3 * self.percentile_s(50), 2), "p99": round(1e3 * self.percentile_s(99), 2),
                 "max": round(1e3 * self.max_s, 2), "fixes": self.n}

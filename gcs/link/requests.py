@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -22,6 +22,8 @@ from pymavlink.dialects.v20 import common as mav
 from gcs.errors import CommandRejected, LinkLost, LinkTimeout
 from gcs.link.quality import HEARTBEAT_PERIOD_S, LinkQuality, heartbeats_for, tries_for
 from px4wire import px4
+
+Callback = Callable[[Any], None]          # a listener on one message type (pymavlink's messages are untyped)
 
 ACCEPTED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_IN_PROGRESS)   # what command() returns; else it raises
 
@@ -38,7 +40,7 @@ def enum_name(enum: str, value: int, prefix: str) -> str:
     return entry.name.removeprefix(prefix) if entry is not None else str(value)
 
 
-def _param_value(m) -> float:
+def _param_value(m: Any) -> float:
     """A PARAM_VALUE's value; an int32 parameter's float carries its bytes (docs/px4-behaviour.md)."""
     if m.param_type == mav.MAV_PARAM_TYPE_INT32:
         return float(struct.unpack("<i", struct.pack("<f", m.param_value))[0])
@@ -57,12 +59,12 @@ class Requests:
     send: Callable[[Any], None]
 
     def _init_requests(self) -> None:
-        self._listeners: dict[str, list[Callable]] = {}     # message type -> callbacks of requests awaiting it
-        self._pending: set[asyncio.Future] = set()          # replies awaited: failed with LinkLost if the link is
+        self._listeners: dict[str, list[Callback]] = {}     # message type -> callbacks of requests awaiting it
+        self._pending: set[asyncio.Future[Any]] = set()     # replies awaited: failed with LinkLost if the link is
         self._param_types: dict[str, int] = {}
         self.failure: str | None = None                     # why the transport failed, once it has
 
-    def _deliver(self, msg_type: str, m) -> None:
+    def _deliver(self, msg_type: str, m: Any) -> None:
         """Every message of the vehicle, after the link's own handler."""
         for fn in self._listeners.get(msg_type, ()):
             fn(m)
@@ -78,7 +80,7 @@ class Requests:
 
     # ----------------------------------------------------------------- requests
     @contextmanager
-    def _listening(self, msg_type: str, fn: Callable):
+    def _listening(self, msg_type: str, fn: Callback) -> Iterator[None]:
         """fn(m) on every msg_type message while the block runs."""
         listeners = self._listeners.setdefault(msg_type, [])
         listeners.append(fn)
@@ -97,7 +99,7 @@ class Requests:
             raise ValueError(f"tries must be at least 1, got {tries}")
         return tries
 
-    async def _wait(self, fut: asyncio.Future, timeout_s: float, what: str, tries: int):
+    async def _wait(self, fut: asyncio.Future[Any], timeout_s: float, what: str, tries: int) -> Any:
         """fut's result within timeout_s vehicle seconds; LinkTimeout, or LinkLost if the transport fails."""
         if self.failure is not None:
             raise LinkLost(self.name, self.failure)
@@ -109,27 +111,27 @@ class Requests:
         finally:
             self._pending.discard(fut)
 
-    async def expect(self, msg_type: str, match: Callable | None = None, timeout_s: float = 1.0) -> Any:
+    async def expect(self, msg_type: str, match: Callable[[Any], bool] | None = None, timeout_s: float = 1.0) -> Any:
         """The next msg_type message from the vehicle for which match(m) is true (any
         without match), within timeout_s vehicle seconds; LinkTimeout or LinkLost else."""
-        fut = asyncio.get_running_loop().create_future()
+        fut: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
 
-        def on(m) -> None:
+        def on(m: Any) -> None:
             if not fut.done() and (match is None or match(m)):
                 fut.set_result(m)
         with self._listening(msg_type, on):
             return await self._wait(fut, timeout_s, msg_type, 1)
 
-    async def _request(self, make: Callable[[int], Any], reply: str, match: Callable, what: str, timeout_s: float,
-                       tries: int | None):
+    async def _request(self, make: Callable[[int], Any], reply: str, match: Callable[[Any], bool], what: str,
+                       timeout_s: float, tries: int | None) -> Any:
         """Send make(attempt) until a `reply` message matching arrives, each try waiting
         timeout_s; the reply, or LinkTimeout naming `what` after the last try."""
         n = self._tries(tries)
         for attempt in range(n):
             try:
-                fut = asyncio.get_running_loop().create_future()
+                fut: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
 
-                def on(m, fut=fut) -> None:
+                def on(m: Any, fut: asyncio.Future[Any] = fut) -> None:
                     if not fut.done() and match(m):
                         fut.set_result(m)
                 with self._listening(reply, on):
@@ -157,7 +159,7 @@ class Requests:
         name = enum_name("MAV_CMD", command, "MAV_CMD_")
         since, acks = len(self.state.texts), []
 
-        def on(m) -> None:
+        def on(m: Any) -> None:
             if m.command == command:
                 acks.append(m.result)
         with self._listening("COMMAND_ACK", on):
@@ -165,7 +167,7 @@ class Requests:
                                                                                  attempt, *p),
                                 "COMMAND_ACK", lambda m: m.command == command, name, timeout_s, tries)
             await asyncio.sleep(settle_s / self.time_scale)
-        result = acks[-1]
+        result: int = acks[-1]
         if accept is not None and result not in accept:
             raise CommandRejected(self.name, name, result, self._reason(result, since))
         return result

@@ -20,10 +20,10 @@ class BootClock:
     (at 100 vehicles x 50 Hz the scan was a tenth of the ground station's time)."""
 
     def __init__(self, window: int = 100):
-        self.samples: deque = deque(maxlen=window)
+        self.samples: deque[tuple[float, float]] = deque(maxlen=window)
         self._n = 0                             # samples ever added: the queue's index
         self._rate: float | None = None
-        self._best: deque = deque()             # (index, tb - rx * rate), values decreasing
+        self._best: deque[tuple[int, float]] = deque()             # (index, tb - rx * rate), values decreasing
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -50,7 +50,8 @@ class BootClock:
             first = self._n - len(self.samples)
             for k, sample in enumerate(self.samples, first):
                 self._push(k, sample)
-        return self._best[0][1]
+        best: float = self._best[0][1]
+        return best
 
 
 @dataclass
@@ -65,13 +66,13 @@ class VehicleState:
     vel_ned_m_s: np.ndarray | None = None
     pos_rx_s: float = -math.inf               # monotonic receive time of pos
     pos_time_s: float = math.nan              # the vehicle's timestamp of pos (its boot clock), s
-    lla: tuple | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
+    lla: tuple[float, float, float] | None = None                  # the last GLOBAL_POSITION_INT, deg, deg, m
     fresh: bool = False                       # lla newer than pos_ned_m
     clock: BootClock = field(default_factory=BootClock)   # (vehicle s, monotonic s) samples
     heartbeat_rx_s: float = -math.inf
     rx_s: float = -math.inf                   # monotonic time of the last frame of any kind
     latency_s: float = 0.0                    # one-way transport delay, real s (half the best TIMESYNC round trip)
-    texts: list = field(default_factory=list)
+    texts: list[str] = field(default_factory=list)
 
     def age_s(self, now: float, rate: float = 1.0) -> float:
         """How old the position is, real seconds: time since it arrived plus the time it

@@ -24,7 +24,7 @@ class TlogWriter:
     def __init__(self, path: str | Path):
         self._f = open(path, "ab", buffering=0)   # noqa: SIM115 - open for the flight, closed in close()
         self.error: str | None = None                # why writing stopped, if it did
-        self._queue: deque = deque()                 # appended on the loop, popped by the writer thread
+        self._queue: deque[bytes] = deque()                 # appended on the loop, popped by the writer thread
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
         self._thread.start()

@@ -10,14 +10,21 @@ import asyncio
 import contextlib
 import socket
 import threading
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 from gcs.errors import GcsError
+
+if TYPE_CHECKING:
+    from gcs.link.vehicle import VehicleLink
+
+Address = tuple[str, int]
 
 
 class StreamTransport:
     """The part of a transport the link uses, over a byte stream (TCP, serial)."""
 
-    def __init__(self, write, close):
+    def __init__(self, write: Callable[[bytes], Any], close: Callable[[], Any]):
         self.write, self._close, self._closed = write, close, False
 
     def is_closing(self) -> bool:
@@ -40,11 +47,12 @@ class UdpTransport:
 
     DRAIN_MAX = 64
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol, connected: bool):
+    def __init__(self, loop: asyncio.AbstractEventLoop, sock: socket.socket, protocol: asyncio.DatagramProtocol,
+                 connected: bool):
         self._loop, self._sock, self._protocol, self._connected = loop, sock, protocol, connected
         self._closed = False
         loop.add_reader(sock.fileno(), self._read_ready)
-        protocol.connection_made(self)
+        protocol.connection_made(self)   # type: ignore[arg-type]  # asyncio's protocol, on our transport
 
     def _read_ready(self) -> None:
         recv, proto = self._sock.recvfrom, self._protocol
@@ -58,11 +66,11 @@ class UdpTransport:
                 return
             proto.datagram_received(data, addr)
 
-    def sendto(self, data: bytes, addr=None) -> None:
+    def sendto(self, data: bytes, addr: Address | None = None) -> None:
         if self._closed:
             return
         try:
-            if self._connected:
+            if self._connected or addr is None:
                 self._sock.send(data)
             else:
                 self._sock.sendto(data, addr)
@@ -71,7 +79,7 @@ class UdpTransport:
         except OSError as e:
             self._protocol.error_received(e)
 
-    def get_extra_info(self, name: str, default=None):
+    def get_extra_info(self, name: str, default: Any = None) -> Any:
         if name == "sockname":
             return self._sock.getsockname()
         if name == "socket":
@@ -88,16 +96,19 @@ class UdpTransport:
             self._sock.close()
 
 
-def _udp(loop: asyncio.AbstractEventLoop, proto, local=None, remote=None) -> UdpTransport:
+def _udp(loop: asyncio.AbstractEventLoop, proto: asyncio.DatagramProtocol, local: Address | None = None,
+         remote: Address | None = None) -> UdpTransport:
     """A UdpTransport bound to local (host, port) or connected to remote (host, port)."""
-    family = socket.AF_INET6 if ":" in (local or remote)[0] else socket.AF_INET
+    where = local or remote
+    assert where is not None
+    family = socket.AF_INET6 if ":" in where[0] else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_DGRAM)
     try:
         sock.setblocking(False)
         if local is not None:
             sock.bind(local)
         else:
-            sock.connect(remote)
+            sock.connect(where)
     except OSError:
         sock.close()
         raise
@@ -108,14 +119,14 @@ class Demux(asyncio.DatagramProtocol):
     """One UDP socket under several VehicleLinks: every datagram to each link, which keeps
     its own system's frames (VehicleLink._on_bytes)."""
 
-    def __init__(self, links):
+    def __init__(self, links: Sequence[VehicleLink]):
         self.links = links
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         for lk in self.links:
             lk.connection_made(transport)
 
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+    def datagram_received(self, data: bytes, addr: Address) -> None:
         for lk in self.links:
             lk.datagram_received(data, addr)
 
@@ -124,13 +135,13 @@ class Demux(asyncio.DatagramProtocol):
             lk.error_received(exc)
 
 
-async def open_transport(links: list) -> asyncio.Task | None:
+async def open_transport(links: Sequence[VehicleLink]) -> asyncio.Task[None] | None:
     """Open the connection of links[0].endpoint for every link in `links` (they share
     it); the stream reader's task for TCP, else None. GcsError naming the first vehicle
     when it cannot be opened."""
     loop = asyncio.get_running_loop()
     lead, ep = links[0], links[0].endpoint
-    proto = lead if len(links) == 1 else Demux(links)
+    proto: asyncio.DatagramProtocol = lead if len(links) == 1 else Demux(links)
     if ep.kind == "udpin":
         _udp(loop, proto, local=(ep.host, ep.port))
         return None
@@ -159,17 +170,17 @@ async def open_transport(links: list) -> asyncio.Task | None:
     raise GcsError(f"vehicle {lead.name}: unsupported link {ep.kind}")
 
 
-def _attach(links, transport: StreamTransport) -> None:
+def _attach(links: Sequence[VehicleLink], transport: StreamTransport) -> None:
     for lk in links:
         lk._transport, lk._peer = transport, "stream"
 
 
-def _failed(links, cause: str) -> None:
+def _failed(links: Sequence[VehicleLink], cause: str) -> None:
     for lk in links:
         lk.failed(cause)
 
 
-async def _read_stream(reader, links) -> None:
+async def _read_stream(reader: asyncio.StreamReader, links: Sequence[VehicleLink]) -> None:
     ep = links[0].endpoint
     while True:
         try:
@@ -184,14 +195,15 @@ async def _read_stream(reader, links) -> None:
             lk._on_bytes(data, stream=True)
 
 
-def _serial_thread(port, transport: StreamTransport, loop, links, name: str) -> None:
-    """Read the port in a thread (pyserial blocks) and hand the bytes to the event loop;
-    a failed read (a radio unplugged) is reported to every link with its cause."""
-    def feed(data):
+def _serial_thread(port: Any, transport: StreamTransport, loop: asyncio.AbstractEventLoop,
+                   links: Sequence[VehicleLink], name: str) -> None:
+    """Read the port (a serial.Serial) in a thread (pyserial blocks) and hand the bytes to
+    the event loop; a failed read (a radio unplugged) is reported to every link with its cause."""
+    def feed(data: bytes) -> None:
         for lk in links:
             lk._on_bytes(data, True)
 
-    def run():
+    def run() -> None:
         while not transport.is_closing():
             try:
                 data = port.read(4096)

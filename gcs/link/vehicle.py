@@ -24,7 +24,7 @@ from gcs.link.quality import LinkQuality, ReceiveLag
 from gcs.link.requests import Requests, enum_name
 from gcs.link.state import VehicleState, to_ned
 from gcs.link.tlog import TlogWriter
-from gcs.link.transport import StreamTransport, open_transport
+from gcs.link.transport import Address, StreamTransport, open_transport
 from gcs.link.urls import Endpoint
 from px4wire import px4
 from px4wire.frames import parse_datagram
@@ -41,7 +41,7 @@ def _severity_name(severity: int) -> str:
 
 
 class VehicleLink(Requests, asyncio.DatagramProtocol):
-    def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple, tlog: TlogWriter | None,
+    def __init__(self, name: str, endpoint: Endpoint, origin_lla: tuple[float, float, float], tlog: TlogWriter | None,
                  expect_sysid: int | None = None, signing_key: bytes | None = None, link_id: int = 0):
         """expect_sysid: the only system this link flies (None: the first autopilot heard);
         signing_key: sign everything sent and accept only frames signed with it."""
@@ -59,14 +59,14 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             signing.enable(self._tx, signing_key, link_id)
             signing.enable(self._rx, signing_key, link_id, frozenset({mav.MAVLINK_MSG_ID_RADIO_STATUS}))
         self.ignored: dict[int, int] = {}                   # frames from other systems, per sysid
-        self.forwards: list = []                            # gcs.link.forward.Forwarder: frames out as they came
-        self.siblings: set = set()                          # system ids of the links sharing this one's connection
+        self.forwards: list[Any] = []                            # gcs.link.forward.Forwarder: frames out as they came
+        self.siblings: set[int] = set()                          # system ids of the links sharing this one's connection
         self.notices: list[str] = []                        # for the flight's event log
         self.quality = LinkQuality()                        # loss and rates, measured from what arrives
         self.lag = ReceiveLag()                             # how long fixes waited to be read
         self._transport: Any = None                      # asyncio's datagram transport, or a StreamTransport
         self._peer: tuple[str, int] | str | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
-        self._chunks: dict[int, dict] = {}
+        self._chunks: dict[int, dict[int, str]] = {}
         self._init_requests()
         self._handlers = {t: getattr(self, name) for t, name in self.HANDLERS.items()}
         self._errors_seen: set[str] = set()
@@ -77,7 +77,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         # vehicle seconds per real second (the stub's speed factor; 1 for a real vehicle):
         # every timeout below is in the vehicle's seconds
         self.time_scale = 1.0
-        self._rtts: deque = deque(maxlen=10)
+        self._rtts: deque[float] = deque(maxlen=10)
 
     # ----------------------------------------------------------------- transport
     async def open(self, shared: list[VehicleLink] | None = None) -> None:
@@ -86,7 +86,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         all get the one transport and each the bytes that arrive on it (gcs.link.transport)."""
         links = shared or [self]
         for lk in links:
-            lk.siblings = {o.expect_sysid for o in links if o is not lk}
+            lk.siblings = {o.expect_sysid for o in links if o is not lk and o.expect_sysid is not None}
         self._reader_task = await open_transport(links)
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -94,7 +94,8 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
 
     @property
     def local_port(self) -> int:
-        return self._transport.get_extra_info("sockname")[1]
+        port: int = self._transport.get_extra_info("sockname")[1]
+        return port
 
     def error_received(self, exc: Exception) -> None:
         """A UDP socket error (an ICMP port unreachable while the vehicle restarts): into the
@@ -118,7 +119,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         self._on_bytes(data, addr=addr)
 
-    def _on_bytes(self, data: bytes, stream: bool = False, addr=None) -> None:
+    def _on_bytes(self, data: bytes, stream: bool = False, addr: Address | None = None) -> None:
         """Parse what arrived: a datagram on its own, stream bytes (TCP, serial) in order.
         An unsigned datagram takes the fast path (gcs.link.wire: frames split and checked
         without decoding, and only the frames this link reads decoded); a signed link and a
@@ -145,7 +146,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             self._seen(m.get_srcComponent(), m.get_seq(), t, now)
             self._handle(t, m, now)
 
-    def _on_datagram(self, data: bytes, addr) -> None:
+    def _on_datagram(self, data: bytes, addr: Address | None) -> None:
         """The fast path: every frame counted and kept, only those with a handler or a
         request waiting decoded; GLOBAL_POSITION_INT (most of the traffic) read with struct."""
         frames, bad = wire.split(data)
@@ -171,14 +172,14 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
                     continue
                 self._handle(t, m, now)
 
-    def _decode(self, data: bytes, a: int, b: int):
+    def _decode(self, data: bytes, a: int, b: int) -> Any:
         """pymavlink's message of one checked frame (None if it will not decode)."""
         try:
             return self._rx.decode(bytearray(data[a:b]))
         except Exception:                              # pymavlink raises several types
             return None
 
-    def _flies(self, sysid: int, vehicle_heartbeat: bool, addr) -> bool:
+    def _flies(self, sysid: int, vehicle_heartbeat: bool, addr: Address | None) -> bool:
         """Whether a frame from sysid is this link's vehicle's: the first heartbeat of an
         autopilot (of expect_sysid, if set) picks the vehicle; frames from other systems are
         counted and ignored. The peer is whoever sends the vehicle's frames (udpin)."""
@@ -218,7 +219,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         self.state.rx_s = now
         self.quality.seen(compid, seq, t, now)
 
-    def _handle(self, t: str, m, now: float) -> None:
+    def _handle(self, t: str, m: Any, now: float) -> None:
         """One decoded message of this link's vehicle: its handler (HANDLERS), then every
         request awaiting its type."""
         handler = self._handlers.get(t)
@@ -226,7 +227,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
             handler(m, now)
         self._deliver(t, m)
 
-    def _on_heartbeat(self, m, now: float) -> None:
+    def _on_heartbeat(self, m: Any, now: float) -> None:
         s = self.state
         s.custom_mode, s.system_status = m.custom_mode, m.system_status
         s.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -234,17 +235,17 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         if not self._first_heartbeat.done():
             self._first_heartbeat.set_result(m)
 
-    def _on_position(self, m, now: float) -> None:
+    def _on_position(self, m: Any, now: float) -> None:
         self._position((m.time_boot_ms, m.lat, m.lon, m.alt, m.relative_alt, m.vx, m.vy, m.vz, m.hdg), now)
 
-    def _position(self, fields: tuple, now: float) -> None:
+    def _position(self, fields: tuple[int, ...], now: float) -> None:
         """GLOBAL_POSITION_INT's fields in its order (ms, degE7, mm, cm/s) into the state."""
         time_boot_ms, lat, lon, alt, _, vx, vy, vz, _ = fields
         s = self.state
         s.lla = (lat * 1e-7, lon * 1e-7, alt * 1e-3)       # converted in to_ned(), once per tick
         s.clock.append((time_boot_ms * 1e-3, now))
         # how long this fix waited beyond the least delayed of the recent ones (a backlog)
-        self.lag.add((s.vehicle_time_s(now, self.time_scale) - time_boot_ms * 1e-3) / self.time_scale)  # type: ignore[operator]
+        self.lag.add((s.vehicle_time_s(now, self.time_scale) - time_boot_ms * 1e-3) / self.time_scale)
         s.vel_ned_m_s = np.array((vx * 0.01, vy * 0.01, vz * 0.01))
         s.pos_rx_s = now
         s.pos_time_s = time_boot_ms * 1e-3
@@ -252,31 +253,31 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
         if s.pos_ned_m is None:
             to_ned([self])
 
-    def _on_extended_sys_state(self, m, now: float) -> None:
+    def _on_extended_sys_state(self, m: Any, now: float) -> None:
         self.state.landed_state = m.landed_state
 
-    def _on_sys_status(self, m, now: float) -> None:
+    def _on_sys_status(self, m: Any, now: float) -> None:
         self.state.prearm_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
 
-    def _on_statustext(self, m, now: float) -> None:
+    def _on_statustext(self, m: Any, now: float) -> None:
         text = self._statustext(m)
         if text is not None:
             self.state.texts.append((now, m.severity, text))
             self.notices.append(f"{self.name} says ({_severity_name(m.severity)}): {text}")
 
-    def _on_timesync(self, m, now: float) -> None:
+    def _on_timesync(self, m: Any, now: float) -> None:
         if m.tc1 == 0:                                  # the vehicle's own request: answer it
             self.send(mav.MAVLink_timesync_message(time.monotonic_ns(), m.ts1))
         elif 0 < now * 1e9 - m.ts1 < 10e9:              # our request answered: the round trip
             self._rtts.append(now - m.ts1 * 1e-9)
             self.state.latency_s = 0.5 * min(self._rtts)  # the least queued of recent round trips
 
-    def _statustext(self, m) -> str | None:
+    def _statustext(self, m: Any) -> str | None:
         """Whole texts from STATUSTEXT chunks (MAVLink 2: chunks share a nonzero id; a chunk
         shorter than 50 bytes ends the text), without the whitespace PX4 ends some with (a
         tab). None while a text is incomplete."""
         if not getattr(m, "id", 0):
-            return m.text.strip()
+            return str(m.text).strip()
         parts = self._chunks.setdefault(m.id, {})
         parts[m.chunk_seq] = m.text
         if len(m.text.encode()) < 50:
@@ -294,7 +295,7 @@ class VehicleLink(Requests, asyncio.DatagramProtocol):
 
     def _next_seq(self) -> int:
         """The sequence number of the frame being sent, and the next one set (MAVLink's seq)."""
-        seq = self._tx.seq
+        seq: int = self._tx.seq
         self._tx.seq = (seq + 1) % 256
         return seq
 

@@ -81,7 +81,7 @@ _GPI = struct.Struct("<IiiiihhhH")           # GLOBAL_POSITION_INT's wire order 
 GPI_ID = mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 
 
-def global_position_int(data: bytes, start: int, end: int) -> tuple:
+def global_position_int(data: bytes, start: int, end: int) -> tuple[int, ...]:
     """(time_boot_ms, lat, lon, alt, relative_alt, vx, vy, vz, hdg) of a GLOBAL_POSITION_INT
     frame, its payload zero-filled to full length (MAVLink 2 trims trailing zeros)."""
     head = 10 if data[start] == V2 else 6

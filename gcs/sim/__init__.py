@@ -28,15 +28,17 @@ from px4wire import physics
 
 
 def warm(duration_s: float = 1.0) -> float:
-    """Plan and fly the bundled paper mission for duration_s, so that every kernel (the
-    planner's, the control law's, the simulation's) is compiled, or loaded from numba's disk
-    cache, in this process; the seconds it took."""
+    """Plan and fly the bundled paper mission for duration_s and measure it, so that every
+    kernel (the planner's, the control law's, the simulation's, the metrics' encounter test)
+    is compiled, or loaded from numba's disk cache, in this process; the seconds it took."""
     import time
 
     from gcs import mission
+    from gcs.sim import metrics
 
     t0 = time.perf_counter()
-    simulate(mission.load("paper"), "improved", control_rate_hz=50.0, duration_s=duration_s)
+    m = mission.load("paper")
+    metrics.method_metrics(simulate(m, "improved", control_rate_hz=50.0, duration_s=duration_s), m, 10.0)
     return time.perf_counter() - t0
 
 
