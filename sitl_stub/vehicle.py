@@ -1,5 +1,7 @@
 """One stub vehicle's PX4 behaviour (docs/px4-behaviour.md): modes, arming, commands, offboard
-and its failsafe, landing, auto-disarm, parameters and telemetry.
+and its failsafe, landing, auto-disarm, parameters and telemetry. The commander, the auto
+modes and the telemetry streams are parts of their own, each given the vehicle through the
+interface sitl_stub.interface declares for it.
 
 It reads and writes its row of the World's arrays and answers on its Links; time is
 simulated seconds passed in by the caller (docs/architecture.md rule 9). No sockets.
@@ -13,9 +15,11 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
 from px4wire import px4
-from sitl_stub import automodes, commands, telemetry
+from sitl_stub.automodes import AutoModes
+from sitl_stub.commands import Commander
 from sitl_stub.link import Link
 from sitl_stub.params import ParamTable, model_values
+from sitl_stub.telemetry import Telemetry
 from sitl_stub.world import TelemetryFrame, World
 
 BRAKE_FROM_M_S = 0.5          # faster than this at a switch to a position mode, the vehicle brakes first
@@ -46,6 +50,10 @@ class Px4Vehicle:
                           np.ndarray] | None = None       # braking into a hold: (since s, velocity at the switch)
         # it flies (vn, ve) m/s whatever it is sent (a bad estimate, a frame bug); modes still work
         self.now = 0.0
+        # its parts, each given the vehicle through its own interface (sitl_stub.interface)
+        self.streams = Telemetry(self)
+        self.commander = Commander(self, self.streams)
+        self.auto = AutoModes(self)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -83,10 +91,10 @@ class Px4Vehicle:
                 for seq, chunk in enumerate(chunks):
                     link.send(mav.MAVLink_statustext_message(severity, chunk, text_id, seq))
 
-    def _ack(self, link: Link, command: int, result: int) -> None:
+    def ack(self, link: Link, command: int, result: int) -> None:
         link.send(mav.MAVLink_command_ack_message(command, result))
 
-    def _set_mode(self, mode: int) -> None:
+    def set_mode(self, mode: int) -> None:
         if mode != self.mode:
             self.mode = mode
             self.failsafe = False
@@ -96,7 +104,7 @@ class Px4Vehicle:
 
     def _hold_here(self) -> None:
         """Hold where it is; a vehicle moving in the air first brakes, as PX4's position
-        modes do (_brake)."""
+        modes do (brake_step)."""
         p = self.pos.copy()
         self.world.pos_sp[self.i] = p if self.in_air else (p[0], p[1], 0.0)
         self.world.vel_sp[self.i] = 0.0
@@ -108,7 +116,7 @@ class Px4Vehicle:
             self.world.pos_sp[self.i, :2] = np.nan
             self.world.vel_sp[self.i, :2] = v
 
-    def _brake(self) -> None:
+    def brake_step(self) -> None:
         """While braking into a hold: the horizontal velocity setpoint ramps from the speed
         at the switch to zero at MPC_ACC_HOR, then the vehicle holds where it is. PX4 1.16
         SIH, from 4.4 m/s in OFFBOARD to AUTO.LOITER: decelerating at up to 2.9 m/s2
@@ -128,14 +136,14 @@ class Px4Vehicle:
         self.world.vel_sp[self.i, :2] = 0.0
         self.world.pos_sp[self.i, :2] = self.pos[:2]
 
-    def _arm(self, now: float) -> None:
+    def arm(self, now: float) -> None:
         self.world.armed[self.i] = True
         self.arm_time = now
         self.took_off = False
         self._hold_here()
         self.statustext(mav.MAV_SEVERITY_INFO, "Armed by external command")     # commander's arm()
 
-    def _disarm(self, reason: str | None = None) -> None:
+    def disarm(self, reason: str | None = None) -> None:
         self.world.armed[self.i] = False
         self.world.pos_sp[self.i] = (np.nan, np.nan, 0.0)
         self.world.vel_sp[self.i] = 0.0
@@ -161,11 +169,11 @@ class Px4Vehicle:
 
     def _on_command_long(self, msg, link: Link, now: float) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        commands.command(self, msg.command, p, link, now)
+        self.commander.command(msg.command, p, link, now)
 
     def _on_command_int(self, msg, link: Link, now: float) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7, msg.z)
-        commands.command(self, msg.command, p, link, now)
+        self.commander.command(msg.command, p, link, now)
 
     def _on_set_position_target_local_ned(self, msg, link: Link, now: float) -> None:
         if msg.coordinate_frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED):
@@ -185,13 +193,13 @@ class Px4Vehicle:
         self.last_sp_time = now
         self._sp = (np.where(use_pos, pos, np.nan), np.where(use_vel, vel, 0.0))
         if self.mode == px4.OFFBOARD_MODE and not self.failsafe:
-            self._apply_setpoint_now()
+            self.apply_setpoint_now()
 
     def _flying_away(self) -> bool:
         fa = self.flyaway
         return fa is not None and self.now >= fa[0] and self.mode == px4.OFFBOARD_MODE and self.in_air
 
-    def _apply_setpoint_now(self) -> None:
+    def apply_setpoint_now(self) -> None:
         sp = getattr(self, "_sp", None)
         if sp is None or not self.armed or self._flying_away():
             return
@@ -212,7 +220,7 @@ class Px4Vehicle:
 
     def telemetry(self, now: float, frame: TelemetryFrame) -> None:
         """Every stream that is due, on every link (sitl_stub.telemetry)."""
-        telemetry.send_due(self, now, frame)
+        self.streams.send_due(now, frame)
 
     # ------------------------------------------------------------------ time
     def update(self, now: float) -> None:
@@ -226,8 +234,8 @@ class Px4Vehicle:
                 self.took_off = True
             if self.landed_state != mav.MAV_LANDED_STATE_LANDING:
                 self.landed_state = mav.MAV_LANDED_STATE_IN_AIR
-        automodes.auto_setpoints(self, z, armed)
-        automodes.land_detector(self, now, z, vz, armed)
+        self.auto.setpoints(z, armed)
+        self.auto.land_detector(now, z, vz, armed)
         self._update_failsafes(now)
 
     def _update_failsafes(self, now: float) -> None:
@@ -236,7 +244,7 @@ class Px4Vehicle:
                 and now - self.last_sp_time > self.params["COM_OF_LOSS_T"]):
             self._offboard_lost()
         if self.mode_switch is not None and now >= self.mode_switch[0] and self.mode == px4.OFFBOARD_MODE:
-            self._set_mode(self.mode_switch[1])       # someone else's switch: once
+            self.set_mode(self.mode_switch[1])       # someone else's switch: once
             self.mode_switch = None
         if self.flyaway is not None and self._flying_away() and not self.failsafe:
             self.world.pos_sp[self.i] = (np.nan, np.nan, self.pos[2])
@@ -248,16 +256,16 @@ class Px4Vehicle:
         act = int(self.params["COM_OBL_RC_ACT"])
         target = {px4.OBL_POSITION: px4.custom_mode(px4.POSCTL), px4.OBL_ALTITUDE: px4.custom_mode(px4.ALTCTL),
                   px4.OBL_RTL: px4.RTL_MODE, px4.OBL_HOLD: px4.HOLD_MODE}.get(act, px4.LAND_MODE)
-        self._set_mode(target)
-        self.failsafe = True                       # after _set_mode, which clears it
+        self.set_mode(target)
+        self.failsafe = True                       # after set_mode, which clears it
 
 _HANDLERS = {
     "COMMAND_LONG": Px4Vehicle._on_command_long,
     "COMMAND_INT": Px4Vehicle._on_command_int,
     "SET_POSITION_TARGET_LOCAL_NED": Px4Vehicle._on_set_position_target_local_ned,
-    "PARAM_REQUEST_LIST": commands.on_param_request_list,
-    "PARAM_REQUEST_READ": commands.on_param_request_read,
-    "PARAM_SET": commands.on_param_set,
+    "PARAM_REQUEST_LIST": lambda v, msg, link, now: v.commander.param_request_list(link),
+    "PARAM_REQUEST_READ": lambda v, msg, link, now: v.commander.param_request_read(msg, link),
+    "PARAM_SET": lambda v, msg, link, now: v.commander.param_set(msg),
     "TIMESYNC": Px4Vehicle._on_timesync,
     "PING": Px4Vehicle._on_ping,
 }
