@@ -3,6 +3,7 @@
 import numpy as np
 
 from gcs.flight.recorder import SERIES_BATCH, Recorder
+from gcs.flight.snapshot import FormationSample, TickSample, frozen
 from gcs.mission import frames
 from gcs.sim.result import SimResult
 
@@ -15,8 +16,8 @@ def test_the_series_is_written_in_batches_and_every_tick_is_there_after_close(pa
     n, ticks = len(paper_mission.vehicles), 2 * SERIES_BATCH + 3
     pos = rng.uniform(-50, 250, (ticks, n, 3))
     for k in range(ticks):
-        rec.series_row(0.02 * k, "formation", pos[k], rng.normal(size=(n, 2)), rng.normal(size=(n, 3)),
-                       rng.normal(size=(n, 2)))
+        rec.take(TickSample(0.02 * k, "formation", frozen(pos[k]), frozen(rng.normal(size=(n, 2))),
+                            frozen(rng.normal(size=(n, 3))), frozen(rng.normal(size=(n, 2)))))
         if k == SERIES_BATCH - 2:                            # before a batch is full nothing is on disk yet
             assert len((tmp_path / "timeseries.csv").read_text().splitlines()) == 1
     rec.close()
@@ -44,10 +45,13 @@ def test_the_flight_record_is_the_same_result_type_as_sim(paper_mission, tmp_pat
     for k in range(30):                                      # 1.5 m/s^2 along north for every vehicle
         t = 0.02 * k
         vel = np.column_stack([np.full(n, 1.5 * t), np.zeros(n)])
-        rec.sample(t, np.zeros((n, 2)), vel, vel, np.zeros((n, 2)), np.zeros(n), np.zeros((1, 2)), np.zeros(n))
+        f = FormationSample(t, frozen(vel), frozen(np.zeros(n)), frozen(np.zeros((1, 2))), frozen(np.zeros(n)), k == 29)
+        rec.take(TickSample(10.0 + t, "formation", frozen(np.zeros((n, 3))), frozen(vel), frozen(np.zeros((n, 3))),
+                            frozen(np.zeros((n, 2))), formation=f))
     rec.record.events = [(9.0, "before the formation"), (10.2, "in it"), (99.0, "after the series")]
     r = rec.record.result(t0_s=10.0)
     assert isinstance(r, SimResult) and r.method == "flight" and r.seed is None
     assert r.pos_m.shape == (30, n, 2) and r.t_s[-1] == 0.58
     assert [e for _, e in r.events] == ["in it"] and np.isclose(r.events[0][0], 0.2)
+    assert r.arrived_s == 0.58                                            # the tick that said so
     assert np.allclose(r.max_accel_m_s2, 1.5, atol=0.05)                  # differenced over >= 0.1 s

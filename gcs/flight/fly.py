@@ -233,7 +233,7 @@ class Flight:
         # planned in the worker thread that re-plans in flight (so its start-up is paid now,
         # not inside the setpoint stream); an infeasible mission stops here, nothing armed
         tables = await asyncio.get_running_loop().run_in_executor(None, plan_and_warm, m, self.offsets, self.gains)
-        self.record.tables.append((self.now(), tables))
+        self.rec.plan(self.now(), tables)
         report = safety.check_plan(m, tables)
         for w in report.warnings:
             self.event(f"pre-arm warning: {w}")

@@ -130,9 +130,10 @@ class FormationControl:
 
 
 def plan_and_warm(mission: Mission, offsets: np.ndarray, gains: Gains) -> PathTables:
-    """The plan, and one control step and guard on it, so the compiled kernels are loaded
-    (or built, the first time on a machine) here, in the worker thread, not in the first
-    formation tick (a guard built there stalled the setpoints past COM_OF_LOSS_T)."""
+    """The plan, and one control step, tracking stage and guard on it, so the compiled
+    kernels are loaded (or built, the first time on a machine) here, in the worker thread,
+    not in the first formation tick (a guard built there stalled the setpoints past
+    COM_OF_LOSS_T; the tracking stage's load from the disk cache takes about 0.3 s)."""
     tables = plan_tables(mission, offsets)
     n = len(offsets)
     pos = tables.points_m[:, 0]
@@ -140,5 +141,6 @@ def plan_and_warm(mission: Mission, offsets: np.ndarray, gains: Gains) -> PathTa
     obs = Obstacles.of(mission.obstacles, mission.moving_obstacles)
     v, _, _ = control_step(0.0, pos, np.zeros((n, 2)), st, tables, obs, gains, mission.adjacency, offsets,
                            mission.leader_index, 1.0 / mission.control.rate_hz)
+    track(v, np.zeros((n, 2)), np.zeros(n), v, gains, 1.0 / mission.control.rate_hz, np.ones(n, bool))
     guard(0.0, v, pos, np.zeros((n, 2)), obs, gains)
     return tables

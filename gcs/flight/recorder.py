@@ -15,6 +15,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from gcs.flight.snapshot import TickSample
 from gcs.io import geo
 from gcs.link.tlog import TlogWriter
 from gcs.mission import Mission, frames
@@ -103,20 +104,39 @@ class Recorder:
         self._writer.writerow(["t_s", "phase"] + [f"{v.id}_{q}" for v in self.m.vehicles for q in SERIES_FIELDS])
         series.flush()
 
-    def series_row(self, t_s: float, phase: str, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray,
-                   cmd_ned_m_s: np.ndarray, zeta_sf_m: np.ndarray) -> None:
-        """One tick: pos (n, 3), vel (n, 2+), cmd (n, 3), zeta (n, 2). Written SERIES_BATCH
-        ticks at a time, latitude and longitude from the mission's geodetic origin converted
-        for the whole batch at once (one conversion per tick was a tenth of the flight's
-        CPU); a SIGKILL loses at most that many ticks (flight.tlog keeps every frame)."""
-        self._rows.append((t_s, phase, pos_ned_m.copy(), vel_ned_m_s[:, :2].copy(), cmd_ned_m_s.copy(),
-                           np.asarray(zeta_sf_m, float).copy()))
+    def take(self, s: TickSample) -> None:
+        """One control tick, as the flight publishes it (gcs.flight.snapshot.TickSample), the
+        recorder's only input from the tick: its row of timeseries.csv, the plans made in it,
+        and in the formation phase its entry in the FlightRecord. The sample's arrays are
+        write-protected copies, so they are kept as they are."""
+        self._rows.append((s.t_s, s.phase, s.pos_ned_m, s.vel_ned_m_s, s.cmd_ned_m_s, s.zeta_sf_m))
         if len(self._rows) >= SERIES_BATCH:
             self._write_rows()
+        self.record.tables.extend(s.plans)
+        f = s.formation
+        if f is not None:
+            r = self.record
+            r.t.append(f.t_s)
+            r.pos.append(s.pos_ned_m[:, :2])
+            r.vel.append(s.vel_ned_m_s)
+            r.cmd.append(f.v_out_m_s)
+            r.zeta.append(s.zeta_sf_m)
+            r.cross.append(f.cross_m)
+            r.moving.append(f.moving_m)
+            r.avoid.append(f.avoid_m_s)
+            if f.arrived:
+                r.arrived_s = f.t_s
+
+    def plan(self, t_s: float, tables: Any) -> None:
+        """A plan made outside a tick (the formation's first, at its start), at formation time t_s."""
+        self.record.tables.append((t_s, tables))
 
     def _write_rows(self) -> None:
-        """The batch as CSV: each row's numbers formatted by one %-operation over the whole
-        row (per-number f-strings were most of the recorder's time at 100 vehicles)."""
+        """The batch as CSV, SERIES_BATCH ticks at a time, latitude and longitude from the
+        mission's geodetic origin converted for the whole batch at once (one conversion per
+        tick was a tenth of the flight's CPU; a SIGKILL loses at most that many ticks, and
+        flight.tlog keeps every frame); each row's numbers formatted by one %-operation over
+        the whole row (per-number f-strings were most of the recorder's time at 100 vehicles)."""
         if not self._rows or self._series is None:
             return
         n = len(self._rows[0][2])
@@ -131,19 +151,6 @@ class Recorder:
             out.write(f"{t_s:.4f},{phase},{fmt % tuple(values)}\r\n")
         self._rows.clear()
         out.flush()
-
-    def sample(self, t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, cmd_m_s: np.ndarray, zeta_m: np.ndarray,
-               cross_m: np.ndarray, moving_m: np.ndarray, avoid_m_s: np.ndarray) -> None:
-        """One formation tick into the FlightRecord (t_s since the formation started; (n, 2) arrays)."""
-        r = self.record
-        r.t.append(t_s)
-        r.pos.append(pos_m.copy())
-        r.vel.append(vel_m_s.copy())
-        r.cmd.append(cmd_m_s.copy())
-        r.zeta.append(zeta_m)
-        r.cross.append(cross_m.copy())
-        r.moving.append(moving_m)
-        r.avoid.append(avoid_m_s)
 
     def close(self) -> None:
         if self._series is not None:

@@ -1,7 +1,8 @@
-"""One read-only picture of a flight at a moment: what the terminal view and the live map
-show, and all they read. A view asks the flight for one (Flight.snapshot) at its own rate
-(4 Hz and 10 Hz), so nothing is built at the control rate for them; the arrays are
-write-protected, so a view cannot change the flight through them."""
+"""Read-only pictures of a flight. A Snapshot is what the terminal view and the live map
+show, and all they read: a view asks the flight for one (Flight.snapshot) at its own rate
+(4 Hz and 10 Hz), so nothing is built at the control rate for them. A TickSample is one
+control tick as the flight publishes it to the recorder, all the recorder reads of it. The
+arrays are write-protected, so neither can change the flight through them."""
 
 from __future__ import annotations
 
@@ -32,6 +33,31 @@ class Snapshot:
     armed: tuple[bool, ...]
     links: tuple[str, ...]              # "ok", "stale" or "lost"
     link_age_s: np.ndarray              # (n,) age of the newest position in mission seconds, NaN: none yet
+
+
+@dataclass(frozen=True)
+class FormationSample:
+    """The formation phase's part of one tick (formation time; arrays (n, ...) in mission order)."""
+    t_s: float                          # s since the formation began
+    v_out_m_s: np.ndarray               # (n, 2) V_out, the laws' command before the tracking stage
+    cross_m: np.ndarray                 # (n,) distance to own path
+    moving_m: np.ndarray                # (m, 2) the moving obstacles' centres
+    avoid_m_s: np.ndarray               # (n,) the avoidance integral's size (eq. 25)
+    arrived: bool                       # the formation arrived at this tick
+
+
+@dataclass(frozen=True)
+class TickSample:
+    """One control tick as the flight publishes it to the recorder: all the recorder reads
+    of the tick (gcs.flight.recorder.Recorder.take), its arrays write-protected copies."""
+    t_s: float                          # mission time, s
+    phase: str                          # gcs.flight.supervisor.Phase's value
+    pos_ned_m: np.ndarray               # (n, 3) mission NED, carried forward over each fix's age
+    vel_ned_m_s: np.ndarray             # (n, 2)
+    cmd_ned_m_s: np.ndarray             # (n, 3) the setpoints sent
+    zeta_sf_m: np.ndarray               # (n, 2) formation error in the leader's SF frame (zeros outside it)
+    plans: tuple = ()                   # (formation time, PathTables) of every plan made this tick
+    formation: FormationSample | None = None   # in the formation phase
 
 
 def frozen(a: np.ndarray) -> np.ndarray:
