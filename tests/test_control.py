@@ -7,7 +7,7 @@ import pytest
 
 from gcs.control import avoid
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step, initial_state
-from gcs.planning.formation import follower_tables, formation_error, from_sf, to_sf
+from gcs.planning.formation import follower_tables, from_sf, to_sf
 from gcs.planning.hermite import HermitePath
 from tests.oracle import control as oracle
 
@@ -102,7 +102,11 @@ def test_ninety_degree_rule_head_on_sidesteps_where_the_printed_test_does_not():
         np.testing.assert_allclose(printed, u)                             # eq. 23 as printed never acts here
 
 
-def test_sf_frame_and_formation_error_match_a_per_vehicle_reference():
+def test_the_formation_error_is_eq15_one_vehicle_at_a_time():
+    """The compiled eq. 15-16 (gcs.control._kernel.formation_error, what gcs fly and gcs sim
+    record) and the oracle's, against the sum written out per vehicle."""
+    from gcs.control._kernel import formation_error
+
     rng = np.random.default_rng(8)
     n = 7
     pos = rng.uniform(-50, 50, (n, 2))
@@ -112,7 +116,9 @@ def test_sf_frame_and_formation_error_match_a_per_vehicle_reference():
     a = (rng.random((n, n)) < 0.6).astype(float)
     np.fill_diagonal(a, 0)
     a[np.arange(n), (np.arange(n) + 1) % n] = 1.0                           # everybody hears somebody
-    zeta = formation_error(pos, pos[0], t, offsets, a)
+    zeta = np.empty((n, 2))
+    formation_error(pos, 0, float(t[0]), float(t[1]), offsets, a, zeta)
+    np.testing.assert_allclose(oracle.zeta_of(pos, 0, t, offsets, a), zeta, atol=1e-9)
     for i in range(n):                                                     # eq. 15, one vehicle at a time
         def D(k):
             return np.array([(pos[k] - pos[0]) @ t, (pos[k] - pos[0]) @ np.array([-t[1], t[0]])])

@@ -5,7 +5,7 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = [ROOT / "README.md", *sorted(ROOT.glob("docs/*.md")), *sorted(ROOT.glob("missions/**/*.json"))] + [
+SOURCES = [ROOT / "README.md", *sorted(ROOT.glob("docs/**/*.md")), *sorted(ROOT.glob("missions/**/*.json"))] + [
     f for d in ("gcs", "sitl_stub", "px4wire", "tests", "benchmarks") for f in sorted((ROOT / d).rglob("*.py"))]
 # documents that live beside the project's development checkout, not in a user's clone
 OUTSIDE = re.compile(r"\bNOTES\b|DESIGN\.md|PX4-OFFBOARD|\.\./shared|shared/paper|shared/conventions")
@@ -94,7 +94,7 @@ def test_every_command_the_readme_and_docs_name_exists_with_its_options():
     subs, stub = _subparsers(), _stub_options()
     targets = set(re.findall(r"^([\w-]+):", (ROOT / "Makefile").read_text(), re.M))
     bad = []
-    for f in [ROOT / "README.md", ROOT / "CONTRIBUTING.md", *sorted(ROOT.glob("docs/*.md"))]:
+    for f in [ROOT / "README.md", ROOT / "CONTRIBUTING.md", *sorted(ROOT.glob("docs/**/*.md"))]:
         bad += [f"{f.relative_to(ROOT)}: {b}" for b in unknown_commands(f.read_text(), subs, stub, targets)]
     assert not bad, "\n".join(bad)
     assert unknown_commands("`gcs fly M.json --no-such-option`", subs, stub, targets)

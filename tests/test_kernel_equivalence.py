@@ -149,7 +149,8 @@ def _aimed_cases():
 def _degenerate_cases(rng):
     """States where the laws' floors decide: a vehicle exactly at its path's end at rest (a
     zero L1 vector, zero velocities), one with no neighbours (degree 0), a moving obstacle
-    flying with a vehicle (no relative motion), a vehicle half a metre outside a polygon."""
+    flying with a vehicle (no relative motion), a vehicle half a metre outside a polygon, one
+    on a polygon's vertex."""
     cases = []
     pos = TABLES.points_m[:, -1].copy()
     st = CtrlState(np.full(3, N_S - 1), np.zeros(3), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3))
@@ -168,6 +169,12 @@ def _degenerate_cases(rng):
     vel = vel.copy()
     vel[2] = [6.0, 0.5]                         # heading into it
     cases.append(_case("degenerate: half a metre outside a polygon, heading in", pos, vel,
+                       _state([150] * 3, vel, rng), obs))
+    corner = pos[1] + np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])   # a vertex on vehicle 1
+    vert, first = geometry.cores([corner])
+    obs = Obstacles(vert, np.array([0.2]), np.array([25.0]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                    np.zeros(0), first)
+    cases.append(_case("degenerate: on a polygon's vertex (no way out to divide by)", pos, vel,
                        _state([150] * 3, vel, rng), obs))
     return cases
 

@@ -48,7 +48,7 @@ from gcs.control.step import (
     Obstacles,
 )
 from gcs.control.track import MIN_SPEED_M_S as TRACK_MIN_SPEED_M_S
-from gcs.mission.geometry import VIRTUAL_MIN_M
+from gcs.mission.geometry import DIRECTION_FLOOR_M, VIRTUAL_MIN_M
 from gcs.planning.formation import DEGREE_FLOOR
 
 use_versioned_cache("control")          # before the first @njit: a cache folder per version of the kernels' sources
@@ -95,6 +95,9 @@ def vehicle_repulsion(i: int, pos: np.ndarray, adjacency: np.ndarray, g: Any, ca
 
 GRID_FROM = 32          # from this many vehicles the pairwise terms look only at grid neighbours
 GRID_CELLS_PER_VEHICLE = 16   # a swarm more spread than this many cells a vehicle is scanned pair by pair
+# the grid's cell a hair over the reach (relative and absolute): the neighbour search's own
+# detail, with no counterpart in the laws (the oracle scans every pair), so not imported
+GRID_CELL_SLACK = 1e-9
 
 
 # one compiled pass over the grid: split, it would cost a call per cell on the hot path
@@ -107,7 +110,7 @@ def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]: 
     its grid would have more than GRID_CELLS_PER_VEHICLE cells a vehicle, every vehicle
     (all pairs)."""
     n = pos.shape[0]
-    cell = reach * (1.0 + 1e-9) + 1e-9      # so rounding never puts two points under reach apart two cells apart
+    cell = reach * (1.0 + GRID_CELL_SLACK) + GRID_CELL_SLACK   # two points under reach never two cells apart
     ok = n >= GRID_FROM and reach > 0.0 and reach < np.inf
     if ok:
         x0, y0 = pos[:, 0].min(), pos[:, 1].min()
@@ -240,7 +243,7 @@ def static_seen(px: float, py: float, obs: Obstacles, k: int) -> tuple[float, fl
             crossings += 1
     sd = -best if crossings % 2 == 1 else best
     ox, oy = px - qx, py - qy
-    norm = max(math.sqrt(ox * ox + oy * oy), 1e-12)
+    norm = max(math.sqrt(ox * ox + oy * oy), DIRECTION_FLOOR_M)
     sign = 1.0 if sd >= 0 else -1.0
     dv = max(sd, VIRTUAL_MIN_M)
     return px - dv * sign * ox / norm, py - dv * sign * oy / norm, dv - sd
@@ -426,7 +429,7 @@ def l1_course_rate(course: float, speed: float, px: float, py: float, rx: float,
 @njit(cache=True)
 def planned_offsets(points_m: np.ndarray, k: int, leader: int, tx: float, ty: float) -> np.ndarray:
     """(n, 2) every path's sample k relative to the leader's, in the SF frame of (tx, ty)
-    (gcs.planning.formation.planned_offsets)."""
+    (docs/paper-reading.md §6)."""
     n = points_m.shape[0]
     out = np.empty((n, 2))
     for i in range(n):
@@ -439,7 +442,7 @@ def planned_offsets(points_m: np.ndarray, k: int, leader: int, tx: float, ty: fl
 def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets: np.ndarray, adjacency: np.ndarray,
                     out_zeta: np.ndarray) -> None:
     """zeta (n, 2) into out_zeta, in the SF frame of the leader's tangent (tx, ty) (eq. 15-16,
-    gcs.planning.formation.formation_error)."""
+    docs/paper-reading.md §6): zeta_i = E_i - sum_j a_ij E_j / deg_i, E = D - d_0."""
     n = pos.shape[0]
     e = np.empty((n, 2))
     for i in range(n):
@@ -472,7 +475,7 @@ def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, g: 
     else:
         change = (delta_v + max(1.0 - pace, 0.0) * sp) * -f + extra
     floor = max(1.0 - pace, 0.0) * min(CROSS_FLOOR_1_S * cross, sp)
-    k = min(max(pace * sp + change, floor), g.v_max) / max(sp, 1e-9)
+    k = min(max(pace * sp + change, floor), g.v_max) / max(sp, EPS)
     return k * vdx, k * vdy
 
 

@@ -18,7 +18,7 @@ from gcs.control.response import GuardResponse
 from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
 from gcs.mission import Mission
-from gcs.planning.formation import PathTables, formation_error, plan_tables
+from gcs.planning.formation import PathTables, plan_tables
 
 if TYPE_CHECKING:
     from gcs.mission import Obstacle
@@ -74,9 +74,15 @@ class FormationControl:
     def shape_error(self, pos_xy: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
         """zeta (n, 2) against the mission's own shape (eq. 15 on d_0i), the figure recorded and
         reported, as gcs.sim records it; the control step's diag holds it against the shape
-        its paths draw (gcs.planning.formation.planned_offsets), which differs on a fold's bridge."""
-        tangent = self.tables.tangents[self.leader, self.cst.idx[self.leader]]
-        return formation_error(pos_xy, pos_xy[self.leader], tangent, self.offsets, adjacency)
+        its paths draw (docs/paper-reading.md §6), which differs on a fold's bridge. Compiled
+        (gcs.control._kernel.formation_error), the one gcs.sim records with."""
+        from gcs.control._kernel import formation_error
+
+        tx, ty = self.tables.tangents[self.leader, self.cst.idx[self.leader]]
+        out = np.empty((len(pos_xy), 2))
+        formation_error(np.ascontiguousarray(pos_xy, float), self.leader, float(tx), float(ty),
+                        np.ascontiguousarray(self.offsets[:, :2], float), np.ascontiguousarray(adjacency, float), out)
+        return out
 
     def _decide(self, tm_s: float, pos_xy: np.ndarray, active: np.ndarray) -> list[str]:
         """The formation level (gcs.control.formation_level), every tick: a decision done in

@@ -101,7 +101,7 @@ def virtual_centres(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray)
     out = p[:, None, :] - q
     norm = np.linalg.norm(out, axis=2)
     # the way out: away from the nearest point outside, towards it inside
-    u = np.where(sd[..., None] >= 0, 1.0, -1.0) * out / np.maximum(norm, 1e-12)[..., None]
+    u = np.where(sd[..., None] >= 0, 1.0, -1.0) * out / np.maximum(norm, DIRECTION_FLOOR_M)[..., None]
     d_virtual = np.maximum(sd, VIRTUAL_MIN_M)
     shift = d_virtual - sd
     centre = p[:, None, :] - d_virtual[..., None] * u
@@ -112,6 +112,7 @@ def virtual_centres(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray)
 
 
 VIRTUAL_MIN_M = 1.0      # a polygon's virtual centre stays this far from the point it is seen from
+DIRECTION_FLOOR_M = 1e-12   # under the distance a point's way out of a polygon is divided by (on the boundary: none)
 
 
 def distance_to(points_m: np.ndarray, core_m: np.ndarray) -> np.ndarray:

@@ -292,25 +292,3 @@ def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePat
     keep = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], every_m)), [len(pts) - 1]]))
     keep = keep[np.concatenate([[True], np.diff(arc[keep]) > 1e-6])]
     return HermitePath.through(pts[keep], tan[keep])
-
-
-def planned_offsets(slots_m: np.ndarray, leader: int, leader_tangent: np.ndarray) -> np.ndarray:
-    """(n, 2) each vehicle's offset from the leader in the leader's SF frame as its path
-    draws it at one path parameter (slots_m (n, 2): every path's point there). Equal to
-    d_0i (eq. 13) wherever the follower path is the rigid offset; on a fold's bridge or
-    where a path is moved round a static shape it is the shape the paths fly, which
-    eq. 15 then measures against (docs/paper-reading.md §6)."""
-    return to_sf(slots_m - slots_m[leader], leader_tangent)
-
-
-def formation_error(pos_ne_m: np.ndarray, leader_pos_ne_m: np.ndarray, leader_tangent: np.ndarray,
-                    offsets_sf_m: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
-    """zeta (n, 2) in the leader's SF frame (eq. 15-16, docs/paper-reading.md §6).
-
-    D_i: vehicle i in the SF frame at the leader; zeta_i = D_i - (1/deg_i) sum_j a_ij
-    (D_j - d_ij), d_ij = d_0j - d_0i; as one expression: E = D - d0, zeta = E - A E / deg.
-    """
-    D = to_sf(pos_ne_m - leader_pos_ne_m, leader_tangent)
-    E = D - offsets_sf_m[:, :2]
-    deg = np.maximum(adjacency.sum(axis=1, keepdims=True), DEGREE_FLOOR)
-    return E - (adjacency @ E) / deg

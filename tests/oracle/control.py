@@ -118,15 +118,20 @@ def home_in(tables: PathTables, pos: np.ndarray, left: np.ndarray, v_d: np.ndarr
 
 # --- §6: formation error (eq. 13-16) -----------------------------------------------------
 
-def zeta(pos: np.ndarray, leader: int, tangent: np.ndarray, slots_m: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
-    """eq. 15 in the leader's SF frame, d_0i the shape the paths draw at the shared parameter
-    (slots_m (n, 2), every path's point there): zeta_i = E_i - sum_j a_ij E_j / deg_i with
-    E = D - d_0, deg floored so that a vehicle with no neighbours has no consensus term."""
-    frame = sf_frame(tangent)
-    d0 = (slots_m - slots_m[leader]) @ frame.T
-    e = (pos - pos[leader]) @ frame.T - d0
+def zeta_of(pos: np.ndarray, leader: int, tangent: np.ndarray, d0_sf_m: np.ndarray,
+            adjacency: np.ndarray) -> np.ndarray:
+    """eq. 15 in the leader's SF frame on offsets d0_sf_m (n, 2): zeta_i = E_i - sum_j a_ij
+    E_j / deg_i with E = D - d_0, deg floored so that a vehicle with no neighbours has no
+    consensus term."""
+    e = (pos - pos[leader]) @ sf_frame(tangent).T - d0_sf_m[:, :2]
     deg = np.maximum(adjacency.sum(axis=1), F.DEGREE_FLOOR)
     return e - (adjacency @ e) / deg[:, None]
+
+
+def zeta(pos: np.ndarray, leader: int, tangent: np.ndarray, slots_m: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
+    """eq. 15 with d_0i the shape the paths draw at the shared parameter (slots_m (n, 2),
+    every path's point there; docs/paper-reading.md §6)."""
+    return zeta_of(pos, leader, tangent, (slots_m - slots_m[leader]) @ sf_frame(tangent).T, adjacency)
 
 
 # --- §7: coordination (eq. 19), with the pace, catch-up and joining ---------------------

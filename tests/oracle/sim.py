@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.planning.formation import formation_error
 from gcs.sim import prepare_run
 from gcs.sim.result import SimResult
 from px4wire import physics
@@ -41,8 +40,8 @@ def simulate(mission, method: str = "improved", **kw) -> SimResult:
             rec["pos"].append(true_p.copy())
             rec["vel"].append(r.state.vel_ned_m_s[:, :2].copy())
             rec["cmd"].append(r.v_out.copy())
-            rec["zeta"].append(formation_error(true_p, true_p[leader], r.tables.tangents[leader, r.cst.idx[leader]],
-                                               r.offsets, m.adjacency))
+            rec["zeta"].append(oracle.zeta_of(true_p, leader, r.tables.tangents[leader, r.cst.idx[leader]],
+                                              r.offsets, m.adjacency))
             rec["cross"].append(diag.cross_track_m.copy())
             rec["moving"].append(r.obs.moving_at(t))
             rec["avoid"].append(np.linalg.norm(r.cst.w_avoid_m_s, axis=1))
