@@ -148,6 +148,16 @@ def wait_for(pred, timeout: float, step: float = 0.02) -> bool:
     return pred()
 
 
+async def await_for(pred, timeout: float, step: float = 0.02) -> bool:
+    """wait_for on the event loop: pred() true within timeout (real) seconds, the loop running meanwhile."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        await asyncio.sleep(step)
+    return pred()
+
+
 class Streamer:
     """Sends velocity setpoints from a thread at `hz` real-time until stopped; change
     .vel_ned to change the command."""

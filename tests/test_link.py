@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mav
 from gcs.errors import GcsError, LinkTimeout
 from gcs.link.urls import Endpoint, parse
 from gcs.link.vehicle import VehicleLink
-from tests.stubkit import ORIGIN, free_udp_port, running_stub
+from tests.stubkit import ORIGIN, await_for, free_udp_port, running_stub
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -66,8 +66,7 @@ def test_tcp_link_hears_heartbeats_and_gets_acks():
         await link.wait_heartbeat(3)
         assert link.state.sysid == 1
         assert await link.command(mav.MAV_CMD_DO_SET_CAM_TRIGG_DIST, 1) == 0
-        await asyncio.sleep(0.1)
-        assert link.state.custom_mode == 0                           # the split frame arrived whole
+        assert await await_for(lambda: link.state.custom_mode == 0, 2.0)   # the split frame arrived whole
         link.close()
         server.close()
     asyncio.run(go())
@@ -123,7 +122,7 @@ def test_geodesy_puts_spawn_offsets_in_the_common_frame():
             await lk.open()
         for lk in links:
             await lk.wait_heartbeat(5)
-        await asyncio.sleep(0.3)
+        assert await await_for(lambda: all(lk.state.pos_ned_m is not None for lk in links), 3.0)
         return [lk.state.pos_ned_m[:2] for lk in links]
     spawns = np.array([[0.0, 0.0], [30.0, -40.0]])
     with running_stub(2, speed_factor=2.0, spawns_ned_m=spawns) as srv:
@@ -219,7 +218,7 @@ def test_two_vehicles_on_one_port_each_hear_and_answer_their_own():
         await links[0].open(links)
         for lk in links:
             await lk.wait_heartbeat(5)
-        await asyncio.sleep(0.3)
+        assert await await_for(lambda: all(lk.state.pos_ned_m is not None for lk in links), 3.0)
         assert [lk.state.sysid for lk in links] == [1, 2]
         np.testing.assert_allclose([lk.state.pos_ned_m[:2] for lk in links], [[0.0, 0.0], [30.0, -40.0]], atol=0.05)
         assert await links[1].param_set("MPC_XY_VEL_P_ACC", 1.2) == pytest.approx(1.2)
@@ -228,7 +227,7 @@ def test_two_vehicles_on_one_port_each_hear_and_answer_their_own():
         while srv.now() < srv.cfg.ekf_ready_s + 0.5:
             await asyncio.sleep(0.05)
         assert await links[0].command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
-        await asyncio.sleep(0.5)
+        assert await await_for(lambda: links[0].state.armed, 3.0)        # its heartbeat says so
         assert srv.world.armed.tolist() == [True, False]
         assert links[0].state.armed and not links[1].state.armed
         assert all(not lk.notices for lk in links), [lk.notices for lk in links]

@@ -87,8 +87,9 @@ def test_arming_rules_and_auto_disarm(client):
         _ready_to_arm(c)
         assert c.wait(lambda s: s.armed, 2)
         assert c.wait(lambda s: not s.armed, 12), f"{c.t.kind}: still armed on the ground"
-        time.sleep(0.3)                              # the text may trail the heartbeat
         text = lambda start: lambda m: m.text.startswith(start)  # noqa: E731
+        # the text may trail the heartbeat: wait for it
+        c.wait(lambda s: any(map(text("Disarmed by auto preflight disarming"), s.since(t0, "STATUSTEXT"))), 2)
         armed = c.vehicle_s_at(t0, text("Armed by"), "STATUSTEXT")
         disarmed = c.vehicle_s_at(t0, text("Disarmed by auto preflight disarming"), "STATUSTEXT")
         assert armed and disarmed, f"{c.t.kind}: no arming or disarming text"

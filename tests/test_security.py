@@ -90,14 +90,16 @@ def test_a_signed_stub_obeys_only_correctly_signed_fresh_frames(tmp_path):
         assert hb is not None and legit.mav.signing.goodsig_count > 0      # its telemetry is signed
         assert wait_for(lambda: v.ekf_ready(server.now()), 5.0)
         # no key, then the wrong key: nothing they send is obeyed
+        link = server.endpoints[0].links[0]
         for key in (None, bytes(32)):
+            before = link.rx_bad
             rogue = _attacker(server, key)
             _rogue_try_everything(rogue)
-            time.sleep(0.3)
+            # every one of its 15 frames has arrived and been refused (no time left to chance)
+            assert wait_for(lambda before=before: link.rx_bad >= before + 15, 3.0), (key, link.rx_bad - before)
             assert not v.armed and v.mode == px4.HOLD_MODE and v.last_sp_time == float("-inf"), key
             assert v.pos[2] > -0.5 and not v.in_air, key                   # still on the ground
             rogue.close()
-        assert server.endpoints[0].links[0].rx_bad > 0
         # the key holder arms; a replay of its ARM after it disarmed is refused
         arm = legit.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         arm_frame = bytes(arm.pack(legit.mav))
