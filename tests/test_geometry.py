@@ -61,12 +61,22 @@ def test_the_signed_distance_and_nearest_point_are_brute_forces(poly):
 
 
 def test_a_polygon_seen_from_a_vehicle_is_a_circle_with_the_same_distance_and_way_out():
+    """The controller's view of a polygon (Obstacles.seen_from, compiled) and the oracle's,
+    against the brute-force distance and way out."""
+    from gcs.control.step import Obstacles
+    from tests.oracle import control as oracle
+
     poly = POLYGONS[0]
     pts = np.random.default_rng(3).uniform(-45, 45, (300, 2))
     vert, first = geometry.cores([poly])
-    centre, shift = geometry.virtual_centres(pts, vert, first)
+    obs = Obstacles(vert, np.zeros(1), np.zeros(1), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), first)
+    seen = [obs.seen_from(p, 0) for p in pts]
+    centre, shift = np.array([c for c, _ in seen]), np.array([s for _, s in seen])
+    o_centre, o_shift = oracle.virtual_centres(pts, vert, first)
+    np.testing.assert_allclose(o_centre[:, 0], centre, atol=1e-9)
+    np.testing.assert_allclose(o_shift[:, 0], shift, atol=1e-9)
     sd = geometry.signed_distance(pts, vert, first)
-    for p, c, s, d in zip(pts, centre[:, 0], shift[:, 0], sd[:, 0], strict=True):
+    for p, c, s, d in zip(pts, centre, shift, sd[:, 0], strict=True):
         b, inside, q = brute_distance(tuple(p), [tuple(v) for v in poly])
         assert math.hypot(*(p - c)) - s == pytest.approx(d, abs=1e-9)
         out = (p - c) / max(math.hypot(*(p - c)), 1e-12)                   # the circle's way out ...

@@ -221,7 +221,9 @@ def static_count(obs: Obstacles) -> int:
 @njit(cache=True)
 def static_seen(px: float, py: float, obs: Obstacles, k: int) -> tuple[float, float, float]:
     """Static obstacle k seen from (px, py) as a circle: its centre and the shift to add to
-    its radii (Obstacles.static_seen_from, gcs.mission.geometry.virtual_centres)."""
+    its radii: a point core is its own centre; a polygon's centre is its nearest boundary
+    point while the point is at least VIRTUAL_MIN_M outside, and slides inwards with the
+    shift otherwise, so that the circle laws act at the boundary's distance (docs/zones.md)."""
     if obs.static_first.shape[0] == 0:
         return obs.static_centre_m[k, 0], obs.static_centre_m[k, 1], 0.0
     s, e = obs.static_first[k], obs.static_first[k + 1]

@@ -154,13 +154,14 @@ class Obstacles(NamedTuple):
                    np.array([o.influence_m for o in mv], float),
                    _POINTS if all(not o.polygon_m for o in st) else first)
 
-    def static_seen_from(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every static obstacle as a circle seen from each vehicle at pos (n, 2)
-        (gcs.mission.geometry.virtual_centres): centres (k, 2) when every core is a point, else
-        (n, k, 2); and the radius shift (k,) or (n, k) to add to its radii."""
-        if len(self.static_first) == 0:
-            return self.static_centre_m, np.zeros(len(self.static_centre_m))
-        return geometry.virtual_centres(pos, self.static_centre_m, self.static_first)
+    def seen_from(self, p: np.ndarray, k: int) -> tuple[np.ndarray, float]:
+        """Static obstacle k as the circle the controller sees from the point p (2,): its
+        centre (2,) and the shift to add to its radii (a polygon's virtual centre,
+        docs/zones.md; the compiled gcs.control._kernel.static_seen, the one the laws use)."""
+        from gcs.control._kernel import static_seen
+
+        cx, cy, shift = static_seen(float(p[0]), float(p[1]), self.contiguous(), int(k))
+        return np.array([cx, cy]), float(shift)
 
     def moving_at(self, t_s: float) -> np.ndarray:
         """(m, 2) centres of the moving obstacles at t_s (constant velocity, eq. 23's model)."""

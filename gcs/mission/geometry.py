@@ -88,29 +88,7 @@ def nearest(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray) -> tupl
     return q_out, d_out
 
 
-def virtual_centres(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each core seen from each point (n, 2) as a circle: a centre (n, k, 2) and a radius
-    shift (n, k) such that |p - centre| - shift is the signed distance to the core and
-    the direction from the centre is the way out. A point core is its own centre with
-    shift 0; a polygon's centre is its nearest boundary point while the point is at least
-    VIRTUAL_MIN_M outside, and slides inwards with the shift otherwise. So every circle
-    law (eq. 20-21's field, the braking guard) acts on a polygon with its safe radius
-    plus the shift: the same force at the same distance from the boundary."""
-    p = np.asarray(points_m, float).reshape(-1, 2)
-    q, sd = nearest(p, vert_m, first)
-    out = p[:, None, :] - q
-    norm = np.linalg.norm(out, axis=2)
-    # the way out: away from the nearest point outside, towards it inside
-    u = np.where(sd[..., None] >= 0, 1.0, -1.0) * out / np.maximum(norm, DIRECTION_FLOOR_M)[..., None]
-    d_virtual = np.maximum(sd, VIRTUAL_MIN_M)
-    shift = d_virtual - sd
-    centre = p[:, None, :] - d_virtual[..., None] * u
-    point = (first[1:] - first[:-1]) == 1
-    centre[:, point] = vert_m[first[:-1][point]][None]
-    shift[:, point] = 0.0
-    return centre, shift
-
-
+# a polygon seen from a point as a circle (the controller's view, gcs.control._kernel.static_seen):
 VIRTUAL_MIN_M = 1.0      # a polygon's virtual centre stays this far from the point it is seen from
 DIRECTION_FLOOR_M = 1e-12   # under the distance a point's way out of a polygon is divided by (on the boundary: none)
 

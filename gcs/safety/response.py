@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gcs.control.step import Obstacles
 from gcs.mission import geometry
 from gcs.safety import Limits, Violation
 
@@ -28,13 +29,16 @@ def stop_distance_m(closing_m_s: float, a_brake_m_s2: float, response_s: float) 
 
 def _obstacle(lim: Limits, what: str, t_s: float | None, p: np.ndarray):
     """(centre (2,), velocity (2,), safe radius) of the obstacle with id `what` seen from
-    p (2,): a polygon as the circle gcs.mission.geometry.virtual_centres makes of it there."""
+    p (2,): a polygon as the circle the controller sees of it there (Obstacles.seen_from)."""
     if what in lim.static_ids:
         k = lim.static_ids.index(what)
         core = lim.static_centre_m[lim.static_first[k]:lim.static_first[k + 1]] if len(lim.static_first) > k + 1 \
             else lim.static_centre_m[k:k + 1]
-        centre, shift = geometry.virtual_centres(p[None], *geometry.cores([core]))
-        return centre[0, 0], np.zeros(2), float(lim.static_safe_m[k] + shift[0, 0])
+        vert, first = geometry.cores([core])
+        none = np.zeros(0)
+        one = Obstacles(vert, np.zeros(1), np.zeros(1), np.zeros((0, 2)), np.zeros((0, 2)), none, none, first)
+        centre, shift = one.seen_from(p, 0)
+        return centre, np.zeros(2), float(lim.static_safe_m[k] + shift)
     k = lim.moving_ids.index(what)
     centre = lim.moving_start_m[k] + (t_s or 0.0) * lim.moving_vel_m_s[k]
     return centre, lim.moving_vel_m_s[k], float(lim.moving_safe_m[k])

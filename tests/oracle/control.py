@@ -211,13 +211,31 @@ def potential(delta: np.ndarray, r_min, r_max, b: float, c: float) -> np.ndarray
     return np.where((d > r_min) & (d < r_max), b / np.tanh(np.maximum(d - r_min, 1e-12) / c), 0.0)
 
 
+def virtual_centres(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """docs/zones.md: each core seen from each point (n, 2) as a circle, a centre (n, k, 2)
+    and a radius shift (n, k) such that |p - centre| - shift is the signed distance to the
+    core and the direction from the centre is the way out. A point core is its own centre
+    (shift 0); a polygon's is its nearest boundary point while the point is at least
+    VIRTUAL_MIN_M outside, and slides inwards with the shift otherwise."""
+    p = np.asarray(points_m, float).reshape(-1, 2)
+    q, sd = geometry.nearest(p, vert_m, first)
+    away = np.where(sd[..., None] >= 0, 1.0, -1.0) * (p[:, None, :] - q)   # outside: from q; inside: towards it
+    u = away / np.maximum(norm(p[:, None, :] - q), geometry.DIRECTION_FLOOR_M)[..., None]
+    d_virtual = np.maximum(sd, geometry.VIRTUAL_MIN_M)
+    centre, shift = p[:, None, :] - d_virtual[..., None] * u, d_virtual - sd
+    point = np.diff(first) == 1
+    centre[:, point] = vert_m[first[:-1][point]][None]
+    shift[:, point] = 0.0
+    return centre, shift
+
+
 def static_views(obs: Obstacles, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each static obstacle as a circle seen from each vehicle: centres (n, k, 2) and radius
-    shifts (n, k) (gcs.mission.geometry.virtual_centres for polygons)."""
+    shifts (n, k) (virtual_centres for polygons)."""
     k = len(obs.static_r_min_m)
     if len(obs.static_first) == 0:
         return np.broadcast_to(obs.static_centre_m, (len(pos), k, 2)), np.zeros((len(pos), k))
-    return geometry.virtual_centres(pos, obs.static_centre_m, obs.static_first)
+    return virtual_centres(pos, obs.static_centre_m, obs.static_first)
 
 
 def rule_of_90_degrees(u: np.ndarray, v_r: np.ndarray, v_b: np.ndarray, to_target: np.ndarray,
