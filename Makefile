@@ -34,7 +34,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -n 2 --dist load -m "not flight and not px4" --durations=10; first=$$?; \
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not flight and not px4" --durations=10; first=$$?; \
 	$(BIN)/python -m pytest -q -m "flight or px4" --durations=15; second=$$?; \
 	test $$first -eq 0 -a $$second -eq 0
 
@@ -43,7 +43,7 @@ test: $(STAMP)
 check: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -q -n 2 --dist load -m "not flight and not slow and not px4" --durations=5
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal -m "not flight and not slow and not px4" --durations=5
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/plan.py
