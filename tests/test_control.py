@@ -7,7 +7,7 @@ import pytest
 
 from gcs.control import avoid
 from gcs.control.step import CtrlState, Gains, Obstacles, control_step, initial_state
-from gcs.planning.formation import follower_tables, from_sf, to_sf
+from gcs.planning.formation import follower_tables, from_sf
 from gcs.planning.hermite import HermitePath
 from tests.oracle import control as oracle
 
@@ -125,7 +125,7 @@ def test_the_formation_error_is_eq15_one_vehicle_at_a_time():
 
         s = sum(a[i, j] * (D(j) - (offsets[j] - offsets[i])) for j in range(n))
         np.testing.assert_allclose(zeta[i], D(i) - s / a[i].sum(), atol=1e-9)
-    np.testing.assert_allclose(from_sf(to_sf(pos, t), t), pos, atol=1e-9)
+    np.testing.assert_allclose(from_sf(pos @ oracle.sf_frame(t).T, t), pos, atol=1e-9)   # eq. 13's R(lambda) inverts it
 
 
 def _gains(**kw):
@@ -178,7 +178,7 @@ def test_follower_paths_share_the_parameter_and_smooth_a_fold():
     k = len(tables.s_m) // 5
     straight = ~tables.folded[2]
     lead_pt, lead_t = tables.points_m[0, k], tables.tangents[0, k]
-    np.testing.assert_allclose(to_sf(tables.points_m[1, k] - lead_pt, lead_t), [0, -20], atol=1e-6)
+    np.testing.assert_allclose(oracle.sf_frame(lead_t) @ (tables.points_m[1, k] - lead_pt), [0, -20], atol=1e-6)
     assert tables.folded[2].any() and not tables.folded[1].any()
     step = np.diff(tables.points_m[2], axis=0)
     assert straight.sum() > 0 and np.linalg.norm(step, axis=1).max() < 5.0   # no jump

@@ -611,7 +611,9 @@ def track_kernel(v_out: np.ndarray, vel: np.ndarray, integ: np.ndarray, gains: n
         if not fresh[i]:                                               # an old velocity winds the loop up
             corr, held = 0.0, True
         x, y = v_out[i, 0] + corr * ux, v_out[i, 1] + corr * uy
-        if not moving and fresh[i]:                                    # a stop: the whole vector, P only
+        # V_out too small to give a direction (a stop): the whole velocity is tracked, P only;
+        # else PX4's integrator, wound up against drag, creeps the vehicle on for seconds
+        if not moving and fresh[i]:
             ex, ey = cap_norm(kp * (v_out[i, 0] - vel[i, 0]), kp * (v_out[i, 1] - vel[i, 1]), c_max)
             x, y = v_out[i, 0] + ex, v_out[i, 1] + ey
         s = math.sqrt(x * x + y * y)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gcs.control import formation_level as fl
+from gcs.control._kernel import formation_error
 from gcs.control.response import GuardResponse
 from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
@@ -76,8 +77,6 @@ class FormationControl:
         reported, as gcs.sim records it; the control step's diag holds it against the shape
         its paths draw (docs/paper-reading.md §6), which differs on a fold's bridge. Compiled
         (gcs.control._kernel.formation_error), the one gcs.sim records with."""
-        from gcs.control._kernel import formation_error
-
         tx, ty = self.tables.tangents[self.leader, self.cst.idx[self.leader]]
         out = np.empty((len(pos_xy), 2))
         formation_error(np.ascontiguousarray(pos_xy, float), self.leader, float(tx), float(ty),

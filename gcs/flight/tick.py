@@ -84,11 +84,11 @@ class FlightTick:
     def tick(self) -> None:
         """This period's setpoints into v_cmd, and the tick published to the recorder (a TickSample)."""
         t, phase = self.clock(), self.sup.phase
-        self._plans: list[tuple[float, PathTables]] = []
-        self._formation_sample: FormationSample | None = None
         pos, vel = self.state()
         vz = np.clip(CLIMB_GAIN_1_S * (-self.alt - pos[:, 2]), -CLIMB_MAX_UP_M_S, CLIMB_MAX_DOWN_M_S)
         zeta = np.zeros((self.n, 2))
+        plans: tuple[tuple[float, PathTables], ...] = ()
+        formation: FormationSample | None = None
         climbing = np.zeros(self.n, bool)
         if phase == Phase.STREAM:
             # a vehicle already in OFFBOARD and armed climbs while the others are still being
@@ -99,43 +99,47 @@ class FlightTick:
         elif phase == Phase.CLIMB:
             self.v_cmd = np.column_stack([np.zeros((self.n, 2)), vz])
         elif phase in (Phase.FORMATION, Phase.ARRIVED):
-            zeta = self._formation(t - self.t_formation, pos, vel, vz)
+            zeta, plans, formation = self._formation(t - self.t_formation, pos, vel, vz)
         if self.sup.phase in (Phase.CLIMB, Phase.FORMATION, Phase.ARRIVED) or climbing.any():
             self._monitor(t, pos, vel)
         self.rec.take(TickSample(t, self.sup.phase.value, frozen(pos), frozen(vel[:, :2]), frozen(self.v_cmd),
-                                 frozen(zeta), tuple(self._plans), self._formation_sample))
+                                 frozen(zeta), plans, formation))
 
-    def _formation(self, tm: float, pos: np.ndarray, vel: np.ndarray, vz: np.ndarray) -> np.ndarray:
-        """The formation's setpoints for this tick (self.v_cmd); its formation error (n, 2)."""
+    def _formation(self, tm: float, pos: np.ndarray, vel: np.ndarray,
+                   vz: np.ndarray) -> tuple[np.ndarray, tuple[tuple[float, PathTables], ...], FormationSample | None]:
+        """The formation's setpoints for this tick (self.v_cmd); its formation error (n, 2),
+        the plans made in it (formation time, tables), and its FormationSample (None once the
+        formation phase is over)."""
         c = self._control()
+        plans: list[tuple[float, PathTables]] = []
+        sample = None
         flying = self.sup.phase == Phase.FORMATION
         if flying:
             now = time.monotonic()
             self.apply(self.sup.watch_links(np.array([(now - lk.state.rx_s) * self.k for lk in self.links])))
             self.apply(self.sup.watch_modes([lk.state.custom_mode for lk in self.links], px4.OFFBOARD_MODE,
                                             px4.mode_name))
-            self.replan.step(c, pos, tm, self.event, lambda tm_s, tables: self._plans.append((tm_s, tables)))
+            self.replan.step(c, pos, tm, self.event, lambda tm_s, tables: plans.append((tm_s, tables)))
         fresh = self.ages_s <= max(TRACK_FRESH_S, 3.0 / self.rate)       # the tracking stage acts on these
         adjacency = self.adjacency()
         v_out, diag, notes = c.step(tm, pos[:, :2], vel[:, :2], adjacency, fresh, stopping=not flying)
         for note in notes:
             self.event(note)
         while c.sidestepped:
-            self._plans.append(c.sidestepped.pop(0))
+            plans.append(c.sidestepped.pop(0))
         self.v_cmd = np.column_stack([c.sp, vz])
         zeta = c.shape_error(pos[:, :2], adjacency)
         if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
             done = c.at_goal(pos[:, :2], vel[:, :2], self._active())
-            self._formation_sample = FormationSample(tm, frozen(v_out), frozen(diag.cross_track_m),
-                                                     frozen(c.obs.moving_at(tm)),
-                                                     frozen(np.linalg.norm(c.cst.w_avoid_m_s, axis=1)), done)
+            sample = FormationSample(tm, frozen(v_out), frozen(diag.cross_track_m), frozen(c.obs.moving_at(tm)),
+                                     frozen(np.linalg.norm(c.cst.w_avoid_m_s, axis=1)), done)
             if done or tm > self.m.sim.duration_s:
                 self.sup.phase = Phase.ARRIVED
                 if done:
                     self.arrived_s = tm
                 self.event("the formation has arrived: every vehicle settled at its slot at the goal" if done else
                            f"mission time limit {self.m.sim.duration_s:g} s: the formation has NOT arrived; stopping")
-        return zeta
+        return zeta, tuple(plans), sample
 
     def adjacency(self) -> np.ndarray:
         """The graph for this tick (gcs.flight.supervisor.Supervisor.consensus): stale followers out."""

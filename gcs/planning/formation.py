@@ -37,12 +37,6 @@ def normal_of(tangent: np.ndarray) -> np.ndarray:
     return np.stack([-tangent[..., 1], tangent[..., 0]], axis=-1)
 
 
-def to_sf(vec_ne: np.ndarray, tangent: np.ndarray) -> np.ndarray:
-    """NED (north, east) vectors (..., 2) into the SF frame of `tangent` (along, right)."""
-    n = normal_of(tangent)
-    return np.stack([np.sum(vec_ne * tangent, -1), np.sum(vec_ne * n, -1)], axis=-1)
-
-
 def from_sf(vec_sf: np.ndarray, tangent: np.ndarray) -> np.ndarray:
     """SF (along, right) vectors (..., 2) into NED: R(lambda) d (eq. 13, docs/paper-reading.md §5)."""
     return vec_sf[..., :1] * tangent + vec_sf[..., 1:2] * normal_of(tangent)
