@@ -515,7 +515,8 @@ def test_an_offset_path_through_an_obstacle_goes_round_one_side(across_m):
     leader = HermitePath.through(np.array([[0.0, 0.0], [100.0, 0.0], [200.0, 0.0]]))
     centre = np.array([100.0, 20.0 + across_m])
     obs = ObstacleArrays.circles(centre[None], np.array([8.0]), np.array([20.0]), np.array([1.0]))
-    p = follower_tables(leader, np.array([[0.0, 0.0], [0.0, 20.0]]), obstacles=obs, margin_m=2.0).points_m[1]
+    p = follower_tables(leader, np.array([[0.0, 0.0], [0.0, 20.0]]), obstacles=obs, margin_m=2.0,
+                        shift=False).points_m[1]
     assert np.linalg.norm(p - centre, axis=1).min() >= 10.0 - 1e-6
     near = np.abs(p[:, 0] - centre[0]) < 9.0
     sides = np.sign(p[near, 1] - centre[1])

@@ -117,6 +117,10 @@ class PlannerParams:
     m_a: float                         # weight of eq. 6
     max_repair_iterations: int         # Fig. 5 repair loop bound
     check_turn_radius: bool
+    # the formation moved across the route as one round static obstacles (gcs.planning.shift)
+    formation_shift: bool = True
+    # the formation's frame: the route's heading smoothed over this many half-widths; 0: eq. 13's R(lambda)
+    frame_smoothing: float = 2.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -586,7 +590,9 @@ def _adjacency(spec, vehicles: tuple[Vehicle, ...]) -> np.ndarray:
 def _planner(o: Obj) -> PlannerParams:
     p = PlannerParams(mode=o.str("mode", "paper", choices=PLANNER_MODES), m_a=o.num("m_a", 0.5, lo=0.0, hi=1.0),
                       max_repair_iterations=o.int("max_repair_iterations", 200),
-                      check_turn_radius=o.bool("check_turn_radius", True))
+                      check_turn_radius=o.bool("check_turn_radius", True),
+                      formation_shift=o.bool("formation_shift", True),
+                      frame_smoothing=o.num("frame_smoothing", 2.0, lo=0.0, hi=10.0))
     o.done()
     return p
 

@@ -15,9 +15,11 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from gcs.mission import geometry
 from gcs.planning.hermite import HermitePath
+from gcs.planning.shift import lateral_shift
 
 if TYPE_CHECKING:
     from gcs.mission import Mission, Obstacle
@@ -29,6 +31,7 @@ RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
 _END_BLEND = 8                # samples over which obstacle smoothing fades out at a path's ends
 FOLD_REACH_OFFSETS = 4.0      # a fold's bridge widens at most this many offset lengths past its run
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
+FRAME_SMOOTHING = 2.0         # the formation's frame: the route's heading smoothed over this many half-widths
 DEGREE_FLOOR = 1e-12          # a vehicle with no neighbours: its consensus term is zero, not 0 / 0
 
 
@@ -71,24 +74,42 @@ class PathTables:
 
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,
-                    obstacles: ObstacleArrays | None = None, margin_m: float = 2.0) -> PathTables:
+                    obstacles: ObstacleArrays | None = None, margin_m: float = 2.0, shift: bool = True,
+                    area_m: np.ndarray | None = None, frame_smoothing: float = 0.0) -> PathTables:
     """Omega_i = Omega + R(lambda(s)) d_0i on the leader's s grid, for offsets (n, 2) in the
     SF frame (the leader's row is zero), with folds on tight inside turns smoothed, and,
-    given obstacles (gcs.planning.grid.ObstacleArrays), the samples that fall within a safe
-    radius plus margin_m moved out of it (beyond the paper: it plans and repairs only the
-    leader's path, so an offset path can run through an obstacle the leader skirts)."""
+    given obstacles (gcs.planning.grid.ObstacleArrays), kept clear of them (beyond the paper:
+    it plans and repairs only the leader's path, so an offset path can run through an
+    obstacle the leader skirts): with `shift`, first every path translated by one amount
+    across the route (gcs.planning.shift, the shape kept; inside the area [0, area_m] when
+    given), then the samples still within a safe radius plus margin_m moved out of it.
+    frame_smoothing > 0: the formation's frame is the route's heading smoothed over that many
+    times the formation's half-width (smoothed_frame) instead of the route's own tangent."""
     d = np.asarray(offsets_sf_m, float)[:, :2]
     s = np.append(np.arange(0.0, leader.length_m, step_m), leader.length_m)
     u = leader.u_at(s)
     p0, t0, kappa = leader.position(u), leader.tangent(u), leader.curvature(u)
-    # kappa > 0 turns right; the right-hand offset (y > 0) is then on the inside
-    stretch = 1.0 - kappa[None, :] * d[:, 1:2]                  # (n, N): ds_i / ds, <= 0 where it folds
-    pts = p0[None] + from_sf(d[:, None, :], t0[None])            # eq. 13
-    tan = np.broadcast_to(t0, pts.shape).copy()
+    sigma_m = frame_smoothing * float(np.max(np.abs(d[:, 1]), initial=0.0))
+    if sigma_m > 0.0:                              # docs/paper-reading.md §5: the formation's frame
+        t0, kappa = smoothed_frame(leader.heading_rad(u), s, sigma_m)
+    pts = p0[None] + from_sf(d[:, None, :], t0[None])            # eq. 13, R(lambda) of the frame
+    if sigma_m > 0.0:
+        # the offset paths are no longer parallel curves: ds_i / ds and their tangents from the samples
+        dp = np.gradient(pts, s, axis=1)
+        stretch = np.sum(dp * t0[None], axis=2)
+        tan = dp / np.maximum(np.linalg.norm(dp, axis=2, keepdims=True), 1e-12)
+        tan[np.all(d == 0, axis=1)] = t0
+    else:
+        # kappa > 0 turns right; the right-hand offset (y > 0) is then on the inside
+        stretch = 1.0 - kappa[None, :] * d[:, 1:2]              # (n, N): ds_i / ds, <= 0 where it folds
+        tan = np.broadcast_to(t0, pts.shape).copy()
     folded = stretch < _FOLD_MARGIN
     for i in np.flatnonzero(folded.any(axis=1)):
         reach_m = FOLD_REACH_OFFSETS * float(np.linalg.norm(d[i]))
         pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s, reach_m)
+    if obstacles is not None and obstacles.any and shift:
+        delta = lateral_shift(pts, t0, s, obstacles, margin_m, area_m)        # docs/avoidance.md §5
+        pts = pts + delta[None, :, None] * normal_of(t0)[None]
     if obstacles is not None and obstacles.any:
         for i in np.flatnonzero(np.any(d != 0, axis=1)):
             pts[i], tan[i] = _clear_obstacles(pts[i], tan[i], obstacles, margin_m)
@@ -100,12 +121,18 @@ def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
     from gcs.planning import plan_leader_path
 
-    return tables_of(plan_leader_path(mission), offsets_sf_m)
+    return tables_of(plan_leader_path(mission), offsets_sf_m, mission.planner.formation_shift,
+                     mission.planner.frame_smoothing)
 
 
-def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray) -> PathTables:
-    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles."""
-    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles)
+def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray, shift: bool = True,
+              frame_smoothing: float = FRAME_SMOOTHING) -> PathTables:
+    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles
+    (with `shift`, the formation first moved across the route as one, inside the area), in
+    the formation's frame (follower_tables)."""
+    area = np.array(plan.grid.shape, float) * plan.grid.cell_m
+    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=shift, area_m=area,
+                           frame_smoothing=frame_smoothing)
 
 
 def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
@@ -115,7 +142,20 @@ def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarr
     from gcs.planning.replan import replan_from
 
     plan, path = replan_from(mission, current, leader_pos_m, obstacles)
-    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles)
+    area = np.array(plan.grid.shape, float) * plan.grid.cell_m
+    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=mission.planner.formation_shift,
+                           area_m=area, frame_smoothing=mission.planner.frame_smoothing)
+
+
+def smoothed_frame(heading_rad: np.ndarray, s_m: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The formation's frame on the leader's arc-length grid s_m (N,): the route's heading
+    (N,) (NED course, rad) averaged by a Gaussian of sigma_m (m of arc length, the ends
+    held): its unit x axes (N, 2) and its turn rate (N,) 1/m (> 0 clockwise). The slots then
+    turn at most about 0.63 / sigma_m per metre in a right-angle corner, however sharp the
+    route's, so the inside path need not fold and the outside one need not run."""
+    step = max(float(s_m[1] - s_m[0]), 1e-9)
+    h = gaussian_filter1d(np.unwrap(heading_rad), sigma_m / step, mode="nearest")
+    return np.stack([np.cos(h), np.sin(h)], axis=1), np.gradient(h, s_m)
 
 
 def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray, reach_m: float):
