@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -319,7 +320,9 @@ def test_a_vehicle_slower_than_the_model_is_fitted_and_braked_earlier(tmp_path, 
     # at 4x: the fit is a measurement of the response in time (at 6x one fit came out 3.00 s, not 2.8)
     out, events = _flown_ok(tmp_path, _short(paper_doc), "--stub-arg=--param=MPC_XY_VEL_P_ACC=0.4", k=4.0)
     for v in paper_mission.vehicles:
-        assert f"{v.id}: velocity response fitted at 2." in events, events
+        # a measurement: 2.78-3.00 s over the vehicles of one flight, depending on what each flew
+        fit = re.search(rf"{v.id}: velocity response fitted at ([0-9.]+) s", events)
+        assert fit is not None and 2.3 < float(fit.group(1)) < 3.3, events
     fitted = json.loads((out / "summary.json").read_text())["velocity_response_s"]
     assert all(f["fitted_s"] > 2.0 and f["guard_s"] > 0.9 for f in fitted.values()), fitted
     safe = {o.id: o.safe_radius_m for o in paper_mission.obstacles_known_at(np.inf) + paper_mission.moving_obstacles}

@@ -54,11 +54,13 @@ SIM_SEEDS = 6      # gcs sim's prediction: the PX4-like model from a hover, over
 
 
 def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_mission):
-    """Each follower's formation error RMS within 1.3x of gcs sim's (the real-PX4 bar), sim started
+    """Each follower's formation error RMS within 1.3x of gcs sim's (the real-PX4 bar), and the
+    shape over the holding phase (_holds_its_shape: 2.14 m RMS, 5.97 m at most, flown), sim started
     as the flight is, from a hover (the mission's initial velocities gave the sim a 2 s
-    head start: 7.7 m against 6.9-8.6 m flown). The prediction is the range over SIM_SEEDS
-    noise seeds: where the leader stands when P1 pops up picks the re-planned route's grid
-    cells, and with them UAV1's way round O2 (7.5 or 8.6 m in sim, 10.3 m once on CI)."""
+    head start). The prediction is the range over SIM_SEEDS noise seeds: where the leader
+    stands when P1 pops up picks the re-planned route's grid cells. Measured: UAV1 3.5 m and
+    UAV3 2.35 m flown, 3.47-3.54 m and 2.23-2.29 m in sim (before the formation was shifted
+    as one round static obstacles: 6.9-10.3 m flown, 7.5-8.6 m in sim)."""
     m = paper_mission
     met = _with_margins(flown_on_px4["paper"])
     runs = [metrics.method_metrics(simulate(m, "improved", seed=k, start="hover"), m)["vehicles"]
@@ -69,6 +71,7 @@ def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_
             fly_rms = met[v.id]["formation_error_rms_m"]
             sim_rms = [r[v.id]["formation_error_rms_m"] for r in runs]
             assert min(sim_rms) / 1.3 <= fly_rms <= max(sim_rms) * 1.3, (v.id, fly_rms, sim_rms, _windows(out, v.id))
+    _holds_its_shape(flown_on_px4["paper"])
 
 
 def _windows(out, vid: str) -> dict:
@@ -83,26 +86,34 @@ def _windows(out, vid: str) -> dict:
     return {"rms_per_5_s": windows, "ticks_late_ms": json.loads((out / "summary.json").read_text())["tick_lateness_ms"]}
 
 
+def _holds_its_shape(flown: tuple) -> None:
+    """One of flown_on_px4's flights arrived, and over the holding phase its followers'
+    error is within 1.3x of the larger of gcs sim's from a hover (the worst of SIM_SEEDS
+    seeds) and the suite's bars (3 m RMS, 10 m maximum). On the V of five PX4 flies
+    1.02 m RMS against the sim's 0.20 m: within the bars, not within 1.3x of the sim."""
+    m, _, _, out = flown
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["arrived"], summary
+    phases = json.loads((out / "metrics.json").read_text())["phases"]
+    sims = [metrics.phases(simulate(m, "improved", seed=k, start="hover"), m) for k in range(SIM_SEEDS)]
+    rms_bar = 1.3 * max(3.0, max(p["holding_rms_m"] for p in sims))
+    max_bar = 1.3 * max(10.0, max(p["holding_max_m"] for p in sims))
+    assert phases["holding_rms_m"] <= rms_bar and phases["holding_max_m"] <= max_bar, (phases, sims[0])
+
+
 def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(flown_on_px4):
-    """gcs sweep's bars on the real autopilot rather than the model."""
+    """gcs sweep's bars on the real autopilot rather than the model: the margins, and the
+    formation's shape over the holding phase (0.62 m RMS, 1.97 m at most, flown)."""
     met = _with_margins(flown_on_px4["head_on"])
     assert set(met) == {"UAV1", "UAV2", "UAV3"}
+    _holds_its_shape(flown_on_px4["head_on"])
 
 
 def test_a_crossing_through_a_v_of_five_on_px4_keeps_the_formations_shape(flown_on_px4):
     """Five SIH instances, M1 crossing the V's arms at right angles: the margins, the
-    formation arrives, and over the holding phase the followers' error is within 1.3x of
-    gcs sim's from a hover (the worst of SIM_SEEDS seeds) and of the suite's bars (3 m RMS,
-    10 m maximum)."""
-    m, _, _, out = flown_on_px4["v_of_5"]
+    formation arrives, and its shape over the holding phase (_holds_its_shape)."""
     _with_margins(flown_on_px4["v_of_5"])
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["arrived"], summary
-    flown = json.loads((out / "metrics.json").read_text())["phases"]
-    sims = [metrics.phases(simulate(m, "improved", seed=k, start="hover"), m) for k in range(SIM_SEEDS)]
-    rms_bar = 1.3 * max(3.0, max(p["holding_rms_m"] for p in sims))
-    max_bar = 1.3 * max(10.0, max(p["holding_max_m"] for p in sims))
-    assert flown["holding_rms_m"] <= rms_bar and flown["holding_max_m"] <= max_bar, (flown, sims[0])
+    _holds_its_shape(flown_on_px4["v_of_5"])
 
 
 def test_sigkill_mid_formation_on_px4_every_vehicle_leaves_offboard_and_lands(flown_on_px4, paper_mission):

@@ -20,7 +20,7 @@ time of 9 flights (3 vehicles each), 2.22 s on head_on (whose leader brakes hard
 fit exceeds REFERENCE_S, above that range, and response_s x tau / TYPICAL_S (the fit's
 middle there) from RAMP_S above it on; a vehicle like those keeps response_s, and gcs sim,
 which flies the model, predicts the flight. The stub with MPC_XY_VEL_P_ACC at 0.4 (PX4's
-default 1.8) fits at 2.8 s, 6 s into the formation; with response_s its UAV1 entered O1's
+default 1.8) fits at 2.8-3.0 s, 6 s into the formation; with response_s its UAV1 entered O1's
 safe radius, with the fit's 1.7-1.8 s it kept 2.5 m outside (tests/test_fly.py). At a
 third of the default it fits at 2.3-2.4 s, as close to PX4's top as the fit can tell
 apart. Velocity noise biases the fit a little short (v(t) is in both sides): the side that
