@@ -388,7 +388,13 @@ def _farther_slots(v_d, pos, vel, offsets, *rest, f=oracle.traditional_reference
     return f(v_d, pos, vel, offsets * 1.01, *rest)
 
 
+def _consensus_alone(*args, f=oracle.coordinated, **kw):
+    kw.pop("own_m", None)
+    return f(*args[:9], **kw)
+
+
 BRANCHES = {"the arrival taper x 1.5": (oracle, "home_in", _scaled_taper),
+            "a follower's own slot error not read": (oracle, "coordinated", _consensus_alone),
             "no speed band": (oracle, "band", lambda v, lo, hi: v),
             "no rate limit": (oracle, "rate_limit", lambda v, prev, dv: v),
             "the 90-degree turn reversed": (oracle, "turned", lambda v, deg, f=oracle.turned: f(v, -deg)),

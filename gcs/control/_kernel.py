@@ -35,7 +35,7 @@ from gcs.control.avoid import (
     REPULSION_X_FLOOR,
 )
 from gcs.control.coordinate import CATCH_FREE_M, CROSS_FLOOR_1_S
-from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, TURN_SPEED_FLOOR_M_S
+from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, L1_PACE_FLOOR, TURN_SPEED_FLOOR_M_S
 from gcs.control.step import (
     JOIN_FREE_M,
     JOIN_SPAN_M,
@@ -463,19 +463,28 @@ def formation_error(pos: np.ndarray, leader: int, tx: float, ty: float, offsets:
 
 @njit(cache=True, inline="always")
 def coordinate(vdx: float, vdy: float, along_error_m: float, delta_v: float, g: Any, leader: bool,
-               cross: float, catch_up: float) -> tuple[float, float]:
+               cross: float, catch_up: float, own_m: float) -> tuple[float, float]:
     """V_r along V_d: eq. 19 at the formation's pace with the catch-up term, the leader's
-    speed-up scaled by the pace, a floor off the path (eq. 19, docs/paper-reading.md §7)."""
+    speed-up scaled by the pace, a floor off the path (eq. 19, docs/paper-reading.md §7).
+    A follower's terms beyond eq. 19 (the catch-up, and below pace 1 the speed it keeps)
+    act on its consensus error only as far as its own along-track error own_m (m, > 0
+    ahead of its slot) agrees: on a directed ring a follower at its slot whose neighbour
+    lags read as far behind, and the formation's wait sent it on past its slot."""
     sp = math.sqrt(vdx * vdx + vdy * vdy)
     pace = g.pace
     f = 2.0 / (1.0 + math.exp(-g.coord_gain_1_m * along_error_m)) - 1.0   # eq. 19's f
-    extra = catch_up * max(abs(along_error_m) - CATCH_FREE_M, 0.0)
+    e_x = along_error_m
+    if not leader:
+        e_x = math.copysign(min(abs(along_error_m), max(math.copysign(1.0, along_error_m) * own_m, 0.0)),
+                            along_error_m)
+    f_x = 2.0 / (1.0 + math.exp(-g.coord_gain_1_m * e_x)) - 1.0
+    extra = catch_up * max(abs(e_x) - CATCH_FREE_M, 0.0)
     if f > 0.0:
         change = -(delta_v * f + extra)
     elif leader:
         change = (delta_v * -f + extra) * min(pace, 1.0)
     else:
-        change = (delta_v + max(1.0 - pace, 0.0) * sp) * -f + extra
+        change = delta_v * -f + max(1.0 - pace, 0.0) * sp * -f_x + extra
     floor = max(1.0 - pace, 0.0) * min(CROSS_FLOOR_1_S * cross, sp)
     k = min(max(pace * sp + change, floor), g.v_max) / max(sp, EPS)
     return k * vdx, k * vdy
@@ -525,8 +534,9 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
         for i in range(n):
             dv = g.delta_v * g.speed_scale * taper[i]
             cu = g.catch_up_1_s if remaining[i] >= g.arrive_m else 0.0
-            vx, vy = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g, i == leader, cross[i], cu)
             ex, ey = paths.points_m[i, kl, 0] - pos[i, 0], paths.points_m[i, kl, 1] - pos[i, 1]
+            own = -(ex * paths.tangents[i, kl, 0] + ey * paths.tangents[i, kl, 1])   # > 0: ahead of its slot
+            vx, vy = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g, i == leader, cross[i], cu, own)
             w = min(max((math.sqrt(ex * ex + ey * ey) - JOIN_FREE_M) / JOIN_SPAN_M, 0.0), 1.0)
             if i == leader or g.join_kp <= 0.0:
                 w = 0.0
@@ -668,7 +678,11 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
         out.idx[i], diag.cross_track_m[i] = k, cross
         speed, remaining = desired_speed(paths, i, k, g)
         rem[i] = remaining
-        rx, ry = l1_reference(paths.points_m, i, px, py, k, cross, g.l1_m)
+        # L1's cross-track time constant is l1 / v: a formation waiting at pace p would close
+        # its followers' cross-track errors 1 / p times slower (ring_5: 11 s at pace 0.3); the
+        # leader keeps l1_m (the baseline's slots turn with its heading)
+        l1 = g.l1_m if i == leader else g.l1_m * max(g.pace, L1_PACE_FLOOR)
+        rx, ry = l1_reference(paths.points_m, i, px, py, k, cross, l1)
         diag.ref_m[i, 0], diag.ref_m[i, 1] = rx, ry
         c = state.course_rad[i] + l1_course_rate(state.course_rad[i], speed, px, py, rx, ry, g.a_max) * dt  # eq. 18
         out.course_rad[i] = c

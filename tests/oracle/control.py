@@ -68,17 +68,18 @@ def progress(points: np.ndarray, pos: np.ndarray, idx: np.ndarray) -> tuple[np.n
     return new, dist
 
 
-def l1_point(points: np.ndarray, pos: np.ndarray, idx: np.ndarray, cross_m: np.ndarray, l1_m: float) -> np.ndarray:
-    """Where the circle of radius L1 round each vehicle first leaves its path ahead (the last
-    sample searched when it never does); the nearest path point when the vehicle is L1 or
-    farther off its path (§7)."""
+def l1_point(points: np.ndarray, pos: np.ndarray, idx: np.ndarray, cross_m: np.ndarray, l1_m) -> np.ndarray:
+    """Where the circle of radius L1 (l1_m: a float or one per vehicle) round each vehicle
+    first leaves its path ahead (the last sample searched when it never does); the nearest
+    path point when the vehicle is L1 or farther off its path (§7)."""
     ref = np.empty_like(pos)
     last = points.shape[1] - 1
+    l1 = np.broadcast_to(np.asarray(l1_m, float), (len(pos),))
     for i in range(len(pos)):
         ahead = np.clip(np.arange(idx[i], idx[i] + P.AHEAD_SAMPLES), 0, last)
-        out = norm(points[i, ahead] - pos[i]) >= l1_m
+        out = norm(points[i, ahead] - pos[i]) >= l1[i]
         k = ahead[np.argmax(out)] if out.any() else ahead[-1]
-        ref[i] = points[i, idx[i] if cross_m[i] >= l1_m else k]
+        ref[i] = points[i, idx[i] if cross_m[i] >= l1[i] else k]
     return ref
 
 
@@ -141,18 +142,24 @@ def sigmoid(x: np.ndarray) -> np.ndarray:
 
 
 def coordinated(v_d: np.ndarray, e: np.ndarray, dv, gain_1_m: float = 1.0, pace: float = 1.0, leader: int = -1,
-                cross_m: np.ndarray | None = None, catch_up=0.0, v_max: float = np.inf) -> np.ndarray:
+                cross_m: np.ndarray | None = None, catch_up=0.0, v_max: float = np.inf,
+                own_m: np.ndarray | None = None) -> np.ndarray:
     """V_r along V_d (n, 2) for along-track errors e (n,): pace |V_d| - dv f(e) (eq. 19), plus
     catch_up (|e| - CATCH_FREE_M) beyond that error; below pace 1 a follower behind keeps the
     (1 - pace) |V_d| it would lose and the leader's (row `leader`) speed-up is scaled by the
     pace; never below (1 - pace) min(CROSS_FLOOR cross, |V_d|) nor above v_max, never
-    reversed (§7). dv and catch_up: a float or one per vehicle."""
+    reversed (§7). A follower's catch-up and kept speed act on e only as far as its own
+    along-track error against its slot own_m (n,) (> 0 ahead) agrees in sign, and no
+    further than it. dv and catch_up: a float or one per vehicle."""
     speed = norm(v_d)
     fe = sigmoid(gain_1_m * e)
     dv, catch_up = np.broadcast_to(dv, speed.shape), np.broadcast_to(catch_up, speed.shape)
-    extra = catch_up * np.maximum(np.abs(e) - C.CATCH_FREE_M, 0.0)
+    agreed = e.copy() if own_m is None else np.sign(e) * np.minimum(np.abs(e), np.maximum(np.sign(e) * own_m, 0.0))
+    if leader >= 0:
+        agreed[leader] = e[leader]                                         # the leader has no slot of its own
+    extra = catch_up * np.maximum(np.abs(agreed) - C.CATCH_FREE_M, 0.0)
     slack = max(1.0 - pace, 0.0)
-    up = -(dv + slack * speed) * fe + extra                                # behind its slot: faster
+    up = -dv * fe - slack * speed * sigmoid(gain_1_m * agreed) + extra      # behind its slot: faster
     if leader >= 0:
         up[leader] = (-dv[leader] * fe[leader] + extra[leader]) * min(pace, 1.0)
     change = np.where(fe > 0.0, -(dv * fe + extra), up)                    # ahead: slower
@@ -160,15 +167,18 @@ def coordinated(v_d: np.ndarray, e: np.ndarray, dv, gain_1_m: float = 1.0, pace:
     return np.clip(pace * speed + change, lowest, v_max)[:, None] * v_d / np.maximum(speed, A.EPS)[:, None]
 
 
-def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left, slots_m) -> np.ndarray:
+def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left, slots_m,
+                       slot_tangents) -> np.ndarray:
     """eq. 19 on the along-track error, blended to joining for a follower off its slot: over
-    JOIN_SPAN_M beyond JOIN_FREE_M it flies pace V_d + join_kp (slot - p) (§7)."""
+    JOIN_SPAN_M beyond JOIN_FREE_M it flies pace V_d + join_kp (slot - p) (§7). slot_tangents
+    (n, 2): each path's direction at its slot, along which a follower's own error is read."""
     catch_up = g.catch_up_1_s * (left >= g.arrive_m)                        # off near the end
+    to_slot = slots_m - pos
+    own = -np.einsum("ij,ij->i", to_slot, slot_tangents)
     v_r = coordinated(v_d, zeta_sf[:, 0], g.delta_v * g.speed_scale * taper, g.coord_gain_1_m, g.pace, leader, cross_m,
-                      catch_up, g.v_max)
+                      catch_up, g.v_max, own)
     if g.join_kp <= 0.0:
         return v_r
-    to_slot = slots_m - pos
     w = np.clip((norm(to_slot) - S.JOIN_FREE_M) / S.JOIN_SPAN_M, 0.0, 1.0)
     w[leader] = 0.0
     return v_r + w[:, None] * (g.pace * v_d + g.join_kp * to_slot - v_r)
@@ -369,7 +379,9 @@ def step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: Pa
     """gcs.control.step.control_step's result: (V_out (n, 2), next state, diagnostics)."""
     idx, cross_m = progress(tables.points_m, pos, st.idx)
     speed, left = speed_along_path(tables, idx, g)
-    ref = l1_point(tables.points_m, pos, idx, cross_m, g.l1_m)
+    l1 = np.full(len(pos), g.l1_m * max(g.pace, P.L1_PACE_FLOOR))        # a follower's, shorter while waiting
+    l1[leader] = g.l1_m
+    ref = l1_point(tables.points_m, pos, idx, cross_m, l1)
     course = st.course_rad + course_rate(st.course_rad, speed, pos, ref, g.a_max) * dt_s       # eq. 17-18
     v_d, taper = home_in(tables, pos, left, speed[:, None] * np.column_stack([np.cos(course), np.sin(course)]), g)
     slots = tables.points_m[np.arange(len(pos)), idx[leader]]           # every path at the leader's parameter
@@ -378,7 +390,8 @@ def step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: Pa
     if method == "traditional":
         v_r = traditional_reference(v_d, pos, vel, offsets_sf_m, leader, heading[0], g)
     else:
-        v_r = improved_reference(v_d, z, pos, taper, g, leader, cross_m, left, slots)       # eq. 19
+        v_r = improved_reference(v_d, z, pos, taper, g, leader, cross_m, left, slots,
+                                 tables.tangents[np.arange(len(pos)), idx[leader]])         # eq. 19
     acc = avoidance(t_s, pos, v_r, ref, taper, obs, g, adjacency)                          # eq. 20-24
     w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s                      # eq. 25, leaky
     v = v_r + w
