@@ -21,22 +21,12 @@ SCENARIOS = ROOT / "missions" / "scenarios"
 SEEDS = 3                       # CI's subset; the README's table is gcs sweep at 10
 # the holding phase's bars: followers' formation error RMS and maximum, every run
 HOLD_RMS_M, HOLD_MAX_M = 3.0, 10.0
-# known to miss the holding bars, with why (docs/limits.md), held here to what they do
-# now (10 seeds: paper RMS 4.4-4.5 m, max 13.0 m; popup_near_static RMS 2.8 m, max 13.2 m) so
-# that they cannot get worse: the paper mission's static obstacles (O2, the O3-O4 gap, P1) and
-# popup_near_static's pop-up beside a static one squeeze the 40 m formation, whose follower
-# paths are moved round them one by one
-OPEN = {"paper": (5.0, 14.0), "popup_near_static": (3.0, 14.5),
-        # the city block's buildings and fence notch leave the 40 m formation gaps of 40-45 m
-        # (10 seeds, four waypoints: RMS up to 11.9 m, max 23.9 m): its follower paths are moved round them one
-        # by one, and the left follower takes the other side of the L-shaped building
-        "city_block": (12.5, 24.0), "city_crossing": (12.5, 24.0)}
-# known to gather slower than the baseline, with why (docs/limits.md), held to its gathering time now
-# (10 seeds: 8.8 s at most against the baseline's 3.3-3.8 s): on the directed ring each
-# follower's consensus error is its neighbour's, not its own
-OPEN_GATHERING_S = {"ring_5": 10.0}
-# the steady legs' secondary bar: ring_5's hold to 4.5 m (its consensus error travels round the ring)
-OPEN_STEADY_M = {"ring_5": 5.0}
+# known to gather slower than the baseline by more than the test's 0.5 s, with why
+# (docs/limits.md), held to its gathering time now (10 seeds: 3.8-4.0 s against the
+# baseline's 3.3-3.8 s; 8.8 s before a follower's speed-up had to agree with its own slot
+# error): on the directed ring a follower a few metres off its path closes it by L1 and
+# eq. 19, where the baseline flies straight at its slot
+OPEN_GATHERING_S = {"ring_5": 4.5}
 
 BASELINE_WINDOW_S = 30.0       # twice the slowest gathering of ours (the paper mission's 15 s)
 pytestmark = pytest.mark.timeout(600)
@@ -93,14 +83,13 @@ def test_every_run_arrives_with_the_leader_at_its_goal_and_every_follower_at_its
 def test_the_formation_holds_its_shape_through_every_encounter(rows):
     """Over the holding phase (from the gathering to the arrival, encounters included),
     the followers' formation error RMS is at most 3 m and its maximum at most 10 m in every
-    run; OPEN lists the mission that misses it and holds it to what it does now."""
+    run (the paper mission 2.27 m and 6.25 m at worst over 10 seeds, docs/limits.md)."""
     judged = {r["mission"] for r in rows}
     assert len(judged) >= 19, judged
     over = []
     for r in rows:
-        rms_bar, max_bar = OPEN.get(r["mission"], (HOLD_RMS_M, HOLD_MAX_M))
-        if r["follower_err_rms_holding_m"] is None or r["follower_err_rms_holding_m"] > rms_bar \
-                or r["follower_err_max_holding_m"] > max_bar:
+        if r["follower_err_rms_holding_m"] is None or r["follower_err_rms_holding_m"] > HOLD_RMS_M \
+                or r["follower_err_max_holding_m"] > HOLD_MAX_M:
             over.append(f"{r['mission']} seed {r['seed']}: RMS {r['follower_err_rms_holding_m']}, "
                         f"max {r['follower_err_max_holding_m']}")
     assert over == []
@@ -113,7 +102,7 @@ def test_on_steady_straight_legs_the_followers_hold_their_slots_within_a_metre(r
     judged = {r["mission"] for r in rows if r["follower_err_steady_max_m"] is not None}
     assert len(judged) >= 12, judged
     over = sorted({r["mission"] for r in rows
-                   if (r["follower_err_steady_max_m"] or 0.0) >= OPEN_STEADY_M.get(r["mission"], 1.0)})
+                   if (r["follower_err_steady_max_m"] or 0.0) >= 1.0})
     assert over == []
 
 

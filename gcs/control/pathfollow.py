@@ -11,6 +11,6 @@ from __future__ import annotations
 
 BACK_SAMPLES = 20            # how far behind its last place a vehicle may be found (samples)
 AHEAD_SAMPLES = 240          # and how far ahead
-L1_PACE_FLOOR = 0.3           # below pace 1 the L1 distance is l1_m x pace, down to this fraction of it
+L1_PACE_FLOOR = 0.5           # below pace 1 the L1 distance is l1_m x pace, down to this fraction of it
 TURN_SPEED_FLOOR_M_S = 1.0    # the course turns at most a_max / this (rad/s): no spin at low speed
 L1_MIN_M = 1e-6              # the L1 vector's length at least (a vehicle on its reference point)
