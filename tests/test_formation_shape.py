@@ -21,8 +21,8 @@ def _circles(centres, safe_m=8.0):
 
 def _shape_error_m(tables, offsets):
     """(N,) the largest distance, over vehicles, of each sample's slots from the mission's
-    shape in the formation's frame (the leader's table tangent)."""
-    lead = 0
+    shape in the formation's frame (the leader's table tangent: the row whose offset is zero)."""
+    lead = int(np.flatnonzero(~np.any(offsets != 0, axis=1))[0])
     out = np.empty(tables.n_samples)
     for k in range(tables.n_samples):
         tx, ty = tables.tangents[lead, k]
@@ -106,3 +106,40 @@ def test_the_smoothed_frame_is_the_routes_on_a_straight_line():
     assert np.abs(t.points_m - want).max() < 1e-9
     assert np.abs(t.tangents[0] - tan).max() < 1e-12
     assert np.abs(normal_of(t.tangents[0]) - np.array([0.0, 1.0])).max() < 1e-9
+
+
+def test_a_replan_keeps_the_shift_the_formation_flies_and_the_sidestep_under_way():
+    """The paper mission's formation sidestepped 15 m to the right of its route (as the
+    formation level sidesteps a moving obstacle) when P1 becomes known: the re-planned
+    paths start where the formation is (its leader's new path passes within 0.5 m of it,
+    and every slot there is within 0.5 m of the mission's shape), and keep the sidestep 20 m
+    ahead. Planned
+    from the leader's position alone, as before, the new paths ran back on the route, 15 m
+    from the leader."""
+    from gcs import api
+    from gcs.control.formation_level import shifted, sidestep
+    from gcs.planning.formation import plan_tables, replan_tables
+
+    m = api.load_mission("paper")
+    tables = plan_tables(m, m.offsets_sf_m)
+    lead = m.leader_index
+    prof = sidestep(tables.s_m, 30.0, 120.0, 15.0)
+    held = tables.__class__(shifted(tables.points_m, tables.tangents[lead], prof), tables.tangents, tables.s_m,
+                            tables.leader, tables.curves, tables.folded)
+    k = int(np.searchsorted(held.s_m, 70.0))
+    pos = held.points_m[lead, k]
+    known = m.obstacles_known_at(25.0)
+
+    def ahead(d):
+        return np.interp(held.s_m[k] + d, held.s_m, prof)
+
+    new = replan_tables(m, held.leader, pos, known, m.offsets_sf_m, held, ahead)
+    j = int(np.argmin(np.linalg.norm(new.points_m[lead] - pos, axis=1)))
+    assert np.linalg.norm(new.points_m[lead, j] - pos) < 0.5
+    # within 0.5 m: this hand-made sidestep puts a follower near O1, whose per-path repair moves it 0.1 m
+    assert _shape_error_m(new, m.offsets_sf_m[:, :2])[j] < 0.5
+    route_20 = new.leader.position(new.leader.u_at(new.s_m[j] + 20.0))
+    j20 = int(np.searchsorted(new.s_m, new.s_m[j] + 20.0))
+    assert abs(float((new.points_m[lead, j20] - route_20) @ normal_of(new.tangents[lead, j20])) - 15.0) < 2.0
+    before = replan_tables(m, held.leader, pos, known, m.offsets_sf_m)
+    assert np.linalg.norm(before.points_m[lead] - pos, axis=1).min() > 10.0

@@ -23,7 +23,7 @@ furthest behind its slot. Pure functions over arrays: slots (candidates, time, n
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -278,14 +278,35 @@ class FormationLevel:
         self.search_after_s = -np.inf          # no search for a sidestep before this time
         self.side = 0                          # the last decision passed behind (-1), ahead (1) or neither
         self.last: Decision | None = None
+        self.held: tuple[np.ndarray, np.ndarray] | None = None   # the sidestep under way: (s grid, shift) m
 
     def known(self, static: ObstacleArrays) -> None:
         """Static obstacles now known (a pop-up): sidesteps keep off them too."""
         self.static = static
 
-    def replanned(self) -> None:
-        """New paths from the planner: a sidestep under way is gone with the old ones."""
-        self.shift_until_m = -np.inf
+    def replanned(self, s_moved_m: float | None = None) -> None:
+        """New paths from the planner. s_moved_m: how far the leader's path parameter moved
+        with them (new minus old at the leader), when they carry the sidestep under way on
+        (gcs.planning.formation.replan_tables' prefer_shift = held_shift); None: it is gone
+        with the old paths."""
+        if s_moved_m is None or self.held is None:
+            self.shift_until_m, self.held = -np.inf, None
+            return
+        self.shift_until_m += s_moved_m
+        self.held = (self.held[0] + s_moved_m, self.held[1])
+
+    def held_shift(self, s_leader_m: float) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The sidestep under way as the shift (m) at each distance ahead (m, an array) of the
+        leader at path parameter s_leader_m, for a re-plan to carry on; None without one."""
+        if self.held is None or s_leader_m > self.shift_until_m:
+            return None
+        s_grid, prof = self.held
+
+        def ahead(d_m: np.ndarray) -> np.ndarray:
+            out: np.ndarray = np.interp(s_leader_m + np.asarray(d_m, float), s_grid, prof, left=float(prof[0]),
+                                        right=0.0)
+            return out
+        return ahead
 
     def update(self, t_s: float, pos_m: np.ndarray, tables: PathTables, idx: np.ndarray,
                active: np.ndarray, heading_rad: float | None = None) -> tuple[Decision, PathTables | None]:
@@ -347,6 +368,7 @@ class FormationLevel:
                                             self.v_des, self.a_ramp, np.unique([pref, 1.0, 1.2, 1.4]), hurry)
                 if ok:
                     self.shift_until_m = s_b + down
+                    self.held = (tables.s_m.copy(), prof)
                     return (PathTables(pts, tables.tangents, tables.s_m, tables.leader, tables.curves, tables.folded),
                             prof, target, margin)
         return None

@@ -125,13 +125,15 @@ class FormationControl:
         self.obs = Obstacles.of(obs, self.m.moving_obstacles, self.m.control.clearance_m)._replace(moving_r_max_m=reach)
         self.level.known(fl.static_of(obs, self.m.control.clearance_m, self.m.fence_m))
 
-    def swap(self, tables: PathTables, pos_xy: np.ndarray, replanned: bool = True) -> None:
+    def swap(self, tables: PathTables, pos_xy: np.ndarray, replanned: bool = True, carried: bool = False) -> None:
         """Fly new paths from here (re-planned, or the formation level's sidestep): every
-        vehicle re-synchronised onto them."""
+        vehicle re-synchronised onto them; carried: re-planned paths that carry the sidestep
+        under way on (gcs.planning.formation.replan_tables)."""
+        s_old = float(self.tables.s_m[self.cst.idx[self.leader]])
         self.tables = tables
         self.cst = resync(tables, pos_xy, self.cst)
         if replanned:
-            self.level.replanned()
+            self.level.replanned(float(tables.s_m[self.cst.idx[self.leader]]) - s_old if carried else None)
 
 
 def plan_and_warm(mission: Mission, offsets: np.ndarray, gains: Gains) -> PathTables:

@@ -22,7 +22,7 @@ class ReplanWorker:
     def __init__(self, mission: Mission, offsets_sf_m: np.ndarray):
         self.m, self.offsets = mission, offsets_sf_m
         self.pending = sorted(mission.popup_obstacles, key=lambda o: o.known_at_s)
-        self._job: tuple | None = None          # (the pop-up, the worker's future)
+        self._job: tuple | None = None          # (the pop-up, the worker's future, whether it carries a sidestep)
 
     def step(self, control: FormationControl, pos_ned_m: np.ndarray, tm_s: float, event: Callable[[str], None],
              planned: Callable[[float, PathTables], None]) -> None:
@@ -36,17 +36,19 @@ class ReplanWorker:
             known = self.m.obstacles_known_at(tm_s)
             control.known(known)                                             # avoid it at once
             leader_pos = pos_ned_m[self.m.leader_index, :2].copy()
-            fut = asyncio.get_running_loop().run_in_executor(None, replan_tables, self.m, control.tables.leader,
-                                                             leader_pos, known, self.offsets)
-            self._job = (pop, fut)
+            held = control.tables
+            carry = control.level.held_shift(float(held.s_m[control.cst.idx[self.m.leader_index]]))   # a sidestep
+            fut = asyncio.get_running_loop().run_in_executor(None, replan_tables, self.m, held.leader,
+                                                             leader_pos, known, self.offsets, held, carry)
+            self._job = (pop, fut, carry is not None)
         elif job is not None and job[1].done():
-            pop, fut = job
+            pop, fut, carried = job
             self._job = None
             try:
                 tables = fut.result()
             except GcsError as e:
                 event(f"re-plan for {pop.id} failed, keeping the old path: {e}")
                 return
-            control.swap(tables, pos_ned_m[:, :2])
+            control.swap(tables, pos_ned_m[:, :2], carried=carried)
             planned(tm_s, tables)
             event(f"{pop.id} known: re-planned, {tables.leader.length_m:.0f} m to go")

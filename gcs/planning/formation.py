@@ -31,6 +31,7 @@ RATE_SPAN_M = 5.0             # window of PathTables.rate, leader arc length
 _END_BLEND = 8                # samples over which obstacle smoothing fades out at a path's ends
 FOLD_REACH_OFFSETS = 4.0      # a fold's bridge widens at most this many offset lengths past its run
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
+PIN_AHEAD_M = 2.0             # a re-plan's paths keep the shift flown up to this far past the leader
 FRAME_SMOOTHING = 2.0         # the formation's frame: the route's heading smoothed over this many half-widths
 DEGREE_FLOOR = 1e-12          # a vehicle with no neighbours: its consensus term is zero, not 0 / 0
 
@@ -75,7 +76,9 @@ class PathTables:
 
 def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float = TABLE_STEP_M,
                     obstacles: ObstacleArrays | None = None, margin_m: float = 2.0, shift: bool = True,
-                    area_m: np.ndarray | None = None, frame_smoothing: float = 0.0) -> PathTables:
+                    area_m: np.ndarray | None = None, frame_smoothing: float = 0.0,
+                    pinned_shift: Callable[[np.ndarray], np.ndarray] | None = None,
+                    prefer_shift: Callable[[np.ndarray], np.ndarray] | None = None) -> PathTables:
     """Omega_i = Omega + R(lambda(s)) d_0i on the leader's s grid, for offsets (n, 2) in the
     SF frame (the leader's row is zero), with folds on tight inside turns smoothed, and,
     given obstacles (gcs.planning.grid.ObstacleArrays), kept clear of them (beyond the paper:
@@ -84,7 +87,9 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     across the route (gcs.planning.shift, the shape kept; inside the area [0, area_m] when
     given), then the samples still within a safe radius plus margin_m moved out of it.
     frame_smoothing > 0: the formation's frame is the route's heading smoothed over that many
-    times the formation's half-width (smoothed_frame) instead of the route's own tangent."""
+    times the formation's half-width (smoothed_frame) instead of the route's own tangent.
+    pinned_shift, prefer_shift: s (N,) -> (N,) m, gcs.planning.shift.lateral_shift's
+    pinned_m and prefer_m (a re-plan's, replan_tables)."""
     d = np.asarray(offsets_sf_m, float)[:, :2]
     s = np.append(np.arange(0.0, leader.length_m, step_m), leader.length_m)
     u = leader.u_at(s)
@@ -108,7 +113,9 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
         reach_m = FOLD_REACH_OFFSETS * float(np.linalg.norm(d[i]))
         pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s, reach_m)
     if obstacles is not None and obstacles.any and shift:
-        delta = lateral_shift(pts, t0, s, obstacles, margin_m, area_m)        # docs/avoidance.md §5
+        delta = lateral_shift(pts, t0, s, obstacles, margin_m, area_m,      # docs/avoidance.md §5
+                              None if pinned_shift is None else pinned_shift(s),
+                              None if prefer_shift is None else prefer_shift(s))
         pts = pts + delta[None, :, None] * normal_of(t0)[None]
     if obstacles is not None and obstacles.any:
         for i in np.flatnonzero(np.any(d != 0, axis=1)):
@@ -136,15 +143,43 @@ def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray, shift: bool = True,
 
 
 def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
-                  offsets_sf_m: np.ndarray) -> PathTables:
+                  offsets_sf_m: np.ndarray, held: PathTables | None = None,
+                  prefer_shift: Callable[[np.ndarray], np.ndarray] | None = None) -> PathTables:
     """Re-plan from the leader's position around `obstacles` (spliced onto the current
-    path, gcs.planning.replan) and rebuild every vehicle's path table."""
+    path, gcs.planning.replan) and rebuild every vehicle's path table. held: the tables
+    flown now (with the formation shifted as one, planner.formation_shift): the re-plan
+    starts from the leader's place on their route, and the new paths keep the shift the
+    formation flies up to the leader (before, a re-plan while the formation was shifted
+    brought it back to the route at once: 10 m of error on real PX4, mid-sidestep);
+    prefer_shift: metres ahead of the leader (N,) -> the shift to keep there (a sidestep
+    under way, gcs.control.formation_level.FormationLevel.held_shift)."""
     from gcs.planning.replan import replan_from
 
-    plan, path = replan_from(mission, current, leader_pos_m, obstacles)
+    shift = mission.planner.formation_shift
+    pin_fn: Callable[[np.ndarray], np.ndarray] | None = None
+    pref_fn: Callable[[np.ndarray], np.ndarray] | None = None
+    if held is None or not shift:
+        plan, path = replan_from(mission, current, leader_pos_m, obstacles)
+    else:
+        lead = int(np.flatnonzero(~np.any(np.asarray(offsets_sf_m, float)[:, :2] != 0, axis=1))[0])
+        k = int(np.argmin(np.sum((held.points_m[lead] - np.asarray(leader_pos_m, float)[:2]) ** 2, axis=1)))
+        route_s = held.leader.position(held.leader.u_at(held.s_m))
+        flown = np.sum((held.points_m[lead] - route_s) * normal_of(held.tangents[lead]), axis=1)   # (N,) its shift
+        on_route = route_s[k]
+        plan, path = replan_from(mission, current, on_route, obstacles)
+        s_lead = float(path.arc_length(path.nearest(on_route[None]))[0])
+        s_held = float(held.s_m[k])
+
+        def pinned(s: np.ndarray) -> np.ndarray:
+            out = np.interp(s_held - s_lead + s, held.s_m, flown)
+            return np.where(s <= s_lead + PIN_AHEAD_M, out, np.nan)
+
+        def prefer(s: np.ndarray) -> np.ndarray:
+            return np.zeros_like(s) if prefer_shift is None else np.asarray(prefer_shift(s - s_lead), float)
+        pin_fn, pref_fn = pinned, prefer
     area = np.array(plan.grid.shape, float) * plan.grid.cell_m
-    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=mission.planner.formation_shift,
-                           area_m=area, frame_smoothing=mission.planner.frame_smoothing)
+    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=shift, area_m=area,
+                           frame_smoothing=mission.planner.frame_smoothing, pinned_shift=pin_fn, prefer_shift=pref_fn)
 
 
 def smoothed_frame(heading_rad: np.ndarray, s_m: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:

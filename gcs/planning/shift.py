@@ -9,7 +9,9 @@ route's frame are unchanged, and so is eq. 15's error. An obstacle may pass betw
 vehicles (a line abreast of 20 m spacing threads a 7 m safe radius). delta(s) is chosen by
 dynamic programming over a grid of shifts: every slot outside every static safe radius plus
 the margin (and BUFFER_M more where it can), inside the area and the fence, with the least
-shift and the gentlest slope; it is zero at both ends (the start, and the goal's slots).
+shift and the gentlest slope; it is zero at the goal's slots and at a plan's start. A
+re-plan's paths keep the shift the formation flies behind and at the leader, and a
+sidestep under way (gcs.control.formation_level) as the shift preferred ahead.
 What no shift clears is left to the per-path repair (gcs.planning.formation)."""
 
 from __future__ import annotations
@@ -42,19 +44,33 @@ def normals(tangent: np.ndarray) -> np.ndarray:
 
 
 def lateral_shift(points_m: np.ndarray, route_tangent: np.ndarray, s_m: np.ndarray, obstacles: ObstacleArrays,
-                  margin_m: float, area_m: np.ndarray | None = None) -> np.ndarray:
+                  margin_m: float, area_m: np.ndarray | None = None, pinned_m: np.ndarray | None = None,
+                  prefer_m: np.ndarray | None = None) -> np.ndarray:
     """(N,) delta, m (> 0 to the right of the route), for the rigid paths points_m (n, N, 2)
-    sampled on the leader's arc length s_m (N,), the route's unit tangents (N, 2)."""
+    sampled on the leader's arc length s_m (N,), the route's unit tangents (N, 2).
+    pinned_m (N,): where finite, the shift the paths have there already (a re-plan's paths
+    behind and at the leader, which the formation is flying); prefer_m (N,): the shift to
+    keep where the obstacles allow (a sidestep under way, carried onto re-planned paths),
+    zero by default. The shift starts at pinned_m[0] (or zero) and ends at zero."""
     n_samp = len(s_m)
-    if n_samp < 3 or not obstacles.any:
+    pinned = np.full(n_samp, np.nan) if pinned_m is None else np.asarray(pinned_m, float)
+    prefer = np.zeros(n_samp) if prefer_m is None else np.asarray(prefer_m, float)
+    if n_samp < 3 or not (obstacles.any or np.isfinite(pinned).any() or prefer.any()):
         return np.zeros(n_samp)
     every = max(1, int(round(STATION_M / max(s_m[1] - s_m[0], 1e-9))))
     st = np.unique(np.append(np.arange(0, n_samp, every), n_samp - 1))
-    shifts = np.arange(-SHIFT_MAX_M, SHIFT_MAX_M + 1e-9, SHIFT_STEP_M)
-    cost = _node_costs(points_m[:, st], normals(route_tangent[st]), shifts, obstacles, margin_m, area_m)
-    delta_st = _programme(cost, s_m[st], shifts)
+    reach = max(SHIFT_MAX_M, float(np.nanmax(np.abs(np.concatenate([pinned, prefer, [0.0]])))) + 10.0)
+    shifts = np.arange(-reach, reach + 1e-9, SHIFT_STEP_M)
+    cost = _node_costs(points_m[:, st], normals(route_tangent[st]), shifts, obstacles, margin_m, area_m, prefer[st])
+    pin_st = pinned[st]
+    held = np.isfinite(pin_st)
+    cost[held] += W_INSIDE * (shifts[None, :] - pin_st[held, None]) ** 2
+    start = float(pin_st[0]) if held[0] else 0.0
+    delta_st = _programme(cost, s_m[st], shifts, start)
     delta = np.interp(s_m, s_m[st], delta_st)
     smooth = _rounded(delta, s_m)
+    keep = np.isfinite(pinned)
+    smooth[keep] = delta[keep]                    # where the formation already flies, as it is
     nrm = normals(route_tangent)
     if _violation(points_m, nrm, smooth, obstacles, margin_m) <= _violation(points_m, nrm, delta, obstacles, margin_m):
         return smooth
@@ -62,16 +78,17 @@ def lateral_shift(points_m: np.ndarray, route_tangent: np.ndarray, s_m: np.ndarr
 
 
 def _node_costs(points_m: np.ndarray, nrm: np.ndarray, shifts: np.ndarray, obstacles: ObstacleArrays,
-                margin_m: float, area_m: np.ndarray | None) -> np.ndarray:
+                margin_m: float, area_m: np.ndarray | None, prefer_m: np.ndarray) -> np.ndarray:
     """(S, D) the cost per metre of each shift (D,) at each station, for the stations'
-    rigid slots points_m (n, S, 2) and the route's normals there (S, 2)."""
+    rigid slots points_m (n, S, 2), the route's normals there (S, 2) and the shift
+    preferred at each (S,)."""
     slots = points_m[:, :, None, :] + shifts[None, None, :, None] * nrm[None, :, None, :]    # (n, S, D, 2)
     c = clearance(slots, obstacles) - margin_m                                             # (n, S, D)
     pen = W_INSIDE * np.maximum(-c, 0.0) ** 2 + W_BUFFER * np.maximum(BUFFER_M - c, 0.0) ** 2
     if area_m is not None:
         out = _outside(slots, area_m) - _outside(points_m, area_m)[:, :, None]            # only what the shift adds
         pen = pen + W_INSIDE * np.maximum(out, 0.0) ** 2
-    total: np.ndarray = pen.sum(axis=0) + W_SHIFT * shifts[None, :] ** 2
+    total: np.ndarray = pen.sum(axis=0) + W_SHIFT * (shifts[None, :] - prefer_m[:, None]) ** 2
     return total
 
 
@@ -82,14 +99,15 @@ def _outside(p: np.ndarray, area_m: np.ndarray) -> np.ndarray:
     return np.maximum(out, 0.0)
 
 
-def _programme(cost: np.ndarray, s_st: np.ndarray, shifts: np.ndarray) -> np.ndarray:
-    """(S,) the least-cost shift at each station: zero at both ends, |slope| <= SLOPE_MAX,
-    sum over stations of (node cost + W_SLOPE slope^2) times the station's length."""
+def _programme(cost: np.ndarray, s_st: np.ndarray, shifts: np.ndarray, start_m: float = 0.0) -> np.ndarray:
+    """(S,) the least-cost shift at each station: start_m at the first, zero at the last,
+    |slope| <= SLOPE_MAX, sum over stations of (node cost + W_SLOPE slope^2) times the
+    station's length."""
     n_st, n_sh = cost.shape
     zero = int(np.argmin(np.abs(shifts)))
     big = np.inf
     acc = np.full(n_sh, big)
-    acc[zero] = 0.0
+    acc[int(np.argmin(np.abs(shifts - start_m)))] = 0.0
     back = np.zeros((n_st, n_sh), np.int64)
     for k in range(1, n_st):
         ds = max(float(s_st[k] - s_st[k - 1]), 1e-9)
@@ -113,13 +131,13 @@ def _programme(cost: np.ndarray, s_st: np.ndarray, shifts: np.ndarray) -> np.nda
 
 
 def _rounded(delta: np.ndarray, s_m: np.ndarray) -> np.ndarray:
-    """delta (N,) averaged over SMOOTH_M of arc length, its two ends kept at zero."""
+    """delta (N,) averaged over SMOOTH_M of arc length, its two ends kept."""
     w = max(1, int(round(SMOOTH_M / max(s_m[1] - s_m[0], 1e-9))))
     if w < 2 or len(delta) <= 2 * w:
         return delta
     k = np.ones(w) / w
     out: np.ndarray = np.convolve(np.pad(delta, (w // 2, w - 1 - w // 2), mode="edge"), k, mode="valid")
-    out[0], out[-1] = 0.0, 0.0
+    out[0], out[-1] = delta[0], delta[-1]
     return out
 
 
