@@ -55,12 +55,14 @@ SIM_SEEDS = 6      # gcs sim's prediction: the PX4-like model from a hover, over
 
 def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_mission):
     """Each follower's formation error RMS within 1.3x of gcs sim's (the real-PX4 bar), and the
-    shape over the holding phase (_holds_its_shape: 2.04 m RMS, 5.16 m at most, flown), sim started
+    shape over the holding phase (_holds_its_shape: 1.90-2.14 m RMS, 5.16-5.97 m at most, flown), sim started
     as the flight is, from a hover (the mission's initial velocities gave the sim a 2 s
     head start). The prediction is the range over SIM_SEEDS noise seeds: where the leader
-    stands when P1 pops up picks the re-planned route's grid cells. Measured: UAV1 3.17 m and
-    UAV3 2.14 m flown, 3.57-3.65 m and 2.39-2.40 m in sim (before the formation was shifted
-    as one round static obstacles: 6.9-10.3 m flown, 7.5-8.6 m in sim)."""
+    stands when P1 pops up picks the re-planned route's grid cells. Measured: UAV1 3.17-3.75 m
+    and UAV3 2.14-2.96 m flown, 3.56-3.65 m and 2.38-2.41 m in sim. A flight whose formation
+    level sidestepped M1 when P1 became known flew UAV1 at 4.76 m while the re-plan took the
+    formation back to its route; 3.39 m since it keeps the sidestep (before the formation
+    was shifted as one round static obstacles: 6.9-10.3 m flown, 7.5-8.6 m in sim)."""
     m = paper_mission
     met = _with_margins(flown_on_px4["paper"])
     runs = [metrics.method_metrics(simulate(m, "improved", seed=k, start="hover"), m)["vehicles"]
@@ -103,7 +105,7 @@ def _holds_its_shape(flown: tuple) -> None:
 
 def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(flown_on_px4):
     """gcs sweep's bars on the real autopilot rather than the model: the margins, and the
-    formation's shape over the holding phase (0.47 m RMS, 1.99 m at most, flown)."""
+    formation's shape over the holding phase (0.47-0.90 m RMS, 1.99-2.03 m at most, flown)."""
     met = _with_margins(flown_on_px4["head_on"])
     assert set(met) == {"UAV1", "UAV2", "UAV3"}
     _holds_its_shape(flown_on_px4["head_on"])

@@ -83,7 +83,7 @@ def test_every_run_arrives_with_the_leader_at_its_goal_and_every_follower_at_its
 def test_the_formation_holds_its_shape_through_every_encounter(rows):
     """Over the holding phase (from the gathering to the arrival, encounters included),
     the followers' formation error RMS is at most 3 m and its maximum at most 10 m in every
-    run (the paper mission 2.27 m and 6.25 m at worst over 10 seeds, docs/limits.md)."""
+    run (the paper mission 2.29 m and 6.23 m at worst over 10 seeds, docs/limits.md)."""
     judged = {r["mission"] for r in rows}
     assert len(judged) >= 19, judged
     over = []

@@ -92,7 +92,7 @@ def test_path_following_beats_the_fair_baseline_on_the_paper_mission(paper_missi
     while slow; the same formation level, arrival and safety layers): over 4 noise seeds the
     improved method arrives every time; over the holding phase its followers' error is under
     half the baseline's, and over the whole flight every follower's is at most 0.75 of the
-    baseline's (0.62-0.72 over 10 seeds: the bar of 0.7 is missed at 3 of them,
+    baseline's (0.62-0.74 over 10 seeds: the bar of 0.7 is missed at 2 of them,
     docs/limits.md).
 
     Why the whole-flight ratio stays near 0.7: the mission starts its followers about 40 m
