@@ -102,7 +102,7 @@ def plan(mission: Mission, mode: str | None = None) -> Plan:
     from gcs.planning.formation import tables_of
 
     lp = plan_leader_path(mission, mode=mode)
-    tables = tables_of(lp, mission.offsets_sf_m, mission.planner.formation_shift, mission.planner.frame_smoothing)
+    tables = tables_of(lp, mission.offsets_sf_m, mission.planner)
     _, pts = lp.fitted.path.sample(0.5)
     return Plan(mission=mission, mode=lp.route.mode, route_m=lp.route.path_m, path_m=pts,
                 knots_m=lp.fitted.knots_m, vehicle_paths_m=tables.points_m, s_m=tables.s_m,

@@ -22,7 +22,7 @@ from gcs.planning.hermite import HermitePath
 from gcs.planning.shift import lateral_shift
 
 if TYPE_CHECKING:
-    from gcs.mission import Mission, Obstacle
+    from gcs.mission import Mission, Obstacle, PlannerParams
     from gcs.planning.grid import ObstacleArrays
     from gcs.planning.leader import LeaderPlan
 
@@ -32,7 +32,6 @@ _END_BLEND = 8                # samples over which obstacle smoothing fades out 
 FOLD_REACH_OFFSETS = 4.0      # a fold's bridge widens at most this many offset lengths past its run
 _FOLD_MARGIN = 0.3            # an offset curve folds where 1 - kappa * y_off <= 0; smooth before it gets close
 PIN_AHEAD_M = 2.0             # a re-plan's paths keep the shift flown up to this far past the leader
-FRAME_SMOOTHING = 2.0         # the formation's frame: the route's heading smoothed over this many half-widths
 DEGREE_FLOOR = 1e-12          # a vehicle with no neighbours: its consensus term is zero, not 0 / 0
 
 
@@ -96,7 +95,7 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
     p0, t0, kappa = leader.position(u), leader.tangent(u), leader.curvature(u)
     sigma_m = frame_smoothing * float(np.max(np.abs(d[:, 1]), initial=0.0))
     if sigma_m > 0.0:                              # docs/paper-reading.md §5: the formation's frame
-        t0, kappa = smoothed_frame(leader.heading_rad(u), s, sigma_m)
+        t0 = smoothed_frame(leader.heading_rad(u), s, sigma_m)
     pts = p0[None] + from_sf(d[:, None, :], t0[None])            # eq. 13, R(lambda) of the frame
     if sigma_m > 0.0:
         # the offset paths are no longer parallel curves: ds_i / ds and their tangents from the samples
@@ -113,10 +112,11 @@ def follower_tables(leader: HermitePath, offsets_sf_m: np.ndarray, step_m: float
         reach_m = FOLD_REACH_OFFSETS * float(np.linalg.norm(d[i]))
         pts[i], tan[i] = _smooth_folds(pts[i], tan[i], folded[i], s, reach_m)
     if obstacles is not None and obstacles.any and shift:
-        delta = lateral_shift(pts, t0, s, obstacles, margin_m, area_m,      # docs/avoidance.md §5
+        across = normal_of(t0)
+        delta = lateral_shift(pts, across, s, obstacles, margin_m, area_m,  # docs/avoidance.md §5
                               None if pinned_shift is None else pinned_shift(s),
                               None if prefer_shift is None else prefer_shift(s))
-        pts = pts + delta[None, :, None] * normal_of(t0)[None]
+        pts = pts + delta[None, :, None] * across[None]
     if obstacles is not None and obstacles.any:
         for i in np.flatnonzero(np.any(d != 0, axis=1)):
             pts[i], tan[i] = _clear_obstacles(pts[i], tan[i], obstacles, margin_m)
@@ -128,18 +128,19 @@ def plan_tables(mission: Mission, offsets_sf_m: np.ndarray) -> PathTables:
     """The leader's plan for the mission and every vehicle's path table (sim and flight)."""
     from gcs.planning import plan_leader_path
 
-    return tables_of(plan_leader_path(mission), offsets_sf_m, mission.planner.formation_shift,
-                     mission.planner.frame_smoothing)
+    return tables_of(plan_leader_path(mission), offsets_sf_m, mission.planner)
 
 
-def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray, shift: bool = True,
-              frame_smoothing: float = FRAME_SMOOTHING) -> PathTables:
-    """Every vehicle's path table on a leader's plan, its paths kept off the plan's obstacles
-    (with `shift`, the formation first moved across the route as one, inside the area), in
-    the formation's frame (follower_tables)."""
+def tables_of(plan: LeaderPlan, offsets_sf_m: np.ndarray, planner: PlannerParams, path: HermitePath | None = None,
+              pinned_shift: Callable[[np.ndarray], np.ndarray] | None = None,
+              prefer_shift: Callable[[np.ndarray], np.ndarray] | None = None) -> PathTables:
+    """Every vehicle's path table on a leader's plan (its fitted path, or `path`, a re-plan's
+    splice), its paths kept off the plan's obstacles inside its area, with the mission's
+    planner settings (formation_shift, frame_smoothing; follower_tables)."""
     area = np.array(plan.grid.shape, float) * plan.grid.cell_m
-    return follower_tables(plan.fitted.path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=shift, area_m=area,
-                           frame_smoothing=frame_smoothing)
+    return follower_tables(plan.fitted.path if path is None else path, offsets_sf_m, obstacles=plan.grid.obstacles,
+                           shift=planner.formation_shift, area_m=area, frame_smoothing=planner.frame_smoothing,
+                           pinned_shift=pinned_shift, prefer_shift=prefer_shift)
 
 
 def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarray, obstacles: Iterable[Obstacle],
@@ -155,13 +156,12 @@ def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarr
     under way, gcs.control.formation_level.FormationLevel.held_shift)."""
     from gcs.planning.replan import replan_from
 
-    shift = mission.planner.formation_shift
     pin_fn: Callable[[np.ndarray], np.ndarray] | None = None
     pref_fn: Callable[[np.ndarray], np.ndarray] | None = None
-    if held is None or not shift:
+    if held is None or not mission.planner.formation_shift:
         plan, path = replan_from(mission, current, leader_pos_m, obstacles)
     else:
-        lead = int(np.flatnonzero(~np.any(np.asarray(offsets_sf_m, float)[:, :2] != 0, axis=1))[0])
+        lead = mission.leader_index
         k = int(np.argmin(np.sum((held.points_m[lead] - np.asarray(leader_pos_m, float)[:2]) ** 2, axis=1)))
         route_s = held.leader.position(held.leader.u_at(held.s_m))
         flown = np.sum((held.points_m[lead] - route_s) * normal_of(held.tangents[lead]), axis=1)   # (N,) its shift
@@ -174,23 +174,24 @@ def replan_tables(mission: Mission, current: HermitePath, leader_pos_m: np.ndarr
             out = np.interp(s_held - s_lead + s, held.s_m, flown)
             return np.where(s <= s_lead + PIN_AHEAD_M, out, np.nan)
 
-        def prefer(s: np.ndarray) -> np.ndarray:
-            return np.zeros_like(s) if prefer_shift is None else np.asarray(prefer_shift(s - s_lead), float)
-        pin_fn, pref_fn = pinned, prefer
-    area = np.array(plan.grid.shape, float) * plan.grid.cell_m
-    return follower_tables(path, offsets_sf_m, obstacles=plan.grid.obstacles, shift=shift, area_m=area,
-                           frame_smoothing=mission.planner.frame_smoothing, pinned_shift=pin_fn, prefer_shift=pref_fn)
+        pin_fn = pinned
+        carried = prefer_shift
+        if carried is not None:
+            def prefer(s: np.ndarray) -> np.ndarray:
+                return np.asarray(carried(s - s_lead), float)          # given as metres past the leader
+            pref_fn = prefer
+    return tables_of(plan, offsets_sf_m, mission.planner, path, pin_fn, pref_fn)
 
 
-def smoothed_frame(heading_rad: np.ndarray, s_m: np.ndarray, sigma_m: float) -> tuple[np.ndarray, np.ndarray]:
+def smoothed_frame(heading_rad: np.ndarray, s_m: np.ndarray, sigma_m: float) -> np.ndarray:
     """The formation's frame on the leader's arc-length grid s_m (N,): the route's heading
     (N,) (NED course, rad) averaged by a Gaussian of sigma_m (m of arc length, the ends
-    held): its unit x axes (N, 2) and its turn rate (N,) 1/m (> 0 clockwise). The slots then
+    held): its unit x axes (N, 2). The slots then
     turn at most about 0.63 / sigma_m per metre in a right-angle corner, however sharp the
     route's, so the inside path need not fold and the outside one need not run."""
     step = max(float(s_m[1] - s_m[0]), 1e-9)
     h = gaussian_filter1d(np.unwrap(heading_rad), sigma_m / step, mode="nearest")
-    return np.stack([np.cos(h), np.sin(h)], axis=1), np.gradient(h, s_m)
+    return np.stack([np.cos(h), np.sin(h)], axis=1)
 
 
 def _smooth_folds(pts: np.ndarray, tan: np.ndarray, bad: np.ndarray, s: np.ndarray, reach_m: float):

@@ -38,16 +38,12 @@ W_SHIFT = 0.01            # per m^2 per m of shift
 W_SLOPE = 1.0             # per unit slope^2 per m
 
 
-def normals(tangent: np.ndarray) -> np.ndarray:
-    """(N, 2) the route's normals to the right of travel (NED), as in eq. 13's SF frame."""
-    return np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-
-
-def lateral_shift(points_m: np.ndarray, route_tangent: np.ndarray, s_m: np.ndarray, obstacles: ObstacleArrays,
+def lateral_shift(points_m: np.ndarray, route_normal: np.ndarray, s_m: np.ndarray, obstacles: ObstacleArrays,
                   margin_m: float, area_m: np.ndarray | None = None, pinned_m: np.ndarray | None = None,
                   prefer_m: np.ndarray | None = None) -> np.ndarray:
     """(N,) delta, m (> 0 to the right of the route), for the rigid paths points_m (n, N, 2)
-    sampled on the leader's arc length s_m (N,), the route's unit tangents (N, 2).
+    sampled on the leader's arc length s_m (N,), the route's unit normals to the right (N, 2)
+    (gcs.planning.formation.normal_of of its tangents).
     pinned_m (N,): where finite, the shift the paths have there already (a re-plan's paths
     behind and at the leader, which the formation is flying); prefer_m (N,): the shift to
     keep where the obstacles allow (a sidestep under way, carried onto re-planned paths),
@@ -61,7 +57,7 @@ def lateral_shift(points_m: np.ndarray, route_tangent: np.ndarray, s_m: np.ndarr
     st = np.unique(np.append(np.arange(0, n_samp, every), n_samp - 1))
     reach = max(SHIFT_MAX_M, float(np.nanmax(np.abs(np.concatenate([pinned, prefer, [0.0]])))) + 10.0)
     shifts = np.arange(-reach, reach + 1e-9, SHIFT_STEP_M)
-    cost = _node_costs(points_m[:, st], normals(route_tangent[st]), shifts, obstacles, margin_m, area_m, prefer[st])
+    cost = _node_costs(points_m[:, st], route_normal[st], shifts, obstacles, margin_m, area_m, prefer[st])
     pin_st = pinned[st]
     held = np.isfinite(pin_st)
     cost[held] += W_INSIDE * (shifts[None, :] - pin_st[held, None]) ** 2
@@ -71,8 +67,8 @@ def lateral_shift(points_m: np.ndarray, route_tangent: np.ndarray, s_m: np.ndarr
     smooth = _rounded(delta, s_m)
     keep = np.isfinite(pinned)
     smooth[keep] = delta[keep]                    # where the formation already flies, as it is
-    nrm = normals(route_tangent)
-    if _violation(points_m, nrm, smooth, obstacles, margin_m) <= _violation(points_m, nrm, delta, obstacles, margin_m):
+    if _violation(points_m, route_normal, smooth, obstacles, margin_m) <= \
+            _violation(points_m, route_normal, delta, obstacles, margin_m):
         return smooth
     return delta
 
