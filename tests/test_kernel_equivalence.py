@@ -33,7 +33,7 @@ TABLES = follower_tables(LEADER, OFFSETS)
 N_S = TABLES.points_m.shape[1]
 BASE = dict(v_des=5.0, v_min=0.0, v_max=10.0, a_max=5.0, delta_v=2.0, l1_m=15.0, coord_gain_1_m=1.0, rep_b=1.0,
             rep_c_m=5.0, rep_r_min_m=5.0, rep_r_max_m=15.0, obs_b=1.0, obs_c_m=10.0, mov_b=50.0, mov_c_m=10.0,
-            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5, catch_up_1_s=0.5, join_kp=0.5, track_kp=0.8,
+            leak_tau_s=1.0, mass_factor=1.0, kp_traditional=0.5, catch_up_1_s=0.5, join_kp=1.0, track_kp=0.8,
             track_ki_1_s=0.4)
 # the settings each case runs under: (method, rule, turn, guard, evade, speed rule, separation)
 CONFIGS = (("improved", "front", "behind", True, True, "shared_rate", 6.0),
@@ -138,10 +138,14 @@ def _aimed_cases():
     cases.append(_case("the formation hurries: pace 1.4", pos, vel, _state([180, 190, 170], vel, rng),
                        gains=dict(pace=1.4)))
     t180 = TABLES.tangents[:, 180]
-    near = TABLES.points_m[:, 184] + 0.8 * np.stack([-t180[:, 1], t180[:, 0]], axis=1)   # within JOIN_FREE_M, off path
+    near = TABLES.points_m[:, 184] + 0.3 * np.stack([-t180[:, 1], t180[:, 0]], axis=1)   # within JOIN_FREE_M, off path
     near[0] = TABLES.points_m[0, 180]
     cases.append(_case("the formation waits: followers just beside their paths, a little ahead", near,
                        1.0 * t180, _state([180, 184, 184], 1.0 * t180, rng), gains=dict(pace=0.2)))
+    pos, vel = _on_paths(220, rng, 0.3)
+    pos[0] += 6.0 * np.array([-TABLES.tangents[0, 220, 1], TABLES.tangents[0, 220, 0]])   # the leader evading
+    cases.append(_case("a conflict left to the vehicles: the slots carry the leader's displacement", pos, vel,
+                       _state([220] * 3, vel, rng), gains=dict(carry=1.0)))
     cases += _degenerate_cases(rng)
     return cases
 
@@ -399,6 +403,7 @@ BRANCHES = {"the arrival taper x 1.5": (oracle, "home_in", _scaled_taper),
             "no rate limit": (oracle, "rate_limit", lambda v, prev, dv: v),
             "the 90-degree turn reversed": (oracle, "turned", lambda v, deg, f=oracle.turned: f(v, -deg)),
             "no evasion": (oracle, "evade", lambda v, *a: v),
+            "the slots' velocity not read": (oracle, "slot_velocity", lambda tables, *a: 0.0 * tables.points_m[:, 0]),
             "traditional: the slot 1 % farther": (oracle, "traditional_reference", _farther_slots)}
 
 

@@ -21,14 +21,7 @@ SCENARIOS = ROOT / "missions" / "scenarios"
 SEEDS = 3                       # CI's subset; the README's table is gcs sweep at 10
 # the holding phase's bars: followers' formation error RMS and maximum, every run
 HOLD_RMS_M, HOLD_MAX_M = 3.0, 10.0
-# known to gather slower than the baseline by more than the test's 0.5 s, with why
-# (docs/limits.md), held to its gathering time now (10 seeds: 3.8-4.0 s against the
-# baseline's 3.3-3.8 s; 8.8 s before a follower's speed-up had to agree with its own slot
-# error): on the directed ring a follower a few metres off its path closes it by L1 and
-# eq. 19, where the baseline flies straight at its slot
-OPEN_GATHERING_S = {"ring_5": 4.5}
-
-BASELINE_WINDOW_S = 30.0       # twice the slowest gathering of ours (the paper mission's 15 s)
+BASELINE_WINDOW_S = 30.0       # over twice the slowest gathering of ours (the paper mission's 11.8 s)
 pytestmark = pytest.mark.timeout(600)
 
 
@@ -113,9 +106,7 @@ def test_the_gathering_is_never_slower_than_the_fair_baselines(rows, baseline_ga
     def too_slow(r: dict) -> bool:
         if own(r) >= BASELINE_WINDOW_S:                # past the baseline's window: undecided, so failed
             return True
-        if r["mission"] in OPEN_GATHERING_S:
-            return own(r) > OPEN_GATHERING_S[r["mission"]]
-        return own(r) > baseline_gathering[(r["mission"], r["seed"])] + 0.5       # a tick's jitter over 10 s
+        return own(r) > baseline_gathering[(r["mission"], r["seed"])]             # no slower, not even by a tick
 
     slower = [f"{r['mission']} seed {r['seed']}: {own(r)} s against {baseline_gathering[(r['mission'], r['seed'])]} s"
               for r in rows if too_slow(r)]

@@ -37,10 +37,12 @@ from gcs.control.avoid import (
 from gcs.control.coordinate import CATCH_FREE_M, CROSS_FLOOR_1_S
 from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, L1_PACE_FLOOR, TURN_SPEED_FLOOR_M_S
 from gcs.control.step import (
+    JOIN_BRAKE_FRACTION,
     JOIN_FREE_M,
     JOIN_SPAN_M,
     OBSTACLE_BRAKE_FRACTION,
     SEPARATION_BRAKE_FRACTION,
+    SLOT_SPAN_M,
     TRADITIONAL_HEADING_MIN_M_S,
     CtrlState,
     Diag,
@@ -520,6 +522,29 @@ def arrival(paths: KernelPaths, i: int, px: float, py: float, remaining: float, 
 
 
 @njit(cache=True)
+def slot_window(paths: KernelPaths, leader: int, kl: int, vlx: float, vly: float) -> tuple[int, int, float]:
+    """(k0, k1, rate): the table samples SLOT_SPAN_M of the leader's path apart round its
+    sample kl, and the windows per second the leader's velocity (vlx, vly) m/s moves the
+    shared parameter on, never backwards: every slot then moves at rate (points[i, k1] -
+    points[i, k0]), the velocity of eq. 13's point at the leader's progress (the joining,
+    docs/paper-reading.md §7)."""
+    n_s = paths.points_m.shape[1]
+    kw = max(1, int(round(SLOT_SPAN_M / max(paths.s_m[1] - paths.s_m[0], EPS))))
+    k1 = min(kl + kw, n_s - 1)
+    k0 = max(k1 - kw, 0)
+    dx = paths.points_m[leader, k1, 0] - paths.points_m[leader, k0, 0]
+    dy = paths.points_m[leader, k1, 1] - paths.points_m[leader, k0, 1]
+    return k0, k1, max(vlx * dx + vly * dy, 0.0) / max(dx * dx + dy * dy, EPS)
+
+
+@njit(cache=True, inline="always")
+def join_speed(d_m: float, join_kp: float, a_max: float) -> float:
+    """The speed (m/s) at which a follower d_m from its slot closes on it: join_kp d, but
+    never faster than it can stop from at JOIN_BRAKE_FRACTION of a_max (the joining, §7)."""
+    return min(join_kp * d_m, math.sqrt(2.0 * JOIN_BRAKE_FRACTION * a_max * d_m))
+
+
+@njit(cache=True)
 def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: np.ndarray, offsets: np.ndarray,
                        leader: int, taper: np.ndarray, g: Any, traditional: bool, heading: np.ndarray,
                        cross: np.ndarray, remaining: np.ndarray, paths: KernelPaths, kl: int, out_vr: np.ndarray,
@@ -531,16 +556,25 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
     held = math.atan2(vly, vlx) if math.sqrt(vlx * vlx + vly * vly) > TRADITIONAL_HEADING_MIN_M_S else heading[leader]
     out_heading[:] = held
     if not traditional:
+        k0, k1, rate = slot_window(paths, leader, kl, vlx, vly)
+        # with a conflict left to the per-vehicle layers, the slots move with the leader's
+        # displacement off its path: the formation keeps its shape round the leader's evasion
+        cx = g.carry * (pos[leader, 0] - paths.points_m[leader, kl, 0])
+        cy = g.carry * (pos[leader, 1] - paths.points_m[leader, kl, 1])
         for i in range(n):
             dv = g.delta_v * g.speed_scale * taper[i]
             cu = g.catch_up_1_s if remaining[i] >= g.arrive_m else 0.0
             ex, ey = paths.points_m[i, kl, 0] - pos[i, 0], paths.points_m[i, kl, 1] - pos[i, 1]
             own = -(ex * paths.tangents[i, kl, 0] + ey * paths.tangents[i, kl, 1])   # > 0: ahead of its slot
             vx, vy = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g, i == leader, cross[i], cu, own)
-            w = min(max((math.sqrt(ex * ex + ey * ey) - JOIN_FREE_M) / JOIN_SPAN_M, 0.0), 1.0)
+            ox, oy = ex + cx, ey + cy                                         # to the slot flown
+            d = math.sqrt(ox * ox + oy * oy)
+            w = min(max((d - JOIN_FREE_M) / JOIN_SPAN_M, 0.0), 1.0)
             if i == leader or g.join_kp <= 0.0:
                 w = 0.0
-            jx, jy = g.pace * vd[i, 0] + g.join_kp * ex, g.pace * vd[i, 1] + g.join_kp * ey
+            u = join_speed(d, g.join_kp, g.a_max) / max(d, EPS)
+            jx = rate * (paths.points_m[i, k1, 0] - paths.points_m[i, k0, 0]) + u * ox
+            jy = rate * (paths.points_m[i, k1, 1] - paths.points_m[i, k0, 1]) + u * oy
             out_vr[i, 0], out_vr[i, 1] = (1.0 - w) * vx + w * jx, (1.0 - w) * vy + w * jy
         return
     lx, ly = math.cos(held), math.sin(held)

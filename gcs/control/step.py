@@ -73,6 +73,8 @@ class Gains:
     join_kp: float = 0.0           # a follower off its slot flies at it with this gain, 1/s (0: eq. 19 alone)
     pace: float = 1.0              # the shared path parameter's speed as a fraction of the plan's, the
                                    # formation's timing (gcs.control.formation_level); lagging vehicles keep catching up
+    carry: float = 0.0             # 1: a follower's slot moves with the leader's displacement off its path (the
+                                   # formation level left a conflict to the per-vehicle layers); 0: the planned slot
 
     def __post_init__(self) -> None:
         if self.moving_rule not in ("front", "printed"):
@@ -87,7 +89,8 @@ class Gains:
         no joining, no tracking stage, the formation's pace 1."""
         return replace(self, evade=False, guard=False, separation_m=0.0, leak_tau_s=PRINTED_LEAK_TAU_S,
                        arrive_m=PRINTED_ARRIVE_M, moving_rule="printed", moving_turn="printed", speed_rule="constant",
-                       catch_up_1_s=0.0, join_kp=0.0, track_kp=0.0, track_ki_1_s=0.0, pace=1.0)
+                       catch_up_1_s=0.0, join_kp=0.0, track_kp=0.0, track_ki_1_s=0.0, pace=1.0,
+                       carry=0.0)
 
     @cached_property
     def record(self) -> np.ndarray:
@@ -263,8 +266,12 @@ def control_step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, ta
 # last one below it: at rest the velocity's angle is sensor noise (0.1 m/s), and a slot frame read
 # from it spun the baseline's followers round a leader hovering at the goal (26-55 m "error at the end")
 TRADITIONAL_HEADING_MIN_M_S = 1.0
-JOIN_FREE_M = 1.0         # a follower this close to its slot flies eq. 19 alone;
-JOIN_SPAN_M = 3.0         # this much farther it flies at its slot (the coordinator's joining, §7)
+# a follower this close to its slot flies eq. 19 alone; JOIN_SPAN_M farther it flies at its slot
+# (the coordinator's joining, docs/paper-reading.md §7): fully joining from 2 m, the gathering's bar
+JOIN_FREE_M = 0.5
+JOIN_SPAN_M = 1.5
+JOIN_BRAKE_FRACTION = 0.4  # the joining closes no faster than it can stop from at this fraction of a_max
+SLOT_SPAN_M = 5.0          # a slot's velocity is read over this much of the leader's path (PathTables.rate's)
 
 
 def guard(t_s: float, v: np.ndarray, pos: np.ndarray, vel: np.ndarray, obs: Obstacles, g: Gains,

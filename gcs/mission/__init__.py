@@ -163,8 +163,8 @@ class ControlParams:
     formation_level: str = "sidestep"
     # the coordinator's proportional term on along-track errors beyond 4 m, 1/s (0: eq. 19 as printed)
     catch_up_1_s: float = 0.5
-    # a follower over 1 m from its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
-    join_kp: float = 0.5
+    # a follower over 0.5 m from its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
+    join_kp: float = 1.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -620,7 +620,7 @@ def _control(o: Obj) -> ControlParams:
                       moving_evasion=o.bool("moving_evasion", True), separation_guard=o.bool("separation_guard", True),
                       guard_recover_1_s=o.nonneg("guard_recover_1_s", 2.0),
                       formation_level=o.str("formation_level", "sidestep", choices=("sidestep", "timing", "off")),
-                      catch_up_1_s=o.nonneg("catch_up_1_s", 0.5), join_kp=o.nonneg("join_kp", 0.5))
+                      catch_up_1_s=o.nonneg("catch_up_1_s", 0.5), join_kp=o.nonneg("join_kp", 1.0))
     o.done()
     return c
 

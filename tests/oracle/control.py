@@ -167,11 +167,27 @@ def coordinated(v_d: np.ndarray, e: np.ndarray, dv, gain_1_m: float = 1.0, pace:
     return np.clip(pace * speed + change, lowest, v_max)[:, None] * v_d / np.maximum(speed, A.EPS)[:, None]
 
 
+def slot_velocity(tables: PathTables, k_leader: int, v_leader: np.ndarray, leader: int) -> np.ndarray:
+    """(n, 2) every slot's velocity (§7's joining): over the SLOT_SPAN_M window of samples
+    from the leader's, ending at the path's last, the leader's velocity's projection on its
+    chord is the shared parameter's rate (chords per second, never negative), and each
+    path's chord over the same samples times that rate is its slot's velocity."""
+    spacing = tables.s_m[1] - tables.s_m[0]
+    span = max(1, int(round(S.SLOT_SPAN_M / max(spacing, A.EPS))))
+    hi = min(k_leader + span, tables.n_samples - 1)
+    chords = tables.points_m[:, hi] - tables.points_m[:, max(hi - span, 0)]             # (n, 2)
+    rate = max(float(v_leader @ chords[leader]), 0.0) / max(float(chords[leader] @ chords[leader]), A.EPS)
+    return rate * chords
+
+
 def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left, slots_m,
-                       slot_tangents) -> np.ndarray:
-    """eq. 19 on the along-track error, blended to joining for a follower off its slot: over
-    JOIN_SPAN_M beyond JOIN_FREE_M it flies pace V_d + join_kp (slot - p) (§7). slot_tangents
-    (n, 2): each path's direction at its slot, along which a follower's own error is read."""
+                       slot_tangents, slot_vel) -> np.ndarray:
+    """eq. 19 on the along-track error, blended to joining for a follower off the slot it
+    flies: over JOIN_SPAN_M beyond JOIN_FREE_M it flies V_slot + min(join_kp d, sqrt(2
+    JOIN_BRAKE_FRACTION a_max d)) towards it, d its distance (§7). The slot flown is the
+    planned one, moved by the leader's displacement off its path when g.carry is 1.
+    slot_tangents (n, 2): each path's direction at its slot, along which a follower's own
+    error against its planned slot is read; slot_vel (n, 2): slot_velocity's."""
     catch_up = g.catch_up_1_s * (left >= g.arrive_m)                        # off near the end
     to_slot = slots_m - pos
     own = -np.einsum("ij,ij->i", to_slot, slot_tangents)
@@ -179,9 +195,13 @@ def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left
                       catch_up, g.v_max, own)
     if g.join_kp <= 0.0:
         return v_r
-    w = np.clip((norm(to_slot) - S.JOIN_FREE_M) / S.JOIN_SPAN_M, 0.0, 1.0)
+    to_flown = to_slot + g.carry * (pos[leader] - slots_m[leader])
+    d = norm(to_flown)
+    w = np.clip((d - S.JOIN_FREE_M) / S.JOIN_SPAN_M, 0.0, 1.0)
     w[leader] = 0.0
-    return v_r + w[:, None] * (g.pace * v_d + g.join_kp * to_slot - v_r)
+    closing = np.minimum(g.join_kp * d, np.sqrt(2.0 * S.JOIN_BRAKE_FRACTION * g.a_max * d))
+    joining = slot_vel + (closing / np.maximum(d, A.EPS))[:, None] * to_flown
+    return v_r + w[:, None] * (joining - v_r)
 
 
 def held_heading(vel_leader: np.ndarray, held: float) -> float:
@@ -391,7 +411,8 @@ def step(t_s: float, pos: np.ndarray, vel: np.ndarray, st: CtrlState, tables: Pa
         v_r = traditional_reference(v_d, pos, vel, offsets_sf_m, leader, heading[0], g)
     else:
         v_r = improved_reference(v_d, z, pos, taper, g, leader, cross_m, left, slots,
-                                 tables.tangents[np.arange(len(pos)), idx[leader]])         # eq. 19
+                                 tables.tangents[np.arange(len(pos)), idx[leader]],
+                                 slot_velocity(tables, int(idx[leader]), vel[leader], leader))  # eq. 19
     acc = avoidance(t_s, pos, v_r, ref, taper, obs, g, adjacency)                          # eq. 20-24
     w = st.w_avoid_m_s + (acc - st.w_avoid_m_s / g.leak_tau_s) * dt_s                      # eq. 25, leaky
     v = v_r + w
