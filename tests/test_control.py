@@ -465,7 +465,7 @@ def test_the_separation_guard_stops_two_vehicles_that_are_not_neighbours():
     ("v_of_5", "moving_rule", "printed", "moving_rule", "printed"),
     ("line_of_7", "moving_turn", "printed", "moving_turn", "printed"),
     ("v_of_5", "moving_evasion", False, "evade", False),
-    ("v_of_5", "separation_guard", False, "separation_m", 0.0),
+    ("line_of_7", "separation_guard", False, "separation_m", 0.0),   # abreast, 12 m apart
 ])
 def test_each_reading_is_a_mission_option_that_reaches_the_compiled_loop(scenario, field, value, gain, expect):
     """The paper's printed readings (docs/paper-reading.md §8) and the layers added to it are chosen in the

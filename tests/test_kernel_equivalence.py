@@ -138,7 +138,7 @@ def _aimed_cases():
     cases.append(_case("the formation hurries: pace 1.4", pos, vel, _state([180, 190, 170], vel, rng),
                        gains=dict(pace=1.4)))
     t180 = TABLES.tangents[:, 180]
-    near = TABLES.points_m[:, 184] + 0.3 * np.stack([-t180[:, 1], t180[:, 0]], axis=1)   # within JOIN_FREE_M, off path
+    near = TABLES.points_m[:, 184] + 0.3 * np.stack([-t180[:, 1], t180[:, 0]], axis=1)   # joining a little, off path
     near[0] = TABLES.points_m[0, 180]
     cases.append(_case("the formation waits: followers just beside their paths, a little ahead", near,
                        1.0 * t180, _state([180, 184, 184], 1.0 * t180, rng), gains=dict(pace=0.2)))

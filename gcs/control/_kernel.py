@@ -38,7 +38,6 @@ from gcs.control.coordinate import CATCH_FREE_M, CROSS_FLOOR_1_S
 from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES, L1_MIN_M, L1_PACE_FLOOR, TURN_SPEED_FLOOR_M_S
 from gcs.control.step import (
     JOIN_BRAKE_FRACTION,
-    JOIN_FREE_M,
     JOIN_SPAN_M,
     OBSTACLE_BRAKE_FRACTION,
     SEPARATION_BRAKE_FRACTION,
@@ -569,7 +568,7 @@ def reference_velocity(vd: np.ndarray, zeta: np.ndarray, pos: np.ndarray, vel: n
             vx, vy = coordinate(vd[i, 0], vd[i, 1], zeta[i, 0], dv, g, i == leader, cross[i], cu, own)
             ox, oy = ex + cx, ey + cy                                         # to the slot flown
             d = math.sqrt(ox * ox + oy * oy)
-            w = min(max((d - JOIN_FREE_M) / JOIN_SPAN_M, 0.0), 1.0)
+            w = min(d / JOIN_SPAN_M, 1.0)
             if i == leader or g.join_kp <= 0.0:
                 w = 0.0
             u = join_speed(d, g.join_kp, g.a_max) / max(d, EPS)

@@ -163,7 +163,7 @@ class ControlParams:
     formation_level: str = "sidestep"
     # the coordinator's proportional term on along-track errors beyond 4 m, 1/s (0: eq. 19 as printed)
     catch_up_1_s: float = 0.5
-    # a follower over 0.5 m from its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
+    # a follower off its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
     join_kp: float = 1.0
 
 

@@ -183,8 +183,8 @@ def slot_velocity(tables: PathTables, k_leader: int, v_leader: np.ndarray, leade
 def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left, slots_m,
                        slot_tangents, slot_vel) -> np.ndarray:
     """eq. 19 on the along-track error, blended to joining for a follower off the slot it
-    flies: over JOIN_SPAN_M beyond JOIN_FREE_M it flies V_slot + min(join_kp d, sqrt(2
-    JOIN_BRAKE_FRACTION a_max d)) towards it, d its distance (§7). The slot flown is the
+    flies, in proportion to its distance d and wholly from JOIN_SPAN_M: there it flies
+    V_slot + min(join_kp d, sqrt(2 JOIN_BRAKE_FRACTION a_max d)) towards the slot (§7). The slot flown is the
     planned one, moved by the leader's displacement off its path when g.carry is 1.
     slot_tangents (n, 2): each path's direction at its slot, along which a follower's own
     error against its planned slot is read; slot_vel (n, 2): slot_velocity's."""
@@ -197,7 +197,7 @@ def improved_reference(v_d, zeta_sf, pos, taper, g: Gains, leader, cross_m, left
         return v_r
     to_flown = to_slot + g.carry * (pos[leader] - slots_m[leader])
     d = norm(to_flown)
-    w = np.clip((d - S.JOIN_FREE_M) / S.JOIN_SPAN_M, 0.0, 1.0)
+    w = np.minimum(d / S.JOIN_SPAN_M, 1.0)
     w[leader] = 0.0
     closing = np.minimum(g.join_kp * d, np.sqrt(2.0 * S.JOIN_BRAKE_FRACTION * g.a_max * d))
     joining = slot_vel + (closing / np.maximum(d, A.EPS))[:, None] * to_flown
