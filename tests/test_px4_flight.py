@@ -55,7 +55,7 @@ SIM_SEEDS = 6      # gcs sim's prediction: the PX4-like model from a hover, over
 
 def test_the_paper_mission_completes_on_three_px4_instances(flown_on_px4, paper_mission):
     """Each follower's formation error RMS within 1.3x of gcs sim's (the real-PX4 bar), and the
-    shape over the holding phase (_holds_its_shape: 1.80-2.14 m RMS, 5.16-5.97 m at most, flown), sim started
+    shape over the holding phase (_holds_its_shape: 1.80-2.14 m RMS, 5.10-5.97 m at most, flown), sim started
     as the flight is, from a hover (the mission's initial velocities gave the sim a 2 s
     head start). The prediction is the range over SIM_SEEDS noise seeds: where the leader
     stands when P1 pops up picks the re-planned route's grid cells. Measured: UAV1 3.17-3.75 m
@@ -92,7 +92,7 @@ def _holds_its_shape(flown: tuple) -> None:
     """One of flown_on_px4's flights arrived, and over the holding phase its followers'
     error is within 1.3x of the larger of gcs sim's from a hover (the worst of SIM_SEEDS
     seeds) and the suite's bars (3 m RMS, 10 m maximum). On the V of five PX4 flies
-    0.68 m RMS against the sim's 0.27-0.28 m (0.54-1.02 m against 0.17-0.20 m before the
+    0.43-0.68 m RMS against the sim's 0.24-0.28 m (0.54-1.02 m against 0.17-0.20 m before the
     joining flew the slot's velocity): within the bars, not within 1.3x of the sim."""
     m, _, _, out = flown
     summary = json.loads((out / "summary.json").read_text())
@@ -106,8 +106,8 @@ def _holds_its_shape(flown: tuple) -> None:
 
 def test_a_head_on_moving_obstacle_on_px4_is_evaded_with_the_margins(flown_on_px4):
     """gcs sweep's bars on the real autopilot rather than the model: the margins, and the
-    formation's shape over the holding phase (0.47-0.97 m RMS, 1.99-3.85 m at most, flown;
-    the sim from a hover 0.92-0.99 m and 4.05-4.64 m)."""
+    formation's shape over the holding phase (0.47-1.01 m RMS, 1.99-3.85 m at most, flown;
+    the sim from a hover 0.92-1.03 m and 3.95-4.64 m)."""
     met = _with_margins(flown_on_px4["head_on"])
     assert set(met) == {"UAV1", "UAV2", "UAV3"}
     _holds_its_shape(flown_on_px4["head_on"])

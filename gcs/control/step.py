@@ -269,7 +269,7 @@ TRADITIONAL_HEADING_MIN_M_S = 1.0
 # a follower's joining fades in from its slot and is whole from JOIN_SPAN_M off it, inside the
 # gathering's 2 m bar (docs/paper-reading.md §7): near the slot it adds to L1, which closes a
 # cross-track error under 1 m slowly (real PX4's V of five: 0.62-0.68 m RMS with eq. 19
-# alone within 0.5 m, 0.43-0.51 m with this)
+# alone within 0.5 m, 0.43-0.60 m with this)
 JOIN_SPAN_M = 1.5
 JOIN_BRAKE_FRACTION = 0.4  # the joining closes no faster than it can stop from at this fraction of a_max
 SLOT_SPAN_M = 5.0          # a slot's velocity is read over this much of the leader's path (PathTables.rate's)
