@@ -33,6 +33,7 @@ from gcs.planning.formation import PathTables, from_sf, normal_of
 from gcs.planning.grid import ObstacleArrays, clearance
 
 if TYPE_CHECKING:
+    from gcs.control.step import Gains, Obstacles
     from gcs.mission import Mission, Obstacle
 
 HORIZON_S = 60.0          # how far ahead the formation's slots are predicted (head-on at 9 m/s: 540 m)
@@ -380,6 +381,15 @@ def describe(dec: Decision) -> str:
         return "nothing"
     y = dec.shift_m[np.argmax(np.abs(dec.shift_m))]
     return f"{abs(y):.0f} m to the {'right' if y > 0 else 'left'} of its route"
+
+
+def applied(dec: Decision, pace: float, gains: Gains, obs: Obstacles) -> tuple[Gains, Obstacles]:
+    """A decision as the control step takes it (sim and flight alike): the pace flown into
+    the gains, and while the conflict is left to the per-vehicle layers (not cleared) the
+    slots carrying the leader's displacement off its path (Gains.carry); each moving
+    obstacle's field reach into the obstacles."""
+    return (replace(gains, pace=pace, carry=0.0 if dec.cleared else 1.0),
+            obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float)))
 
 
 def of_mission(mission: Mission, mode: str | None = None) -> FormationLevel:

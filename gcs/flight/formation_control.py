@@ -93,8 +93,7 @@ class FormationControl:
             fut, based_on = self._job
             self._job = None
             dec, new = fut.result()
-            self.gains = replace(self.gains, pace=self.level.pace, carry=0.0 if dec.cleared else 1.0)
-            self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
+            self.gains, self.obs = fl.applied(dec, self.level.pace, self.gains, self.obs)
             if new is not None and self.tables is based_on:
                 self.swap(new, pos_xy, replanned=False)
                 self.sidestepped.append((tm_s, new))

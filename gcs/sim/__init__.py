@@ -182,8 +182,7 @@ class _Run:
             cst = resync(new, pos, cst)
             self.res.tables.append((t, new))
             self.res.events.append((t, f"the formation sidesteps {fl.describe(dec)}"))
-        self.g = replace(self.g, pace=self.level.pace, carry=0.0 if dec.cleared else 1.0)
-        self.obs = self.obs._replace(moving_r_max_m=np.ascontiguousarray(dec.reach_m, float))
+        self.g, self.obs = fl.applied(dec, self.level.pace, self.g, self.obs)
         self.res.pace.append((t, self.level.pace, dec.lag_pace, dec.cleared, dec.margin_m))
         at_goal = fl.at_goal_slots(pos, vel, self.tables, active, self.leader, self.offsets, heading,
                                    int(cst.idx[self.leader]))
