@@ -37,10 +37,10 @@ class ReplanWorker:
             control.known(known)                                             # avoid it at once
             leader_pos = pos_ned_m[self.m.leader_index, :2].copy()
             held = control.tables
-            carry = control.level.held_shift(float(held.s_m[control.cst.idx[self.m.leader_index]]))   # a sidestep
+            sidestep = control.level.held_shift(float(held.s_m[control.cst.idx[self.m.leader_index]]))   # under way
             fut = asyncio.get_running_loop().run_in_executor(None, replan_tables, self.m, held.leader,
-                                                             leader_pos, known, self.offsets, held, carry)
-            self._job = (pop, fut, carry is not None)
+                                                             leader_pos, known, self.offsets, held, sidestep)
+            self._job = (pop, fut, sidestep is not None)
         elif job is not None and job[1].done():
             pop, fut, carried = job
             self._job = None

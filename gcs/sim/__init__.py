@@ -156,13 +156,13 @@ class _Run:
         while self.pending and self.pending[0].known_at_s <= t:
             pop = self.pending.pop(0)
             s_old = float(self.tables.s_m[self.cst.idx[self.leader]])
-            carry = None if self.level is None else self.level.held_shift(s_old)      # a sidestep under way
+            sidestep = None if self.level is None else self.level.held_shift(s_old)   # one under way
             self.tables, self.obs = _replan(self.mission, self.state, self.tables, self.obs, self.leader,
-                                            self.offsets, t, pop, self.res, self.clearance_m, carry)
+                                            self.offsets, t, pop, self.res, self.clearance_m, sidestep)
             self.cst = resync(self.tables, self.state.pos_ned_m[:, :2], self.cst)
             if self.level is not None:
                 moved = float(self.tables.s_m[self.cst.idx[self.leader]]) - s_old
-                self.level.replanned(None if carry is None else moved)
+                self.level.replanned(None if sidestep is None else moved)
                 self.level.known(fl.static_of(self.mission.obstacles_known_at(t), self.mission.control.clearance_m,
                                               self.mission.fence_m))
 
@@ -253,13 +253,13 @@ def _ctrl_arrays(cst: CtrlState, v_out: np.ndarray) -> CtrlState:
 
 
 def _replan(mission: Mission, state, tables: PathTables, obs: Obstacles, leader: int, offsets, t: float, pop,
-            res: SimResult, clearance_m: float, carry=None):
+            res: SimResult, clearance_m: float, sidestep=None):
     """The pop-up obstacle is known: the leader plans again from where it is (docs/paper-reading.md §4),
-    the new paths keeping the formation's shift and the sidestep under way (carry)."""
+    the new paths keeping the formation's shift and the sidestep under way (FormationLevel.held_shift)."""
     known = mission.obstacles_known_at(t)
     obs = Obstacles.of(known, mission.moving_obstacles, clearance_m)
     try:
-        new = replan_tables(mission, tables.leader, state.pos_ned_m[leader, :2], known, offsets, tables, carry)
+        new = replan_tables(mission, tables.leader, state.pos_ned_m[leader, :2], known, offsets, tables, sidestep)
     except GcsError as e:
         res.events.append((t, f"re-plan for {pop.id} failed, keeping the old path: {e}"))
         return tables, obs
