@@ -444,7 +444,7 @@ def test_the_kernels_near_lists_hold_every_vehicle_within_reach_and_fewer_than_a
                            (300, 1e5, 1.0), (100, 5.0, 40.0)):
         pos = rng.uniform(0, side, (n, 2))
         pos[1] = pos[0] + [reach, 0.0]
-        start, near = near_lists(pos, reach)
+        start, near = near_lists(pos, np.full(n, reach))
         d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
         for i in range(n):
             got = near[start[i]:start[i + 1]]
@@ -452,5 +452,55 @@ def test_the_kernels_near_lists_hold_every_vehicle_within_reach_and_fewer_than_a
             assert set(np.flatnonzero(d[i] < reach)) <= set(got)
         if n >= GRID_FROM and side > 4 * reach and (side / reach) ** 2 <= GRID_CELLS_PER_VEHICLE * n:
             assert len(near) < n * n / 4                             # a real neighbourhood, not all pairs
+            assert all(d[i, j] <= reach * (1 + 1e-6) for i in range(n) for j in near[start[i]:start[i + 1]])
         elif (side / reach) ** 2 > 4 * GRID_CELLS_PER_VEHICLE * n:
             assert len(near) == n * n                                # too spread for a grid: every pair
+
+
+def test_near_lists_give_each_vehicle_its_own_reach_wide_ones_included():
+    from gcs.control._kernel import WIDE_REACH, near_lists
+
+    rng = np.random.default_rng(8)
+    for n in (40, 400):
+        pos = rng.uniform(0, 300.0, (n, 2))
+        reach = rng.uniform(8.0, 14.0, n)
+        reach[rng.choice(n, n // 10, replace=False)] *= 3 * WIDE_REACH     # some far wider than the median
+        pos[1] = pos[0] + [reach[0], 0.0]                                # on the edge of vehicle 0's reach
+        start, near = near_lists(pos, reach)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        for i in range(n):
+            got = near[start[i]:start[i + 1]]
+            assert np.all(np.diff(got) > 0)
+            assert set(np.flatnonzero(d[i] <= reach[i])) <= set(got) <= set(np.flatnonzero(d[i] <= reach[i] + 1e-6))
+
+
+def test_the_path_searches_skip_only_what_a_full_scan_would_not_pick():
+    """nearest and l1_reference skip samples by the path's arc length; their answers are the
+    full window scan's, on paths that double back, stall (repeated samples) and tie."""
+    from gcs.control._kernel import l1_reference, nearest
+    from gcs.control.pathfollow import AHEAD_SAMPLES, BACK_SAMPLES
+
+    rng = np.random.default_rng(11)
+    for trial in range(60):
+        n_s = int(rng.integers(5, 600))
+        steps = rng.exponential(0.5, (n_s - 1, 2)) * rng.choice([-1.0, 1.0], (n_s - 1, 2))
+        steps[rng.random(n_s - 1) < 0.1] = 0.0                         # samples repeated
+        pts = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+        if trial % 3 == 0:
+            pts = np.round(pts)                                          # a lattice: ties everywhere
+        points = pts[None].copy()
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])[None].copy()
+        for _ in range(20):
+            idx0 = int(rng.integers(0, n_s))
+            p = pts[int(rng.integers(0, n_s))] + rng.normal(0, 3.0, 2)
+            if trial % 3 == 0:
+                p = np.round(p)
+            window = np.clip(np.arange(idx0 - BACK_SAMPLES, idx0 + AHEAD_SAMPLES), 0, n_s - 1)
+            d2 = np.sum((pts[window] - p) ** 2, axis=1)
+            k, cross = nearest(points, arc, 0, float(p[0]), float(p[1]), idx0)
+            assert k == window[np.argmin(d2)] and cross == np.sqrt(d2.min())
+            l1 = float(rng.uniform(0.5, 20.0))
+            ahead = np.minimum(k + np.arange(AHEAD_SAMPLES), n_s - 1)
+            far = np.flatnonzero(np.linalg.norm(pts[ahead] - p, axis=1) >= l1)
+            want = pts[k] if cross >= l1 else pts[ahead[far[0]] if len(far) else ahead[-1]]
+            assert np.array_equal(l1_reference(points, arc, 0, float(p[0]), float(p[1]), k, cross, l1), want)

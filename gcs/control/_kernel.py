@@ -99,21 +99,47 @@ GRID_CELLS_PER_VEHICLE = 16   # a swarm more spread than this many cells a vehic
 # the grid's cell a hair over the reach (relative and absolute): the neighbour search's own
 # detail, with no counterpart in the laws (the oracle scans every pair), so not imported
 GRID_CELL_SLACK = 1e-9
+WIDE_REACH = 2.0        # a vehicle whose reach is over this many times the median's scans every vehicle
+SKIP_SLACK = 1e-9       # and the path searches' skips a hair short, likewise
 
 
-# one compiled pass over the grid: split, it would cost a call per cell on the hot path
 @njit(cache=True)
-def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:  # noqa: C901
+def _grid_pairs(pos: np.ndarray, cid: np.ndarray, head: np.ndarray, members: np.ndarray, ncy: int, ncx: int,
+                r2: np.ndarray, cell2: float, w: np.ndarray, out: np.ndarray) -> None:
+    """Every pair (i, j) within sqrt(r2[j]) (n,), j in the 3 x 3 cells round i's and no
+    wider than the cell (r2[j] <= cell2): i written at out[w[j]], and w[j] moved on. i
+    ascending, appended to each neighbour's list: every list comes out ascending with no
+    sort, since (a - b)^2 is (b - a)^2 exactly and a pair is seen alike from both ends."""
+    for i in range(pos.shape[0]):
+        a, b = cid[i] // ncy, cid[i] % ncy
+        for ca in range(max(a - 1, 0), min(a + 2, ncx)):
+            for cb in range(max(b - 1, 0), min(b + 2, ncy)):
+                for q in range(head[ca * ncy + cb], head[ca * ncy + cb + 1]):
+                    j = members[q]
+                    if r2[j] <= cell2 and (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 <= r2[j]:
+                        out[w[j]] = i
+                        w[j] += 1
+
+
+# one compiled pass over the grid: split per cell, it would cost a call per cell on the hot path
+@njit(cache=True)
+def near_lists(pos: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: C901
     """(start (n + 1,), near (m,)): for each vehicle i, near[start[i]:start[i + 1]] in
-    ascending order holds every vehicle within `reach` of it (and some beyond: the 3 x 3
-    cells of a uniform grid of cell `reach` round its own), i included. Under GRID_FROM
-    vehicles, for a reach that is not finite and positive, or for a swarm so spread that
-    its grid would have more than GRID_CELLS_PER_VEHICLE cells a vehicle, every vehicle
-    (all pairs)."""
+    ascending order holds every vehicle within reach[i] (n,) of it (to a hair over it), i
+    included. They are found in the 3 x 3 cells of a uniform grid round its own, whose cell
+    is the largest reach up to WIDE_REACH times the median; a vehicle of a wider reach
+    scans every vehicle. Under GRID_FROM vehicles, for a reach that is not finite and
+    positive, or for a swarm so spread that its grid would have more than
+    GRID_CELLS_PER_VEHICLE cells a vehicle, every vehicle (all pairs)."""
     n = pos.shape[0]
-    cell = reach * (1.0 + GRID_CELL_SLACK) + GRID_CELL_SLACK   # two points under reach never two cells apart
-    ok = n >= GRID_FROM and reach > 0.0 and reach < np.inf
+    ok = n >= GRID_FROM and reach.min() > 0.0 and reach.max() < np.inf
     if ok:
+        wide = WIDE_REACH * np.median(reach)
+        cell = 0.0
+        for i in range(n):
+            if reach[i] <= wide:
+                cell = max(cell, reach[i])
+        cell = cell * (1.0 + GRID_CELL_SLACK) + GRID_CELL_SLACK   # two points within reach never two cells apart
         x0, y0 = pos[:, 0].min(), pos[:, 1].min()
         ncx = int((pos[:, 0].max() - x0) / cell) + 1
         ncy = int((pos[:, 1].max() - y0) / cell) + 1
@@ -124,7 +150,8 @@ def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]: 
         for i in range(n):
             near[i * n:(i + 1) * n] = np.arange(n)
         return start, near
-    cid = np.empty(n, np.int64)                               # counting sort by cell: each cell's vehicles ascending
+    r2 = (reach * (1.0 + GRID_CELL_SLACK) + GRID_CELL_SLACK) ** 2
+    cid = np.empty(n, np.int64)                               # counting sort by cell
     head = np.zeros(ncx * ncy + 1, np.int64)
     for i in range(n):
         cid[i] = min(int((pos[i, 0] - x0) / cell), ncx - 1) * ncy + min(int((pos[i, 1] - y0) / cell), ncy - 1)
@@ -136,46 +163,61 @@ def near_lists(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]: 
     for i in range(n):
         members[fill[cid[i]]] = i
         fill[cid[i]] += 1
+    # each list in a slot as long as its 3 x 3 cells' vehicles (a wide one's: every vehicle
+    # within its reach), filled in one pass, then packed: a count pass before the fill made
+    # LLVM slow the fill 3x
+    slot = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        k = 0
+        if r2[i] > cell * cell:
+            for j in range(n):
+                k += (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 <= r2[i]
+        else:
+            a, b = cid[i] // ncy, cid[i] % ncy
+            for ca in range(max(a - 1, 0), min(a + 2, ncx)):
+                for cb in range(max(b - 1, 0), min(b + 2, ncy)):
+                    k += head[ca * ncy + cb + 1] - head[ca * ncy + cb]
+        slot[i + 1] = slot[i] + k
+    buf = np.empty(slot[n], np.int64)
+    w = slot[:-1].copy()
+    _grid_pairs(pos, cid, head, members, ncy, ncx, r2, cell * cell, w, buf)
+    for i in range(n):
+        if r2[i] > cell * cell:
+            for j in range(n):
+                if (pos[i, 0] - pos[j, 0]) ** 2 + (pos[i, 1] - pos[j, 1]) ** 2 <= r2[i]:
+                    buf[w[i]] = j
+                    w[i] += 1
     start = np.zeros(n + 1, np.int64)
     for i in range(n):
-        a, b = cid[i] // ncy, cid[i] % ncy
-        k = 0
-        for ca in range(max(a - 1, 0), min(a + 2, ncx)):
-            for cb in range(max(b - 1, 0), min(b + 2, ncy)):
-                k += head[ca * ncy + cb + 1] - head[ca * ncy + cb]
-        start[i + 1] = start[i] + k
+        start[i + 1] = start[i] + w[i] - slot[i]
     near = np.empty(start[n], np.int64)
     for i in range(n):
-        a, b = cid[i] // ncy, cid[i] % ncy
-        w = start[i]
-        for ca in range(max(a - 1, 0), min(a + 2, ncx)):
-            for cb in range(max(b - 1, 0), min(b + 2, ncy)):
-                for q in range(head[ca * ncy + cb], head[ca * ncy + cb + 1]):
-                    near[w] = members[q]
-                    w += 1
-        near[start[i]:w].sort()
+        near[start[i]:start[i + 1]] = buf[slot[i]:w[i]]
     return start, near
 
 
 @njit(cache=True)
-def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any, response_max: float) -> tuple[float, float, float, float]:
-    """(reach, bound, u0x, u0y): beyond reach the separation guard (braking_guard between
-    two vehicles) is exactly the identity for any command u within `bound` of the swarm's
-    mean velocity u0, whatever the two vehicles' velocities (docs/avoidance.md §2): the
-    closing speed |u - vel_j| is at most bound + dj, dj the largest velocity's distance
-    from u0, and the gap shrinks over the response time by at most 2 dj; so past the
-    safe radius, that shrink and the stopping distance at bound + dj, braking allows
-    more than any closing speed. In a formation flying together dj and bound are small,
-    and so is the reach. The bound is the farthest command from u0 plus RECOVER_MAX_M_S."""
+def separation_reach(vel: np.ndarray, v: np.ndarray, g: Any,
+                     response_max: float) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(reach (n,), bound (n,), u0x, u0y): beyond reach[i] the separation guard
+    (braking_guard between two vehicles) is exactly the identity on vehicle i's command u
+    while u is within bound[i] of the swarm's mean velocity u0, whatever the other's
+    velocity (docs/avoidance.md §2): the closing speed |u - vel_j| is at most
+    bound[i] + dj, dj the largest velocity's distance from u0, and the gap shrinks over
+    the response time by at most 2 dj; so past the safe radius, that shrink and the
+    stopping distance at bound[i] + dj, braking allows more than any closing speed. In a
+    formation flying together dj and the bounds are small, and so are the reaches. The
+    bound is the command's distance from u0 plus RECOVER_MAX_M_S."""
     n = vel.shape[0]
     u0x, u0y = vel[:, 0].sum() / n, vel[:, 1].sum() / n
-    dj, dc = 0.0, 0.0
+    dj = 0.0
     for i in range(n):
         dj = max(dj, math.sqrt((vel[i, 0] - u0x) ** 2 + (vel[i, 1] - u0y) ** 2))
-        dc = max(dc, math.sqrt((v[i, 0] - u0x) ** 2 + (v[i, 1] - u0y) ** 2))
-    bound = dc + RECOVER_MAX_M_S
     a_sep = SEPARATION_BRAKE_FRACTION * g.a_max
-    reach = g.separation_m + GUARD_MARGIN_M + 2.0 * response_max * dj + (bound + dj) ** 2 / (2.0 * a_sep)
+    bound, reach = np.empty(n), np.empty(n)
+    for i in range(n):
+        bound[i] = math.sqrt((v[i, 0] - u0x) ** 2 + (v[i, 1] - u0y) ** 2) + RECOVER_MAX_M_S
+        reach[i] = g.separation_m + GUARD_MARGIN_M + 2.0 * response_max * dj + (bound[i] + dj) ** 2 / (2.0 * a_sep)
     return reach, bound, u0x, u0y
 
 
@@ -197,14 +239,14 @@ def brake_over(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g
 
 @njit(cache=True)
 def separation_guard(i: int, vx: float, vy: float, pos: np.ndarray, vel: np.ndarray, g: Any, response: float,
-                     near_start: np.ndarray, near: np.ndarray, bound: float, u0x: float,
+                     near_start: np.ndarray, near: np.ndarray, bound: np.ndarray, u0x: float,
                      u0y: float) -> tuple[float, float]:
     """The separation part of the guard (docs/avoidance.md §3) for vehicle i, over the vehicles near it in
-    ascending order (near_lists at separation_reach): the all-pairs result, since those
-    not visited are beyond the reach where the guard is the identity, while the command
-    stays within the bound of u0 (separation_reach); should it not (each brake can add
+    ascending order (near_lists at its separation_reach): the all-pairs result, since
+    those not visited are beyond its reach, where the guard is the identity while its
+    command stays within its bound of u0 (separation_reach); should it not (each brake can add
     speed along its normal), every vehicle is visited, from the command as it was."""
-    ux, uy, within = brake_over(i, vx, vy, pos, vel, g, response, near[near_start[i]:near_start[i + 1]], bound,
+    ux, uy, within = brake_over(i, vx, vy, pos, vel, g, response, near[near_start[i]:near_start[i + 1]], bound[i],
                                 u0x, u0y)
     if within:
         return ux, uy
@@ -380,33 +422,70 @@ def evade_moving(vx: float, vy: float, dx: float, dy: float, bx: float, by: floa
 # --- gcs.control.pathfollow -------------------------------------------------------------
 
 
+@njit(cache=True, inline="always")
+def skip_to(arc_m: np.ndarray, k: int, gap_m: float, sign: int) -> int:
+    """The next sample to look at from sample k (sign 1: ahead, -1: back) on a path with
+    cumulative arc length arc_m (N,), when every sample nearer to k along the path than
+    gap_m is of no interest: a chord is no longer than its arc, so a sample that close is
+    less than gap_m away from sample k's point (the window searches below skip them and
+    give the full scan's answer, in a few samples where the path runs away)."""
+    target = arc_m[k] + sign * (gap_m / (1.0 + SKIP_SLACK) - SKIP_SLACK)
+    last = arc_m.shape[0] - 1
+    # galloping from k, then halving: the skip is short, and a binary search over the
+    # whole row would read far from k (the tables of a thousand vehicles miss the cache)
+    near, far, step = k, k + sign, 1          # near: surely skipped (or k); far: to be tested
+    while 0 <= far <= last and sign * (arc_m[far] - target) < 0.0:
+        near, step = far, step * 2
+        far = k + sign * step
+    far = min(max(far, -1), last + 1)
+    while abs(far - near) > 1:                # near skipped, far the first not (or out of the row)
+        mid = (near + far) // 2
+        if sign * (arc_m[mid] - target) < 0.0:
+            near = mid
+        else:
+            far = mid
+    return far
+
+
 @njit(cache=True)
-def nearest(points: np.ndarray, i: int, px: float, py: float, idx0: int) -> tuple[int, float]:
-    """(sample, distance m) of vehicle i's path nearest (px, py), searched from idx0
-    BACK_SAMPLES back to AHEAD_SAMPLES ahead (docs/paper-reading.md §7)."""
+def nearest(points: np.ndarray, arc_m: np.ndarray, i: int, px: float, py: float, idx0: int) -> tuple[int, float]:
+    """(sample, distance m) of vehicle i's path nearest (px, py), the first of the window
+    from idx0 BACK_SAMPLES back to AHEAD_SAMPLES ahead (docs/paper-reading.md §7); arc_m
+    (n, N) each path's cumulative arc length, for the skips (skip_to): a sample nearer along
+    the path than the distance a point is beyond the best is surely no nearer."""
     n_s = points.shape[1]
-    best, bk = np.inf, 0
-    for j in range(-BACK_SAMPLES, AHEAD_SAMPLES):
-        k = min(max(idx0 + j, 0), n_s - 1)
-        dx, dy = points[i, k, 0] - px, points[i, k, 1] - py
-        d2 = dx * dx + dy * dy
-        if d2 < best:
-            best, bk = d2, k
-    return bk, math.sqrt(best)
+    lo, hi = max(idx0 - BACK_SAMPLES, 0), min(idx0 + AHEAD_SAMPLES - 1, n_s - 1)
+    k0 = min(max(idx0, lo), hi)
+    bk = k0
+    best2 = (points[i, k0, 0] - px) ** 2 + (points[i, k0, 1] - py) ** 2
+    for sign in (1, -1):                                     # ahead from idx0, then back from it
+        k = k0 + sign
+        while lo <= k <= hi:
+            d2 = (points[i, k, 0] - px) ** 2 + (points[i, k, 1] - py) ** 2
+            if d2 < best2 or (sign < 0 and d2 == best2):     # a tie goes to the earlier sample
+                best2, bk = d2, k
+                k += sign
+            else:
+                k = skip_to(arc_m[i], k, math.sqrt(d2) - math.sqrt(best2), sign)
+    return bk, math.sqrt(best2)
 
 
 @njit(cache=True)
-def l1_reference(points: np.ndarray, i: int, px: float, py: float, k0: int, cross: float,
+def l1_reference(points: np.ndarray, arc_m: np.ndarray, i: int, px: float, py: float, k0: int, cross: float,
                  l1_m: float) -> tuple[float, float]:
-    """Vehicle i's L1 reference point (docs/paper-reading.md §7)."""
+    """Vehicle i's L1 reference point (docs/paper-reading.md §7): its path's first sample
+    from k0 on, within AHEAD_SAMPLES, at least l1_m from (px, py); arc_m as for nearest
+    (a sample nearer along the path than l1_m less the distance is surely nearer than l1_m)."""
     n_s = points.shape[1]
-    kref = min(k0 + AHEAD_SAMPLES - 1, n_s - 1)
-    for j in range(AHEAD_SAMPLES):
-        k = min(k0 + j, n_s - 1)
-        dx, dy = points[i, k, 0] - px, points[i, k, 1] - py
-        if math.sqrt(dx * dx + dy * dy) >= l1_m:
+    hi = min(k0 + AHEAD_SAMPLES - 1, n_s - 1)
+    kref = hi
+    k = k0
+    while k <= hi:
+        d = math.sqrt((points[i, k, 0] - px) ** 2 + (points[i, k, 1] - py) ** 2)
+        if d >= l1_m:
             kref = k
             break
+        k = skip_to(arc_m[i], k, l1_m - d, 1)
     if cross >= l1_m:
         kref = k0
     return points[i, kref, 0], points[i, kref, 1]
@@ -707,7 +786,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
     vd, vr = np.empty((n, 2)), np.empty((n, 2))
     for i in range(n):
         px, py = pos[i, 0], pos[i, 1]
-        k, cross = nearest(paths.points_m, i, px, py, state.idx[i])
+        k, cross = nearest(paths.points_m, paths.arc_m, i, px, py, state.idx[i])
         out.idx[i], diag.cross_track_m[i] = k, cross
         speed, remaining = desired_speed(paths, i, k, g)
         rem[i] = remaining
@@ -715,7 +794,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
         # its followers' cross-track errors 1 / p times slower (ring_5: 11 s at pace 0.3); the
         # leader keeps l1_m (the baseline's slots turn with its heading)
         l1 = g.l1_m if i == leader else g.l1_m * max(g.pace, L1_PACE_FLOOR)
-        rx, ry = l1_reference(paths.points_m, i, px, py, k, cross, l1)
+        rx, ry = l1_reference(paths.points_m, paths.arc_m, i, px, py, k, cross, l1)
         diag.ref_m[i, 0], diag.ref_m[i, 1] = rx, ry
         c = state.course_rad[i] + l1_course_rate(state.course_rad[i], speed, px, py, rx, ry, g.a_max) * dt  # eq. 18
         out.course_rad[i] = c
@@ -726,7 +805,7 @@ def control_kernel(t: float, pos: np.ndarray, vel: np.ndarray, state: CtrlState,
                     diag.zeta_sf_m)                                           # eq. 15-16
     reference_velocity(vd, diag.zeta_sf_m, pos, vel, offsets, leader, taper, g, traditional, state.lead_heading_rad,
                        diag.cross_track_m, rem, paths, kl, vr, out.lead_heading_rad)
-    rep_start, rep_near = near_lists(pos, g.rep_r_max_m)                     # eq. 22's reach
+    rep_start, rep_near = near_lists(pos, np.full(n, g.rep_r_max_m))                     # eq. 22's reach
     v = np.empty((n, 2))
     for i in range(n):
         ax, ay = avoidance_acc(i, t, pos, vr, diag.ref_m, taper[i], obs, g, adjacency, rep_start, rep_near)

@@ -204,10 +204,11 @@ class KernelPaths(NamedTuple):
     tangents: np.ndarray           # (n, N, 2)
     s_m: np.ndarray                # (N,)
     rate: np.ndarray               # (n, N)
+    arc_m: np.ndarray              # (n, N) each path's arc length from its first sample
 
     @classmethod
     def of(cls, tables: PathTables) -> KernelPaths:
-        return cls(tables.points_m, tables.tangents, tables.s_m, tables.rate)
+        return cls(tables.points_m, tables.tangents, tables.s_m, tables.rate, tables.arc_m)
 
 
 MOVING_START_M_S = 1.0         # slower than this at the start, V_d starts towards the L1 reference
@@ -223,8 +224,8 @@ def initial_state(tables: PathTables, pos: np.ndarray, vel: np.ndarray, l1_m: fl
     from gcs.control._kernel import l1_reference
 
     points = np.ascontiguousarray(tables.points_m, float)
-    ref = np.array([l1_reference(points, i, float(pos[i, 0]), float(pos[i, 1]), int(idx[i]), float(cross[i]), l1_m)
-                    for i in range(len(pos))]).reshape(-1, 2)
+    ref = np.array([l1_reference(points, tables.arc_m, i, float(pos[i, 0]), float(pos[i, 1]), int(idx[i]),
+                                 float(cross[i]), l1_m) for i in range(len(pos))]).reshape(-1, 2)
     to_ref = ref - pos
     moving = np.linalg.norm(vel, axis=1) > MOVING_START_M_S
     course = np.where(moving, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(to_ref[:, 1], to_ref[:, 0]))

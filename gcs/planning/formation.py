@@ -61,13 +61,18 @@ class PathTables:
         return len(self.s_m)
 
     @cached_property
+    def arc_m(self) -> np.ndarray:
+        """(n, N) each path's own arc length from its first sample to each sample, m."""
+        seg = np.linalg.norm(np.diff(self.points_m, axis=1), axis=2)               # (n, N-1)
+        return np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
+
+    @cached_property
     def rate(self) -> np.ndarray:
         """(n, N) ds_i / ds: each path's arc length per metre of the leader's, over a
         RATE_SPAN_M window ahead (so the sampling does not read as speed changes); the
         speed at which vehicle i keeps the shared parameter moving with the leader."""
         k = max(1, int(round(RATE_SPAN_M / max(self.s_m[1] - self.s_m[0], 1e-9))))
-        seg = np.linalg.norm(np.diff(self.points_m, axis=1), axis=2)               # (n, N-1)
-        arc = np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
+        arc = self.arc_m
         i = np.arange(len(self.s_m))
         start, ahead = np.minimum(i, len(i) - 2), np.minimum(i + k, len(i) - 1)    # the last sample: the last step
         return (arc[:, ahead] - arc[:, start]) / (self.s_m[ahead] - self.s_m[start])
