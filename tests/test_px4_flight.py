@@ -92,8 +92,9 @@ def _holds_its_shape(flown: tuple) -> None:
     """One of flown_on_px4's flights arrived, and over the holding phase its followers'
     error is within 1.3x of the larger of gcs sim's from a hover (the worst of SIM_SEEDS
     seeds) and the suite's bars (3 m RMS, 10 m maximum). On the V of five PX4 flies
-    0.43-0.68 m RMS against the sim's 0.24-0.28 m (0.54-1.02 m against 0.17-0.20 m before the
-    joining flew the slot's velocity): within the bars, not within 1.3x of the sim."""
+    0.26-0.37 m RMS against the sim's 0.24-0.26 m with the velocity-estimate filter
+    (docs/px4-behaviour.md), 0.43-0.60 m without it: within the bars, not always within
+    1.3x of the sim."""
     m, _, _, out = flown
     summary = json.loads((out / "summary.json").read_text())
     assert summary["arrived"], summary

@@ -18,6 +18,7 @@ from gcs.control._kernel import formation_error
 from gcs.control.response import GuardResponse
 from gcs.control.step import Diag, Gains, Obstacles, control_step, guard, initial_state, resync
 from gcs.control.track import track
+from gcs.control.velocity_bias import VelocityBias
 from gcs.mission import Mission
 from gcs.planning.formation import PathTables, plan_tables
 
@@ -37,7 +38,8 @@ class FormationControl:
         self.cst = initial_state(tables, pos_xy, vel_xy, gains.l1_m)
         self.obs = Obstacles.of(mission.obstacles, mission.moving_obstacles, mission.control.clearance_m)
         self.track_i = np.zeros(len(pos_xy))     # gcs.control.track's integral
-        self.sp = vel_xy.copy()                  # the last horizontal setpoint (n, 2)
+        self.sp = vel_xy.copy()                  # the last horizontal setpoint (n, 2), the laws' own
+        self.bias = VelocityBias(len(pos_xy), mission.control.velocity_bias_tau_s)
         self.speed_scale = 1.0                   # the formation's speed, ramped to zero once it has arrived
         self.level = fl.of_mission(mission)      # the formation level (gcs.control.formation_level)
         self.next_decision_s = 0.0
@@ -58,6 +60,7 @@ class FormationControl:
         UAV1 inside O2's safe radius)."""
         gains, dt = self.gains, 1.0 / self.rate
         notes: list[str] = []
+        vel_xy = vel_xy - self.bias.update(pos_xy, vel_xy, dt, fresh)     # the velocity the positions show
         if not stopping:
             notes += self._decide(tm_s, pos_xy, fresh)
             gains = self.gains
@@ -71,6 +74,13 @@ class FormationControl:
         self.sp = guard(tm_s, self.sp, pos_xy, vel_xy, self.obs, gains, response_s=self.response.response_s)
         notes += self.response.step(self.sp, vel_xy, dt, fresh)
         return v_out, diag, notes
+
+    @property
+    def setpoint(self) -> np.ndarray:
+        """(n, 2) the horizontal setpoint to send: the laws' plus each vehicle's velocity-estimate
+        error, which PX4's loop, tracking its estimate, takes off again (gcs.control.velocity_bias)."""
+        out: np.ndarray = self.sp + self.bias.bias_m_s
+        return out
 
     def shape_error(self, pos_xy: np.ndarray, adjacency: np.ndarray) -> np.ndarray:
         """zeta (n, 2) against the mission's own shape (eq. 15 on d_0i), the figure recorded and

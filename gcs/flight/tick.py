@@ -127,7 +127,7 @@ class FlightTick:
             self.event(note)
         while c.sidestepped:
             plans.append(c.sidestepped.pop(0))
-        self.v_cmd = np.column_stack([c.sp, vz])
+        self.v_cmd = np.column_stack([c.setpoint, vz])
         zeta = c.shape_error(pos[:, :2], adjacency)
         if self.sup.phase == Phase.FORMATION:         # not if a loss just ended the formation
             done = c.at_goal(pos[:, :2], vel[:, :2], self._active())

@@ -165,6 +165,8 @@ class ControlParams:
     catch_up_1_s: float = 0.5
     # a follower off its slot flies at it with this gain, 1/s (0: eq. 19 alone; gcs.control.step)
     join_kp: float = 1.0
+    # gcs fly's filter on each vehicle's velocity-estimate error, s (0: off; gcs.control.velocity_bias)
+    velocity_bias_tau_s: float = 1.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -620,7 +622,8 @@ def _control(o: Obj) -> ControlParams:
                       moving_evasion=o.bool("moving_evasion", True), separation_guard=o.bool("separation_guard", True),
                       guard_recover_1_s=o.nonneg("guard_recover_1_s", 2.0),
                       formation_level=o.str("formation_level", "sidestep", choices=("sidestep", "timing", "off")),
-                      catch_up_1_s=o.nonneg("catch_up_1_s", 0.5), join_kp=o.nonneg("join_kp", 1.0))
+                      catch_up_1_s=o.nonneg("catch_up_1_s", 0.5), join_kp=o.nonneg("join_kp", 1.0),
+                      velocity_bias_tau_s=o.nonneg("velocity_bias_tau_s", 1.0))
     o.done()
     return c
 
