@@ -73,6 +73,8 @@ def test_the_views_read_one_read_only_snapshot(paper_mission, tmp_path):
     console = Console(width=200, file=io.StringIO())
     console.print(flight_status(snap))
     rows = {line.split()[1]: line for line in console.file.getvalue().splitlines() if "UAV" in line}
-    assert " 20.0 " in rows["UAV3"] and " 10.00 " in rows["UAV3"]       # north; its age, 5 s at 2x, mission s
+    cells = [c.strip() for c in rows["UAV3"].split("│") if c.strip()]
+    # north; its age, 5 s at 2x in mission s (and the few ms the test takes, on a busy machine)
+    assert "20.0" in cells and abs(float(cells[-1]) - 10.0) < 0.1, cells
     frame = live_frame(snap)
     assert [v["link"] for v in frame["vehicles"]] == ["ok", "ok", "stale"]
