@@ -68,6 +68,12 @@ def signed_distance(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray)
     return out.reshape(p.shape[:-1] + (k,))
 
 
+def arc_lengths(points_m: np.ndarray) -> np.ndarray:
+    """(..., N) the arc length along each polyline (..., N, 2) from its first point, m."""
+    seg = np.linalg.norm(np.diff(np.asarray(points_m, float), axis=-2), axis=-1)
+    return np.concatenate([np.zeros(seg.shape[:-1] + (1,)), np.cumsum(seg, axis=-1)], axis=-1)
+
+
 def nearest(points_m: np.ndarray, vert_m: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The nearest point of each core (n, k, 2) to points (n, 2), and the signed distance
     (n, k) as signed_distance."""

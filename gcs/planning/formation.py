@@ -63,8 +63,7 @@ class PathTables:
     @cached_property
     def arc_m(self) -> np.ndarray:
         """(n, N) each path's own arc length from its first sample to each sample, m."""
-        seg = np.linalg.norm(np.diff(self.points_m, axis=1), axis=2)               # (n, N-1)
-        return np.concatenate([np.zeros((len(seg), 1)), np.cumsum(seg, axis=1)], axis=1)
+        return geometry.arc_lengths(self.points_m)
 
     @cached_property
     def rate(self) -> np.ndarray:
@@ -362,8 +361,7 @@ def _one_side(pts: np.ndarray, c: np.ndarray, r: float) -> bool:
 
 def _refit(pts: np.ndarray, tan: np.ndarray, every_m: float = 5.0) -> HermitePath:
     """The follower's path as a Hermite curve again (docs/paper-reading.md §5), knots about every_m apart."""
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    arc = geometry.arc_lengths(pts)
     keep = np.unique(np.concatenate([np.searchsorted(arc, np.arange(0.0, arc[-1], every_m)), [len(pts) - 1]]))
     keep = keep[np.concatenate([[True], np.diff(arc[keep]) > 1e-6])]
     return HermitePath.through(pts[keep], tan[keep])

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
+from gcs.mission import geometry
+
 _TABLE_STEP_M = 0.25      # arc-length table resolution
 
 
@@ -94,7 +96,7 @@ class HermitePath:
         (with `rule`) unless given. Unit slopes in a chord-length parameter keep each
         segment from looping (docs/paper-reading.md §4)."""
         p = np.asarray(points_m, float)
-        u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        u = geometry.arc_lengths(p)
         t = tangents_eq7(p, rule) if tangents is None else np.asarray(tangents, float)
         return cls(PathParams(u, p, t))
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gcs.errors import PlanningError
+from gcs.mission import geometry
 from gcs.planning.astar import Route, plan
 from gcs.planning.grid import Grid, build_grid, clearance, densify
 from gcs.planning.repair import FittedPath, fit_route
@@ -95,7 +96,7 @@ def fly_by(path_m: np.ndarray, joints: np.ndarray, min_radius_m: float) -> tuple
     collision-free polyline. WaypointTurnError for a waypoint whose legs leave no room
     to round it even at min_radius_m (the turn limit v_des^2 / a_max)."""
     path_m = np.asarray(path_m, float)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path_m, axis=0), axis=1))])
+    arc = geometry.arc_lengths(path_m)
     bounds = np.concatenate([[0], joints, [len(path_m) - 1]])
     out: list[np.ndarray] = []
     pinned: list[int] = []

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.errors import PlanningError
+from gcs.mission import geometry
 from gcs.planning.grid import ObstacleArrays, clearance, densify, threat_integral
 from gcs.planning.hermite import HermitePath, tangents_eq7, turning_points
 
@@ -55,7 +56,7 @@ def fit_route(path_m: np.ndarray, obstacles: ObstacleArrays, turn_radius_m: floa
     given = np.full((len(pinned), 2), np.nan) if fixed_tangents is None else np.asarray(fixed_tangents, float)
     if len(poly) < 2:
         raise PlanningError(f"nothing to fly: start and goal coincide at ({poly[0, 0]:.1f}, {poly[0, 1]:.1f}) m")
-    s_vert = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
+    s_vert = geometry.arc_lengths(poly)
     knot_idx = np.union1d(turning_points(poly), np.unique(pinned))
     if reduce:
         knot_idx = _reduce(poly, knot_idx, obstacles, pinned)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gcs.errors import PlanningError
+from gcs.mission import geometry
 from gcs.planning.grid import clearance
 from gcs.planning.hermite import HermitePath, PathParams
 from gcs.planning.leader import LeaderPlan, plan_leader_path
@@ -85,7 +86,7 @@ def _splice(pts: np.ndarray, tan: np.ndarray) -> HermitePath:
         if np.linalg.norm(pts[k] - pts[keep[-1]]) > 1.0 or k == len(pts) - 1:
             keep.append(k)
     pts, tan = pts[keep], tan[keep]
-    u = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    u = geometry.arc_lengths(pts)
     return HermitePath(PathParams(u, pts, tan))
 
 

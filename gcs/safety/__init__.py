@@ -237,8 +237,7 @@ def check_plan(mission: Mission, tables: PathTables, static: Iterable[Obstacle] 
 def _min_turn_radius(p: np.ndarray, window_m: float = 3.0) -> tuple[float, int]:
     """Smallest turn radius of a polyline (N, 2): heading change over window_m of arc,
     resampled at 1 m so sample spacing does not read as curvature; and the sample index."""
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    arc = geometry.arc_lengths(p)
     if arc[-1] < 2 * window_m:
         return np.inf, 0
     u = np.arange(0.0, arc[-1], 1.0)
